@@ -1,0 +1,54 @@
+# tethered_ukf estimator parameters (ROS 2 parameter-file format).
+#   ros2 run tethered_ukf estimator_node --ros-args --params-file config/estimator.yaml
+#   tethered-ukf replay BAG --config config/estimator.yaml
+# Every parameter, its unit and its allowed range: tethered_ukf/config.py (ESTIMATOR_PARAMS).
+# The values here are the built-in defaults.
+estimator_node:
+  ros__parameters:
+    frames:
+      anchor: tether_anchor        # PS, ENU axes: parent frame of the pose
+      base_link: base_link         # helicopter body, FLU, origin at the centre of mass
+    topics:
+      imu: imu/data
+      encoders: tether/joint_states
+      magnetometer: magnetic_field
+      altimeter: altimeter
+      platform_odom: platform/odom
+      odom: tethered_ukf/odom
+      pose: tethered_ukf/pose
+      tether: tethered_ukf/tether
+    encoder_joint_names: [tether_q1, tether_q2]
+    platform_motion: auto          # known | unknown | auto
+    rate_hz: 100.0
+    noise:                         # paper Table I
+      accel_density_ug_rthz: 400.0 # InvenSense MPU-6000
+      gyro_rms_deg_s: 0.05
+      encoder_rms_deg: 0.5         # US Digital MAE3
+      altimeter_rms_m: 0.1         # Roke MRA Type 2
+      magnetometer_rms_ut: 0.4     # Freescale MAG3110
+      accel_bias_walk_m_s2_rts: 1.0e-4
+      gyro_bias_walk_deg_s_rts: 1.0e-3
+      mag_bias_walk_ut_rts: 1.0e-3
+    geometry:
+      com_above_joint_m: 0.30      # d: HO above the tether joint PH along h3
+      imu_from_com_m: [0.05, 0.0, 0.10]
+      altimeter_from_joint_m: [0.25, 0.0, 0.05]
+      gravity_m_s2: 9.80665
+    ukf:
+      alpha: 1.0
+      beta: 2.0
+      kappa: 0.0
+    initial:                       # initial standard deviations (diagonal covariance)
+      tether_angle_deg: 2.0
+      tether_length_m: 0.5
+      velocity_m_s: 0.5
+      attitude_deg: 5.0
+      accel_bias_m_s2: 0.1
+      gyro_bias_deg_s: 0.2
+      mag_bias_ut: 1.0
+    wmm:                           # B0 for eq. 51: Seville, WMM2010, as in the paper
+      model: WMM2010
+      latitude_deg: 37.41
+      longitude_deg: -5.99
+      altitude_m: 0.0
+      decimal_year: 2012.5

@@ -1,0 +1,62 @@
+"""
+The ``tethered-ukf`` command line: ``tethered-ukf <command> [options]``.
+
+Each command lives in the module that owns its concern and provides
+``add_arguments(parser)`` and ``run(args) -> int``; this file only dispatches, so that
+``tethered-ukf --help`` stays fast (a command's module is imported when it runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: command -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    'simulate': ('tethered_ukf.sim.command',
+                 'simulate a tethered flight and write a rosbag2 (MCAP) bag'),
+    'bench': ('tethered_ukf.bench', 'time the filter step and print the figures'),
+}
+
+
+class CommandError(Exception):
+    """A user error: printed as one line, exit status 2, no traceback."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the parser with one sub-parser per available command."""
+    parser = argparse.ArgumentParser(
+        prog='tethered-ukf',
+        description='SR-UKF attitude and tether-relative position estimation '
+                    'for a tethered unmanned helicopter.')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
+    for name, (module_name, help_text) in COMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+            continue
+        command = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(command)
+        command.set_defaults(run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``tethered-ukf``."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except CommandError as exc:
+        print(f'tethered-ukf {args.command}: error: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f'tethered-ukf {args.command}: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

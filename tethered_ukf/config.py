@@ -1,0 +1,359 @@
+"""
+Parameters: one schema, read from ROS 2 parameter files by the node and the offline tools.
+
+A parameter file has the ROS 2 layout::
+
+    estimator_node:
+      ros__parameters:
+        noise:
+          gyro_rms_deg_s: 0.05
+
+Nested mappings become dotted names (``noise.gyro_rms_deg_s``), exactly as ``rclpy`` names
+them. Each parameter has a :class:`ParamSpec` (type, default, allowed range or choices,
+description, whether it may change at run time); the node declares its ROS parameters from
+the same specs, so the file, the node and the offline tools cannot disagree. Every value is
+validated, and an unknown or bad parameter raises :class:`ConfigError` with a message that
+names the parameter, the file and what is allowed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = [
+    'ConfigError',
+    'ParamSpec',
+    'ESTIMATOR_PARAMS',
+    'config_dir',
+    'default_config_path',
+    'flatten',
+    'load_parameters',
+    'validate_value',
+]
+
+
+class ConfigError(ValueError):
+    """A parameter file or value that cannot be used, with the reason."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """
+    One parameter: its dotted name, default, type and allowed values.
+
+    ``low``/``high`` bound a number or every element of a number array (inclusive);
+    ``length`` fixes the length of an array; ``choices`` lists the allowed strings.
+    ``read_only`` parameters cannot change while a node runs.
+    """
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ''
+    low: float | None = None
+    high: float | None = None
+    length: int | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = False
+
+    @property
+    def kind(self) -> str:
+        """One of ``bool``, ``int``, ``float``, ``str``, ``float[]``, ``str[]``."""
+        d = self.default
+        if isinstance(d, bool):
+            return 'bool'
+        if isinstance(d, int):
+            return 'int'
+        if isinstance(d, float):
+            return 'float'
+        if isinstance(d, str):
+            return 'str'
+        if isinstance(d, (list, tuple)):
+            return 'str[]' if d and isinstance(d[0], str) else 'float[]'
+        raise TypeError(f'parameter {self.name}: unsupported default {d!r}')
+
+    def allowed(self) -> str:
+        """Human-readable statement of the allowed values."""
+        parts = []
+        if self.choices is not None:
+            parts.append('one of ' + ', '.join(repr(c) for c in self.choices))
+        if self.length is not None:
+            parts.append(f'{self.length} elements')
+        if self.low is not None or self.high is not None:
+            lo = '-inf' if self.low is None else f'{self.low:g}'
+            hi = 'inf' if self.high is None else f'{self.high:g}'
+            parts.append(f'in [{lo}, {hi}]' + (f' {self.unit}' if self.unit else ''))
+        return f'{self.kind}' + (' ' + ', '.join(parts) if parts else '')
+
+
+def validate_value(spec: ParamSpec, value: Any, where: str = '') -> Any:
+    """
+    Check ``value`` against ``spec`` and return it in its canonical Python type.
+
+    Integers are accepted where a float is expected (YAML ``1`` for ``1.0``); tuples
+    become lists. Raises :class:`ConfigError` naming the parameter and what is allowed.
+    """
+    prefix = f'{where}: ' if where else ''
+
+    def fail(reason: str) -> ConfigError:
+        return ConfigError(f'{prefix}parameter {spec.name!r} = {value!r} {reason}; '
+                           f'allowed: {spec.allowed()}')
+
+    def number(v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise fail('is not a number')
+        v = float(v)
+        if not math.isfinite(v):
+            raise fail('is not finite')
+        if (spec.low is not None and v < spec.low) or (spec.high is not None and v > spec.high):
+            raise fail('is out of range')
+        return v
+
+    kind = spec.kind
+    if kind == 'bool':
+        if not isinstance(value, bool):
+            raise fail('is not true/false')
+        return value
+    if kind == 'int':
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise fail('is not an integer')
+        number(value)
+        return int(value)
+    if kind == 'float':
+        return number(value)
+    if kind == 'str':
+        if not isinstance(value, str):
+            raise fail('is not a string')
+        if spec.choices is not None and value not in spec.choices:
+            raise fail('is not allowed')
+        if spec.choices is None and not value:
+            raise fail('is empty')
+        return value
+    if not isinstance(value, (list, tuple)):
+        raise fail('is not a list')
+    if spec.length is not None and len(value) != spec.length:
+        raise fail(f'has {len(value)} elements')
+    if kind == 'str[]':
+        if not all(isinstance(v, str) and v for v in value):
+            raise fail('is not a list of non-empty strings')
+        return list(value)
+    return [number(v) for v in value]
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """Flatten nested mappings into ROS 2 dotted parameter names."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def config_dir() -> Path:
+    """
+    Directory holding the package's YAML files.
+
+    After ``colcon build`` that is ``share/tethered_ukf/config``; in a source checkout or a
+    ``pip install -e`` it is the ``config/`` folder beside the package.
+    ``TETHERED_UKF_CONFIG_DIR`` overrides both.
+    """
+    env = os.environ.get('TETHERED_UKF_CONFIG_DIR')
+    if env:
+        return Path(env)
+    source = Path(__file__).resolve().parent.parent / 'config'
+    if source.is_dir():
+        return source
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory('tethered_ukf')) / 'config'
+    except (ImportError, LookupError) as exc:
+        raise ConfigError('cannot find the tethered_ukf config directory; '
+                          'set TETHERED_UKF_CONFIG_DIR') from exc
+
+
+def default_config_path(name: str) -> Path:
+    """Path of a shipped configuration file, e.g. ``estimator.yaml``."""
+    return config_dir() / name
+
+
+def load_parameters(specs: Iterable[ParamSpec], path: str | os.PathLike | None = None,
+                    node_name: str = 'estimator_node',
+                    overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """
+    Read and validate one node's parameters; missing ones take their defaults.
+
+    Parameters
+    ----------
+    specs
+        The schema of the node's parameters.
+    path
+        A ROS 2 parameter file, or None for the built-in defaults alone.
+    node_name
+        The top-level key to read (``/**`` is accepted too, as in ROS 2).
+    overrides
+        Dotted name -> value, applied after the file (command-line ``--set``).
+
+    Returns
+    -------
+    dict
+        Every dotted parameter name mapped to its validated value.
+
+    """
+    by_name = {s.name: s for s in specs}
+    values = {name: validate_value(s, s.default, 'built-in default')
+              for name, s in by_name.items()}
+    where = str(path) if path is not None else 'overrides'
+    if path is not None:
+        try:
+            with open(path, encoding='utf-8') as stream:
+                document = yaml.safe_load(stream)
+        except OSError as exc:
+            raise ConfigError(f'cannot read parameter file {path}: {exc.strerror}') from exc
+        except yaml.YAMLError as exc:
+            raise ConfigError(f'{path} is not valid YAML: {exc}') from exc
+        values.update(_read_node_section(document, path, node_name, by_name))
+    for name, value in (overrides or {}).items():
+        if name not in by_name:
+            raise ConfigError(f'{where}: unknown parameter {name!r}{_suggest(name, by_name)}')
+        values[name] = validate_value(by_name[name], value, where)
+    return values
+
+
+def _read_node_section(document: Any, path: Any, node_name: str,
+                       by_name: Mapping[str, ParamSpec]) -> dict[str, Any]:
+    if document is None:
+        return {}
+    if not isinstance(document, Mapping):
+        raise ConfigError(f'{path}: expected a mapping "{node_name}: ros__parameters: ..."')
+    section = None
+    for key in (node_name, '/' + node_name, '/**'):
+        if key in document:
+            section = document[key]
+            break
+    if section is None:
+        raise ConfigError(f'{path}: no section for node {node_name!r} '
+                          f'(found: {", ".join(map(str, document)) or "nothing"})')
+    if not isinstance(section, Mapping) or 'ros__parameters' not in section:
+        raise ConfigError(f'{path}: section {node_name!r} must hold "ros__parameters:"')
+    params = section['ros__parameters'] or {}
+    if not isinstance(params, Mapping):
+        raise ConfigError(f'{path}: {node_name}.ros__parameters must be a mapping')
+    values = {}
+    for name, value in flatten(params).items():
+        if name in ('use_sim_time',):
+            continue
+        if name not in by_name:
+            raise ConfigError(f'{path}: unknown parameter {name!r}{_suggest(name, by_name)}')
+        values[name] = validate_value(by_name[name], value, str(path))
+    return values
+
+
+def _suggest(name: str, by_name: Mapping[str, ParamSpec]) -> str:
+    import difflib
+    close = difflib.get_close_matches(name, list(by_name), n=1)
+    return f' (did you mean {close[0]!r}?)' if close else ''
+
+
+def _p(name: str, default: Any, description: str, unit: str = '', **kw: Any) -> ParamSpec:
+    return ParamSpec(name, default, description, unit, **kw)
+
+
+#: The estimator's parameters (``config/estimator.yaml``). Noise defaults are the paper's
+#: Table I; geometry is that of a small helicopter (12-15 kg class).
+ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
+    # Frames and topics (DESIGN §3, §6).
+    _p('frames.anchor', 'tether_anchor',
+       'Frame of the tether anchor PS, ENU axes: the pose parent', read_only=True),
+    _p('frames.base_link', 'base_link',
+       'Helicopter body frame (FLU, origin at the centre of mass HO)', read_only=True),
+    _p('topics.imu', 'imu/data', 'sensor_msgs/Imu input, 100 Hz', read_only=True),
+    _p('topics.encoders', 'tether/joint_states',
+       'sensor_msgs/JointState input with the tether joint angles, 100 Hz', read_only=True),
+    _p('topics.magnetometer', 'magnetic_field',
+       'sensor_msgs/MagneticField input (Tesla), 10 Hz', read_only=True),
+    _p('topics.altimeter', 'altimeter', 'sensor_msgs/Range input, 10 Hz', read_only=True),
+    _p('topics.platform_odom', 'platform/odom',
+       'nav_msgs/Odometry of the platform (velocity, attitude), optional', read_only=True),
+    _p('topics.odom', 'tethered_ukf/odom', 'nav_msgs/Odometry output', read_only=True),
+    _p('topics.pose', 'tethered_ukf/pose', 'geometry_msgs/PoseStamped output', read_only=True),
+    _p('topics.tether', 'tethered_ukf/tether',
+       'sensor_msgs/JointState output (q1, q2, q3)', read_only=True),
+    _p('encoder_joint_names', ['tether_q1', 'tether_q2'],
+       'JointState names of the two tether joint angles q1, q2', length=2, read_only=True),
+    _p('platform_motion', 'auto',
+       'Platform velocity/attitude: known (from platform odometry), unknown (zero and '
+       'identity), or auto (known while platform odometry arrives)',
+       choices=('known', 'unknown', 'auto')),
+    _p('rate_hz', 100.0, 'Filter step rate', 'Hz', low=1.0, high=1000.0, read_only=True),
+    # Noise, paper Table I.
+    _p('noise.accel_density_ug_rthz', 400.0,
+       'Accelerometer white-noise density', 'ug/sqrt(Hz)', low=1e-3, high=1e5),
+    _p('noise.gyro_rms_deg_s', 0.05,
+       'Gyroscope noise, rms per sample at rate_hz', 'deg/s', low=1e-6, high=100.0),
+    _p('noise.encoder_rms_deg', 0.5, 'Tether joint encoder noise, rms', 'deg',
+       low=1e-4, high=20.0),
+    _p('noise.altimeter_rms_m', 0.1, 'Radar altimeter noise, rms', 'm', low=1e-4, high=10.0),
+    _p('noise.magnetometer_rms_ut', 0.4, 'Magnetometer noise per axis, rms', 'uT',
+       low=1e-4, high=100.0),
+    # Bias random walks (paper eqs. 36-38).
+    _p('noise.accel_bias_walk_m_s2_rts', 1.0e-4,
+       'Accelerometer bias random walk', 'm/s^2/sqrt(s)', low=0.0, high=1.0),
+    _p('noise.gyro_bias_walk_deg_s_rts', 1.0e-3,
+       'Gyroscope bias random walk', 'deg/s/sqrt(s)', low=0.0, high=10.0),
+    _p('noise.mag_bias_walk_ut_rts', 1.0e-3,
+       'Magnetometer bias random walk', 'uT/sqrt(s)', low=0.0, high=10.0),
+    # Geometry (paper Fig. 1, eqs. 40, 45, 49).
+    _p('geometry.com_above_joint_m', 0.30,
+       'd: distance of the centre of mass HO above the tether joint PH, along h3', 'm',
+       low=0.0, high=5.0, read_only=True),
+    _p('geometry.imu_from_com_m', [0.05, 0.0, 0.10],
+       'IMU position from HO in the body frame (FLU)', 'm', low=-5.0, high=5.0, length=3,
+       read_only=True),
+    _p('geometry.altimeter_from_joint_m', [0.25, 0.0, 0.05],
+       'Altimeter PA position from the tether joint PH in the body frame (FLU)', 'm',
+       low=-5.0, high=5.0, length=3, read_only=True),
+    _p('geometry.gravity_m_s2', 9.80665, 'Acceleration of gravity', 'm/s^2',
+       low=9.7, high=9.9, read_only=True),
+    # SR-UKF scaling (DESIGN §5).
+    _p('ukf.alpha', 1.0,
+       'Sigma-point spread; 1 keeps every weight >= 0 for L = 40 (see srukf docs)',
+       low=1e-4, high=1.0, read_only=True),
+    _p('ukf.beta', 2.0, 'Prior-distribution parameter (2 is optimal for Gaussians)',
+       low=0.0, high=10.0, read_only=True),
+    _p('ukf.kappa', 0.0, 'Secondary scaling parameter', low=-30.0, high=100.0,
+       read_only=True),
+    # Initial standard deviations of the state (the initial covariance, diagonal).
+    _p('initial.tether_angle_deg', 2.0, 'Initial sigma of q1, q2', 'deg', low=1e-3, high=90.0),
+    _p('initial.tether_length_m', 0.5, 'Initial sigma of q3', 'm', low=1e-4, high=100.0),
+    _p('initial.velocity_m_s', 0.5, 'Initial sigma of each velocity component', 'm/s',
+       low=1e-4, high=100.0),
+    _p('initial.attitude_deg', 5.0, 'Initial sigma of each quaternion component, as an '
+       'angle', 'deg', low=1e-3, high=90.0),
+    _p('initial.accel_bias_m_s2', 0.1, 'Initial sigma of each accelerometer bias', 'm/s^2',
+       low=1e-6, high=10.0),
+    _p('initial.gyro_bias_deg_s', 0.2, 'Initial sigma of each gyroscope bias', 'deg/s',
+       low=1e-6, high=100.0),
+    _p('initial.mag_bias_ut', 1.0, 'Initial sigma of each magnetometer bias', 'uT',
+       low=1e-6, high=100.0),
+    # World Magnetic Model (B0, paper eq. 51).
+    _p('wmm.model', 'WMM2010', 'World Magnetic Model release',
+       choices=('WMM2010', 'WMM2015', 'WMM2015v2', 'WMM2020', 'WMM2025'), read_only=True),
+    _p('wmm.latitude_deg', 37.41, 'Latitude of the operating area (Seville by default)',
+       'deg', low=-90.0, high=90.0, read_only=True),
+    _p('wmm.longitude_deg', -5.99, 'Longitude, east positive', 'deg', low=-180.0,
+       high=180.0, read_only=True),
+    _p('wmm.altitude_m', 0.0, 'Height above the WGS-84 ellipsoid', 'm', low=-1000.0,
+       high=20000.0, read_only=True),
+    _p('wmm.decimal_year', 2012.5, 'Date of the field, as a decimal year inside the '
+       "model's lifespan", 'year', low=1900.0, high=2100.0, read_only=True),
+)

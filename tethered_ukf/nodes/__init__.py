@@ -1,0 +1,1 @@
+"""Thin rclpy adapters; the only modules of the package that import rclpy."""
