@@ -3,7 +3,7 @@ The ``tethered-ukf`` command line: ``tethered-ukf <command> [options]``.
 
 Each command lives in the module that owns its concern and provides
 ``add_arguments(parser)`` and ``run(args) -> int``; this file only dispatches, so that
-``tethered-ukf --help`` stays fast (a command's module is imported when it runs).
+adding a command touches no other command.
 """
 
 from __future__ import annotations
