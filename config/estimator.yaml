@@ -20,6 +20,8 @@ estimator_node:
     encoder_joint_names: [tether_q1, tether_q2]
     platform_motion: auto          # known | unknown | auto
     rate_hz: 100.0
+    platform_timeout_s: 0.5        # auto mode: odometry older than this = platform unknown
+    max_imu_gap_s: 0.5             # a longer IMU gap reinitialises the filter
     noise:                         # paper Table I
       accel_density_ug_rthz: 400.0 # InvenSense MPU-6000
       gyro_rms_deg_s: 0.05

@@ -295,6 +295,12 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'identity), or auto (known while platform odometry arrives)',
        choices=('known', 'unknown', 'auto')),
     _p('rate_hz', 100.0, 'Filter step rate', 'Hz', low=1.0, high=1000.0, read_only=True),
+    _p('platform_timeout_s', 0.5,
+       'In auto mode, platform motion counts as unknown when its odometry is older than this',
+       's', low=0.01, high=60.0),
+    _p('max_imu_gap_s', 0.5,
+       'An IMU gap longer than this reinitialises the filter (the estimate is reported lost)',
+       's', low=0.02, high=60.0),
     # Noise, paper Table I.
     _p('noise.accel_density_ug_rthz', 400.0,
        'Accelerometer white-noise density', 'ug/sqrt(Hz)', low=1e-3, high=1e5),
