@@ -1,0 +1,69 @@
+"""
+Timestamped sensor samples: what the estimator is fed, in SI units and package frames.
+
+The ROS nodes and the bag reader convert messages to these at the boundary (ROS ``x, y,
+z, w`` quaternions become scalar-first here), so the estimator never sees a message type.
+Stamps are seconds of the data's own clock (header stamps), as floats.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ['AltimeterSample', 'EncoderSample', 'ImuSample', 'MagnetometerSample',
+           'PlatformSample', 'Sample']
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    """Accelerometer specific force (m/s^2, FLU, +g up at rest) and body rate (rad/s)."""
+
+    stamp_s: float
+    accel_m_s2: np.ndarray
+    gyro_rad_s: np.ndarray
+
+
+@dataclass(frozen=True)
+class EncoderSample:
+    """Tether joint angles q1, q2 (rad), paper eqs. 47-48."""
+
+    stamp_s: float
+    q1_rad: float
+    q2_rad: float
+
+
+@dataclass(frozen=True)
+class MagnetometerSample:
+    """Magnetic field in the body frame, Tesla (paper eq. 51)."""
+
+    stamp_s: float
+    field_T: np.ndarray
+
+
+@dataclass(frozen=True)
+class AltimeterSample:
+    """
+    Radar altimeter range q_alt (m), paper eq. 50.
+
+    ``min_range_m``/``max_range_m`` are the sensor's limits (sensor_msgs/Range); a range
+    outside them is a no-return and is rejected.
+    """
+
+    stamp_s: float
+    range_m: float
+    min_range_m: float = 0.0
+    max_range_m: float = float('inf')
+
+
+@dataclass(frozen=True)
+class PlatformSample:
+    """Platform velocity (ENU, m/s) and attitude qS (scalar-first, S to N)."""
+
+    stamp_s: float
+    velocity_enu_m_s: np.ndarray
+    quat: np.ndarray
+
+
+Sample = ImuSample | EncoderSample | MagnetometerSample | AltimeterSample | PlatformSample
