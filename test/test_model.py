@@ -1,4 +1,5 @@
-"""Tests of tethered_ukf.model against geometry built independently with scipy.
+"""
+Tests of tethered_ukf.model against geometry built independently with scipy.
 
 The oracle here never calls the code under test: it places the anchor PS, the joint PH
 and the centre of mass HO in space, moves them (scipy's Rotation for the attitude), and

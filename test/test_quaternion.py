@@ -1,4 +1,5 @@
-"""Tests of tethered_ukf.quaternion against scipy.spatial.transform.Rotation.
+"""
+Tests of tethered_ukf.quaternion against scipy.spatial.transform.Rotation.
 
 scipy orders quaternions x, y, z, w; the package is scalar first. The tests reorder with
 plain indexing (``XYZW``/``WXYZ`` below), not with the functions under test, so the oracle

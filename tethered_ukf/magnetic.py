@@ -1,4 +1,5 @@
-"""Local Earth magnetic field ``B0`` from the World Magnetic Model (paper eq. 51).
+"""
+Local Earth magnetic field ``B0`` from the World Magnetic Model (paper eq. 51).
 
 The paper takes ``B0`` from WMM2010 for the operating area (Seville). pygeomag ships the
 WMM coefficient files; it returns the field as north (x), east (y) and down (z) components
@@ -59,11 +60,13 @@ def model_lifespan(model: str = 'WMM2010') -> tuple[float, float]:
 
 
 def decimal_year(date: datetime.date | str) -> float:
-    """Convert a date to a decimal year, e.g. 2012-07-02 -> 2012.5.
+    """
+    Convert a date to a decimal year, e.g. 2012-07-02 -> 2012.5.
 
     Parameters
     ----------
-    date : a ``datetime.date``/``datetime.datetime`` or an ISO 8601 string
+    date
+        A ``datetime.date``/``datetime.datetime`` or an ISO 8601 string
         (``'2012-07-02'``, ``'2012-07-02T12:00:00'``). The time of day counts, so noon on
         1 January is half a day into the year.
 
@@ -94,16 +97,22 @@ def decimal_year(date: datetime.date | str) -> float:
 
 def earth_field_enu(latitude_deg: float, longitude_deg: float, altitude_m: float,
                     decimal_year: float, model: str = 'WMM2010') -> np.ndarray:
-    """Return the main geomagnetic field ``B0`` in ENU, Tesla (paper eq. 51).
+    """
+    Return the main geomagnetic field ``B0`` in ENU, Tesla (paper eq. 51).
 
     Parameters
     ----------
-    latitude_deg : geodetic latitude in degrees, north positive, in [-90, 90].
-    longitude_deg : longitude in degrees, east positive, in [-180, 180].
-    altitude_m : height above the WGS-84 ellipsoid in m (WMM accepts -1 km to 850 km).
-    decimal_year : date as a decimal year (see :func:`decimal_year`), inside the
+    latitude_deg
+        Geodetic latitude in degrees, north positive, in [-90, 90].
+    longitude_deg
+        Longitude in degrees, east positive, in [-180, 180].
+    altitude_m
+        Height above the WGS-84 ellipsoid in m (WMM accepts -1 km to 850 km).
+    decimal_year
+        Date as a decimal year (see :func:`decimal_year`), inside the
         model's 5-year lifespan.
-    model : one of :func:`available_models` (the paper uses ``'WMM2010'``).
+    model
+        One of :func:`available_models` (the paper uses ``'WMM2010'``).
 
     Returns
     -------
@@ -111,7 +120,8 @@ def earth_field_enu(latitude_deg: float, longitude_deg: float, altitude_m: float
 
     Raises
     ------
-    ValueError : unknown model, a date outside the model's lifespan, or a position out of
+    ValueError
+        Unknown model, a date outside the model's lifespan, or a position out of
         range.
 
     """

@@ -1,4 +1,5 @@
-"""Tethered-helicopter process and observation models (paper eqs. 33-53, DESIGN §4).
+"""
+Tethered-helicopter process and observation models (paper eqs. 33-53, DESIGN §4).
 
 Everything here is vectorised over sigma-point COLUMNS: a state array ``X`` has shape
 ``(NX, m) = (19, m)``, a process-noise array ``(NV, m) = (15, m)`` and a measurement-noise
@@ -122,16 +123,22 @@ def _columns(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
 
 @dataclass(frozen=True, eq=False)
 class ModelParameters:
-    """Geometry and constants of the tethered helicopter (paper Fig. 1, eqs. 34, 40, 45-51).
+    """
+    Geometry and constants of the tethered helicopter (paper Fig. 1, eqs. 34, 40, 45-51).
 
     Attributes
     ----------
-    com_above_joint_m : d, the distance (m) of the centre of mass HO above the tether
+    com_above_joint_m
+        The distance d (m) of the centre of mass HO above the tether
         joint PH along h3 (eq. 45): ``HO = PH + d h3``.
-    imu_from_com_m : (3,) IMU position from HO, in H (FLU), m (eq. 40).
-    altimeter_from_joint_m : (3,) altimeter position PA from PH, in H (FLU), m (eq. 49).
-    gravity_m_s2 : acceleration of gravity, m/s² (eq. 34); gravity is ``[0, 0, -g]``.
-    earth_field_enu_T : (3,) local Earth field B0 in ENU, T (eq. 51), e.g. from
+    imu_from_com_m
+        (3,) IMU position from HO, in H (FLU), m (eq. 40).
+    altimeter_from_joint_m
+        (3,) altimeter position PA from PH, in H (FLU), m (eq. 49).
+    gravity_m_s2
+        Acceleration of gravity, m/s² (eq. 34); gravity is ``[0, 0, -g]``.
+    earth_field_enu_T
+        (3,) local Earth field B0 in ENU, T (eq. 51), e.g. from
         :func:`tethered_ukf.magnetic.earth_field_enu`.
 
     """
@@ -160,19 +167,26 @@ class ModelParameters:
 
 @dataclass
 class ProcessInput:
-    """Exogenous inputs of one time update (eqs. 34-46).
+    """
+    Exogenous inputs of one time update (eqs. 34-46).
 
     Attributes
     ----------
-    accel_m_s2 : (3,) accelerometer specific force in H, m/s² (≈ [0, 0, +g] at rest).
-    gyro_rad_s : (3,) gyro body rate in H, rad/s, the sample used over this step.
-    gyro_prev_rad_s : (3,) the previous gyro sample, rad/s; ``dω̃/dt`` in eq. 40 is
+    accel_m_s2
+        (3,) accelerometer specific force in H, m/s² (≈ [0, 0, +g] at rest).
+    gyro_rad_s
+        (3,) gyro body rate in H, rad/s, the sample used over this step.
+    gyro_prev_rad_s
+        (3,) the previous gyro sample, rad/s; ``dω̃/dt`` in eq. 40 is
         ``(gyro - gyro_prev) / dt`` (the bias cancels in the difference). Equal to
         ``gyro_rad_s`` on the first step.
-    dt_s : step length, s.
-    platform_velocity_enu_m_s : (3,) velocity of the anchor PS, ENU, m/s (eq. 46);
+    dt_s
+        Step length, s.
+    platform_velocity_enu_m_s
+        (3,) velocity of the anchor PS, ENU, m/s (eq. 46);
         zeros when the platform motion is unknown.
-    platform_quat : (4,) platform attitude qS ``[w, x, y, z]``, S to N (eq. 50); the
+    platform_quat
+        (4,) platform attitude qS ``[w, x, y, z]``, S to N (eq. 50); the
         identity when unknown. Normalised on construction.
 
     """
@@ -196,13 +210,17 @@ class ProcessInput:
 
 @dataclass
 class MeasurementInput:
-    """Which sensors are in this step's measurement, and the exogenous input of eq. 50.
+    """
+    Which sensors are in this step's measurement, and the exogenous input of eq. 50.
 
     Attributes
     ----------
-    altimeter : the radar altimeter row is present (eq. 50).
-    magnetometer : the three unit-field rows are present (eq. 52).
-    platform_quat : (4,) platform attitude qS ``[w, x, y, z]``; the identity when unknown.
+    altimeter
+        The radar altimeter row is present (eq. 50).
+    magnetometer
+        The three unit-field rows are present (eq. 52).
+    platform_quat
+        (4,) platform attitude qS ``[w, x, y, z]``; the identity when unknown.
 
     """
 
@@ -217,7 +235,7 @@ class MeasurementInput:
 
     @property
     def size(self) -> int:
-        """Number of rows ``h`` returns: 2, 3, 5 or 6 (eq. 53)."""
+        """Return the number of rows ``h`` returns: 2, 3, 5 or 6 (eq. 53)."""
         return measurement_size(self.altimeter, self.magnetometer)
 
 
@@ -235,11 +253,13 @@ def measurement_size(altimeter: bool, magnetometer: bool) -> int:
 
 
 def tether_direction_body(q1: ArrayLike, q2: ArrayLike) -> np.ndarray:
-    """Return the tether direction c3 in H: the third column of ``C = Rx(q1) Ry(q2)`` (eq. 1).
+    """
+    Return the tether direction c3 in H: the third column of ``C = Rx(q1) Ry(q2)`` (eq. 1).
 
     Parameters
     ----------
-    q1, q2 : joint angles in rad, scalars or (m,) arrays.
+    q1, q2
+        Joint angles in rad, scalars or (m,) arrays.
 
     Returns
     -------
@@ -255,11 +275,13 @@ def tether_direction_body(q1: ArrayLike, q2: ArrayLike) -> np.ndarray:
 
 
 def joint_rotation(q1: ArrayLike, q2: ArrayLike) -> np.ndarray:
-    """Return the universal-joint rotation ``C = Rx(q1) @ Ry(q2)``, tether frame in H (eq. 1).
+    """
+    Return the universal-joint rotation ``C = Rx(q1) @ Ry(q2)``, tether frame in H (eq. 1).
 
     Parameters
     ----------
-    q1, q2 : joint angles in rad, scalars or (m,) arrays.
+    q1, q2
+        Joint angles in rad, scalars or (m,) arrays.
 
     Returns
     -------
@@ -277,15 +299,19 @@ def joint_rotation(q1: ArrayLike, q2: ArrayLike) -> np.ndarray:
 
 
 def position_from_anchor(p: np.ndarray, q: np.ndarray, d: float) -> np.ndarray:
-    """Return the position of HO relative to the anchor PS in N (eq. 2 plus the d lever).
+    """
+    Return the position of HO relative to the anchor PS in N (eq. 2 plus the d lever).
 
     ``p_PS→HO = q3 R(q) c3_H + d R(q) e3``.
 
     Parameters
     ----------
-    p : (3,) or (3, m) tether state ``[q1 (rad), q2 (rad), q3 (m)]``.
-    q : (4,) or (4, m) unit attitude quaternions, body to inertial.
-    d : distance of HO above PH along h3, m.
+    p
+        (3,) or (3, m) tether state ``[q1 (rad), q2 (rad), q3 (m)]``.
+    q
+        (4,) or (4, m) unit attitude quaternions, body to inertial.
+    d
+        Distance of HO above PH along h3, m.
 
     Returns
     -------
@@ -329,7 +355,8 @@ def _tether_rates_body(p: np.ndarray, v_rel_body: np.ndarray, omega: np.ndarray,
 
 def tether_rates(p: np.ndarray, q: np.ndarray, v: np.ndarray, omega: np.ndarray,
                  v_platform: np.ndarray, d: float) -> np.ndarray:
-    """Return ``ṗ = [q̇1, q̇2, q̇3] = M(p, q) [v; ω; vS]`` (paper eqs. 45-46).
+    """
+    Return ``ṗ = [q̇1, q̇2, q̇3] = M(p, q) [v; ω; vS]`` (paper eqs. 45-46).
 
     Differentiating ``HO = PS + q3 c3 + d h3`` (eq. 45) and rotating into H::
 
@@ -343,12 +370,18 @@ def tether_rates(p: np.ndarray, q: np.ndarray, v: np.ndarray, omega: np.ndarray,
 
     Parameters
     ----------
-    p : (3,) or (3, m) tether state ``[q1 (rad), q2 (rad), q3 (m)]``.
-    q : (4,) or (4, m) unit attitude quaternions, body to inertial.
-    v : (3,) or (3, m) inertial velocity of HO, ENU, m/s.
-    omega : (3,) or (3, m) body angular rate, H, rad/s.
-    v_platform : (3,) or (3, m) velocity of the anchor PS, ENU, m/s.
-    d : distance of HO above PH along h3, m.
+    p
+        (3,) or (3, m) tether state ``[q1 (rad), q2 (rad), q3 (m)]``.
+    q
+        (4,) or (4, m) unit attitude quaternions, body to inertial.
+    v
+        (3,) or (3, m) inertial velocity of HO, ENU, m/s.
+    omega
+        (3,) or (3, m) body angular rate, H, rad/s.
+    v_platform
+        (3,) or (3, m) velocity of the anchor PS, ENU, m/s.
+    d
+        Distance of HO above PH along h3, m.
 
     Returns
     -------
@@ -362,13 +395,17 @@ def tether_rates(p: np.ndarray, q: np.ndarray, v: np.ndarray, omega: np.ndarray,
 
 def imu_lever_arm_acceleration(omega: np.ndarray, omega_dot: np.ndarray,
                                r_imu: np.ndarray) -> np.ndarray:
-    """Return ``Δa = ω̇ × r + ω × (ω × r)``, the IMU's acceleration relative to HO (eq. 40).
+    """
+    Return ``Δa = ω̇ × r + ω × (ω × r)``, the IMU's acceleration relative to HO (eq. 40).
 
     Parameters
     ----------
-    omega : (3,) or (3, m) body rate, rad/s.
-    omega_dot : (3,) or (3, m) body angular acceleration, rad/s².
-    r_imu : (3,) or (3, m) IMU position from HO in H, m.
+    omega
+        (3,) or (3, m) body rate, rad/s.
+    omega_dot
+        (3,) or (3, m) body angular acceleration, rad/s².
+    r_imu
+        (3,) or (3, m) IMU position from HO in H, m.
 
     Returns
     -------
@@ -385,13 +422,17 @@ def imu_lever_arm_acceleration(omega: np.ndarray, omega_dot: np.ndarray,
 
 def inertial_acceleration(q: np.ndarray, specific_force_com: np.ndarray,
                           gravity_m_s2: float) -> np.ndarray:
-    """Return ``v̇ = R(q) (ã - Δa) + [0, 0, -g]`` (eq. 34).
+    """
+    Return ``v̇ = R(q) (ã - Δa) + [0, 0, -g]`` (eq. 34).
 
     Parameters
     ----------
-    q : (4,) or (4, m) unit attitude quaternions, body to inertial.
-    specific_force_com : (3,) or (3, m) ``ã - Δa``, the specific force at HO in H, m/s².
-    gravity_m_s2 : g, m/s².
+    q
+        (4,) or (4, m) unit attitude quaternions, body to inertial.
+    specific_force_com
+        (3,) or (3, m) ``ã - Δa``, the specific force at HO in H, m/s².
+    gravity_m_s2
+        G, m/s².
 
     Returns
     -------
@@ -422,7 +463,8 @@ def _altimeter_range_r(p: np.ndarray, r: np.ndarray, s3: np.ndarray,
 
 def altimeter_range(p: np.ndarray, q: np.ndarray, q_platform: np.ndarray,
                     params: ModelParameters) -> np.ndarray:
-    """Return the vertical distance q_alt from the altimeter PA down to the platform (eqs. 49-50).
+    """
+    Return the vertical distance q_alt from the altimeter PA down to the platform (eqs. 49-50).
 
     Eq. 49, ``x s1 + y s2 + q_alt n3 = r`` with ``r = PA - PS = R(q) (q3 c3_H + r_PH→PA)``,
     is a 3×3 linear system in ``(x, y, q_alt)``. Its dot product with the platform normal
@@ -431,10 +473,14 @@ def altimeter_range(p: np.ndarray, q: np.ndarray, q_platform: np.ndarray,
 
     Parameters
     ----------
-    p : (3,) or (3, m) tether state ``[q1 (rad), q2 (rad), q3 (m)]``.
-    q : (4,) or (4, m) unit attitude quaternions, body to inertial.
-    q_platform : (4,) or (4, m) unit platform attitude qS, S to N.
-    params : the geometry; uses ``altimeter_from_joint_m``.
+    p
+        (3,) or (3, m) tether state ``[q1 (rad), q2 (rad), q3 (m)]``.
+    q
+        (4,) or (4, m) unit attitude quaternions, body to inertial.
+    q_platform
+        (4,) or (4, m) unit platform attitude qS, S to N.
+    params
+        The geometry; uses ``altimeter_from_joint_m``.
 
     Returns
     -------
@@ -460,16 +506,21 @@ def _magnetometer_direction_r(r: np.ndarray, bias_T: np.ndarray, earth_field_enu
 
 def magnetometer_direction(q: np.ndarray, bias_T: np.ndarray, earth_field_enu_T: np.ndarray,
                            noise_T: np.ndarray | None = None) -> np.ndarray:
-    """Return the unit magnetometer vector ``B_H / |B_H|`` (eqs. 51-52).
+    """
+    Return the unit magnetometer vector ``B_H / |B_H|`` (eqs. 51-52).
 
     ``B_H = R(q)ᵀ B0 + bm + nm`` (eq. 51), the noise added before normalisation.
 
     Parameters
     ----------
-    q : (4,) or (4, m) unit attitude quaternions, body to inertial.
-    bias_T : (3,) or (3, m) magnetometer bias bm, T.
-    earth_field_enu_T : (3,) local field B0 in ENU, T.
-    noise_T : (3,) or (3, m) magnetometer noise nm, T, or None.
+    q
+        (4,) or (4, m) unit attitude quaternions, body to inertial.
+    bias_T
+        (3,) or (3, m) magnetometer bias bm, T.
+    earth_field_enu_T
+        (3,) local field B0 in ENU, T.
+    noise_T
+        (3,) or (3, m) magnetometer noise nm, T, or None.
 
     Returns
     -------
@@ -487,7 +538,8 @@ def magnetometer_direction(q: np.ndarray, bias_T: np.ndarray, earth_field_enu_T:
 
 
 class TetheredHelicopterModel:
-    """The SR-UKF's process model ``f`` (eqs. 33-46) and observation model ``h`` (47-53).
+    """
+    The SR-UKF's process model ``f`` (eqs. 33-46) and observation model ``h`` (47-53).
 
     ``f(X, V, u)`` and ``h(X, N, u)`` take ``u`` as a :class:`StepInput` (``f`` reads
     ``u.process``, ``h`` reads ``u.measurement``) or directly as a :class:`ProcessInput`
@@ -532,14 +584,18 @@ class TetheredHelicopterModel:
 
     def f(self, X: np.ndarray, process_noise: np.ndarray | None,
           u: StepInput | ProcessInput) -> np.ndarray:
-        """Propagate sigma points over one step (eqs. 33-46, integrated per eq. 44).
+        """
+        Propagate sigma points over one step (eqs. 33-46, integrated per eq. 44).
 
         Parameters
         ----------
-        X : (19,) or (19, m) states at step k-1.
-        process_noise : (15,) or (15, m) process-noise sigma points V (densities, see the
+        X
+            (19,) or (19, m) states at step k-1.
+        process_noise
+            (15,) or (15, m) process-noise sigma points V (densities, see the
             module docstring), or None for no noise.
-        u : :class:`StepInput` or :class:`ProcessInput`.
+        u
+            :class:`StepInput` or :class:`ProcessInput`.
 
         Returns
         -------
@@ -578,15 +634,19 @@ class TetheredHelicopterModel:
 
     def h(self, X: np.ndarray, measurement_noise: np.ndarray | None,
           u: StepInput | MeasurementInput) -> np.ndarray:
-        """Predict the measurement of this step (eqs. 47-53).
+        """
+        Predict the measurement of this step (eqs. 47-53).
 
         Parameters
         ----------
-        X : (19,) or (19, m) states.
-        measurement_noise : (6,) or (6, m) measurement-noise sigma points N,
+        X
+            (19,) or (19, m) states.
+        measurement_noise
+            (6,) or (6, m) measurement-noise sigma points N,
             ``[n_q1, n_q2, n_alt, nm(3)]`` in rad, rad, m, T, or None; the rows of absent
             sensors are ignored.
-        u : :class:`StepInput` or :class:`MeasurementInput`.
+        u
+            :class:`StepInput` or :class:`MeasurementInput`.
 
         Returns
         -------

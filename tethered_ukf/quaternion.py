@@ -1,4 +1,5 @@
-"""Vectorised rotation helpers: scalar-first Hamilton quaternions, body to inertial.
+"""
+Vectorised rotation helpers: scalar-first Hamilton quaternions, body to inertial.
 
 A quaternion is ``q = [q0, q4, q5, q6]`` (the paper's names: ``q0`` the scalar part),
 and it rotates body (H, FLU) vectors into the inertial frame (N, ENU): ``v_N = R(q) v_H``.
@@ -91,11 +92,13 @@ def _check(a: np.ndarray, rows: int, name: str) -> np.ndarray:
 
 
 def rotation_matrix(q: np.ndarray) -> np.ndarray:
-    """Direction cosine matrix ``R(q)`` from body to inertial (paper eq. 39).
+    """
+    Direction cosine matrix ``R(q)`` from body to inertial (paper eq. 39).
 
     Parameters
     ----------
-    q : (4,) or (4, m) unit quaternions ``[q0, q4, q5, q6]``. Eq. 39 assumes a unit
+    q
+        (4,) or (4, m) unit quaternions ``[q0, q4, q5, q6]``. Eq. 39 assumes a unit
         quaternion; normalise first if ``q`` may not be one.
 
     Returns
@@ -116,11 +119,13 @@ def rotation_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product ``p ⊗ q`` (apply ``q`` first, then ``p``).
+    """
+    Hamilton product ``p ⊗ q`` (apply ``q`` first, then ``p``).
 
     Parameters
     ----------
-    p, q : (4,) or (4, m) quaternions; a single column broadcasts against ``m``.
+    p, q
+        (4,) or (4, m) quaternions; a single column broadcasts against ``m``.
 
     Returns
     -------
@@ -146,11 +151,13 @@ def conjugate(q: np.ndarray) -> np.ndarray:
 
 
 def normalise(q: np.ndarray) -> np.ndarray:
-    """Scale each column to unit norm.
+    """
+    Scale each column to unit norm.
 
     Raises
     ------
-    ValueError : if a column has zero (or non-finite) norm, which names no rotation.
+    ValueError
+        If a column has zero (or non-finite) norm, which names no rotation.
 
     """
     q = _check(q, 4, 'q')
@@ -161,14 +168,16 @@ def normalise(q: np.ndarray) -> np.ndarray:
 
 
 def from_rotation_vector(phi: np.ndarray) -> np.ndarray:
-    """Return the unit quaternion ``exp(½ [0, φ])`` of a rotation vector ``φ`` (rad).
+    """
+    Return the unit quaternion ``exp(½ [0, φ])`` of a rotation vector ``φ`` (rad).
 
     The rotation is by ``|φ|`` rad about ``φ/|φ|``. Exact for any angle, and smooth
     through ``φ = 0`` (a series replaces ``sin(|φ|/2)/|φ|`` for tiny angles).
 
     Parameters
     ----------
-    phi : (3,) or (3, m) rotation vectors in rad.
+    phi
+        (3,) or (3, m) rotation vectors in rad.
 
     Returns
     -------
@@ -187,13 +196,15 @@ def from_rotation_vector(phi: np.ndarray) -> np.ndarray:
 
 
 def to_rotation_vector(q: np.ndarray) -> np.ndarray:
-    """Rotation vector (rad) of a unit quaternion, the inverse of :func:`from_rotation_vector`.
+    """
+    Rotation vector (rad) of a unit quaternion, the inverse of :func:`from_rotation_vector`.
 
     ``q`` and ``-q`` give the same result: the angle is in ``[0, π]``.
 
     Parameters
     ----------
-    q : (4,) or (4, m) unit quaternions.
+    q
+        (4,) or (4, m) unit quaternions.
 
     Returns
     -------
@@ -212,7 +223,8 @@ def to_rotation_vector(q: np.ndarray) -> np.ndarray:
 
 
 def integrate(q: np.ndarray, omega_rad_s: np.ndarray, dt_s: float) -> np.ndarray:
-    """Propagate the attitude over ``dt_s`` with a constant body rate (paper eq. 35).
+    """
+    Propagate the attitude over ``dt_s`` with a constant body rate (paper eq. 35).
 
     Returns ``q ⊗ exp(½ [0, ω dt])``, the exact solution of ``q̇ = ½ q ⊗ [0, ω]``
     (= the paper's ``-½ Ω(ω) q``, eqs. 35 and 43) for ``ω`` constant over ``dt``. It is a
@@ -221,9 +233,12 @@ def integrate(q: np.ndarray, omega_rad_s: np.ndarray, dt_s: float) -> np.ndarray
 
     Parameters
     ----------
-    q : (4,) or (4, m) quaternions, body to inertial.
-    omega_rad_s : (3,) or (3, m) body angular rate (H frame) in rad/s.
-    dt_s : time step in s.
+    q
+        (4,) or (4, m) quaternions, body to inertial.
+    omega_rad_s
+        (3,) or (3, m) body angular rate (H frame) in rad/s.
+    dt_s
+        Time step in s.
 
     Returns
     -------
@@ -235,11 +250,13 @@ def integrate(q: np.ndarray, omega_rad_s: np.ndarray, dt_s: float) -> np.ndarray
 
 
 def skew(v: np.ndarray) -> np.ndarray:
-    """Return the cross-product matrix ``[v×]``, so that ``[v×] w = v × w``.
+    """
+    Return the cross-product matrix ``[v×]``, so that ``[v×] w = v × w``.
 
     Parameters
     ----------
-    v : (3,) or (3, m) vectors.
+    v
+        (3,) or (3, m) vectors.
 
     Returns
     -------
@@ -262,12 +279,15 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate body vectors into the inertial frame: ``R(q) @ v`` column by column.
+    """
+    Rotate body vectors into the inertial frame: ``R(q) @ v`` column by column.
 
     Parameters
     ----------
-    q : (4,) or (4, m) unit quaternions, body to inertial.
-    v : (3,) or (3, m) vectors in the body frame (any unit).
+    q
+        (4,) or (4, m) unit quaternions, body to inertial.
+    v
+        (3,) or (3, m) vectors in the body frame (any unit).
 
     Returns
     -------
@@ -286,12 +306,15 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate inertial vectors into the body frame: ``R(q)ᵀ @ v`` column by column.
+    """
+    Rotate inertial vectors into the body frame: ``R(q)ᵀ @ v`` column by column.
 
     Parameters
     ----------
-    q : (4,) or (4, m) unit quaternions, body to inertial.
-    v : (3,) or (3, m) vectors in the inertial frame.
+    q
+        (4,) or (4, m) unit quaternions, body to inertial.
+    v
+        (3,) or (3, m) vectors in the inertial frame.
 
     Returns
     -------
@@ -302,7 +325,8 @@ def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw (rad) of ``R = Rx(roll) Ry(pitch) Rz(yaw)`` (paper eqs. 54-56).
+    """
+    Roll, pitch, yaw (rad) of ``R = Rx(roll) Ry(pitch) Rz(yaw)`` (paper eqs. 54-56).
 
     ::
 
@@ -319,7 +343,8 @@ def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    q : (4,) or (4, m) unit quaternions, body to inertial.
+    q
+        (4,) or (4, m) unit quaternions, body to inertial.
 
     Returns
     -------
@@ -347,13 +372,15 @@ def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
 
 def quaternion_from_euler(roll_rad: ArrayLike, pitch_rad: ArrayLike,
                           yaw_rad: ArrayLike) -> np.ndarray:
-    """Return the unit quaternion of ``R = Rx(roll) Ry(pitch) Rz(yaw)`` (eqs. 54-56 inverted).
+    """
+    Return the unit quaternion of ``R = Rx(roll) Ry(pitch) Rz(yaw)`` (eqs. 54-56 inverted).
 
     ``quaternion_from_euler(*euler_from_quaternion(q))`` is ``±q``.
 
     Parameters
     ----------
-    roll_rad, pitch_rad, yaw_rad : scalars or (m,) arrays, in rad (they broadcast).
+    roll_rad, pitch_rad, yaw_rad
+        Scalars or (m,) arrays, in rad (they broadcast).
 
     Returns
     -------
