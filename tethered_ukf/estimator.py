@@ -339,7 +339,7 @@ class Estimator:
 
     @property
     def last_estimate(self) -> Estimate | None:
-        """The latest estimate, or None before the first one (or after a reset)."""
+        """Return the latest estimate, or None before the first one (or after a reset)."""
         return self._last_estimate
 
     def pop_events(self) -> list[Event]:
