@@ -1,0 +1,442 @@
+"""
+Parameter schemas of the simulator and of its scenarios.
+
+Two kinds of ROS 2 parameter file configure a simulation:
+
+* ``config/sim.yaml`` (section ``sim_node``): the vehicle, its sensors, the controller,
+  rates, frames, topics and run options. :data:`SIM_PARAMS` is its schema; ``sim_node``
+  declares its ROS parameters from it, and ``tethered-ukf simulate`` reads the same file.
+* a scenario file such as ``config/experiment1.yaml`` (section ``scenario``): what
+  happens during the flight - duration, initial tether, platform moves, yaw reference,
+  wind. :data:`SCENARIO_PARAMS` is its schema. ROS parameters hold only scalars and flat
+  arrays, so the platform steps are parallel arrays (``step_times_s`` and the flattened
+  ``step_offsets_m``, three numbers per step); :func:`load_scenario` checks that they agree.
+
+Geometry, noise, frame, topic and WMM parameters carry the estimator's names and defaults
+(``tethered_ukf.config.ESTIMATOR_PARAMS``), so that the simulated vehicle is, by default,
+the one the filter is configured for.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from tethered_ukf.config import (ConfigError, default_config_path, load_parameters,
+                                 ParamSpec)
+
+__all__ = [
+    'SCENARIO_NODE',
+    'SCENARIO_PARAMS',
+    'SIM_NODE',
+    'SIM_PARAMS',
+    'load_scenario_parameters',
+    'load_sim_parameters',
+    'resolve_scenario_path',
+]
+
+#: Top-level key of the simulator's parameter file (the ROS node name).
+SIM_NODE = 'sim_node'
+#: Top-level key of a scenario file.
+SCENARIO_NODE = 'scenario'
+
+
+def _p(name: str, default: Any, description: str, unit: str = '', **kw: Any) -> ParamSpec:
+    return ParamSpec(name, default, description, unit, **kw)
+
+
+_RATE = {'low': 1, 'high': 10000, 'read_only': True}
+
+#: The simulator's parameters (``config/sim.yaml``, section ``sim_node``).
+SIM_PARAMS: tuple[ParamSpec, ...] = (
+    # What to run.
+    _p('scenario', 'experiment1',
+       'Scenario: a name in the config directory (experiment1 -> config/experiment1.yaml) '
+       'or the path of a scenario file', read_only=True),
+    _p('seed', 1, 'Seed of every random draw (sensor errors, noise, wind gusts)',
+       low=0, high=2**31 - 1, read_only=True),
+    _p('ideal_sensors', False, 'Noise-free, bias-free sensors', read_only=True),
+    _p('epoch_s', 1000.0,
+       'Header stamp of simulation time 0 (a valid, non-zero ROS time)', 's',
+       low=0.0, high=2.0e9, read_only=True),
+    # Live node only.
+    _p('real_time_factor', 1.0,
+       'sim_node pace: simulated seconds per wall-clock second; 0 runs as fast as the '
+       'node can publish', low=0.0, high=1000.0),
+    _p('wait_for_subscribers', 0,
+       'sim_node: before starting, wait until the IMU topic has this many subscribers '
+       '(0: start at once)', low=0, high=1000, read_only=True),
+    _p('loop', False,
+       'sim_node: start the scenario again at its end (same seed, stamps keep increasing) '
+       'instead of exiting', read_only=True),
+    # Rates: every output rate must divide the physics rate.
+    _p('physics_rate_hz', 1000, 'RK4 integration rate of the truth dynamics', 'Hz',
+       low=500, high=20000, read_only=True),
+    _p('controller_rate_hz', 100,
+       'Hover controller rate (zero-order hold between updates)', 'Hz', **_RATE),
+    _p('rates.imu_hz', 100, 'IMU sample rate (imu/data)', 'Hz', **_RATE),
+    _p('rates.encoders_hz', 100, 'Tether joint encoder rate', 'Hz', **_RATE),
+    _p('rates.magnetometer_hz', 10, 'Magnetometer rate', 'Hz', **_RATE),
+    _p('rates.altimeter_hz', 10, 'Radar altimeter rate', 'Hz', **_RATE),
+    _p('rates.platform_hz', 100, 'Platform odometry rate', 'Hz', **_RATE),
+    _p('rates.truth_hz', 100,
+       'Truth rate (odometry and tether); with the defaults truth shares the IMU stamps',
+       'Hz', **_RATE),
+    _p('rates.biases_hz', 1, 'Rate of the (constant) truth sensor-error message', 'Hz',
+       **_RATE),
+    # Frames (REP-103/105, DESIGN §3).
+    _p('frames.world', 'world', 'Inertial frame N (ENU): parent of the platform odometry',
+       read_only=True),
+    _p('frames.platform', 'platform', 'Platform frame S, origin at the anchor PS',
+       read_only=True),
+    _p('frames.anchor', 'tether_anchor',
+       'Frame of the tether anchor PS, ENU axes: the parent of the truth pose',
+       read_only=True),
+    _p('frames.base_link', 'base_link',
+       'Helicopter body frame (FLU, origin at the centre of mass HO)', read_only=True),
+    _p('frames.imu', 'imu_link', 'IMU frame (axes of base_link, at the IMU)',
+       read_only=True),
+    _p('frames.magnetometer', 'magnetometer_link',
+       'Magnetometer frame (axes of base_link)', read_only=True),
+    _p('frames.altimeter', 'altimeter_link', 'Radar altimeter frame, at PA',
+       read_only=True),
+    _p('frames.encoders', 'base_link', 'Frame id of the tether encoder JointState',
+       read_only=True),
+    # Topics (DESIGN §6).
+    _p('topics.imu', 'imu/data', 'sensor_msgs/Imu, 100 Hz', read_only=True),
+    _p('topics.encoders', 'tether/joint_states',
+       'sensor_msgs/JointState with the tether joint angles q1, q2', read_only=True),
+    _p('topics.magnetometer', 'magnetic_field', 'sensor_msgs/MagneticField (Tesla)',
+       read_only=True),
+    _p('topics.altimeter', 'altimeter', 'sensor_msgs/Range', read_only=True),
+    _p('topics.platform_odom', 'platform/odom',
+       'nav_msgs/Odometry: platform pose, and velocity in world ENU axes', read_only=True),
+    _p('topics.truth_odom', 'sim/truth/odom',
+       'nav_msgs/Odometry: true pose of HO from the anchor PS (ENU axes), twist in '
+       'base_link', read_only=True),
+    _p('topics.truth_tether', 'sim/truth/tether',
+       'sensor_msgs/JointState: true q1, q2 (rad), q3 (m) and their rates', read_only=True),
+    _p('topics.truth_biases', 'sim/truth/biases',
+       'sensor_msgs/JointState: drawn sensor biases and noise standard deviations, SI',
+       read_only=True),
+    _p('topics.clock', '/clock', 'rosgraph_msgs/Clock (sim_node only)', read_only=True),
+    _p('encoder_joint_names', ['tether_q1', 'tether_q2'],
+       'JointState names of the two tether joint angles q1, q2', length=2, read_only=True),
+    # Vehicle: a small (12-15 kg) helicopter.
+    _p('vehicle.mass_kg', 13.0, 'Mass', 'kg', low=0.5, high=500.0, read_only=True),
+    _p('vehicle.inertia_kg_m2', [0.45, 1.3, 1.1],
+       'Principal moments Ixx, Iyy, Izz about HO in H', 'kg m^2', low=1e-4, high=1e4,
+       length=3, read_only=True),
+    _p('vehicle.inertia_products_kg_m2', [0.0, 0.0, 0.0],
+       'Products of inertia Ixy, Ixz, Iyz (tensor off-diagonal entries)', 'kg m^2',
+       low=-1e4, high=1e4, length=3, read_only=True),
+    _p('vehicle.drag_linear_n_s_m', [0.5, 0.5, 1.0],
+       'Linear aerodynamic drag per body axis, on the air-relative velocity', 'N s/m',
+       low=0.0, high=1e3, length=3, read_only=True),
+    _p('vehicle.drag_quadratic_n_s2_m2', [0.25, 0.35, 0.6],
+       'Quadratic aerodynamic drag per body axis', 'N s^2/m^2', low=0.0, high=1e3,
+       length=3, read_only=True),
+    _p('vehicle.rotational_damping_n_m_s', [0.3, 0.3, 0.1],
+       'Aerodynamic damping of the body rates', 'N m s/rad', low=0.0, high=1e3, length=3,
+       read_only=True),
+    _p('vehicle.thrust_time_constant_s', 0.05, 'First-order lag of the rotor thrust', 's',
+       low=1e-3, high=2.0, read_only=True),
+    _p('vehicle.torque_time_constant_s', 0.03, 'First-order lag of the body torques', 's',
+       low=1e-3, high=2.0, read_only=True),
+    _p('vehicle.thrust_max_n', 400.0, 'Largest rotor thrust (the least is 0)', 'N',
+       low=1.0, high=1e5, read_only=True),
+    _p('vehicle.torque_max_n_m', [20.0, 20.0, 10.0], 'Largest body torque per axis', 'N m',
+       low=1e-3, high=1e4, length=3, read_only=True),
+    # Geometry: the estimator's names and defaults.
+    _p('geometry.com_above_joint_m', 0.30,
+       'd: distance of the centre of mass HO above the tether joint PH, along h3', 'm',
+       low=0.0, high=5.0, read_only=True),
+    _p('geometry.imu_from_com_m', [0.05, 0.0, 0.10],
+       'IMU position from HO in the body frame (FLU)', 'm', low=-5.0, high=5.0, length=3,
+       read_only=True),
+    _p('geometry.altimeter_from_joint_m', [0.25, 0.0, 0.05],
+       'Altimeter PA position from the tether joint PH in the body frame (FLU)', 'm',
+       low=-5.0, high=5.0, length=3, read_only=True),
+    _p('geometry.gravity_m_s2', 9.80665, 'Acceleration of gravity', 'm/s^2',
+       low=0.0, high=9.9, read_only=True),
+    # Tether.
+    _p('tether.tension_n', 40.0,
+       'TC: constant tension the winch keeps, pulling PH towards PS (0: no tether force)',
+       'N', low=0.0, high=1e4, read_only=True),
+    # Hover controller (cascaded position -> attitude -> torque, on the true state).
+    _p('controller.enabled', True,
+       'Run the hover controller; when false the thrust and torques stay at their trim',
+       read_only=True),
+    _p('controller.position_bandwidth_rad_s', 1.2,
+       'Position loop: PID with a triple closed-loop pole at minus this', 'rad/s',
+       low=0.01, high=20.0, read_only=True),
+    _p('controller.integral_limit_m_s2', 3.0,
+       'Bound of the position integrator contribution, per axis', 'm/s^2',
+       low=0.0, high=50.0, read_only=True),
+    _p('controller.max_tilt_deg', 30.0, 'Largest commanded tilt of h3 from the vertical',
+       'deg', low=1.0, high=80.0, read_only=True),
+    _p('controller.attitude_bandwidth_rad_s', 10.0,
+       'Roll/pitch loop natural frequency', 'rad/s', low=0.1, high=100.0, read_only=True),
+    _p('controller.yaw_bandwidth_rad_s', 4.0, 'Yaw loop natural frequency', 'rad/s',
+       low=0.1, high=100.0, read_only=True),
+    _p('controller.attitude_damping', 0.8, 'Damping ratio of the attitude loops',
+       low=0.1, high=5.0, read_only=True),
+    _p('controller.tether_feedforward', True,
+       'Cancel the tether force and torque, computed from the known tension and the fed '
+       'back tether direction', read_only=True),
+    # Sensor noise: paper Table I, the estimator's names and defaults.
+    _p('noise.accel_density_ug_rthz', 400.0,
+       'Accelerometer white-noise density (per-sample std = density * sqrt(imu rate))',
+       'ug/sqrt(Hz)', low=0.0, high=1e5, read_only=True),
+    _p('noise.gyro_rms_deg_s', 0.05, 'Gyroscope noise, rms per sample', 'deg/s',
+       low=0.0, high=100.0, read_only=True),
+    _p('noise.encoder_rms_deg', 0.5, 'Tether joint encoder noise, rms', 'deg',
+       low=0.0, high=20.0, read_only=True),
+    _p('noise.altimeter_rms_m', 0.1, 'Radar altimeter noise, rms', 'm', low=0.0, high=10.0,
+       read_only=True),
+    _p('noise.magnetometer_rms_ut', 0.4, 'Magnetometer noise per axis, rms', 'uT',
+       low=0.0, high=100.0, read_only=True),
+    _p('noise.random_std', True,
+       'Draw each noise standard deviation uniformly in (0, sigma] as the paper does; '
+       'false: use sigma itself', read_only=True),
+    _p('noise.bias_bound_sigmas', 2.0,
+       'Accelerometer, gyroscope and magnetometer biases are drawn uniformly in '
+       '[-k sigma, k sigma] per axis (the paper: 2)', low=0.0, high=100.0, read_only=True),
+    # Sensor details.
+    _p('sensors.encoder_bits', 0,
+       'Quantise the encoder angles to this many bits per turn (12 for the US Digital '
+       'MAE3); 0 does not quantise', low=0, high=24, read_only=True),
+    _p('sensors.altimeter_min_range_m', 0.2, 'Radar altimeter minimum range', 'm',
+       low=0.0, high=1e4, read_only=True),
+    _p('sensors.altimeter_max_range_m', 100.0, 'Radar altimeter maximum range', 'm',
+       low=0.01, high=1e5, read_only=True),
+    _p('sensors.altimeter_field_of_view_rad', 0.35, 'Radar altimeter beam width', 'rad',
+       low=0.0, high=3.2, read_only=True),
+    # World Magnetic Model: the estimator's names and defaults.
+    _p('wmm.model', 'WMM2010', 'World Magnetic Model release',
+       choices=('WMM2010', 'WMM2015', 'WMM2015v2', 'WMM2020', 'WMM2025'), read_only=True),
+    _p('wmm.latitude_deg', 37.41, 'Latitude of the operating area (Seville by default)',
+       'deg', low=-90.0, high=90.0, read_only=True),
+    _p('wmm.longitude_deg', -5.99, 'Longitude, east positive', 'deg', low=-180.0,
+       high=180.0, read_only=True),
+    _p('wmm.altitude_m', 0.0, 'Height above the WGS-84 ellipsoid', 'm', low=-1000.0,
+       high=20000.0, read_only=True),
+    _p('wmm.decimal_year', 2012.5, 'Date of the field, as a decimal year inside the '
+       "model's lifespan", 'year', low=1900.0, high=2100.0, read_only=True),
+)
+
+#: A scenario's parameters (section ``scenario`` of ``config/<name>.yaml``). The defaults
+#: describe a static 60 s hover.
+SCENARIO_PARAMS: tuple[ParamSpec, ...] = (
+    _p('description', 'static hover', 'One line saying what the scenario is'),
+    _p('duration_s', 60.0, 'Simulated time', 's', low=0.01, high=86400.0),
+    _p('feedback', 'truth',
+       "Controller feedback: the true state, or the filter's estimate (the closed loop "
+       'with the estimator)', choices=('truth', 'estimate')),
+    _p('reference', 'hold_position',
+       'hold_position: keep HO at its initial inertial position; tether_vertical: keep HO '
+       'at its initial position relative to the anchor PS (tether vertical, constant '
+       'length) while the platform moves', choices=('hold_position', 'tether_vertical')),
+    _p('initial.tether_length_m', 10.0,
+       'Initial tether length q3 (the tether starts vertical, the helicopter level)', 'm',
+       low=0.5, high=1000.0),
+    _p('initial.yaw_deg', 0.0, 'Initial yaw of the helicopter (h1 from east)', 'deg',
+       low=-180.0, high=180.0),
+    _p('yaw_reference.times_s', [],
+       'Times at which the yaw reference changes (non-decreasing)', 's', low=0.0),
+    _p('yaw_reference.values_deg', [],
+       'Yaw reference from each of those times on (one per time)', 'deg',
+       low=-180.0, high=180.0),
+    _p('yaw_reference.transition_s', 1.0,
+       'Each yaw reference change is a quintic blend lasting this long (0: a step)', 's',
+       low=0.0, high=600.0),
+    _p('platform.initial_position_m', [0.0, 0.0, 0.0],
+       'Initial anchor PS in the world frame (ENU)', 'm', low=-1e6, high=1e6, length=3),
+    _p('platform.heading_deg', 0.0, 'Platform heading (s1 from east, about n3)', 'deg',
+       low=-180.0, high=180.0),
+    _p('platform.step_times_s', [], 'Start time of each platform move (non-decreasing)',
+       's', low=0.0),
+    _p('platform.step_offsets_m', [],
+       'Displacement of each move in world ENU axes, three numbers per move, flattened '
+       '([dx1, dy1, dz1, dx2, ...])', 'm', low=-1e5, high=1e5),
+    _p('platform.step_duration_s', 2.0,
+       'Each move is a quintic (zero velocity and acceleration at both ends) lasting this '
+       'long', 's', low=0.01, high=600.0),
+    _p('platform.roll_amplitude_deg', 0.0, 'Sinusoidal platform roll (ship deck)', 'deg',
+       low=0.0, high=45.0),
+    _p('platform.roll_period_s', 8.0, 'Period of the platform roll', 's', low=0.1,
+       high=1e4),
+    _p('platform.pitch_amplitude_deg', 0.0, 'Sinusoidal platform pitch', 'deg', low=0.0,
+       high=45.0),
+    _p('platform.pitch_period_s', 6.0, 'Period of the platform pitch', 's', low=0.1,
+       high=1e4),
+    _p('platform.heave_amplitude_m', 0.0, 'Sinusoidal vertical motion of the platform', 'm',
+       low=0.0, high=100.0),
+    _p('platform.heave_period_s', 10.0, 'Period of the heave', 's', low=0.1, high=1e4),
+    _p('wind.mean_m_s', [0.0, 0.0, 0.0], 'Constant wind (air velocity, world ENU)', 'm/s',
+       low=-100.0, high=100.0, length=3),
+    _p('wind.gust_std_m_s', [0.0, 0.0, 0.0],
+       'Standard deviation of the gusts per world axis (seeded, a sum of sinusoids with a '
+       'first-order spectrum)', 'm/s', low=0.0, high=50.0, length=3),
+    _p('wind.gust_time_constant_s', 3.0, 'Correlation time of the gusts', 's',
+       low=0.05, high=1e4),
+)
+
+
+def resolve_scenario_path(scenario: str | os.PathLike) -> Path:
+    """
+    Find a scenario file from a name or a path.
+
+    Parameters
+    ----------
+    scenario
+        ``experiment1`` (a file ``experiment1.yaml`` of the config directory) or the path of
+        a scenario file.
+
+    Returns
+    -------
+    Path
+        The scenario file, which exists.
+
+    Raises
+    ------
+    ConfigError
+        Neither a shipped scenario nor an existing file.
+
+    """
+    text = os.fspath(scenario)
+    path = Path(text)
+    if path.is_file():
+        return path
+    looks_like_name = (os.sep not in text and '/' not in text and not text.endswith('.yaml'))
+    if looks_like_name:
+        shipped = default_config_path(text + '.yaml')
+        if shipped.is_file():
+            return shipped
+    available = sorted(p.stem for p in default_config_path('x').parent.glob('*.yaml')
+                       if p.stem not in ('sim', 'estimator'))
+    raise ConfigError(f'no scenario {text!r}: not a file, nor one of the shipped scenarios '
+                      f'({", ".join(available) or "none"})')
+
+
+def load_sim_parameters(path: str | os.PathLike | None = None,
+                        overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """
+    Read and check the simulator parameters.
+
+    Parameters
+    ----------
+    path
+        A parameter file with a ``sim_node`` section; None reads the shipped
+        ``config/sim.yaml`` when it exists, else uses the built-in defaults.
+    overrides
+        Dotted name -> value, applied last (``--set``).
+
+    Returns
+    -------
+    dict
+        Every name of :data:`SIM_PARAMS` mapped to its validated value.
+
+    Raises
+    ------
+    ConfigError
+        A bad file or value, or rates that do not fit the physics rate.
+
+    """
+    if path is None:
+        shipped = default_config_path('sim.yaml')
+        path = shipped if shipped.is_file() else None
+    values = load_parameters(SIM_PARAMS, path, SIM_NODE, overrides)
+    check_sim_parameters(values, str(path) if path is not None else 'built-in defaults')
+    return values
+
+
+def check_sim_parameters(values: Mapping[str, Any], where: str) -> None:
+    """
+    Check the relations between simulator parameters that one spec cannot express.
+
+    Parameters
+    ----------
+    values
+        Validated values of :data:`SIM_PARAMS`.
+    where
+        What to name in error messages (a file).
+
+    Raises
+    ------
+    ConfigError
+        A rate that does not divide the physics rate, a tick that is not a whole number
+        of nanoseconds, an inertia that is not positive definite, or inverted ranges.
+
+    """
+    physics = values['physics_rate_hz']
+    if 1_000_000_000 % physics:
+        raise ConfigError(f'{where}: physics_rate_hz = {physics} must divide 1e9 so that '
+                          'every step is a whole number of nanoseconds')
+    for name in ('controller_rate_hz',) + tuple(n for n in values if n.startswith('rates.')):
+        if physics % values[name]:
+            raise ConfigError(f'{where}: {name} = {values[name]} Hz must divide '
+                              f'physics_rate_hz = {physics} Hz')
+    ixx, iyy, izz = values['vehicle.inertia_kg_m2']
+    ixy, ixz, iyz = values['vehicle.inertia_products_kg_m2']
+    minors = (ixx, ixx * iyy - ixy ** 2,
+              ixx * (iyy * izz - iyz ** 2) - ixy * (ixy * izz - iyz * ixz)
+              + ixz * (ixy * iyz - iyy * ixz))
+    if min(minors) <= 0.0:
+        raise ConfigError(f'{where}: the inertia tensor from vehicle.inertia_kg_m2 and '
+                          'vehicle.inertia_products_kg_m2 is not positive definite')
+    if values['sensors.altimeter_min_range_m'] >= values['sensors.altimeter_max_range_m']:
+        raise ConfigError(f'{where}: sensors.altimeter_min_range_m must be below '
+                          'sensors.altimeter_max_range_m')
+
+
+def load_scenario_parameters(scenario: str | os.PathLike,
+                             overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """
+    Read and check a scenario file.
+
+    Parameters
+    ----------
+    scenario
+        A shipped scenario name (``experiment1``) or a path (see
+        :func:`resolve_scenario_path`).
+    overrides
+        Dotted name -> value, applied after the file.
+
+    Returns
+    -------
+    dict
+        Every name of :data:`SCENARIO_PARAMS` mapped to its validated value, plus
+        ``name`` (the file's stem) and ``path``.
+
+    Raises
+    ------
+    ConfigError
+        No such scenario, a bad value, or parallel arrays that disagree.
+
+    """
+    path = resolve_scenario_path(scenario)
+    values = load_parameters(SCENARIO_PARAMS, path, SCENARIO_NODE, overrides)
+    _check_schedule(values, path, 'platform.step_times_s', 'platform.step_offsets_m', 3)
+    _check_schedule(values, path, 'yaw_reference.times_s', 'yaw_reference.values_deg', 1)
+    values['name'] = path.stem
+    values['path'] = str(path)
+    return values
+
+
+def _check_schedule(values: Mapping[str, Any], path: Path, times_name: str,
+                    values_name: str, per_time: int) -> None:
+    times = values[times_name]
+    entries = values[values_name]
+    if len(entries) != per_time * len(times):
+        what = f'{per_time} numbers per time' if per_time > 1 else 'one per time'
+        raise ConfigError(f'{path}: {values_name} has {len(entries)} numbers but '
+                          f'{times_name} has {len(times)} times ({what} expected: '
+                          f'{per_time * len(times)})')
+    if any(b < a for a, b in zip(times, times[1:])):
+        raise ConfigError(f'{path}: {times_name} = {times} must be non-decreasing')
+    if any(not math.isfinite(t) for t in times):
+        raise ConfigError(f'{path}: {times_name} must be finite')
