@@ -1,0 +1,174 @@
+"""
+Cascaded hover controller: position -> attitude -> torque.
+
+The outer loop is a PID on position (world frame) with a triple closed-loop pole at
+``-omega_p``: ``a = 3 omega_p^2 e + 3 omega_p e' + omega_p^3 integral(e)``. The wanted
+force ``m (a + g n3)``, plus the tether pull when feed-forward is on (the winch tension
+is known and the encoders give the direction), sets the thrust direction and, with the
+yaw reference, the wanted attitude. The inner loop is a geometric attitude controller on
+SO(3) (Lee, Leok and McClamroch 2010): ``M = -K_R e_R - K_w w + w x J w``, with the
+tether's moment about HO cancelled by feed-forward. The thrust is the wanted force
+projected on the current ``h3``.
+
+The controller sees a :class:`ControllerInput`; with truth feedback the simulator fills it
+from the true state, and a later closed loop can fill it from the filter's estimate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+import math
+from typing import Any
+
+import numpy as np
+
+from tethered_ukf.sim.physics import rotation_matrix, VehicleParams
+
+__all__ = ['ControllerInput', 'ControllerParams', 'HoverController']
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Gains and limits (see :data:`SIM_PARAMS` ``controller.*``), SI units."""
+
+    enabled: bool
+    position_bandwidth_rad_s: float
+    integral_limit_m_s2: float
+    max_tilt_rad: float
+    attitude_bandwidth_rad_s: float
+    yaw_bandwidth_rad_s: float
+    attitude_damping: float
+    tether_feedforward: bool
+
+    @classmethod
+    def from_parameters(cls, p: Mapping[str, Any]) -> ControllerParams:
+        """
+        Build from validated simulator parameters.
+
+        Parameters
+        ----------
+        p
+            Dotted parameter name -> value.
+
+        Returns
+        -------
+        ControllerParams
+            The gains.
+
+        """
+        return cls(p['controller.enabled'], p['controller.position_bandwidth_rad_s'],
+                   p['controller.integral_limit_m_s2'],
+                   math.radians(p['controller.max_tilt_deg']),
+                   p['controller.attitude_bandwidth_rad_s'],
+                   p['controller.yaw_bandwidth_rad_s'], p['controller.attitude_damping'],
+                   p['controller.tether_feedforward'])
+
+
+@dataclass(frozen=True)
+class ControllerInput:
+    """
+    What the controller is fed.
+
+    ``position_m`` is HO relative to the origin of the position reference (the world
+    origin, or the anchor PS when the reference is relative to it), world ENU axes;
+    ``velocity_m_s`` the inertial velocity of HO, world ENU; ``quaternion`` the attitude
+    ``[w, x, y, z]`` body to world; ``rates_rad_s`` the body angular velocity;
+    ``tether_direction`` the unit vector from PS to PH in world axes (None: unknown).
+    """
+
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    quaternion: np.ndarray
+    rates_rad_s: np.ndarray
+    tether_direction: np.ndarray | None = None
+
+
+class HoverController:
+    """
+    Position, attitude and torque loops with a position integrator.
+
+    Parameters
+    ----------
+    params
+        Gains and limits.
+    vehicle
+        Mass, inertia, gravity, tether tension and joint offset.
+    dt_s
+        Controller period, s (the integrator step).
+
+    """
+
+    def __init__(self, params: ControllerParams, vehicle: VehicleParams, dt_s: float) -> None:
+        self.params = params
+        self.vehicle = vehicle
+        self.dt_s = float(dt_s)
+        w = params.position_bandwidth_rad_s
+        self._kp, self._kd, self._ki = 3.0 * w * w, 3.0 * w, w ** 3
+        inertia = np.diag(vehicle.inertia_kg_m2)
+        wn = np.array([params.attitude_bandwidth_rad_s] * 2 + [params.yaw_bandwidth_rad_s])
+        self._k_att = inertia * wn ** 2
+        self._k_rate = inertia * 2.0 * params.attitude_damping * wn
+        self._integral = np.zeros(3)
+
+    def reset(self) -> None:
+        """Clear the position integrator."""
+        self._integral[:] = 0.0
+
+    def update(self, feedback: ControllerInput, position_ref_m: np.ndarray,
+               yaw_ref_rad: float) -> tuple[float, np.ndarray]:
+        """
+        One controller step.
+
+        Parameters
+        ----------
+        feedback
+            The state as the controller knows it.
+        position_ref_m
+            Wanted ``feedback.position_m``, m (the velocity reference is zero).
+        yaw_ref_rad
+            Wanted yaw (h1 heading from east about n3), rad.
+
+        Returns
+        -------
+        tuple
+            Thrust command (N) and body torque command (N m, ``(3,)``), before
+            saturation.
+
+        """
+        p, veh = self.params, self.vehicle
+        m, g = veh.mass_kg, veh.gravity_m_s2
+        error = np.asarray(position_ref_m, dtype=float) - feedback.position_m
+        limit = p.integral_limit_m_s2 / self._ki
+        self._integral = np.clip(self._integral + error * self.dt_s, -limit, limit)
+        accel = self._kp * error - self._kd * feedback.velocity_m_s + self._ki * self._integral
+        force = m * (accel + np.array([0.0, 0.0, g]))
+        tether = feedback.tether_direction if p.tether_feedforward else None
+        if tether is not None:
+            force = force + veh.tension_n * tether
+        # Keep the thrust direction within the tilt limit (and upwards).
+        force[2] = max(force[2], 0.1 * m * g)
+        horizontal = math.hypot(force[0], force[1])
+        max_horizontal = force[2] * math.tan(p.max_tilt_rad)
+        if horizontal > max_horizontal:
+            force[:2] *= max_horizontal / horizontal
+
+        rot = rotation_matrix(feedback.quaternion)
+        h3_wanted = force / np.linalg.norm(force)
+        heading = np.array([math.cos(yaw_ref_rad), math.sin(yaw_ref_rad), 0.0])
+        h2_wanted = np.cross(h3_wanted, heading)
+        h2_wanted /= np.linalg.norm(h2_wanted)
+        h1_wanted = np.cross(h2_wanted, h3_wanted)
+        rot_wanted = np.column_stack([h1_wanted, h2_wanted, h3_wanted])
+        e = 0.5 * (rot_wanted.T @ rot - rot.T @ rot_wanted)
+        e_rot = np.array([e[2, 1], e[0, 2], e[1, 0]])
+        w = feedback.rates_rad_s
+        inertia = veh.inertia_kg_m2
+        torque = -self._k_att * e_rot - self._k_rate * w + np.cross(w, inertia @ w)
+        if tether is not None:
+            # The tether pulls PH (d below HO) with -TC c3: cancel its moment about HO.
+            f_body = rot.T @ (-veh.tension_n * tether)
+            d = veh.com_above_joint_m
+            torque -= np.array([d * f_body[1], -d * f_body[0], 0.0])
+        thrust = float(force @ rot[:, 2])
+        return thrust, torque
