@@ -1,0 +1,212 @@
+"""
+The simulator's topics: which messages a batch of simulated ticks becomes.
+
+One place decides every topic, type, frame and QoS, for the bag writer
+(``tethered-ukf simulate``) and the live ``sim_node`` alike, so a bag and a live run of
+the same seed carry the same messages.
+
+=========================  ==========================  =====================================
+topic (default)            type                        content
+=========================  ==========================  =====================================
+``imu/data``               sensor_msgs/Imu             gyro rad/s, specific force m/s² (FLU,
+                                                       +g on h3 at hover); no orientation
+                                                       (``orientation_covariance[0] = -1``);
+                                                       diagonal covariances: Table I sigma²
+``tether/joint_states``    sensor_msgs/JointState      ``tether_q1``, ``tether_q2``, rad
+``magnetic_field``         sensor_msgs/MagneticField   body-axes field, T
+``altimeter``              sensor_msgs/Range           vertical distance PA to the platform
+                                                       plane, m; ±inf outside the span
+``platform/odom``          nav_msgs/Odometry           ``world`` -> ``platform``: PS and qS;
+                                                       twist: velocity and angular velocity
+                                                       of the platform in WORLD (ENU) axes
+``sim/truth/odom``         nav_msgs/Odometry           ``tether_anchor`` -> ``base_link``:
+                                                       HO - PS in ENU axes and q; twist
+                                                       (REP-105) in base_link: R^T v (the
+                                                       inertial velocity of HO) and w
+``sim/truth/tether``       sensor_msgs/JointState      ``tether_q1``, ``tether_q2`` (rad),
+                                                       ``tether_q3`` (m); velocity: rates
+``sim/truth/biases``       sensor_msgs/JointState      drawn sensor errors by name, SI units,
+                                                       in ``position`` (see below)
+=========================  ==========================  =====================================
+
+``sim/truth/biases`` entries (``SensorErrors.named``): ``accel_bias_{x,y,z}`` (m/s²),
+``gyro_bias_{x,y,z}`` (rad/s), ``mag_bias_{x,y,z}`` (T), then the drawn noise standard
+deviations ``accel_noise_std_{x,y,z}``, ``gyro_noise_std_{x,y,z}``,
+``mag_noise_std_{x,y,z}``, ``encoder_noise_std_{q1,q2}`` (rad) and
+``altimeter_noise_std`` (m). Biases are constant; the message repeats at
+``rates.biases_hz`` so that late subscribers get it (live it is also transient-local).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tethered_ukf import bag
+from tethered_ukf.sim.physics import rotation_matrix
+from tethered_ukf.sim.simulator import Batch, Simulation, STREAMS
+
+__all__ = ['SimTopics', 'TopicSpec']
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One output topic: the stream it comes from, its name, type and QoS kind."""
+
+    stream: str
+    topic: str
+    msgtype: str
+    qos: str        # 'sensor' (best effort), 'reliable' or 'latched' (transient local)
+
+
+class SimTopics:
+    """
+    Turns batches of a :class:`Simulation` into ``(topic, message)`` pairs per tick.
+
+    Parameters
+    ----------
+    sim
+        The simulation (its parameters give topics, frames and names).
+
+    """
+
+    def __init__(self, sim: Simulation) -> None:
+        p = sim.params
+        self.sim = sim
+        self.specs = (
+            TopicSpec('imu', p['topics.imu'], bag.IMU, 'sensor'),
+            TopicSpec('encoders', p['topics.encoders'], bag.JOINT_STATE, 'sensor'),
+            TopicSpec('magnetometer', p['topics.magnetometer'], bag.MAGNETIC_FIELD, 'sensor'),
+            TopicSpec('altimeter', p['topics.altimeter'], bag.RANGE, 'sensor'),
+            TopicSpec('platform', p['topics.platform_odom'], bag.ODOMETRY, 'reliable'),
+            TopicSpec('truth_odom', p['topics.truth_odom'], bag.ODOMETRY, 'reliable'),
+            TopicSpec('truth_tether', p['topics.truth_tether'], bag.JOINT_STATE, 'reliable'),
+            TopicSpec('biases', p['topics.truth_biases'], bag.JOINT_STATE, 'latched'),
+        )
+        self.frames = {k.split('.', 1)[1]: v for k, v in p.items() if k.startswith('frames.')}
+        self.encoder_names = tuple(p['encoder_joint_names'])
+        self.tether_names = self.encoder_names + ('tether_q3',)
+        nominal = sim.nominal_noise
+        self._var = {'gyro': nominal.gyro_rad_s ** 2, 'accel': nominal.accel_m_s2 ** 2,
+                     'mag': nominal.magnetometer_T ** 2, 'alt': nominal.altimeter_m ** 2}
+        named = sim.errors.named()
+        self._bias_names = [n for n, _ in named]
+        self._bias_values = np.array([v for _, v in named])
+        self._span = (p['sensors.altimeter_min_range_m'], p['sensors.altimeter_max_range_m'],
+                      p['sensors.altimeter_field_of_view_rad'])
+
+    def counts(self) -> dict[str, int]:
+        """Messages per topic over the whole run."""
+        sim = self.sim
+        stream = {'truth_odom': 'truth', 'truth_tether': 'truth'}
+        return {s.topic: sim.stream_count(stream.get(s.stream, s.stream)) for s in self.specs}
+
+    def rates_hz(self) -> dict[str, int]:
+        """Rate of each topic, Hz."""
+        stream = {'truth_odom': 'truth', 'truth_tether': 'truth'}
+        return {s.topic: self.sim.rates_hz[stream.get(s.stream, s.stream)] for s in self.specs}
+
+    def by_tick(self, batch: Batch) -> Iterator[tuple[int, list[tuple[str, Any]]]]:
+        """
+        Group the batch's messages by tick, in time order.
+
+        Parameters
+        ----------
+        batch
+            A batch of :meth:`Simulation.batches`.
+
+        Yields
+        ------
+        tuple
+            ``(stamp_ns, [(topic, message), ...])`` for every tick, messages in the order
+            of :data:`~tethered_ukf.sim.simulator.STREAMS`.
+
+        """
+        per_row: list[list[tuple[str, Any]]] = [[] for _ in range(len(batch.tick))]
+        for spec in self.specs:
+            for row, msg in self._stream(spec, batch):
+                per_row[row].append((spec.topic, msg))
+        for stamp, messages in zip(batch.stamp_ns.tolist(), per_row):
+            yield stamp, messages
+
+    def messages(self, batch: Batch) -> Iterator[tuple[int, str, Any]]:
+        """
+        List the batch's messages in time order.
+
+        Parameters
+        ----------
+        batch
+            A batch of :meth:`Simulation.batches`.
+
+        Yields
+        ------
+        tuple
+            ``(stamp_ns, topic, message)``.
+
+        """
+        for stamp, messages in self.by_tick(batch):
+            for topic, msg in messages:
+                yield stamp, topic, msg
+
+    def _stream(self, spec: TopicSpec, b: Batch) -> Iterator[tuple[int, Any]]:
+        f = self.frames
+        stamps = b.stamp_ns
+        name = spec.stream
+        if name in ('truth_odom', 'truth_tether'):
+            rows = b.readings['truth'].rows
+        else:
+            rows = b.readings[name].rows
+            values = b.readings[name].values
+        if name == 'imu':
+            gyro_cov, accel_cov = [self._var['gyro']] * 3, [self._var['accel']] * 3
+            for i, r in enumerate(rows.tolist()):
+                yield r, bag.imu_message(stamps[r], f['imu'], values[i, :3], values[i, 3:],
+                                         gyro_cov, accel_cov)
+        elif name == 'encoders':
+            for i, r in enumerate(rows.tolist()):
+                yield r, bag.joint_state_message(stamps[r], f['encoders'], self.encoder_names,
+                                                 values[i])
+        elif name == 'magnetometer':
+            cov = [self._var['mag']] * 3
+            for i, r in enumerate(rows.tolist()):
+                yield r, bag.magnetic_field_message(stamps[r], f['magnetometer'], values[i],
+                                                    cov)
+        elif name == 'altimeter':
+            low, high, fov = self._span
+            for i, r in enumerate(rows.tolist()):
+                yield r, bag.range_message(stamps[r], f['altimeter'], values[i], low, high,
+                                           fov, self._var['alt'])
+        elif name == 'platform':
+            pl = b.platform
+            for r in rows.tolist():
+                yield r, bag.odometry_message(stamps[r], f['world'], f['platform'],
+                                              pl.position_m[r], pl.quaternion[r],
+                                              pl.velocity_m_s[r], pl.angular_velocity_rad_s[r])
+        elif name == 'truth_odom':
+            rel = b.position_m - b.platform.position_m
+            # R^T v: the inertial velocity of HO in body axes (REP-105 twist frame).
+            q = b.quaternion
+            v_body = _rotate_inverse(q, b.velocity_m_s)
+            for r in rows.tolist():
+                yield r, bag.odometry_message(stamps[r], f['anchor'], f['base_link'], rel[r],
+                                              q[r], v_body[r], b.rates_rad_s[r])
+        elif name == 'truth_tether':
+            t = b.tether
+            pos = np.column_stack([t.q1_rad, t.q2_rad, t.q3_m])
+            vel = np.column_stack([t.q1_rate_rad_s, t.q2_rate_rad_s, t.q3_rate_m_s])
+            for r in rows.tolist():
+                yield r, bag.joint_state_message(stamps[r], f['base_link'], self.tether_names,
+                                                 pos[r], vel[r])
+        elif name == 'biases':
+            for r in rows.tolist():
+                yield r, bag.joint_state_message(stamps[r], f['base_link'], self._bias_names,
+                                                 self._bias_values)
+        else:  # pragma: no cover - specs and streams are both defined in this package
+            raise AssertionError(f'unknown stream {name!r}; streams: {STREAMS}')
+
+
+def _rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum('nji,nj->ni', rotation_matrix(q), v)
