@@ -1,0 +1,254 @@
+"""
+``sim_node``: the tethered-helicopter simulator, live.
+
+::
+
+    ros2 run tethered_ukf sim_node                      # experiment1, seed 1, 1x, /clock
+    ros2 run tethered_ukf sim_node --ros-args -p scenario:=hover -p real_time_factor:=5.0
+    ros2 run tethered_ukf sim_node --ros-args --params-file config/sim.yaml
+
+It publishes the topics of :mod:`tethered_ukf.sim.topics` (sensors with the sensor-data
+QoS, truth and platform reliable with depth 10, the constant sensor errors reliable and
+transient-local) and ``/clock``, paced at ``real_time_factor`` simulated seconds per
+wall-clock second (0: as fast as it can). Parameters are declared from
+:data:`~tethered_ukf.sim.parameters.SIM_PARAMS`, with ``config/sim.yaml`` as defaults.
+At the scenario's end it exits (or starts again with ``loop``); Ctrl-C stops it cleanly.
+
+No maths here: the node steps the very :class:`~tethered_ukf.sim.simulator.Simulation`
+that ``tethered-ukf simulate`` writes to bags, and publishes the same serialised messages.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import sys
+import threading
+import time
+from typing import Any
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
+
+from tethered_ukf import bag
+from tethered_ukf.config import ConfigError, ParamSpec, validate_value
+from tethered_ukf.sim.parameters import check_sim_parameters, load_sim_parameters, SIM_PARAMS
+from tethered_ukf.sim.scenario import Scenario
+from tethered_ukf.sim.simulator import Simulation, SimulationError
+from tethered_ukf.sim.topics import SimTopics
+
+__all__ = ['SimNode', 'main']
+
+_TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
+          'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING,
+          'float[]': ParameterType.PARAMETER_DOUBLE_ARRAY,
+          'str[]': ParameterType.PARAMETER_STRING_ARRAY}
+_QOS = {
+    'sensor': qos_profile_sensor_data,
+    'reliable': QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+    'latched': QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL),
+}
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """ROS parameter descriptor of a spec: type, description with unit and range, limits."""
+    text = spec.description + (f' [{spec.unit}]' if spec.unit else '')
+    d = ParameterDescriptor(name=spec.name, type=_TYPES[spec.kind], description=text,
+                            additional_constraints='allowed: ' + spec.allowed(),
+                            read_only=spec.read_only)
+    if spec.kind == 'float' and (spec.low is not None or spec.high is not None):
+        d.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if spec.low is None else float(spec.low),
+            to_value=math.inf if spec.high is None else float(spec.high), step=0.0)]
+    elif spec.kind == 'int' and (spec.low is not None or spec.high is not None):
+        d.integer_range = [IntegerRange(
+            from_value=-2 ** 63 if spec.low is None else int(spec.low),
+            to_value=2 ** 63 - 1 if spec.high is None else int(spec.high), step=0)]
+    return d
+
+
+def _message_class(msgtype: str) -> Any:
+    package, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+class SimNode(Node):
+    """
+    Publishes a simulated flight live.
+
+    Raises
+    ------
+    tethered_ukf.config.ConfigError
+        A bad parameter or scenario.
+    tethered_ukf.sim.simulator.SimulationError
+        A scenario the simulator cannot run (estimate feedback).
+
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('sim_node', **kwargs)
+        defaults = load_sim_parameters()
+        self._specs = {s.name: s for s in SIM_PARAMS}
+        values = {}
+        for spec in SIM_PARAMS:
+            try:
+                param = self.declare_parameter(spec.name, defaults[spec.name], descriptor(spec))
+            except Exception as exc:  # noqa: B902  rclpy raises several kinds; say which
+                hint = (' (write floats with a decimal point, e.g. 20.0)'
+                        if spec.kind.startswith('float') and 'INTEGER' in str(exc) else '')
+                raise ConfigError(f'parameter {spec.name!r}: {exc}{hint}; allowed: '
+                                  f'{spec.allowed()}') from exc
+            values[spec.name] = validate_value(spec, param.value, 'ROS parameter')
+        check_sim_parameters(values, 'ROS parameters')
+        self.params = values
+        self.real_time_factor = values['real_time_factor']
+        self._rate_changed = threading.Event()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.scenario = Scenario.load(values['scenario'])
+        self.sim = Simulation(values, self.scenario)
+        self.topics = SimTopics(self.sim)
+        self._topic_pubs = {
+            spec.topic: self.create_publisher(_message_class(spec.msgtype), spec.topic,
+                                              _QOS[spec.qos])
+            for spec in self.topics.specs}
+        self._imu_publisher = self._topic_pubs[self.topics.specs[0].topic]
+        self._clock = self.create_publisher(_message_class(bag.CLOCK), values['topics.clock'],
+                                            _QOS['reliable'])
+        self.get_logger().info(
+            f'scenario {self.scenario.name} ({self.scenario.description}), '
+            f'{self.sim.duration_s:g} s, seed {self.sim.seed}'
+            f'{", ideal sensors" if self.sim.ideal_sensors else ""}, '
+            f'real-time factor {self._rtf_text()}')
+
+    def _rtf_text(self) -> str:
+        return f'{self.real_time_factor:g}x' if self.real_time_factor > 0 else 'unlimited'
+
+    def _on_set_parameters(self, parameters: list[Any]) -> SetParametersResult:
+        for param in parameters:
+            spec = self._specs.get(param.name)
+            if spec is None:
+                continue
+            try:
+                value = validate_value(spec, param.value, 'set parameter')
+            except ConfigError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            if param.name == 'real_time_factor':
+                self.real_time_factor = value
+                self._rate_changed.set()
+        return SetParametersResult(successful=True)
+
+    def wait_for_subscribers(self) -> bool:
+        """Block until the IMU topic has ``wait_for_subscribers`` subscribers (or shutdown)."""
+        wanted = self.params['wait_for_subscribers']
+        if wanted <= 0:
+            return True
+        self.get_logger().info(f'waiting for {wanted} subscriber(s) on '
+                               f'{self._imu_publisher.topic_name}')
+        while rclpy.ok(context=self.context):
+            if self._imu_publisher.get_subscription_count() >= wanted:
+                return True
+            time.sleep(0.05)
+        return False
+
+    def run(self) -> int:
+        """
+        Publish the scenario (in a loop when ``loop`` is set) until its end or shutdown.
+
+        Returns
+        -------
+        int
+            0: the scenario ran to its end, or the node was shut down (Ctrl-C).
+
+        """
+        if not self.wait_for_subscribers():
+            return 0
+        sim, log = self.sim, self.get_logger()
+        epoch = sim.epoch_ns
+        run_ns = sim.n_ticks * sim.tick_ns
+        while True:
+            start = time.monotonic()
+            if not self._publish_run(epoch):
+                return 0
+            wall = time.monotonic() - start
+            log.info(f'scenario {self.scenario.name} done: {sim.duration_s:g} s simulated in '
+                     f'{wall:.2f} s ({sim.duration_s / max(wall, 1e-9):.1f}x real time)')
+            if not self.params['loop']:
+                return 0
+            epoch += run_ns
+
+    def _publish_run(self, epoch_ns: int) -> bool:
+        pubs, clock = self._topic_pubs, self._clock
+        anchor_wall = time.monotonic()
+        anchor_sim = 0.0
+        for batch in self.sim.batches(ticks_per_batch=10, epoch_ns=epoch_ns):
+            for stamp, messages in self.topics.by_tick(batch):
+                if not rclpy.ok(context=self.context):
+                    return False
+                t_sim = (stamp - epoch_ns) * 1e-9
+                if self._rate_changed.is_set():
+                    self._rate_changed.clear()
+                    anchor_wall, anchor_sim = time.monotonic(), t_sim
+                    self.get_logger().info(f'real-time factor {self._rtf_text()}')
+                rtf = self.real_time_factor
+                if rtf > 0.0:
+                    delay = anchor_wall + (t_sim - anchor_sim) / rtf - time.monotonic()
+                    if delay > 0.0:
+                        time.sleep(delay)
+                try:
+                    clock.publish(bag.serialize(bag.clock_message(stamp)))
+                    for topic, msg in messages:
+                        pubs[topic].publish(bag.serialize(msg))
+                except Exception:  # noqa: B902  rclpy's RCLError once Ctrl-C shut it down
+                    if rclpy.ok(context=self.context):
+                        raise
+                    return False
+        return True
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``sim_node``: returns the exit status."""
+    rclpy.init(args=args)
+    node = None
+    spinner = None
+    status = 0
+    executor = SingleThreadedExecutor()
+    try:
+        node = SimNode()
+        executor.add_node(node)
+        # Parameter services and graph events run in the background; publishing paces
+        # itself in this thread.
+        spinner = threading.Thread(target=_spin, args=(executor,), name='sim_node spin')
+        spinner.start()
+        status = node.run()
+    except (ConfigError, SimulationError) as exc:
+        print(f'sim_node: error: {exc}', file=sys.stderr)
+        status = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        status = 0
+    finally:
+        # Stop the spinning thread before anything is destroyed under it.
+        rclpy.try_shutdown()
+        if spinner is not None:
+            spinner.join(timeout=5.0)
+        executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+    return status
+
+
+def _spin(executor: SingleThreadedExecutor) -> None:
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+if __name__ == '__main__':
+    sys.exit(main())
