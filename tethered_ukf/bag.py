@@ -14,12 +14,12 @@ Conventions at this boundary (DESIGN §3, §6):
   (REP-145); :class:`ImuRecord` then has ``orientation_wxyz = None``.
 * ``sensor_msgs/Range`` readings outside ``[min_range, max_range]`` are ``-inf`` (too
   close) or ``+inf`` (no return), REP-117; readers should discard them.
-* ``nav_msgs/Odometry`` of the simulator truth (``sim/truth/odom``) follows REP-105:
-  pose in ``header.frame_id`` (the anchor frame, ENU axes), twist in ``child_frame_id``
-  (``base_link``): the inertial velocity of HO expressed in body axes and the body
-  rates. The platform odometry (``platform/odom``) instead carries its twist in WORLD
-  axes (ENU), because that is what the estimator consumes (``vS`` of eq. 46); this is
-  said in the topic's description and here.
+* ``nav_msgs/Odometry`` follows REP-105: pose in ``header.frame_id``, twist in
+  ``child_frame_id``. For the simulator truth (``sim/truth/odom``) that is the pose of HO
+  from the anchor (``tether_anchor``, ENU axes) and the inertial velocity of HO and the
+  body rates in ``base_link`` axes; for the platform (``platform/odom``) the pose of S in
+  ``world`` and its inertial velocity and rates in the platform's axes (rotate by the
+  pose's orientation to get ``vS`` in ENU).
 
 Reading: :class:`BagReader` opens a bag directory, checks that the wanted topics exist
 with the wanted types (clear :class:`BagError` otherwise), and yields typed records

@@ -113,7 +113,8 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
        read_only=True),
     _p('topics.altimeter', 'altimeter', 'sensor_msgs/Range', read_only=True),
     _p('topics.platform_odom', 'platform/odom',
-       'nav_msgs/Odometry: platform pose, and velocity in world ENU axes', read_only=True),
+       'nav_msgs/Odometry: platform pose in the world frame, twist in platform axes',
+       read_only=True),
     _p('topics.truth_odom', 'sim/truth/odom',
        'nav_msgs/Odometry: true pose of HO from the anchor PS (ENU axes), twist in '
        'base_link', read_only=True),

@@ -17,8 +17,8 @@ topic (default)            type                        content
 ``altimeter``              sensor_msgs/Range           vertical distance PA to the platform
                                                        plane, m; ±inf outside the span
 ``platform/odom``          nav_msgs/Odometry           ``world`` -> ``platform``: PS and qS;
-                                                       twist: velocity and angular velocity
-                                                       of the platform in WORLD (ENU) axes
+                                                       twist (REP-105) in platform axes:
+                                                       R_S^T vS and the platform's rates
 ``sim/truth/odom``         nav_msgs/Odometry           ``tether_anchor`` -> ``base_link``:
                                                        HO - PS in ENU axes and q; twist
                                                        (REP-105) in base_link: R^T v (the
@@ -181,10 +181,13 @@ class SimTopics:
                                            fov, self._var['alt'])
         elif name == 'platform':
             pl = b.platform
+            # REP-105: the twist in the child frame, here the platform's own axes.
+            v_platform = _rotate_inverse(pl.quaternion, pl.velocity_m_s)
+            w_platform = _rotate_inverse(pl.quaternion, pl.angular_velocity_rad_s)
             for r in rows.tolist():
                 yield r, bag.odometry_message(stamps[r], f['world'], f['platform'],
                                               pl.position_m[r], pl.quaternion[r],
-                                              pl.velocity_m_s[r], pl.angular_velocity_rad_s[r])
+                                              v_platform[r], w_platform[r])
         elif name == 'truth_odom':
             rel = b.position_m - b.platform.position_m
             # R^T v: the inertial velocity of HO in body axes (REP-105 twist frame).
