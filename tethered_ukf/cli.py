@@ -16,6 +16,8 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     'simulate': ('tethered_ukf.sim.command',
                  'simulate a tethered flight and write a rosbag2 (MCAP) bag'),
+    'replay': ('tethered_ukf.commands.replay',
+               'run the estimator over a rosbag2 bag and write its estimates'),
     'bench': ('tethered_ukf.bench', 'time the filter step and print the figures'),
 }
 

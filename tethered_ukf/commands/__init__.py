@@ -1,0 +1,1 @@
+"""The ``tethered-ukf`` sub-commands that are not owned by a lower layer."""

@@ -1,0 +1,95 @@
+"""``tethered-ukf replay BAG``: run the estimator over a bag and write its estimates."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
+
+from ..bag import BagError
+from ..cli import CommandError
+from ..config import ConfigError
+from ..estimator import EstimatorSettings
+from ..replay import replay
+from ..report import format_table, score
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``replay`` options."""
+    parser.add_argument('bag', type=Path, help='rosbag2 directory (MCAP or sqlite3)')
+    parser.add_argument('--platform', choices=('known', 'unknown', 'auto'),
+                        help='platform motion (default: the configuration, auto)')
+    parser.add_argument('--config', type=Path,
+                        help='estimator parameter file (default: built-in defaults)')
+    parser.add_argument('--out', type=Path,
+                        help='output bag directory (default: BAG_estimates beside BAG)')
+    parser.add_argument('--no-out', action='store_true', help='write no output bag')
+    parser.add_argument('--copy-inputs', action='store_true',
+                        help='copy the input topics into the output bag too')
+    parser.add_argument('--force', action='store_true',
+                        help='replace an existing output directory')
+    parser.add_argument('--json', action='store_true',
+                        help='print a machine-readable summary on stdout')
+    parser.add_argument('--plots', type=Path, help='write figures to this directory')
+
+
+def run(args: argparse.Namespace) -> int:
+    """Replay the bag and print the summary."""
+    overrides = {'platform_motion': args.platform} if args.platform else None
+    try:
+        settings = EstimatorSettings.load(args.config, overrides)
+    except (ConfigError, ValueError) as exc:
+        raise CommandError(str(exc)) from None
+    out = None
+    if not args.no_out:
+        out = args.out or args.bag.with_name(args.bag.name.rstrip('/') + '_estimates')
+        if out.exists():
+            if not args.force:
+                raise CommandError(f'{out} exists; use --force to replace it or --out')
+            import shutil
+            shutil.rmtree(out)
+    try:
+        with threadpool_limits(limits=1), tqdm(total=100, unit='%', disable=args.json,
+                                               desc='replay', leave=False) as bar:
+            result = replay(args.bag, settings, out=out, copy_inputs=args.copy_inputs,
+                            progress=lambda f: bar.update(round(100 * f) - bar.n))
+    except BagError as exc:
+        raise CommandError(str(exc)) from None
+    if not result.estimates:
+        raise CommandError(f'{args.bag}: the estimator never started (counts: '
+                           f'{dict(result.counts)}, rejected: {dict(result.rejected)})')
+    summary = score(result)
+    summary['bag'] = str(args.bag)
+    summary['output'] = str(out) if out else None
+    if args.plots is not None:
+        from ..plots import replay_figures
+        summary['plots'] = [str(p) for p in replay_figures(result, args.plots)]
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(f'{args.bag}: {summary["estimates"]} estimates over {summary["data_s"]:.1f} s, '
+          f'platform motion {summary["platform_motion"]}, {summary["speed"]:.1f}x real time')
+    t = summary['step_time_ms']
+    print(f'step time: mean {t["mean"]:.3f} ms, p99 {t["p99"]:.3f} ms, max {t["max"]:.3f} ms')
+    if 'rms' in summary:
+        mode = 'known' if settings.platform_motion != 'unknown' else 'unknown'
+        print()
+        print(format_table([('this replay, RMS', mode, summary['rms'])]))
+        n = summary['nees']
+        print(f'\nNEES (18 dof): mean {n["mean"]:.2f}, 95 % band for one run '
+              f'[{n["band95"][0]:.2f}, {n["band95"][1]:.2f}]')
+    print('NIS: ' + ', '.join(f'{k} {v["mean"]:.2f} ({v["dof"]} dof)'
+                              for k, v in summary['nis'].items()))
+    if summary['rejected']:
+        print('rejected samples: ' + ', '.join(f'{k} x{v}' for k, v in
+                                               summary['rejected'].items()))
+    for line in summary['events']:
+        print('event: ' + line)
+    if out is not None:
+        print(f'estimates written to {out}')
+    for p in summary.get('plots', []):
+        print(f'figure: {p}')
+    return 0

@@ -1,0 +1,127 @@
+"""
+Messages <-> estimator: input records to samples, estimates to output messages.
+
+Both the live node and the offline replay go through these functions, so that they feed
+the estimator and publish its results identically. Inputs arrive as the typed records of
+:mod:`tethered_ukf.bag` (made from a rosbags or an rclpy message alike by
+:func:`tethered_ukf.bag.record_from_message`); outputs are built as rosbags messages,
+which a bag stores and which rclpy publishes as serialised CDR bytes.
+
+Conventions: ``platform/odom`` follows REP-105, its twist in the child frame (the
+platform's own axes); the platform velocity vS of eq. 46 is that twist rotated to ENU by
+the platform attitude qS. ``tethered_ukf/tether`` is a JointState with entries ``q1``,
+``q2`` (rad) and ``q3`` (m) in ``position`` and their standard deviations in ``effort``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import bag
+from . import quaternion as quat
+from .estimator import Estimate
+from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSample,
+                      PlatformSample, Sample)
+
+__all__ = ['INPUT_TYPES', 'OUTPUT_TYPES', 'TETHER_NAMES', 'Frames', 'estimate_messages',
+           'sample_from_record']
+
+#: Estimator input -> its message type.
+INPUT_TYPES: dict[str, str] = {
+    'imu': bag.IMU,
+    'encoders': bag.JOINT_STATE,
+    'magnetometer': bag.MAGNETIC_FIELD,
+    'altimeter': bag.RANGE,
+    'platform': bag.ODOMETRY,
+}
+#: Estimator output -> its message type.
+OUTPUT_TYPES: dict[str, str] = {
+    'odom': bag.ODOMETRY,
+    'pose': bag.POSE_STAMPED,
+    'tether': bag.JOINT_STATE,
+}
+TETHER_NAMES = ('q1', 'q2', 'q3')
+
+
+def sample_from_record(sensor: str, record: Any,
+                       joint_names: Sequence[str] = ('tether_q1', 'tether_q2')) -> Sample:
+    """
+    Convert the record of one input message to the estimator's sample.
+
+    Parameters
+    ----------
+    sensor
+        A key of :data:`INPUT_TYPES`.
+    record
+        The :mod:`tethered_ukf.bag` record of that sensor's message.
+    joint_names
+        The JointState entries holding q1 and q2.
+
+    Returns
+    -------
+    Sample
+        The sample; its values are not checked here (the estimator rejects bad ones).
+
+    Raises
+    ------
+    tethered_ukf.bag.BagError
+        A JointState without the named entries.
+
+    """
+    t = record.stamp_s
+    if sensor == 'imu':
+        return ImuSample(t, record.linear_acceleration_m_s2, record.angular_velocity_rad_s)
+    if sensor == 'encoders':
+        q1, q2 = record.positions(joint_names)
+        return EncoderSample(t, float(q1), float(q2))
+    if sensor == 'magnetometer':
+        return MagnetometerSample(t, record.field_T)
+    if sensor == 'altimeter':
+        return AltimeterSample(t, record.range_m, record.min_range_m, record.max_range_m)
+    if sensor == 'platform':
+        q = record.orientation_wxyz
+        norm = float(np.linalg.norm(q))
+        velocity = quat.rotate(q / norm, record.linear_velocity_m_s) if norm > 0 else \
+            np.full(3, np.nan)
+        return PlatformSample(t, velocity, q)
+    raise ValueError(f'unknown sensor {sensor!r}; one of {", ".join(INPUT_TYPES)}')
+
+
+@dataclass(frozen=True)
+class Frames:
+    """Frame ids of the outputs."""
+
+    anchor: str = 'tether_anchor'
+    base_link: str = 'base_link'
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> Frames:
+        """Take ``frames.anchor`` and ``frames.base_link`` of the estimator parameters."""
+        return cls(values['frames.anchor'], values['frames.base_link'])
+
+
+def estimate_messages(estimate: Estimate, frames: Frames = Frames()) -> dict[str, Any]:
+    """
+    Build the three output messages of one estimate, stamped with its data time.
+
+    Returns
+    -------
+    dict
+        ``{'odom': nav_msgs/Odometry, 'pose': geometry_msgs/PoseStamped,
+        'tether': sensor_msgs/JointState}`` as rosbags messages.
+
+    """
+    stamp_ns = int(round(estimate.stamp_s * 1e9))
+    odom = bag.odometry_message(
+        stamp_ns, frames.anchor, frames.base_link, estimate.position_enu_m,
+        estimate.quaternion, estimate.velocity_body_m_s, estimate.angular_rate_body_rad_s,
+        pose_covariance=estimate.pose_covariance, twist_covariance=estimate.twist_covariance)
+    pose = bag.pose_stamped_message(stamp_ns, frames.anchor, estimate.position_enu_m,
+                                    estimate.quaternion)
+    tether = bag.joint_state_message(stamp_ns, frames.base_link, TETHER_NAMES,
+                                     estimate.tether, effort=estimate.tether_std)
+    return {'odom': odom, 'pose': pose, 'tether': tether}

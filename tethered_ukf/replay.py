@@ -1,0 +1,202 @@
+"""
+Offline replay: a rosbag2 bag through the estimator, deterministically, as fast as it goes.
+
+The bag's input messages are fed to :class:`tethered_ukf.estimator.Estimator` in log-time
+order, exactly as the live node receives them, and the estimator is ticked once per IMU
+sample: right after the last message whose stamp is not later than that sample's (so the
+encoder sample of the same instant joins its step, as it does live when it arrives
+before the 100 Hz timer fires). The estimates can be written to an MCAP bag
+(``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``), and when the bag
+holds the simulator's truth they are scored against it (:mod:`tethered_ukf.evaluation`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+import contextlib
+from dataclasses import dataclass, field
+import math
+import os
+from pathlib import Path
+import time
+from typing import Any
+
+import numpy as np
+
+from . import bag
+from . import quaternion as quat
+from .conversions import (estimate_messages, Frames, INPUT_TYPES, OUTPUT_TYPES,
+                          sample_from_record)
+from .estimator import Estimate, Estimator, EstimatorSettings, Event
+from .evaluation import EstimateSeries, TruthSeries
+
+__all__ = ['REQUIRED_INPUTS', 'ReplayResult', 'TRUTH_TOPICS', 'input_topics', 'output_topics',
+           'read_truth', 'replay']
+
+#: Inputs a bag must have; ``platform`` is needed only in ``known`` mode.
+REQUIRED_INPUTS = ('imu', 'encoders', 'magnetometer', 'altimeter')
+#: The simulator's truth topics (tethered_ukf.sim.topics).
+TRUTH_TOPICS = {'tether': '/sim/truth/tether', 'odom': '/sim/truth/odom',
+                'biases': '/sim/truth/biases'}
+_BIAS_NAMES = tuple(f'{kind}_bias_{axis}' for kind in ('accel', 'gyro', 'mag')
+                    for axis in 'xyz')
+_TOPIC_PARAMETER = {'imu': 'topics.imu', 'encoders': 'topics.encoders',
+                    'magnetometer': 'topics.magnetometer', 'altimeter': 'topics.altimeter',
+                    'platform': 'topics.platform_odom'}
+
+
+@dataclass
+class ReplayResult:
+    """What a replay produced."""
+
+    estimates: list[Estimate]
+    truth: TruthSeries | None
+    accepted: Mapping[str, int]
+    rejected: Mapping[tuple[str, str], int]
+    counts: Mapping[str, int]
+    events: list[Event]
+    platform_motion: str
+    wall_s: float
+    data_s: float
+    output: Path | None = None
+    series: EstimateSeries | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.estimates and self.series is None:
+            self.series = EstimateSeries.from_estimates(self.estimates)
+
+    @property
+    def speed(self) -> float:
+        """Data seconds replayed per wall-clock second."""
+        return self.data_s / self.wall_s if self.wall_s > 0 else math.inf
+
+
+def input_topics(settings: EstimatorSettings) -> dict[str, str]:
+    """Sensor -> fully qualified input topic, from the ``topics.*`` parameters."""
+    return {sensor: bag.topic_name(settings.parameters[name])
+            for sensor, name in _TOPIC_PARAMETER.items()}
+
+
+def read_truth(reader: bag.BagReader) -> TruthSeries | None:
+    """Read the simulator's truth topics, or None when the bag has none."""
+    if not all(t in reader.topics for t in TRUTH_TOPICS.values()):
+        return None
+    tether = reader.arrays(TRUTH_TOPICS['tether'], bag.JOINT_STATE)
+    odom = reader.arrays(TRUTH_TOPICS['odom'], bag.ODOMETRY)
+    biases = reader.read(TRUTH_TOPICS['biases'], bag.JOINT_STATE)
+    if not len(tether) or not biases:
+        return None
+    names = list(tether.names)
+    columns = [names.index(n) for n in ('tether_q1', 'tether_q2', 'tether_q3')]
+    odom_at = {int(s): i for i, s in enumerate(odom.stamp_ns)}
+    rows = [i for i, s in enumerate(tether.stamp_ns) if int(s) in odom_at]
+    o = np.array([odom_at[int(tether.stamp_ns[i])] for i in rows], dtype=int)
+    q = odom['orientation_wxyz'][o]
+    velocity_enu = quat.rotate(q.T, odom['linear_velocity_m_s'][o].T).T
+    bias = biases[0].positions(_BIAS_NAMES)
+    return TruthSeries(stamp_s=tether.stamp_s[rows], tether=tether['position'][rows][:, columns],
+                       quaternion=q, velocity_enu_m_s=velocity_enu,
+                       biases=np.tile(bias, (len(rows), 1)))
+
+
+def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
+           out: str | os.PathLike | None = None, copy_inputs: bool = False,
+           progress: Callable[[float], Any] | None = None) -> ReplayResult:
+    """
+    Replay one bag through a new estimator.
+
+    Parameters
+    ----------
+    path
+        A rosbag2 directory (MCAP or sqlite3).
+    settings
+        The estimator configuration; ``settings.platform_motion`` picks the mode.
+    out
+        Where to write the estimates as a new MCAP bag, or None.
+    copy_inputs
+        Also copy the input topics into ``out``.
+    progress
+        Called with the fraction of the bag done, now and then.
+
+    Returns
+    -------
+    ReplayResult
+        The estimates, the truth if the bag has it, and the estimator's counters.
+
+    Raises
+    ------
+    tethered_ukf.bag.BagError
+        The bag cannot be read, or lacks a required topic, or has one of the wrong type.
+
+    """
+    topics = input_topics(settings)
+    mode = settings.platform_motion
+    joint_names = settings.parameters['encoder_joint_names']
+    frames = Frames.from_parameters(settings.parameters)
+    with bag.BagReader(path) as reader:
+        required = {topics[s]: INPUT_TYPES[s] for s in REQUIRED_INPUTS}
+        if mode == 'known':
+            required[topics['platform']] = INPUT_TYPES['platform']
+        reader.require(required)
+        wanted = dict(required)
+        if topics['platform'] in reader.topics and mode != 'unknown':
+            wanted[topics['platform']] = INPUT_TYPES['platform']
+        by_topic = {topics[s]: s for s in INPUT_TYPES}
+        truth = read_truth(reader)
+        start_ns, span_ns = reader.start_ns, max(reader.end_ns - reader.start_ns, 1)
+        est = Estimator(settings)
+        estimates: list[Estimate] = []
+        events: list[Event] = []
+        outputs = output_topics(settings)
+        started = time.perf_counter()
+        with contextlib.ExitStack() as stack:
+            writer = None
+            if out is not None:
+                declared = [(t, OUTPUT_TYPES[k], 'reliable') for k, t in outputs.items()]
+                if copy_inputs:
+                    declared += [(t, m, 'sensor') for t, m in wanted.items()]
+                writer = stack.enter_context(bag.BagWriter(out, declared, custom_data={
+                    'tethered_ukf.source_bag': str(reader.path),
+                    'tethered_ukf.platform_motion': mode}))
+            pending: float | None = None
+
+            def tick() -> None:
+                e = est.tick()
+                events.extend(est.pop_events())
+                if e is not None:
+                    estimates.append(e)
+                    if writer is not None:
+                        stamp_ns = int(round(e.stamp_s * 1e9))
+                        for key, msg in estimate_messages(e, frames).items():
+                            writer.write(outputs[key], stamp_ns, msg)
+
+            for n, (topic, log_ns, record) in enumerate(reader.records(wanted)):
+                if pending is not None and record.stamp_s > pending:
+                    tick()
+                    pending = None
+                sensor = by_topic[topic]
+                try:
+                    sample = sample_from_record(sensor, record, joint_names)
+                except bag.BagError:
+                    est.rejected[(sensor, 'missing joint names')] += 1
+                    continue
+                if est.add(sample) and sensor == 'imu':
+                    pending = sample.stamp_s
+                if progress is not None and n % 2000 == 0:
+                    progress((log_ns - start_ns) / span_ns)
+            if pending is not None:
+                tick()
+            if writer is not None and copy_inputs:
+                for topic, log_ns, raw in reader.raw_messages(wanted):
+                    writer.write(topic, log_ns, raw)
+        wall = time.perf_counter() - started
+    data_s = estimates[-1].stamp_s - estimates[0].stamp_s if len(estimates) > 1 else 0.0
+    return ReplayResult(estimates=estimates, truth=truth, accepted=dict(est.accepted),
+                        rejected=dict(est.rejected), counts=dict(est.counts), events=events,
+                        platform_motion=mode, wall_s=wall, data_s=data_s,
+                        output=Path(out) if out is not None else None)
+
+
+def output_topics(settings: EstimatorSettings) -> dict[str, str]:
+    """Output -> fully qualified topic (``topics.odom``, ``topics.pose``, ``topics.tether``)."""
+    return {key: bag.topic_name(settings.parameters[f'topics.{key}']) for key in OUTPUT_TYPES}

@@ -1,0 +1,97 @@
+"""
+Scoring a replay and printing it: RMS errors beside the paper's Table II, NEES, NIS.
+
+:func:`score` turns a :class:`tethered_ukf.replay.ReplayResult` into a plain dict (the
+``--json`` output); :func:`format_table` prints one or more of them against the paper.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from .evaluation import nees, nees_band, nis_by_sensor, PAPER_TABLE_II, rms_errors, RMS_KEYS
+from .replay import ReplayResult
+
+__all__ = ['COLUMN_LABELS', 'format_table', 'score']
+
+COLUMN_LABELS = {'q1_deg': 'q1 [deg]', 'q2_deg': 'q2 [deg]', 'q3_m': 'q3 [m]',
+                 'roll_deg': 'roll [deg]', 'pitch_deg': 'pitch [deg]', 'yaw_deg': 'yaw [deg]'}
+
+
+def score(result: ReplayResult) -> dict[str, Any]:
+    """
+    Summarise a replay: counts, speed, timing and, with truth, RMS errors and NEES.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``estimates``, ``platform_motion``, ``speed``, ``step_time_ms``,
+        ``nis`` (per sensor), ``rejected``, ``resets`` and, when the bag had truth,
+        ``rms`` (keys of Table II) and ``nees`` (``mean``, ``band95`` for one run).
+
+    """
+    series = result.series
+    out: dict[str, Any] = {
+        'estimates': len(result.estimates),
+        'platform_motion': result.platform_motion,
+        'data_s': round(result.data_s, 3),
+        'wall_s': round(result.wall_s, 3),
+        'speed': round(result.speed, 2),
+        'rejected': {f'{s}: {r}': n for (s, r), n in sorted(result.rejected.items())},
+        'resets': int(result.counts.get('resets', 0)),
+        'events': [f'{e.stamp_s:.2f} s {e.level}: {e.message}' for e in result.events],
+    }
+    if series is None:
+        return out
+    ms = series.step_time_s * 1e3
+    out['step_time_ms'] = {'mean': float(ms.mean()), 'p99': float(np.percentile(ms, 99)),
+                           'max': float(ms.max())}
+    out['nis'] = nis_by_sensor(series)
+    if result.truth is not None:
+        out['rms'] = rms_errors(series, result.truth)
+        _, values = nees(series, result.truth)
+        out['nees'] = {'mean': float(values.mean()), 'band95': list(nees_band(1))}
+    return out
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, Mapping):
+        return f'{value["mean"]:.4f} ± {value["std"]:.4f}'
+    return f'{value:.4f}'
+
+
+def format_table(rows: Sequence[tuple[str, str, Mapping[str, Any]]]) -> str:
+    """
+    Format RMS rows beside the paper's Table II row of the same platform mode.
+
+    Parameters
+    ----------
+    rows
+        ``(label, mode, rms)``: ``mode`` is ``known`` or ``unknown``; ``rms`` maps the keys
+        of Table II to numbers, or to ``{'mean', 'std'}`` for Monte Carlo results.
+
+    Returns
+    -------
+    str
+        A text table; a cell above the paper's value is marked with ``*``.
+
+    """
+    width = max(19, max((len(_cell(r[2][k])) for r in rows for k in RMS_KEYS), default=0) + 1)
+    head = f'{"":28}' + ''.join(f'{COLUMN_LABELS[k]:>{width}}' for k in RMS_KEYS)
+    lines = [head]
+    for label, mode, rms in rows:
+        paper = PAPER_TABLE_II.get(mode)
+        cells = []
+        for k in RMS_KEYS:
+            value = rms[k]
+            mean = value['mean'] if isinstance(value, Mapping) else value
+            mark = '*' if paper is not None and mean > paper[k] else ' '
+            cells.append(f'{_cell(value) + mark:>{width}}')
+        lines.append(f'{label:28}' + ''.join(cells))
+        if paper is not None:
+            lines.append(f'{"  paper, Table II (" + mode + ")":28}'
+                         + ''.join(f'{paper[k]:>{width - 1}.4f} ' for k in RMS_KEYS))
+    return '\n'.join(lines)
