@@ -28,6 +28,8 @@ estimator_node:
       encoder_rms_deg: 0.5         # US Digital MAE3
       altimeter_rms_m: 0.1         # Roke MRA Type 2
       magnetometer_rms_ut: 0.4     # Freescale MAG3110
+      # Platform motion unknown: the anchor's unseen acceleration as velocity process noise
+      platform_accel_density_m_s2_rthz: 0.5
       accel_bias_walk_m_s2_rts: 1.0e-4
       gyro_bias_walk_deg_s_rts: 1.0e-3
       mag_bias_walk_ut_rts: 1.0e-3

@@ -18,6 +18,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                  'simulate a tethered flight and write a rosbag2 (MCAP) bag'),
     'replay': ('tethered_ukf.commands.replay',
                'run the estimator over a rosbag2 bag and write its estimates'),
+    'evaluate': ('tethered_ukf.commands.evaluate',
+                 'Monte Carlo over seeds against the paper\'s Table II'),
     'bench': ('tethered_ukf.bench', 'time the filter step and print the figures'),
 }
 

@@ -32,7 +32,13 @@ direction removed.
 Platform motion (paper §V): ``known`` feeds the platform velocity vS (eq. 46) and
 attitude qS (eq. 50) from the platform odometry; ``unknown`` uses zeros and the identity;
 ``auto`` is known while odometry no older than ``platform_timeout_s`` arrives and
-unknown otherwise, and reports each switch as an event.
+unknown otherwise, and reports each switch as an event. While the motion is unknown the
+filter's velocity is in effect relative to an anchor it believes still, so the anchor's
+acceleration is an unmodelled input to it: the velocity process noise then also carries
+``noise.platform_accel_density_m_s2_rthz`` (added in quadrature to the accelerometer's).
+This departs from the paper, which only zeroes vS; with it at 0 the filter is the
+paper's, and the platform moves of experiment 1 are then explained by tilting the
+attitude estimate (roll errors of 15 deg, see the README's table).
 
 Unit quaternion. The model propagates each sigma point's quaternion by a rotation of the
 4-vector and reads only its direction (see :mod:`tethered_ukf.model`). After every step
@@ -95,6 +101,9 @@ class EstimatorSettings:
     process_noise_std
         (15,) diagonal of Sv in the model's density units: accelerometer m/s^2/sqrt(Hz),
         gyroscope rad/s/sqrt(Hz), bias walks per sqrt(s) (see :mod:`tethered_ukf.model`).
+    process_noise_std_unknown_platform
+        The same while the platform motion is unknown: the accelerometer rows also carry
+        the anchor's unseen acceleration.
     measurement_noise_std
         (6,) diagonal of Sn: encoders rad, altimeter m, magnetometer T.
     initial_std
@@ -114,6 +123,7 @@ class EstimatorSettings:
 
     model: model.ModelParameters
     process_noise_std: np.ndarray
+    process_noise_std_unknown_platform: np.ndarray
     measurement_noise_std: np.ndarray
     initial_std: np.ndarray
     gyro_noise_rms_rad_s: float
@@ -148,6 +158,9 @@ class EstimatorSettings:
             np.full(3, v['noise.accel_bias_walk_m_s2_rts']),
             np.full(3, v['noise.gyro_bias_walk_deg_s_rts'] * _DEG),
             np.full(3, v['noise.mag_bias_walk_ut_rts'] * 1e-6)))
+        unknown = process.copy()
+        unknown[model.NA] = math.hypot(accel_density,
+                                       v['noise.platform_accel_density_m_s2_rthz'])
         measurement = np.array([v['noise.encoder_rms_deg'] * _DEG] * 2
                                + [v['noise.altimeter_rms_m']]
                                + [v['noise.magnetometer_rms_ut'] * 1e-6] * 3)
@@ -159,7 +172,8 @@ class EstimatorSettings:
             np.full(3, v['initial.accel_bias_m_s2']),
             np.full(3, v['initial.gyro_bias_deg_s'] * _DEG),
             np.full(3, v['initial.mag_bias_ut'] * 1e-6)))
-        return cls(model=params, process_noise_std=process, measurement_noise_std=measurement,
+        return cls(model=params, process_noise_std=process,
+                   process_noise_std_unknown_platform=unknown, measurement_noise_std=measurement,
                    initial_std=initial, gyro_noise_rms_rad_s=gyro_rms,
                    alpha=v['ukf.alpha'], beta=v['ukf.beta'], kappa=v['ukf.kappa'],
                    platform_motion=v['platform_motion'], rate_hz=rate,
@@ -317,12 +331,24 @@ class Estimator:
         """Adopt the noise of ``settings`` (run-time change); the state is kept."""
         self.settings = settings
         if self._ukf is not None:
-            self._ukf.Sv = np.diag(settings.process_noise_std)
+            self._ukf.Sv = self._process_noise(self._sv_known)
             self._ukf.Sn = np.diag(settings.measurement_noise_std)
+
+    def _process_noise(self, platform_known: bool) -> np.ndarray:
+        s = self.settings
+        return np.diag(s.process_noise_std if platform_known
+                       else s.process_noise_std_unknown_platform)
+
+    def _use_process_noise(self, platform_known: bool) -> None:
+        """Switch Sv when the platform motion becomes known or unknown."""
+        if platform_known != self._sv_known:
+            self._ukf.Sv = self._process_noise(platform_known)
+            self._sv_known = platform_known
 
     def reset(self, reason: str = 'requested') -> None:
         """Drop the filter; it reinitialises from the next measurements."""
         self._ukf: SquareRootUKF | None = None
+        self._sv_known = True
         self._last_imu: ImuSample | None = None
         self._used: dict[str, float] = {}
         self._accel_window: deque[np.ndarray] = deque(maxlen=20)
@@ -488,6 +514,7 @@ class Estimator:
             self.reset(f'IMU gap of {dt:.3f} s')
             return None
         v_platform, q_platform, known = self._platform(imu.stamp_s)
+        self._use_process_noise(known)
         process = model.ProcessInput(
             accel_m_s2=imu.accel_m_s2, gyro_rad_s=imu.gyro_rad_s,
             gyro_prev_rad_s=self._last_imu.gyro_rad_s, dt_s=dt,
@@ -578,7 +605,8 @@ class Estimator:
         x0[model.V] = v_platform
         x0[model.Q] = q
         s = self.settings
-        self._ukf = SquareRootUKF(x0, np.diag(s.initial_std), np.diag(s.process_noise_std),
+        self._sv_known = known
+        self._ukf = SquareRootUKF(x0, np.diag(s.initial_std), self._process_noise(known),
                                   np.diag(s.measurement_noise_std), s.alpha, s.beta, s.kappa)
         for sensor in needed:
             self._used[sensor] = latest[sensor].stamp_s

@@ -1,0 +1,188 @@
+"""
+``tethered-ukf evaluate``: Monte Carlo over seeds against the paper's Table II.
+
+For each seed it simulates the scenario into a temporary bag (the same
+``tethered-ukf simulate`` command users run), replays that bag with the platform motion
+known and unknown, and scores both. Seeds run in parallel processes (one BLAS thread
+each). It prints the mean and standard deviation over seeds of every RMS cell beside the
+paper's row, and the consistency: the NEES averaged over runs and time, with the 95 %
+band of a run-average over that many runs (:func:`tethered_ukf.evaluation.nees_band`),
+and the per-sensor NIS.
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import as_completed, ProcessPoolExecutor
+import json
+import os
+from pathlib import Path
+import tempfile
+from typing import Any
+
+import numpy as np
+
+from ..cli import CommandError
+
+MODES = ('known', 'unknown')
+
+
+def parse_seeds(text: list[str]) -> list[int]:
+    """
+    Parse ``--seeds``: a list (``101 102``), ranges (``1-20``), or one N meaning 1..N.
+
+    Raises ``ValueError`` on anything else.
+    """
+    if len(text) == 1 and text[0].isdigit():
+        n = int(text[0])
+        if n < 1:
+            raise ValueError('a seed count must be at least 1')
+        return list(range(1, n + 1))
+    seeds: list[int] = []
+    for item in text:
+        for part in item.split(','):
+            if not part:
+                continue
+            lo, sep, hi = part.partition('-')
+            if not lo.isdigit() or (sep and not hi.isdigit()):
+                raise ValueError(f'bad seed {part!r}: use integers, ranges like 1-20, or a '
+                                 'count N')
+            first, last = int(lo), int(hi) if sep else int(lo)
+            if last < first:
+                raise ValueError(f'bad seed range {part!r}')
+            seeds.extend(range(first, last + 1))
+    if not seeds:
+        raise ValueError('no seeds given')
+    return sorted(set(seeds))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``evaluate`` options."""
+    parser.add_argument('--scenario', default='experiment1',
+                        help='scenario name or file (default experiment1)')
+    parser.add_argument('--seeds', nargs='+', default=['20'],
+                        help='seeds: a list (101 102 103), a range (1-20) or a count N '
+                             '(seeds 1..N); default 20')
+    parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
+                        help='parallel processes (default: the number of cores)')
+    parser.add_argument('--config', type=Path, help='estimator parameter file')
+    parser.add_argument('--ideal-sensors', action='store_true',
+                        help='simulate noise-free, bias-free sensors')
+    parser.add_argument('--sim-set', action='append', default=[], metavar='NAME=VALUE',
+                        help='simulator parameter override, passed to simulate --set')
+    parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.add_argument('--plots', type=Path,
+                        help='write Figs. 3, 4, 7 of the first seed to this directory')
+
+
+def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
+                  sim_set: list[str], plots: str | None) -> dict[str, Any]:
+    """Simulate one seed and replay it in both platform modes; return the scores."""
+    from threadpoolctl import threadpool_limits
+
+    from ..cli import main as cli_main
+    from ..estimator import EstimatorSettings
+    from ..evaluation import nees, rms_errors
+    from ..replay import replay
+
+    with tempfile.TemporaryDirectory(prefix='tethered_ukf_eval_') as tmp, \
+            threadpool_limits(limits=1):
+        bag_dir = Path(tmp) / f'seed{seed}'
+        args = ['simulate', '--scenario', scenario, '--seed', str(seed), '--out',
+                str(bag_dir), '--quiet'] + (['--ideal-sensors'] if ideal else [])
+        for item in sim_set:
+            args += ['--set', item]
+        if cli_main(args) != 0:
+            raise RuntimeError(f'simulate failed for seed {seed}')
+        out: dict[str, Any] = {'seed': seed}
+        results = {}
+        for mode in MODES:
+            settings = EstimatorSettings.load(config, {'platform_motion': mode})
+            result = replay(bag_dir, settings)
+            if result.truth is None or result.series is None:
+                raise RuntimeError(f'seed {seed}: the replay produced no scored estimates')
+            _, values = nees(result.series, result.truth)
+            out[mode] = {'rms': rms_errors(result.series, result.truth), 'nees': values,
+                         'nis': [n for n in result.series.nis],
+                         'speed': result.speed, 'resets': result.counts.get('resets', 0),
+                         'step_ms': float(result.series.step_time_s.mean() * 1e3)}
+            results[mode] = result
+        if plots:
+            from ..plots import experiment_figures
+            out['plots'] = [str(p) for p in experiment_figures(results, plots)]
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the Monte Carlo and print the table."""
+    from tqdm import tqdm
+
+    from ..evaluation import nees_band, PAPER_TABLE_II, RMS_KEYS
+    from ..report import format_table
+
+    try:
+        seeds = parse_seeds(args.seeds)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    if args.jobs < 1:
+        raise CommandError('--jobs must be at least 1')
+    config = str(args.config) if args.config else None
+    runs: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(max_workers=min(args.jobs, len(seeds))) as pool, \
+            tqdm(total=len(seeds), unit='seed', desc='evaluate', disable=args.json,
+                 leave=False) as bar:
+        futures = [pool.submit(evaluate_seed, args.scenario, seed, config, args.ideal_sensors,
+                               args.sim_set,
+                               str(args.plots) if args.plots and i == 0 else None)
+                   for i, seed in enumerate(seeds)]
+        for future in as_completed(futures):
+            try:
+                runs.append(future.result())
+            except Exception as exc:  # noqa: B902  report any worker failure, by seed
+                raise CommandError(f'a seed failed: {exc}') from exc
+            bar.update(1)
+    runs.sort(key=lambda r: r['seed'])
+    summary: dict[str, Any] = {'scenario': args.scenario, 'seeds': seeds,
+                               'ideal_sensors': args.ideal_sensors, 'modes': {}}
+    for mode in MODES:
+        table = np.array([[r[mode]['rms'][k] for k in RMS_KEYS] for r in runs])
+        n = min(len(r[mode]['nees']) for r in runs)
+        nees_avg = np.mean([r[mode]['nees'][:n] for r in runs], axis=0)
+        lo, hi = nees_band(len(runs))
+        nis: dict[str, list[float]] = {}
+        for r in runs:
+            for step in r[mode]['nis']:
+                for sensor, value in step.items():
+                    nis.setdefault(sensor, []).append(value)
+        summary['modes'][mode] = {
+            'rms': {k: {'mean': float(table[:, i].mean()), 'std': float(table[:, i].std())}
+                    for i, k in enumerate(RMS_KEYS)},
+            'nees': {'mean': float(nees_avg.mean()), 'band95': [lo, hi],
+                     'fraction_in_band': float(np.mean((nees_avg >= lo) & (nees_avg <= hi)))},
+            'nis': {s: float(np.mean(v)) for s, v in nis.items()},
+            'resets': int(sum(r[mode]['resets'] for r in runs)),
+            'replay_speed': float(np.mean([r[mode]['speed'] for r in runs])),
+            'step_ms': float(np.mean([r[mode]['step_ms'] for r in runs])),
+        }
+    summary['paper'] = PAPER_TABLE_II
+    if args.plots:
+        summary['plots'] = runs[0].get('plots', [])
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(f'{args.scenario}: {len(seeds)} seeds ({seeds[0]}..{seeds[-1]})'
+          f'{", ideal sensors" if args.ideal_sensors else ""}; mean ± std over seeds of '
+          'the RMS errors (* = above the paper)')
+    print(format_table([(f'platform motion {m}', m, summary['modes'][m]['rms'])
+                        for m in MODES]))
+    for mode in MODES:
+        s = summary['modes'][mode]
+        n = s['nees']
+        print(f'{mode:8} NEES (18 dof, averaged over {len(seeds)} runs): mean {n["mean"]:.2f}, '
+              f'95 % band [{n["band95"][0]:.2f}, {n["band95"][1]:.2f}], '
+              f'{100 * n["fraction_in_band"]:.0f} % of instants in band; NIS '
+              + ', '.join(f'{k} {v:.2f}' for k, v in s['nis'].items())
+              + f'; resets {s["resets"]}; replay {s["replay_speed"]:.1f}x real time')
+    for p in summary.get('plots', []):
+        print(f'figure: {p}')
+    return 0
