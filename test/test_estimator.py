@@ -27,7 +27,8 @@ class Hover:
     """
 
     def __init__(self, settings, seed=1, ideal=False, rpy_deg=(1.0, -1.5, 20.0),
-                 q1q2_deg=(3.0, -2.0), length_m=10.0, yaw_rate_deg_s=0.0):
+                 q1q2_deg=(3.0, -2.0), length_m=10.0, yaw_rate_deg_s=0.0, platform=True):
+        self.platform = platform
         self.rng = np.random.default_rng(seed)
         self.ideal = ideal
         self.rot0 = Rotation.from_euler('XYZ', rpy_deg, degrees=True)
@@ -87,6 +88,9 @@ class Hover:
             est.add(MagnetometerSample(t, R.T @ self.prm.earth_field_enu_T + self.mag_bias
                                        + self.noise(0.4e-6, 3)))
             est.add(AltimeterSample(t, range_m + self.noise(0.1), 0.2, 100.0))
+        if self.platform:
+            # the platform is still, and its odometry says so: platform motion known
+            est.add(PlatformSample(t, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
         return t
 
 
@@ -223,7 +227,7 @@ def test_imu_gap_resets_and_reinitialises_with_an_event(settings):
 
 
 def test_auto_platform_mode_switches_and_reports(settings):
-    hover = Hover(settings, ideal=True)
+    hover = Hover(settings, ideal=True, platform=False)
     est = Estimator(settings)
     for k in range(300):
         t = hover.feed(est, k)
@@ -236,6 +240,11 @@ def test_auto_platform_mode_switches_and_reports(settings):
     messages = [ev.message for ev in est.pop_events()]
     assert any('now known' in m for m in messages)
     assert any('now unknown' in m for m in messages)
+    # Unknown platform motion adds the anchor's acceleration to the velocity process noise.
+    accel_rows = np.diag(est._ukf.Sv)[:3]
+    np.testing.assert_allclose(accel_rows, settings.process_noise_std_unknown_platform[:3])
+    assert accel_rows[0] == pytest.approx(math.hypot(
+        400e-6 * G, settings.parameters['noise.platform_accel_density_m_s2_rthz']))
 
 
 def test_replay_is_deterministic(settings):
