@@ -57,6 +57,8 @@ class Wind:
         self._amplitude = self.gust_std_m_s[:, None] * np.sqrt(2.0 * power)
         self._phase = rng.uniform(0.0, 2.0 * math.pi, (3, _COMPONENTS))
         self._mean = tuple(self.mean_m_s.tolist())
+        self._last_t = math.nan
+        self._last = self._mean
 
     def velocity(self, t: float) -> tuple[float, float, float]:
         """
@@ -75,9 +77,14 @@ class Wind:
         """
         if not self._gusty:
             return self._mean
+        if t == self._last_t:
+            # RK4 evaluates its two middle stages at the same time.
+            return self._last
         gust = (self._amplitude * np.sin(self._omega * t + self._phase)).sum(axis=1)
-        return (self._mean[0] + float(gust[0]), self._mean[1] + float(gust[1]),
-                self._mean[2] + float(gust[2]))
+        self._last_t = t
+        self._last = (self._mean[0] + float(gust[0]), self._mean[1] + float(gust[1]),
+                      self._mean[2] + float(gust[2]))
+        return self._last
 
     def sample(self, t: Any) -> np.ndarray:
         """

@@ -1,0 +1,172 @@
+"""sim_node, live: a real rclpy subscriber receives every topic at its rate, and /clock."""
+
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+
+from tethered_ukf.config import default_config_path
+
+pytestmark = pytest.mark.ros
+
+MODULE = [sys.executable, '-m', 'tethered_ukf.nodes.sim_node']
+SENSOR = qos_profile_sensor_data
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def topics():
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu, JointState, MagneticField, Range
+    return {  # topic: (type, QoS, rate Hz)
+        '/imu/data': (Imu, SENSOR, 100), '/tether/joint_states': (JointState, SENSOR, 100),
+        '/magnetic_field': (MagneticField, SENSOR, 10), '/altimeter': (Range, SENSOR, 10),
+        '/platform/odom': (Odometry, RELIABLE, 100), '/sim/truth/odom': (Odometry, RELIABLE, 100),
+        '/sim/truth/tether': (JointState, RELIABLE, 100),
+        '/sim/truth/biases': (JointState, LATCHED, 1),
+        '/clock': (Clock, QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT), 100),
+    }
+
+
+class Listener:
+    """A plain rclpy node recording (wall time, stamp, message) for each topic."""
+
+    def __init__(self, wanted):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('sim_node_test_listener', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received = {t: [] for t in wanted}
+        for topic, (msg_type, qos, _) in wanted.items():
+            self.node.create_subscription(msg_type, topic, self._callback(topic), qos)
+
+    def _callback(self, topic):
+        def record(msg):
+            stamp = msg.clock if topic == '/clock' else msg.header.stamp
+            self.received[topic].append((time.monotonic(),
+                                         stamp.sec * 10 ** 9 + stamp.nanosec, msg))
+        return record
+
+    def spin_while(self, keep_going, timeout_s):
+        end = time.monotonic() + timeout_s
+        while keep_going() and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def listener():
+    made = []
+
+    def make(wanted):
+        made.append(Listener(wanted))
+        return made[0]
+    yield make
+    for item in made:
+        item.close()
+
+
+def start(*ros_args):
+    args = MODULE + (['--ros-args', *ros_args] if ros_args else [])
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(process, timeout_s=10.0):
+    try:
+        out, err = process.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, err = process.communicate()
+        pytest.fail(f'sim_node did not exit:\n{err}')
+    return process.returncode, out, err
+
+
+def short_scenario(tmp_path, duration_s):
+    text = default_config_path('experiment1.yaml').read_text()
+    path = tmp_path / 'short.yaml'
+    path.write_text(text.replace('duration_s: 50.0', f'duration_s: {duration_s}')
+                    .replace('step_times_s: [5.0, 15.0, 25.0]', 'step_times_s: [0.5, 1, 2]'))
+    return path
+
+
+@pytest.mark.slow
+def test_every_topic_arrives_at_its_rate(tmp_path, listener):
+    wanted = topics()
+    ears = listener(wanted)
+    duration, rtf = 4.0, 4.0
+    process = start('-p', f'scenario:={short_scenario(tmp_path, duration)}',
+                    '-p', f'real_time_factor:={rtf}', '-p', 'wait_for_subscribers:=1')
+    ears.spin_while(lambda: process.poll() is None, 60.0)
+    ears.spin_while(lambda: True, 0.5)          # the last messages in flight
+    status, _, err = finish(process)
+    assert status == 0, err
+    assert 'done: 4 s simulated' in err
+    for topic, (_, _, rate) in wanted.items():
+        got = ears.received[topic]
+        expected = int(duration * rate)
+        # Subscribers can match a little after the start: allow a few early losses.
+        assert 0.85 * expected <= len(got) <= expected, (topic, len(got))
+        stamps = np.array([s for _, s, _ in got])
+        assert stamps[0] >= 1000 * 10 ** 9
+        if len(stamps) > 2:
+            assert np.median(np.diff(stamps)) == 10 ** 9 // rate, topic
+            assert (np.diff(stamps) > 0).all(), topic
+            wall = np.array([w for w, _, _ in got])
+            wall_rate = (len(wall) - 1) / (wall[-1] - wall[0])
+            assert 0.6 * rate * rtf < wall_rate < 1.5 * rate * rtf, (topic, wall_rate)
+    imu = [m for _, _, m in ears.received['/imu/data']]
+    assert np.mean([m.linear_acceleration.z for m in imu]) == pytest.approx(9.81, abs=0.3)
+    assert imu[0].header.frame_id == 'imu_link' and imu[0].orientation_covariance[0] == -1.0
+    assert tuple(ears.received['/tether/joint_states'][0][2].name) == ('tether_q1', 'tether_q2')
+    biases = ears.received['/sim/truth/biases'][0][2]
+    assert len(biases.name) == 21 and biases.name[0] == 'accel_bias_x'
+    odom = ears.received['/sim/truth/odom'][0][2]
+    assert (odom.header.frame_id, odom.child_frame_id) == ('tether_anchor', 'base_link')
+    assert odom.pose.pose.position.z == pytest.approx(10.3, abs=0.01)
+
+
+def test_without_arguments_it_runs_experiment1_in_real_time_and_stops_on_ctrl_c(listener):
+    clock = {'/clock': topics()['/clock']}
+    ears = listener(clock)
+    entry = shutil.which('sim_node', path=str(Path(sys.executable).parent))
+    process = subprocess.Popen([entry] if entry else MODULE, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    ears.spin_while(lambda: len(ears.received['/clock']) < 250 and process.poll() is None,
+                    30.0)
+    process.send_signal(signal.SIGINT)
+    status, _, err = finish(process)
+    assert status == 0, err
+    assert 'scenario experiment1' in err and 'seed 1' in err and 'real-time factor 1x' in err
+    got = ears.received['/clock']
+    assert len(got) >= 250
+    wall = np.array([w for w, _, _ in got])
+    stamps = np.array([s for _, s, _ in got])
+    assert stamps[0] >= 1000 * 10 ** 9 and np.median(np.diff(stamps)) == 10 ** 7
+    speed = (stamps[-1] - stamps[0]) * 1e-9 / (wall[-1] - wall[0])
+    assert 0.8 < speed < 1.25                  # real time
+
+
+@pytest.mark.parametrize('args, message', [
+    (['-p', 'rates.imu_hz:=300'], 'must divide physics_rate_hz'),
+    (['-p', 'scenario:=experiment2'], 'feedback=truth'),
+    (['-p', 'real_time_factor:=3'], 'decimal point'),
+    (['-p', 'scenario:=nope'], "no scenario 'nope'"),
+])
+def test_bad_parameters_exit_with_a_clear_error(args, message):
+    status, _, err = finish(start(*args), timeout_s=30.0)
+    assert status == 2 and message in err and 'Traceback' not in err
