@@ -127,7 +127,8 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
     _p('encoder_joint_names', ['tether_q1', 'tether_q2'],
        'JointState names of the two tether joint angles q1, q2', length=2, read_only=True),
     # Vehicle: a small (12-15 kg) helicopter.
-    _p('vehicle.mass_kg', 13.0, 'Mass of the helicopter', 'kg', low=0.5, high=500.0, read_only=True),
+    _p('vehicle.mass_kg', 13.0, 'Mass of the helicopter', 'kg', low=0.5, high=500.0,
+       read_only=True),
     _p('vehicle.inertia_kg_m2', [0.45, 1.3, 1.1],
        'Principal moments Ixx, Iyy, Izz about HO in H', 'kg m^2', low=1e-4, high=1e4,
        length=3, read_only=True),

@@ -28,7 +28,7 @@ import numpy as np
 from tethered_ukf.sim import sensors
 from tethered_ukf.sim.controller import ControllerInput, ControllerParams, HoverController
 from tethered_ukf.sim.physics import (HelicopterDynamics, POS, QUAT, RATES, STATE_SIZE, THRUST,
-                                      TORQUE, VEL, VehicleParams)
+                                      VehicleParams, VEL)
 from tethered_ukf.sim.platform_motion import PlatformState
 from tethered_ukf.sim.scenario import Scenario
 from tethered_ukf.sim.tether import tether_geometry, TetherGeometry
@@ -158,7 +158,7 @@ class Simulation:
         if scenario.feedback == 'estimate' and feedback is None:
             raise SimulationError(
                 f'scenario {scenario.name!r} closes the loop on the estimate '
-                "(feedback: estimate), which needs the estimator in the loop; run it with "
+                '(feedback: estimate), which needs the estimator in the loop; run it with '
                 'truth feedback instead (scenario override feedback=truth)')
         self._feedback = feedback
         self.vehicle = VehicleParams.from_parameters(params)
