@@ -1,0 +1,178 @@
+"""
+Offline replay on simulator bags: accuracy, consistency, determinism and clear refusals.
+
+The shipped bags (bags/README.md) are replayed as they are; the consistency check makes
+its own shortened experiment 1 with the sensor noise at exactly the filter's Table I
+values (``noise.random_std=false``), since the paper's "random up to sigma" draw makes any
+filter tuned at sigma conservative.
+"""
+
+import json
+from pathlib import Path
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from tethered_ukf import bag
+from tethered_ukf.cli import main as cli_main
+from tethered_ukf.config import default_config_path
+from tethered_ukf.estimator import EstimatorSettings
+from tethered_ukf.evaluation import nees, nees_band, nis_by_sensor, RMS_KEYS, rms_errors
+from tethered_ukf.replay import replay
+
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = ROOT / 'bags' / 'experiment1_seed1'
+SHIPPED_IDEAL = ROOT / 'bags' / 'experiment1_seed1_ideal'
+
+#: RMS of `tethered-ukf replay bags/experiment1_seed1 --platform MODE` (README, bags/README).
+DOCUMENTED = {
+    'known': {'q1_deg': 0.0285351, 'q2_deg': 0.0434378, 'q3_m': 0.0137328,
+              'roll_deg': 0.164693, 'pitch_deg': 0.145962, 'yaw_deg': 0.292641},
+    'unknown': {'q1_deg': 0.0610061, 'q2_deg': 0.108994, 'q3_m': 0.0302353,
+                'roll_deg': 0.200195, 'pitch_deg': 0.40621, 'yaw_deg': 0.322844},
+}
+
+
+def settings(mode, **overrides):
+    return EstimatorSettings.load(overrides={'platform_motion': mode, **overrides})
+
+
+@pytest.fixture(scope='module')
+def shipped():
+    return {mode: replay(SHIPPED, settings(mode)) for mode in ('known', 'unknown')}
+
+
+@pytest.mark.parametrize('mode', ['known', 'unknown'])
+def test_shipped_bag_gives_the_documented_table(shipped, mode):
+    result = shipped[mode]
+    assert len(result.estimates) == 5000 and result.counts.get('resets', 0) == 0
+    rms = rms_errors(result.series, result.truth)
+    for key in RMS_KEYS:
+        assert rms[key] == pytest.approx(DOCUMENTED[mode][key], rel=1e-3), key
+
+
+def test_known_mode_beats_the_unknown_and_uses_the_platform(shipped):
+    known, unknown = shipped['known'], shipped['unknown']
+    assert all(e.platform_known for e in known.estimates[1:])
+    assert not any(e.platform_known for e in unknown.estimates)
+    a = rms_errors(known.series, known.truth)
+    b = rms_errors(unknown.series, unknown.truth)
+    assert a['q2_deg'] < b['q2_deg'] and a['pitch_deg'] < b['pitch_deg']
+
+
+def test_ideal_sensors_converge_to_the_truth():
+    """After the last platform move (t > 35 s) the ideal-sensor estimate sits on the truth."""
+    result = replay(SHIPPED_IDEAL, settings('known'))
+    s, truth = result.series, result.truth
+    late = s.stamp_s - s.stamp_s[0] > 35.0
+    tail = s.select(np.flatnonzero(late))
+    rms = rms_errors(tail, truth)
+    assert rms['q1_deg'] < 0.005 and rms['q2_deg'] < 0.005
+    assert rms['q3_m'] < 0.002
+    # Heading rests on the magnetometer, whose bias (zero here, but the filter cannot know)
+    # trades against yaw until the vehicle turns: the slowest to settle.
+    assert rms['roll_deg'] < 0.01 and rms['pitch_deg'] < 0.01 and rms['yaw_deg'] < 0.08
+
+
+@pytest.fixture(scope='module')
+def fixed_noise_bag(tmp_path_factory):
+    """A 30 s experiment 1 with every sensor noise at exactly its Table I sigma."""
+    tmp = tmp_path_factory.mktemp('consistency')
+    scenario = yaml.safe_load(default_config_path('experiment1.yaml').read_text())
+    scenario['scenario']['ros__parameters']['duration_s'] = 30.0
+    path = tmp / 'short.yaml'
+    path.write_text(yaml.safe_dump(scenario))
+    out = tmp / 'bag'
+    assert cli_main(['simulate', '--scenario', str(path), '--seed', '3', '--out', str(out),
+                     '--set', 'noise.random_std=false', '--quiet']) == 0
+    return out
+
+
+def test_filter_is_consistent_when_the_noise_matches_its_model(fixed_noise_bag):
+    result = replay(fixed_noise_bag, settings('known'))
+    _, values = nees(result.series, result.truth)
+    lo, hi = nees_band(1)
+    # The time average of one run's NEES: a consistent filter gives about 18 (dof).
+    assert lo < values.mean() < hi
+    assert 12.0 < values.mean() < 26.0, values.mean()
+    nis = nis_by_sensor(result.series)
+    for sensor, stats in nis.items():
+        assert 0.8 * stats['dof'] < stats['mean'] < 1.2 * stats['dof'], (sensor, stats)
+
+
+def test_replay_is_deterministic(tmp_path):
+    out_a, out_b = tmp_path / 'a', tmp_path / 'b'
+    a = replay(SHIPPED, settings('known'), out=out_a)
+    b = replay(SHIPPED, settings('known'), out=out_b)
+    np.testing.assert_array_equal(a.series.state, b.series.state)
+    np.testing.assert_array_equal(a.series.covariance, b.series.covariance)
+    with bag.BagReader(out_a) as ra, bag.BagReader(out_b) as rb:
+        assert ra.topics == rb.topics
+        for topic in ra.topics:
+            assert ra.message_count(topic) == rb.message_count(topic) == 5000
+        odom_a = ra.arrays('/tethered_ukf/odom')
+        odom_b = rb.arrays('/tethered_ukf/odom')
+        np.testing.assert_array_equal(odom_a.stamp_ns, odom_b.stamp_ns)
+        np.testing.assert_array_equal(odom_a['position_m'], odom_b['position_m'])
+
+
+def test_output_bag_holds_the_estimates(tmp_path):
+    out = tmp_path / 'est'
+    result = replay(SHIPPED, settings('known'), out=out)
+    with bag.BagReader(out) as reader:
+        assert reader.topics == {'/tethered_ukf/odom': bag.ODOMETRY,
+                                 '/tethered_ukf/pose': bag.POSE_STAMPED,
+                                 '/tethered_ukf/tether': bag.JOINT_STATE}
+        tether = reader.read('/tethered_ukf/tether')
+        odom = reader.read('/tethered_ukf/odom')
+    e = result.estimates[1234]
+    assert tether[1234].stamp_ns == round(e.stamp_s * 1e9)
+    np.testing.assert_allclose(tether[1234].position, e.tether)
+    np.testing.assert_allclose(tether[1234].effort, e.tether_std)
+    assert odom[1234].frame_id == 'tether_anchor' and odom[1234].child_frame_id == 'base_link'
+    np.testing.assert_allclose(odom[1234].position_m, e.position_enu_m)
+    np.testing.assert_allclose(odom[1234].pose_covariance, e.pose_covariance)
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, '-m', 'tethered_ukf', *map(str, args)],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_cli_json_summary(tmp_path):
+    done = run_cli('replay', SHIPPED, '--platform', 'known', '--json', '--out', tmp_path / 'o')
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary['estimates'] == 5000 and summary['platform_motion'] == 'known'
+    assert summary['rms']['q3_m'] == pytest.approx(DOCUMENTED['known']['q3_m'], rel=2e-3)
+    assert summary['speed'] > 1.0
+
+
+def write_bag(path, topics):
+    """A bag with one IMU message on each topic: enough to exercise the checks."""
+    with bag.BagWriter(path, [(t, bag.IMU) for t in topics]) as writer:
+        for topic in topics:
+            writer.write(topic, 1, bag.imu_message(1, 'imu_link', [0, 0, 0], [0, 0, 9.8]))
+
+
+@pytest.mark.parametrize('topics, message', [
+    (['/imu/data'], r"has no topic '/tether/joint_states'; it has: /imu/data"),
+    (['/imu/data', '/tether/joint_states'],
+     r"topic '/tether/joint_states' in bag .* has type sensor_msgs/msg/Imu, expected "
+     r'sensor_msgs/msg/JointState'),
+    (None, 'is not a rosbag2 directory'),
+])
+def test_bad_bags_fail_with_a_clear_message_and_no_traceback(tmp_path, topics, message):
+    path = tmp_path / 'bag'
+    if topics is None:
+        path.mkdir()
+    else:
+        write_bag(path, topics)
+    done = run_cli('replay', path, '--no-out')
+    assert done.returncode == 2
+    assert 'Traceback' not in done.stderr
+    assert re.search(message, done.stderr), done.stderr
