@@ -18,8 +18,10 @@ from tethered_ukf.config import default_config_path
 pytestmark = pytest.mark.ros
 
 MODULE = [sys.executable, '-m', 'tethered_ukf.nodes.sim_node']
-SENSOR = qos_profile_sensor_data
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# Best effort, as the publisher's sensor-data QoS, but with a deep queue so that a busy
+# test process does not drop what it has not yet handled (the machine is shared).
+SENSOR = QoSProfile(depth=500, reliability=qos_profile_sensor_data.reliability)
+RELIABLE = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -34,7 +36,7 @@ def topics():
         '/platform/odom': (Odometry, RELIABLE, 100), '/sim/truth/odom': (Odometry, RELIABLE, 100),
         '/sim/truth/tether': (JointState, RELIABLE, 100),
         '/sim/truth/biases': (JointState, LATCHED, 1),
-        '/clock': (Clock, QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT), 100),
+        '/clock': (Clock, SENSOR, 100),
     }
 
 
@@ -170,3 +172,26 @@ def test_without_arguments_it_runs_experiment1_in_real_time_and_stops_on_ctrl_c(
 def test_bad_parameters_exit_with_a_clear_error(args, message):
     status, _, err = finish(start(*args), timeout_s=30.0)
     assert status == 2 and message in err and 'Traceback' not in err
+
+
+def test_loop_restarts_the_scenario_with_stamps_that_keep_increasing(tmp_path, listener):
+    clock = {'/clock': topics()['/clock']}
+    ears = listener(clock)
+    process = start('-p', f'scenario:={short_scenario(tmp_path, 0.5)}', '-p', 'loop:=true',
+                    '-p', 'real_time_factor:=2.0')
+
+    def span_s():
+        got = ears.received['/clock']
+        return (got[-1][1] - got[0][1]) * 1e-9 if got else 0.0
+    # Discovery can take a while: wait until what arrived spans two restarts at least.
+    ears.spin_while(lambda: span_s() < 1.2 and process.poll() is None, 30.0)
+    assert span_s() >= 1.2
+    assert process.poll() is None                  # still running after two loops
+    process.send_signal(signal.SIGINT)
+    status, _, err = finish(process)
+    assert status == 0, err
+    assert err.count('scenario short done') >= 2
+    stamps = np.array([s for _, s, _ in ears.received['/clock']])
+    steps = np.diff(stamps)
+    # Continuous across the restarts: every step a whole tick (best effort may drop one).
+    assert (steps > 0).all() and (steps % 10 ** 7 == 0).all() and np.median(steps) == 10 ** 7

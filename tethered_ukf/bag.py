@@ -44,8 +44,8 @@ from rosbags.typesys import get_typestore, Stores
 import yaml
 
 __all__ = [
-    'CLOCK', 'IMU', 'JOINT_STATE', 'MAGNETIC_FIELD', 'ODOMETRY', 'POSE_STAMPED', 'RANGE',
-    'TYPESTORE', 'BagError', 'BagReader', 'BagWriter', 'ClockRecord', 'ImuRecord',
+    'CLOCK', 'IMU', 'JOINT_STATE', 'MAGNETIC_FIELD', 'ODOMETRY', 'POSE_STAMPED',
+    'QOS_PROFILES', 'RANGE', 'SUPPORTED_TYPES', 'TYPESTORE', 'BagError', 'BagReader', 'BagWriter', 'ClockRecord', 'ImuRecord',
     'JointStateRecord', 'MagneticFieldRecord', 'OdometryRecord', 'PoseRecord', 'RangeRecord',
     'Record', 'TopicArrays', 'clock_message', 'imu_message', 'joint_state_message',
     'magnetic_field_message', 'odometry_message', 'pose_stamped_message', 'range_message',
@@ -805,6 +805,75 @@ class BagReader:
         for connection, log_time, raw in self._reader.messages(connections=connections):
             msg = self._reader.deserialize(raw, connection.msgtype)
             yield topic_name(connection.topic), int(log_time), _CONVERTERS[connection.msgtype](msg)
+
+    def raw_messages(self, topics: Mapping[str, str] | Iterable[str] | None = None, *,
+                     start_ns: int | None = None, stop_ns: int | None = None
+                     ) -> Iterator[tuple[str, int, str, bytes]]:
+        """
+        Yield the serialised messages of some topics in log-time order, undeserialised.
+
+        Unlike :meth:`records` this takes topics of any type (a bag player or a copy needs
+        no converter), so only presence and, when given, the type are checked.
+
+        Parameters
+        ----------
+        topics
+            Topic -> expected type, or topics, or None for every topic.
+        start_ns, stop_ns
+            Only messages logged in ``[start_ns, stop_ns)``; None: from the start / to the end.
+
+        Yields
+        ------
+        tuple
+            ``(topic, log_time_ns, msgtype, data)`` with the topic fully qualified and
+            ``data`` the CDR bytes as stored.
+
+        Raises
+        ------
+        BagError
+            A topic is missing or has another type than the one given.
+
+        """
+        have = self.topics
+        if topics is None:
+            names = list(have)
+        else:
+            wanted = dict(topics) if isinstance(topics, Mapping) else dict.fromkeys(topics)
+            names = []
+            for topic, msgtype in wanted.items():
+                name = topic_name(topic)
+                if name not in have:
+                    listing = ', '.join(f'{t} ({m})' for t, m in sorted(have.items()))
+                    raise BagError(f'bag {self.path} has no topic {name!r}; it has: '
+                                   f'{listing or "no topics"}')
+                if msgtype is not None and have[name] != msgtype:
+                    raise BagError(f'topic {name!r} in bag {self.path} has type '
+                                   f'{have[name]}, expected {msgtype}')
+                names.append(name)
+        connections = [c for t in names for c in self._connections[t]]
+        for connection, log_time, raw in self._reader.messages(
+                connections=connections, start=start_ns, stop=stop_ns):
+            yield topic_name(connection.topic), int(log_time), connection.msgtype, bytes(raw)
+
+    def offered_qos(self, topic: str) -> list[Qos]:
+        """
+        Return the QoS profiles offered by a topic's recorded publishers (empty: unknown).
+
+        Parameters
+        ----------
+        topic
+            The topic.
+
+        Returns
+        -------
+        list
+            ``rosbags.interfaces.Qos`` profiles, as ``metadata.yaml`` stores them.
+
+        """
+        profiles: list[Qos] = []
+        for connection in self._connections.get(topic_name(topic), ()):
+            profiles += list(getattr(connection.ext, 'offered_qos_profiles', None) or ())
+        return profiles
 
     def read(self, topic: str, msgtype: str | None = None) -> list[Record]:
         """
