@@ -45,7 +45,8 @@ import yaml
 
 __all__ = [
     'CLOCK', 'IMU', 'JOINT_STATE', 'MAGNETIC_FIELD', 'ODOMETRY', 'POSE_STAMPED',
-    'QOS_PROFILES', 'RANGE', 'SUPPORTED_TYPES', 'TYPESTORE', 'BagError', 'BagReader', 'BagWriter', 'ClockRecord', 'ImuRecord',
+    'QOS_PROFILES', 'RANGE', 'SUPPORTED_TYPES', 'TYPESTORE', 'BagError', 'BagReader',
+    'BagWriter', 'ClockRecord', 'ImuRecord',
     'JointStateRecord', 'MagneticFieldRecord', 'OdometryRecord', 'PoseRecord', 'RangeRecord',
     'Record', 'TopicArrays', 'clock_message', 'imu_message', 'joint_state_message',
     'magnetic_field_message', 'odometry_message', 'pose_stamped_message', 'range_message',
