@@ -15,14 +15,13 @@ import sys
 
 import numpy as np
 import pytest
-import yaml
-
 from tethered_ukf import bag
 from tethered_ukf.cli import main as cli_main
 from tethered_ukf.config import default_config_path
 from tethered_ukf.estimator import EstimatorSettings
-from tethered_ukf.evaluation import nees, nees_band, nis_by_sensor, RMS_KEYS, rms_errors
+from tethered_ukf.evaluation import nees, nees_band, nis_by_sensor, rms_errors, RMS_KEYS
 from tethered_ukf.replay import replay
+import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ROOT / 'bags' / 'experiment1_seed1'
@@ -80,7 +79,7 @@ def test_ideal_sensors_converge_to_the_truth():
 
 @pytest.fixture(scope='module')
 def fixed_noise_bag(tmp_path_factory):
-    """A 30 s experiment 1 with every sensor noise at exactly its Table I sigma."""
+    """Simulate 30 s of experiment 1 with every sensor noise at exactly its Table I sigma."""
     tmp = tmp_path_factory.mktemp('consistency')
     scenario = yaml.safe_load(default_config_path('experiment1.yaml').read_text())
     scenario['scenario']['ros__parameters']['duration_s'] = 30.0
@@ -153,7 +152,7 @@ def test_cli_json_summary(tmp_path):
 
 
 def write_bag(path, topics):
-    """A bag with one IMU message on each topic: enough to exercise the checks."""
+    """Write a bag with one IMU message on each topic: enough to exercise the checks."""
     with bag.BagWriter(path, [(t, bag.IMU) for t in topics]) as writer:
         for topic in topics:
             writer.write(topic, 1, bag.imu_message(1, 'imu_link', [0, 0, 0], [0, 0, 9.8]))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 #: command -> (module, one-line help)
@@ -19,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     'replay': ('tethered_ukf.commands.replay',
                'run the estimator over a rosbag2 bag and write its estimates'),
     'evaluate': ('tethered_ukf.commands.evaluate',
-                 'Monte Carlo over seeds against the paper\'s Table II'),
+                 "Monte Carlo over seeds against the paper's Table II"),
     'bench': ('tethered_ukf.bench', 'time the filter step and print the figures'),
 }
 
@@ -60,3 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f'tethered-ukf {args.command}: interrupted', file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of our output went away (``... | head``): not an error of ours.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0

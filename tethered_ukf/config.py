@@ -313,7 +313,7 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        low=1e-4, high=100.0),
     _p('noise.platform_accel_density_m_s2_rthz', 0.5,
        'While the platform motion is unknown: density of the anchor acceleration the filter '
-       'cannot see, added to the velocity process noise (0 = the paper\'s plain zero vS)',
+       "cannot see, added to the velocity process noise (0 = the paper's plain zero vS)",
        'm/s^2/sqrt(Hz)', low=0.0, high=100.0),
     # Bias random walks (paper eqs. 36-38).
     _p('noise.accel_bias_walk_m_s2_rts', 1.0e-4,

@@ -67,7 +67,7 @@ class ReplayResult:
 
     @property
     def speed(self) -> float:
-        """Data seconds replayed per wall-clock second."""
+        """Return the data seconds replayed per wall-clock second."""
         return self.data_s / self.wall_s if self.wall_s > 0 else math.inf
 
 

@@ -103,7 +103,7 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                 raise RuntimeError(f'seed {seed}: the replay produced no scored estimates')
             _, values = nees(result.series, result.truth)
             out[mode] = {'rms': rms_errors(result.series, result.truth), 'nees': values,
-                         'nis': [n for n in result.series.nis],
+                         'nis': list(result.series.nis),
                          'speed': result.speed, 'resets': result.counts.get('resets', 0),
                          'step_ms': float(result.series.step_time_s.mean() * 1e3)}
             results[mode] = result
