@@ -1,0 +1,719 @@
+"""
+``estimator_node``: the SR-UKF estimator, live.
+
+::
+
+    ros2 run tethered_ukf estimator_node --ros-args --params-file config/estimator.yaml
+    estimator_node --ros-args -p use_sim_time:=true     # beside sim_node, bag_player --clock
+
+A thin adapter around :class:`tethered_ukf.estimator.Estimator`, the very object that the
+offline replay drives; every computation stays there, and messages are converted by
+:mod:`tethered_ukf.conversions` on both paths.
+
+Inputs (DESIGN §6, sensor-data QoS): ``imu/data``, ``tether/joint_states`` (names from
+``encoder_joint_names``), ``magnetic_field``, ``altimeter`` and, optional,
+``platform/odom``, whose use ``platform_motion`` selects (``known``, ``unknown`` or
+``auto``: known while it arrives).
+
+Outputs (reliable, depth 10, stamped with the IMU sample each estimate describes):
+``tethered_ukf/odom`` (nav_msgs/Odometry: pose of ``base_link`` in the anchor frame with
+its 6x6 covariance, twist in ``base_link``), ``tethered_ukf/pose`` (PoseStamped) and
+``tethered_ukf/tether`` (JointState ``q1``, ``q2`` rad and ``q3`` m in ``position``, their
+standard deviations in ``effort``); ``/diagnostics`` at 1 Hz; service ``~/reset``
+(std_srvs/Trigger) reinitialises the filter from the next measurements.
+
+Timing. Subscriptions only convert and queue. A timer at ``rate_hz`` on the node clock
+(so ``use_sim_time`` follows ``/clock``) feeds the queued samples to the estimator in
+stamp order, exactly as the offline replay does: one filter step per IMU sample, after
+every sample stamped no later than it. A sample stamped ``t`` is fed once
+
+* ``t`` is :data:`HOLD_PERIODS` timer periods old on the node clock, which gives the
+  other messages of the same instant time to arrive, and both 100 Hz streams (IMU and
+  encoders) have delivered a sample stamped ``t`` or later: an executor that has fallen
+  behind takes one message per topic and turn, so the sparse 10 Hz topics run ahead of
+  the dense ones and must wait for them; or
+* it has waited :data:`WAIT_PERIODS` periods of wall time, so that a silent stream or
+  stamps from another clock delay the estimates but never stop them.
+
+With ``/clock`` from sim_node or bag_player this makes the live estimates those of the
+offline replay. A late timer costs latency, never a sample: it runs every step that is
+due. Latency from stamp to publication is thus ``HOLD_PERIODS`` to ``HOLD_PERIODS + 1``
+periods plus the step; the node reports it in its diagnostics and when it stops.
+
+Robustness: a message that cannot be converted is counted (never raised); the estimator
+rejects and counts bad samples; resets and platform-mode switches are logged; the
+diagnostics say ERROR when the IMU is stale or the estimates stop, WARN for a missing
+aiding sensor, a reset, rejected or lost samples, and not being initialised.
+"""
+
+from __future__ import annotations
+
+import array
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+import functools
+import math
+import sys
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from std_srvs.srv import Trigger
+from tethered_ukf import bag
+from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, validate_value
+from tethered_ukf.conversions import (estimate_messages, Frames, INPUT_TYPES, OUTPUT_TYPES,
+                                      sample_from_record)
+from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings
+from tethered_ukf.nodes.common import (descriptor, message_class, RELIABLE_QOS, sensor_qos,
+                                       StopSignals)
+from tethered_ukf.samples import Sample
+from threadpoolctl import threadpool_info, threadpool_limits
+
+__all__ = ['CLOCK_SENSORS', 'EstimatorNode', 'HOLD_PERIODS', 'InputQueue', 'Queued',
+           'WAIT_PERIODS', 'blas_threads', 'feed', 'main']
+
+#: A sample is due when its stamp is this many timer periods old on the node clock (and
+#: the IMU and encoder streams have reached it) ...
+HOLD_PERIODS = 0.25
+#: ... or when it has waited this many periods of wall time, whatever its stamp.
+WAIT_PERIODS = 10.0
+#: The streams that share the 100 Hz clock: every other input waits for them.
+CLOCK_SENSORS = ('imu', 'encoders')
+#: Queue bound, in seconds of 100 Hz inputs; beyond it the oldest samples are dropped.
+_QUEUE_SECONDS = 2.0
+_INPUT_TOPIC_PARAMETER = {'imu': 'topics.imu', 'encoders': 'topics.encoders',
+                          'magnetometer': 'topics.magnetometer',
+                          'altimeter': 'topics.altimeter', 'platform': 'topics.platform_odom'}
+#: Degrees of freedom of each sensor's NIS (the magnetometer in its tangent plane).
+_NIS_DOF = {'encoders': 2, 'altimeter': 1, 'magnetometer': 2}
+_OK, _WARN, _ERROR = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN),
+                      ord(DiagnosticStatus.ERROR))
+_LEVEL_NAMES = {_OK: 'OK', _WARN: 'WARN', _ERROR: 'ERROR'}
+
+
+@dataclass(frozen=True)
+class Queued:
+    """A converted input waiting to be fed: its stamp and wall-clock arrival."""
+
+    stamp_s: float
+    received_s: float
+    sensor: str
+    sample: Sample
+
+
+class InputQueue:
+    """
+    Inputs between their arrival and the timer that feeds them to the estimator.
+
+    Parameters
+    ----------
+    hold_s
+        A sample is due once ``stamp <= now - hold_s`` on the node clock and every stream
+        of ``clock_sensors`` has delivered a sample stamped no earlier ...
+    wait_s
+        ... or once it arrived ``wait_s`` ago on the wall clock.
+    capacity
+        At most this many samples wait; the oldest is dropped (and counted) beyond it.
+    clock_sensors
+        The streams every sample waits for.
+
+    """
+
+    def __init__(self, hold_s: float, wait_s: float, capacity: int,
+                 clock_sensors: tuple[str, ...] = CLOCK_SENSORS) -> None:
+        self.hold_s = hold_s
+        self.wait_s = wait_s
+        self.capacity = capacity
+        self.dropped = 0
+        self._items: list[Queued] = []
+        self._newest: dict[str, float] = dict.fromkeys(clock_sensors, -math.inf)
+
+    def __len__(self) -> int:
+        """Return the number of waiting samples."""
+        return len(self._items)
+
+    def push(self, item: Queued) -> None:
+        """Queue a sample (dropping the oldest when full)."""
+        if len(self._items) >= self.capacity:
+            del self._items[0]
+            self.dropped += 1
+        self._items.append(item)
+        if item.sensor in self._newest:
+            self._newest[item.sensor] = max(self._newest[item.sensor], item.stamp_s)
+
+    def due(self, now_s: float, wall_s: float) -> list[Queued]:
+        """
+        Remove and return the samples that are due, in stamp order.
+
+        Parameters
+        ----------
+        now_s
+            Node-clock time, s.
+        wall_s
+            Wall-clock (monotonic) time, s.
+
+        Returns
+        -------
+        list
+            The due samples, sorted by stamp (arrival order among equal stamps).
+
+        """
+        stamp_limit = min(now_s - self.hold_s, *self._newest.values())
+        wall_limit = wall_s - self.wait_s
+        due, keep = [], []
+        for item in self._items:
+            if item.stamp_s <= stamp_limit or item.received_s <= wall_limit:
+                due.append(item)
+            else:
+                keep.append(item)
+        self._items = keep
+        due.sort(key=lambda item: item.stamp_s)
+        return due
+
+
+def feed(estimator: Estimator, samples: Iterable[Queued],
+         step: Callable[[Queued], None]) -> set[str]:
+    """
+    Feed samples in stamp order, stepping once per accepted IMU sample (the replay's rule).
+
+    Parameters
+    ----------
+    estimator
+        Receives each sample with :meth:`~tethered_ukf.estimator.Estimator.add`.
+    samples
+        Sorted by stamp.
+    step
+        Called with the IMU sample once every sample stamped no later than it was added.
+
+    Returns
+    -------
+    set
+        The sensors of which a sample was accepted.
+
+    """
+    accepted = set()
+    pending = None
+    for item in samples:
+        if pending is not None and item.stamp_s > pending.stamp_s:
+            step(pending)
+            pending = None
+        if estimator.add(item.sample):
+            accepted.add(item.sensor)
+            if item.sensor == 'imu':
+                pending = item
+    if pending is not None:
+        step(pending)
+    return accepted
+
+
+@dataclass
+class _Input:
+    """What the diagnostics say about one input topic."""
+
+    topic: str
+    received: int = 0
+    lost: int = 0
+    unconvertible: int = 0
+    last_stamp_s: float | None = None
+    last_accepted_wall_s: float | None = None
+    window_received: int = 0
+    window_first_stamp_s: float | None = None
+
+
+@dataclass
+class _Window:
+    """Figures since the last diagnostics message."""
+
+    started_wall_s: float
+    estimates: int = 0
+    first_stamp_s: float | None = None
+    last_stamp_s: float | None = None
+    step_s: list[float] = field(default_factory=list)
+    latency_stamp_s: list[float] = field(default_factory=list)
+    latency_wall_s: list[float] = field(default_factory=list)
+    nis: dict[str, list[float]] = field(default_factory=dict)
+    events: list[str] = field(default_factory=list)
+    resets: list[str] = field(default_factory=list)
+
+
+def _python_value(value: Any) -> Any:
+    """ROS parameter value as the schema expects it (arrays as lists)."""
+    if isinstance(value, (array.array, np.ndarray)):
+        return list(value.tolist())
+    return value
+
+
+def _percentile_ms(values: Iterable[float], q: float) -> float:
+    data = np.fromiter(values, dtype=float)
+    return float(np.percentile(data, q) * 1e3) if data.size else math.nan
+
+
+def blas_threads() -> int:
+    """Return the largest thread count of the loaded BLAS/OpenMP libraries (1 if none)."""
+    return max([int(lib.get('num_threads', 1)) for lib in threadpool_info()] or [1])
+
+
+class EstimatorNode(Node):
+    """
+    The estimator as a ROS 2 node (see the module documentation).
+
+    Parameters
+    ----------
+    kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+
+    Raises
+    ------
+    tethered_ukf.config.ConfigError
+        A parameter that cannot be used, with the reason.
+
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('estimator_node', **kwargs)
+        self._specs: dict[str, ParamSpec] = {s.name: s for s in ESTIMATOR_PARAMS}
+        self._values = {spec.name: self._declare(spec) for spec in ESTIMATOR_PARAMS}
+        try:
+            self.settings = EstimatorSettings.from_parameters(self._values)
+        except ValueError as exc:
+            raise ConfigError(f'estimator parameters: {exc}') from exc
+        self._staged: tuple[dict[str, Any], EstimatorSettings] | None = None
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+        self.est = Estimator(self.settings)
+        self.frames = Frames.from_parameters(self._values)
+        self._joint_names = tuple(self._values['encoder_joint_names'])
+        period = 1.0 / self.settings.rate_hz
+        self.queue = InputQueue(HOLD_PERIODS * period, WAIT_PERIODS * period,
+                                int(_QUEUE_SECONDS * 6 * self.settings.rate_hz))
+        self._period_s = period
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+        self.inputs: dict[str, _Input] = {}
+        for sensor, msgtype in INPUT_TYPES.items():
+            topic = self._values[_INPUT_TOPIC_PARAMETER[sensor]]
+            subscription = self.create_subscription(
+                message_class(msgtype), topic,
+                functools.partial(self._on_message, sensor, msgtype),
+                sensor_qos(depth=50),
+                event_callbacks=SubscriptionEventCallbacks(
+                    message_lost=functools.partial(self._on_lost, sensor)))
+            self.inputs[sensor] = _Input(subscription.topic_name)
+        self._outputs = {
+            key: self.create_publisher(message_class(msgtype), self._values[f'topics.{key}'],
+                                       RELIABLE_QOS)
+            for key, msgtype in OUTPUT_TYPES.items()}
+        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+
+        self.published = 0
+        self.imu_gaps = 0
+        self._last_imu_stamp: float | None = None
+        self._last_estimate_wall_s: float | None = None
+        self._window = _Window(time.monotonic())
+        self._run = {'step_s': deque(maxlen=100_000), 'latency_stamp_s': deque(maxlen=100_000),
+                     'latency_wall_s': deque(maxlen=100_000)}
+        self._first_stamp_s: float | None = None
+        self._last_stamp_s: float | None = None
+        self._node_time_at_diagnostics: float | None = None
+        self._level = _OK
+        self.create_timer(period, self._process)
+        # On the wall clock: feeds the inputs that waited too long when the node clock
+        # stalls (no /clock), and reports even then.
+        self.create_timer(0.1, self._process, clock=self._steady)
+        self.create_timer(1.0, self._on_diagnostics, clock=self._steady)
+        self.get_logger().info(
+            f'estimating at {self.settings.rate_hz:g} Hz on the '
+            f'{"simulated" if self._use_sim_time() else "system"} clock, platform motion '
+            f'{self.settings.platform_motion}; inputs '
+            + ', '.join(i.topic for i in self.inputs.values()) + '; outputs '
+            + ', '.join(p.topic_name for p in self._outputs.values()))
+
+    # -- parameters ---------------------------------------------------------------------
+    def _declare(self, spec: ParamSpec) -> Any:
+        try:
+            param = self.declare_parameter(spec.name, spec.default, descriptor(spec))
+        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+            hint = (' (write floats with a decimal point, e.g. 100.0)'
+                    if spec.kind.startswith('float') and 'INTEGER' in str(exc) else '')
+            raise ConfigError(f'parameter {spec.name!r}: {exc}{hint}; allowed: '
+                              f'{spec.allowed()}') from None
+        return validate_value(spec, _python_value(param.value), 'ROS parameter')
+
+    def _validate_parameters(self, parameters: list[Any]) -> SetParametersResult:
+        """Refuse a change the schema does not allow, with the reason (before it is set)."""
+        values = dict(self._values)
+        ours = False
+        for param in parameters:
+            spec = self._specs.get(param.name)
+            if spec is None:
+                continue
+            ours = True
+            try:
+                values[param.name] = validate_value(spec, _python_value(param.value),
+                                                    'set parameter')
+            except ConfigError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        if ours:
+            try:
+                self._staged = (values, EstimatorSettings.from_parameters(values))
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Any]) -> None:
+        """Adopt an accepted change: noise at once, ``initial.*`` at the next initialisation."""
+        if self._staged is None:
+            return
+        values, settings = self._staged
+        self._staged = None
+        changed = {k: v for k, v in values.items() if self._values[k] != v}
+        self._values, self.settings = values, settings
+        self.est.set_noise(settings)
+        if changed:
+            self.get_logger().info('parameters changed: '
+                                   + ', '.join(f'{k} = {v}' for k, v in changed.items()))
+
+    def _use_sim_time(self) -> bool:
+        return bool(self.get_parameter('use_sim_time').value)
+
+    # -- inputs ---------------------------------------------------------------------------
+    def _on_message(self, sensor: str, msgtype: str, msg: Any) -> None:
+        stats = self.inputs[sensor]
+        stats.received += 1
+        stats.window_received += 1
+        try:
+            sample = sample_from_record(sensor, bag.record_from_message(msg, msgtype),
+                                        self._joint_names)
+        except bag.BagError:
+            self.est.rejected[(sensor, 'missing joint names')] += 1
+            return
+        except Exception:  # noqa: B902  a sensor message must never stop the node
+            stats.unconvertible += 1
+            self.est.rejected[(sensor, 'unreadable message')] += 1
+            return
+        if stats.window_first_stamp_s is None:
+            stats.window_first_stamp_s = sample.stamp_s
+        stats.last_stamp_s = sample.stamp_s
+        self.queue.push(Queued(sample.stamp_s, time.monotonic(), sensor, sample))
+
+    def _on_lost(self, sensor: str, info: Any) -> None:
+        self.inputs[sensor].lost += int(getattr(info, 'total_count_change', 1))
+
+    # -- the filter -----------------------------------------------------------------------
+    def _process(self) -> None:
+        """Feed the due samples and publish the estimates of the steps they make."""
+        now_s = self.get_clock().now().nanoseconds * 1e-9
+        due = self.queue.due(now_s, time.monotonic())
+        if due:
+            wall = time.monotonic()
+            for sensor in feed(self.est, due, self._step):
+                self.inputs[sensor].last_accepted_wall_s = wall
+
+    def _step(self, imu: Queued) -> None:
+        if self._last_imu_stamp is not None:
+            missing = round((imu.stamp_s - self._last_imu_stamp) / self._period_s) - 1
+            self.imu_gaps += max(missing, 0)
+        self._last_imu_stamp = imu.stamp_s
+        estimate = self.est.tick()
+        self._log_events()
+        if estimate is not None:
+            self._publish(estimate, imu.received_s)
+
+    def _publish(self, estimate: Estimate, received_s: float) -> None:
+        for key, msg in estimate_messages(estimate, self.frames).items():
+            self._outputs[key].publish(bag.serialize(msg))
+        wall = time.monotonic()
+        latency_stamp = self.get_clock().now().nanoseconds * 1e-9 - estimate.stamp_s
+        latency_wall = wall - received_s
+        self.published += 1
+        self._last_estimate_wall_s = wall
+        w = self._window
+        w.estimates += 1
+        if w.first_stamp_s is None:
+            w.first_stamp_s = estimate.stamp_s
+        w.last_stamp_s = estimate.stamp_s
+        if self._first_stamp_s is None:
+            self._first_stamp_s = estimate.stamp_s
+        self._last_stamp_s = estimate.stamp_s
+        for name, value in (('step_s', estimate.step_time_s), ('latency_stamp_s', latency_stamp),
+                            ('latency_wall_s', latency_wall)):
+            getattr(w, name).append(value)
+            self._run[name].append(value)
+        for sensor, value in estimate.nis.items():
+            w.nis.setdefault(sensor, []).append(value)
+
+    def _log_events(self) -> None:
+        log = self.get_logger()
+        for event in self.est.pop_events():
+            text = f'{event.stamp_s:.2f} s: {event.message}'
+            # rclpy ties one severity to each logging call site, hence three calls.
+            if event.level == 'error':
+                log.error(text)
+            elif event.level == 'warn':
+                log.warning(text)
+            else:
+                log.info(text)
+            self._window.events.append(text)
+            if 'reset' in event.message:
+                self._window.resets.append(text)
+
+    def _on_reset(self, request: Any, response: Any) -> Any:
+        self.est.reset('requested on ~/reset')
+        self._last_imu_stamp = None
+        self._log_events()
+        response.success = True
+        response.message = 'filter reset; it reinitialises from the next measurements'
+        return response
+
+    # -- diagnostics ----------------------------------------------------------------------
+    def _on_diagnostics(self) -> None:
+        array_msg = DiagnosticArray()
+        array_msg.header.stamp = self.get_clock().now().to_msg()
+        array_msg.status = self.diagnostics()
+        self._diagnostics.publish(array_msg)
+
+    def diagnostics(self) -> list[DiagnosticStatus]:
+        """
+        Summarise the last window, start a new one, and return the statuses to publish.
+
+        Returns
+        -------
+        list of diagnostic_msgs.msg.DiagnosticStatus
+            ``estimator_node: filter`` (level with its reasons, output rate, latency, step
+            time, NIS, counts) and one ``estimator_node: input <topic>`` per input.
+
+        """
+        wall = time.monotonic()
+        w, self._window = self._window, _Window(wall)
+        span = max(wall - w.started_wall_s, 1e-9)
+        now_s = self.get_clock().now().nanoseconds * 1e-9
+        clock_stopped = (self._node_time_at_diagnostics is not None
+                         and now_s == self._node_time_at_diagnostics)
+        self._node_time_at_diagnostics = now_s
+        arriving = any(st.window_received for st in self.inputs.values())
+        name = self.get_name()
+        est, s = self.est, self.settings
+        stale_s = s.max_imu_gap_s
+        reasons: list[tuple[int, str]] = []
+        inputs = []
+        for sensor, stats in self.inputs.items():
+            level, text, values = self._input_status(sensor, stats, wall, now_s, stale_s)
+            inputs.append(_status(level, f'{name}: input {stats.topic}', text, values,
+                                  self.get_fully_qualified_name()))
+            if level != _OK:
+                reasons.append((level, f'{sensor}: {text}'))
+            stats.window_received = 0
+            stats.window_first_stamp_s = None
+        if clock_stopped and arriving and self._use_sim_time():
+            reasons.append((_ERROR, 'node clock stopped: use_sim_time is set but /clock does '
+                                    'not advance'))
+        if not est.initialised:
+            missing = [x for x in ('imu', 'encoders', 'magnetometer', 'altimeter')
+                       if est.latest_stamp(x) is None]
+            reasons.append((_WARN, 'not initialised' + (
+                f' (waiting for {", ".join(missing)})' if missing else '')))
+        elif w.estimates == 0:
+            reasons.append((_ERROR, f'no estimate for {span:.1f} s'))
+        for text in w.resets:
+            reasons.append((_WARN, text))
+        rejected = sum(est.rejected.values())
+        lost = sum(st.lost for st in self.inputs.values()) + self.queue.dropped + self.imu_gaps
+        mean_step = float(np.mean(w.step_s)) if w.step_s else math.nan
+        if w.step_s and mean_step > 0.8 * self._period_s:
+            reasons.append((_WARN, f'mean step time {mean_step * 1e3:.2f} ms leaves no margin '
+                                   f'in the {self._period_s * 1e3:.1f} ms period'))
+        nis_values = []
+        for sensor, dof in _NIS_DOF.items():
+            values = w.nis.get(sensor)
+            if not values:
+                continue
+            mean = float(np.mean(values))
+            nis_values.append(KeyValue(key=f'NIS {sensor} mean ({dof} dof)', value=f'{mean:.3f}'))
+            if len(values) >= 5 and mean > 3.0 * dof:
+                reasons.append((_WARN, f'{sensor} NIS {mean:.1f} (expected {dof}): measurements '
+                                       'disagree with the filter'))
+        level = max([lvl for lvl, _ in reasons], default=_OK)
+        message = '; '.join(text for lvl, text in sorted(reasons, key=lambda r: -r[0])) or \
+            'estimating'
+        data_rate = ((w.estimates - 1) / (w.last_stamp_s - w.first_stamp_s)
+                     if w.estimates > 1 and w.last_stamp_s > w.first_stamp_s else 0.0)
+        values = [
+            ('initialised', str(est.initialised).lower()),
+            ('platform motion', f'{s.platform_motion}'
+             + ('' if est.last_estimate is None else
+                f' ({"known" if est.last_estimate.platform_known else "unknown"})')),
+            ('estimates', str(self.published)),
+            ('output rate [Hz]', f'{data_rate:.1f}'),
+            ('output rate, wall clock [Hz]', f'{w.estimates / span:.1f}'),
+            ('step time mean [ms]', _ms(mean_step)),
+            ('step time max [ms]', _ms(max(w.step_s, default=math.nan))),
+            ('latency from stamp, median [ms]', _ms(_median(w.latency_stamp_s))),
+            ('latency from stamp, p99 [ms]', f'{_percentile_ms(w.latency_stamp_s, 99):.2f}'),
+            ('latency from arrival, median [ms]', _ms(_median(w.latency_wall_s))),
+            ('latency from arrival, p99 [ms]', f'{_percentile_ms(w.latency_wall_s, 99):.2f}'),
+            ('rejected samples', str(rejected)),
+            ('dropped samples', str(lost)),
+            ('IMU gaps (samples)', str(self.imu_gaps)),
+            ('queue overflow', str(self.queue.dropped)),
+            ('queued', str(len(self.queue))),
+            ('resets', str(est.counts.get('resets', 0))),
+            ('time updates only', str(est.counts.get('time_updates_only', 0))),
+            ('BLAS threads', str(blas_threads())),
+        ]
+        filter_status = _status(level, f'{name}: filter', message, values,
+                                self.get_fully_qualified_name())
+        filter_status.values.extend(nis_values)
+        self._report_level(level, message)
+        return [filter_status] + inputs
+
+    def _input_status(self, sensor: str, stats: _Input, wall: float, now_s: float,
+                      stale_s: float) -> tuple[int, str, list[tuple[str, str]]]:
+        est = self.est
+        rejected = {r: n for (x, r), n in est.rejected.items() if x == sensor}
+        since = None if stats.last_accepted_wall_s is None else wall - stats.last_accepted_wall_s
+        optional = sensor == 'platform' and self.settings.platform_motion != 'known'
+        if since is None or since > stale_s:
+            what = 'no valid sample' if since is None else f'stale ({since:.2f} s)'
+            if rejected:
+                what += ' (rejected: ' + ', '.join(f'{r} x{n}' for r, n in rejected.items()) + ')'
+            if optional:
+                level, text = _OK, what + ': platform motion unknown'
+            else:
+                level = _ERROR if sensor == 'imu' else _WARN
+                text = {'imu': 'stale IMU: ', 'encoders': 'no encoders: '}.get(sensor, '') + what
+        else:
+            level, text = _OK, 'arriving'
+            if stats.lost:
+                level, text = _WARN, f'{stats.lost} lost'
+        rate = 0.0
+        if stats.window_received > 1 and stats.last_stamp_s is not None and \
+                stats.window_first_stamp_s is not None and \
+                stats.last_stamp_s > stats.window_first_stamp_s:
+            rate = (stats.window_received - 1) / (stats.last_stamp_s - stats.window_first_stamp_s)
+        values = [
+            ('rate [Hz]', f'{rate:.1f}'),
+            ('age [s]', 'none' if stats.last_stamp_s is None else
+             f'{now_s - stats.last_stamp_s:.3f}'),
+            ('since last valid sample, wall clock [s]', 'never' if since is None else
+             f'{since:.3f}'),
+            ('received', str(stats.received)),
+            ('accepted', str(est.accepted.get(sensor, 0))),
+            ('rejected', str(sum(rejected.values()))),
+            ('lost', str(stats.lost)),
+        ] + [(f'rejected: {r}', str(n)) for r, n in rejected.items()]
+        return level, text, values
+
+    def _report_level(self, level: int, message: str) -> None:
+        if level == self._level:
+            return
+        log = self.get_logger()
+        text = f'diagnostics {_LEVEL_NAMES[level]}: {message}'
+        if level == _ERROR:
+            log.error(text)
+        elif level == _WARN:
+            log.warning(text)
+        else:
+            log.info(text)
+        self._level = level
+
+    # -- summary --------------------------------------------------------------------------
+    def summary(self) -> dict[str, float]:
+        """
+        Figures of the run so far: output rate, latency and step time.
+
+        Returns
+        -------
+        dict
+            ``estimates``, ``rate_hz`` (in data time), ``latency_stamp_ms`` and
+            ``latency_arrival_ms`` (``median``, ``p99``), ``step_ms`` (``mean``, ``p99``,
+            ``max``), over the latest 100 000 estimates.
+
+        """
+        run = self._run
+        span = (self._last_stamp_s - self._first_stamp_s) if self.published > 1 else 0.0
+        return {
+            'estimates': self.published,
+            'rate_hz': (self.published - 1) / span if span > 0 else 0.0,
+            'latency_stamp_ms': {'median': _percentile_ms(run['latency_stamp_s'], 50),
+                                 'p99': _percentile_ms(run['latency_stamp_s'], 99)},
+            'latency_arrival_ms': {'median': _percentile_ms(run['latency_wall_s'], 50),
+                                   'p99': _percentile_ms(run['latency_wall_s'], 99)},
+            'step_ms': {'mean': float(np.mean(run['step_s']) * 1e3) if run['step_s'] else
+                        math.nan, 'p99': _percentile_ms(run['step_s'], 99),
+                        'max': float(max(run['step_s'], default=math.nan) * 1e3)},
+        }
+
+    def log_summary(self) -> None:
+        """Log the run's figures (at shutdown)."""
+        s = self.summary()
+        if not s['estimates']:
+            self.get_logger().info('published no estimate')
+            return
+        self.get_logger().info(
+            f'published {s["estimates"]} estimates at {s["rate_hz"]:.1f} Hz; latency from '
+            f'stamp median {s["latency_stamp_ms"]["median"]:.2f} ms, p99 '
+            f'{s["latency_stamp_ms"]["p99"]:.2f} ms; from arrival median '
+            f'{s["latency_arrival_ms"]["median"]:.2f} ms, p99 '
+            f'{s["latency_arrival_ms"]["p99"]:.2f} ms; step mean {s["step_ms"]["mean"]:.2f} '
+            f'ms, p99 {s["step_ms"]["p99"]:.2f} ms, max {s["step_ms"]["max"]:.2f} ms; '
+            f'rejected {sum(self.est.rejected.values())}, resets '
+            f'{self.est.counts.get("resets", 0)}')
+
+
+def _median(values: list[float]) -> float:
+    return float(np.median(values)) if values else math.nan
+
+
+def _ms(seconds: float) -> str:
+    return 'none' if math.isnan(seconds) else f'{seconds * 1e3:.3f}'
+
+
+def _status(level: int, name: str, message: str, values: list[tuple[str, str]],
+            hardware_id: str) -> DiagnosticStatus:
+    return DiagnosticStatus(level=bytes([level]), name=name, message=message,
+                            hardware_id=hardware_id,
+                            values=[KeyValue(key=k, value=v) for k, v in values])
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``estimator_node``: returns the exit status."""
+    # One BLAS thread: the filter's matrices are small, and threads only add tail latency.
+    threadpool_limits(limits=1)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopSignals()
+    node = None
+    executor = SingleThreadedExecutor()
+    status = 0
+    try:
+        node = EstimatorNode()
+        executor.add_node(node)
+        stop.spin(executor)
+    except ConfigError as exc:
+        print(f'estimator_node: error: {exc}', file=sys.stderr)
+        status = 2
+    except ExternalShutdownException:
+        pass
+    finally:
+        if node is not None:
+            node.log_summary()
+        executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
