@@ -1,0 +1,317 @@
+"""
+``bag_player``: play a rosbag2 directory onto ROS topics with the recorded timing.
+
+::
+
+    bag_player bags/experiment1_seed1 --clock          # then nodes with use_sim_time follow
+    bag_player BAG --rate 3 --topics imu/data tether/joint_states magnetic_field altimeter
+    bag_player BAG --loop --restamp                    # a live-looking, endless sensor feed
+
+``ros2 bag play`` is not available from PyPI; this plays MCAP or sqlite3 bags with
+``rosbags``. Messages go out serialised, exactly as stored, in log-time order, each at
+its log time scaled by ``--rate``, with the QoS their recorded publishers offered
+(``metadata.yaml``; reliable, depth 10 when the bag does not say). With ``--clock`` a
+``rosgraph_msgs/Clock`` of each new log time is published on ``/clock`` just before the
+messages logged at it (a bag's own ``/clock`` is then not played), so a node with
+``use_sim_time`` sees the data time advance with the data.
+
+Header stamps are kept, except that ``--restamp`` shifts every header stamp (and
+``/clock``) by one offset so that the first message is stamped at the wall-clock time it
+is played, as if the sensors were live; and ``--loop`` shifts each further pass by the
+bag's duration so that time keeps running forward (a filter rejects stamps that go back).
+A shifted message is deserialised, restamped and serialised again (``rosbags``).
+``--wait-for`` holds playback until the named topics have a subscriber.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosbags.interfaces import QosDurability, QosReliability
+
+from tethered_ukf import bag
+from tethered_ukf.nodes.common import message_class, StopSignals
+
+__all__ = ['BagPlayer', 'main', 'restamped']
+
+_CLOCK_TOPIC = '/clock'
+_Time = bag.TYPESTORE.types['builtin_interfaces/msg/Time']
+
+
+def _qos(profiles: list[Any]) -> QoSProfile:
+    """Return the rclpy profile of recorded QoS profiles (reliable, depth 10 if unknown)."""
+    if not profiles:
+        return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    p = profiles[0]
+    reliable = all(q.reliability != QosReliability.BEST_EFFORT for q in profiles)
+    latched = all(q.durability == QosDurability.TRANSIENT_LOCAL for q in profiles)
+    return QoSProfile(
+        depth=max(int(p.depth), 1) if p.depth else 10, history=HistoryPolicy.KEEP_LAST,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def _shift(time_msg: Any, offset_ns: int) -> Any:
+    sec, nanosec = divmod(int(time_msg.sec) * 1_000_000_000 + int(time_msg.nanosec) + offset_ns,
+                          1_000_000_000)
+    return _Time(sec=sec, nanosec=nanosec)
+
+
+def restamped(data: bytes, msgtype: str, offset_ns: int) -> bytes:
+    """
+    Shift a serialised message's header stamp (or a Clock's time) by ``offset_ns``.
+
+    Parameters
+    ----------
+    data
+        CDR bytes.
+    msgtype
+        Its type.
+    offset_ns
+        The shift, ns.
+
+    Returns
+    -------
+    bytes
+        The restamped message, or ``data`` itself when it has no stamp or its type is
+        unknown to ``rosbags``.
+
+    """
+    if offset_ns == 0:
+        return data
+    try:
+        msg = bag.TYPESTORE.deserialize_cdr(data, msgtype)
+    except Exception:  # noqa: B902  a type rosbags cannot read is played unchanged
+        return data
+    if hasattr(msg, 'header'):
+        msg.header.stamp = _shift(msg.header.stamp, offset_ns)
+    elif msgtype == bag.CLOCK:
+        msg.clock = _shift(msg.clock, offset_ns)
+    else:
+        return data
+    return bag.serialize(msg)
+
+
+class BagPlayer(Node):
+    """
+    Publishes one bag's topics.
+
+    Parameters
+    ----------
+    reader
+        The open bag.
+    topics
+        Topics to play (None: all).
+    clock
+        Publish ``/clock``.
+    kwargs
+        Passed to :class:`rclpy.node.Node`.
+
+    """
+
+    def __init__(self, reader: bag.BagReader, topics: list[str] | None, clock: bool,
+                 **kwargs: Any) -> None:
+        super().__init__('bag_player', **kwargs)
+        self.reader = reader
+        have = reader.topics
+        wanted = [bag.topic_name(t) for t in topics] if topics else list(have)
+        missing = [t for t in wanted if t not in have]
+        if missing:
+            raise bag.BagError(f'bag {reader.path} has no topic {", ".join(missing)}; it has: '
+                               + ', '.join(sorted(have)))
+        if clock and _CLOCK_TOPIC in wanted:
+            wanted.remove(_CLOCK_TOPIC)
+        self.publishers_by_topic = {}
+        for topic in wanted:
+            try:
+                cls = message_class(have[topic])
+            except ValueError as exc:
+                self.get_logger().warning(f'not playing {topic}: {exc}')
+                continue
+            self.publishers_by_topic[topic] = self.create_publisher(
+                cls, topic, _qos(reader.offered_qos(topic)))
+        if not self.publishers_by_topic:
+            raise bag.BagError(f'nothing to play from {reader.path}')
+        self.clock = (self.create_publisher(message_class(bag.CLOCK), _CLOCK_TOPIC,
+                                            QoSProfile(depth=10,
+                                                       reliability=ReliabilityPolicy.RELIABLE))
+                      if clock else None)
+        self.played = 0
+
+    def wait_for(self, topics: list[str], stop: StopSignals) -> bool:
+        """
+        Wait until each of ``topics`` (played ones or ``/clock``) has a subscriber.
+
+        Parameters
+        ----------
+        topics
+            Topic names.
+        stop
+            Ends the wait when a stop is requested.
+
+        Returns
+        -------
+        bool
+            False when stopped first.
+
+        """
+        pubs = []
+        for topic in topics:
+            name = bag.topic_name(topic)
+            pub = self.clock if name == _CLOCK_TOPIC else self.publishers_by_topic.get(name)
+            if pub is None:
+                raise bag.BagError(f'--wait-for {name}: not a played topic')
+            pubs.append(pub)
+        self.get_logger().info('waiting for subscribers on ' + ', '.join(topics))
+        while not stop.requested:
+            if all(p.get_subscription_count() > 0 for p in pubs):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def play(self, stop: StopSignals, rate: float = 1.0, start_offset_s: float = 0.0,
+             duration_s: float | None = None, loop: bool = False,
+             restamp: bool = False) -> bool:
+        """
+        Publish the bag (once, or until stopped with ``loop``).
+
+        Parameters
+        ----------
+        stop
+            Ends playback when a stop is requested.
+        rate
+            Playback speed, log-time seconds per wall-clock second.
+        start_offset_s
+            Skip this much of the bag's start, s.
+        duration_s
+            Play only this much, s (None: to the end).
+        loop
+            Start again at the end, time shifted forward by the played span.
+        restamp
+            Shift stamps so that the first message is stamped now (system clock).
+
+        Returns
+        -------
+        bool
+            True if it played to the end, False if stopped.
+
+        """
+        start_ns = self.reader.start_ns + int(start_offset_s * 1e9)
+        stop_ns = None if duration_s is None else start_ns + int(duration_s * 1e9)
+        topics = list(self.publishers_by_topic)
+        shift0 = time.time_ns() - start_ns if restamp else 0
+        wall0 = time.monotonic()
+        span_ns = None
+        for n_loop in itertools.count():
+            first = last = None
+            steps: list[int] = []
+            loop_ns = 0 if span_ns is None else n_loop * span_ns
+            shift = shift0 + loop_ns
+            last_clock = None
+            for topic, log_ns, msgtype, data in self.reader.raw_messages(
+                    topics, start_ns=start_ns, stop_ns=stop_ns):
+                if first is None:
+                    first = log_ns
+                elif log_ns != last and len(steps) < 1000:
+                    steps.append(log_ns - last)
+                last = log_ns
+                if not self._wait_until(wall0 + (log_ns - start_ns + loop_ns) * 1e-9 / rate,
+                                        stop):
+                    return False
+                if self.clock is not None and log_ns != last_clock:
+                    self.clock.publish(bag.serialize(bag.clock_message(log_ns + shift)))
+                    last_clock = log_ns
+                self.publishers_by_topic[topic].publish(restamped(data, msgtype, shift))
+                self.played += 1
+            if not loop or first is None:
+                return True
+            if span_ns is None:
+                # The next pass starts one typical message interval after this one ends.
+                span_ns = last - start_ns + (int(np.median(steps)) if steps else 1_000_000)
+
+    @staticmethod
+    def _wait_until(deadline: float, stop: StopSignals) -> bool:
+        while True:
+            if stop.requested:
+                return False
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                return True
+            time.sleep(min(remaining, 0.1))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the command-line parser."""
+    parser = argparse.ArgumentParser(
+        prog='bag_player', description='Play a rosbag2 directory (MCAP or sqlite3) onto ROS '
+                                       'topics with the recorded timing.')
+    parser.add_argument('bag', help='rosbag2 directory')
+    parser.add_argument('--rate', type=float, default=1.0,
+                        help='playback speed factor (default 1)')
+    parser.add_argument('--loop', action='store_true',
+                        help='play again at the end, with time running on')
+    parser.add_argument('--topics', nargs='+', metavar='TOPIC',
+                        help='topics to play (default: all)')
+    parser.add_argument('--clock', action='store_true',
+                        help='publish /clock at the log times (for use_sim_time)')
+    parser.add_argument('--restamp', action='store_true',
+                        help='shift stamps so that the data looks live (system clock)')
+    parser.add_argument('--start-offset', type=float, default=0.0, metavar='S',
+                        help="skip the bag's first S seconds")
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help='play only S seconds')
+    parser.add_argument('--wait-for', nargs='+', default=[], metavar='TOPIC',
+                        help='wait until these topics have a subscriber before playing')
+    parser.add_argument('--delay', type=float, default=0.0, metavar='S',
+                        help='wait S seconds before playing (after --wait-for)')
+    return parser
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``bag_player``: returns the exit status."""
+    argv = sys.argv if args is None else args
+    cli = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    if not cli.rate > 0.0:
+        print('bag_player: error: --rate must be positive', file=sys.stderr)
+        return 2
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopSignals()
+    node = None
+    status = 0
+    try:
+        with bag.BagReader(cli.bag) as reader:
+            node = BagPlayer(reader, cli.topics, cli.clock)
+            log = node.get_logger()
+            if cli.wait_for and not node.wait_for(cli.wait_for, stop):
+                return 0
+            if cli.delay > 0.0 and not BagPlayer._wait_until(time.monotonic() + cli.delay, stop):
+                return 0
+            log.info(f'playing {reader.path} ({len(node.publishers_by_topic)} topics'
+                     f'{", /clock" if cli.clock else ""}) at {cli.rate:g}x'
+                     f'{", looping" if cli.loop else ""}{", restamped" if cli.restamp else ""}')
+            started = time.monotonic()
+            done = node.play(stop, cli.rate, cli.start_offset, cli.duration, cli.loop,
+                             cli.restamp)
+            log.info(f'{"played" if done else "stopped after"} {node.played} messages in '
+                     f'{time.monotonic() - started:.2f} s')
+    except bag.BagError as exc:
+        print(f'bag_player: error: {exc}', file=sys.stderr)
+        status = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
