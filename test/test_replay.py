@@ -103,29 +103,28 @@ def test_filter_is_consistent_when_the_noise_matches_its_model(fixed_noise_bag):
         assert 0.8 * stats['dof'] < stats['mean'] < 1.2 * stats['dof'], (sensor, stats)
 
 
-def test_replay_is_deterministic(tmp_path):
-    out_a, out_b = tmp_path / 'a', tmp_path / 'b'
-    a = replay(SHIPPED, settings('known'), out=out_a)
-    b = replay(SHIPPED, settings('known'), out=out_b)
+@pytest.fixture(scope='module')
+def written(tmp_path_factory):
+    out = tmp_path_factory.mktemp('written') / 'estimates'
+    return out, replay(SHIPPED, settings('known'), out=out)
+
+
+def test_replay_is_deterministic(shipped, written):
+    """Two replays of one bag (one also writing its estimates) agree bit for bit."""
+    a, (_, b) = shipped['known'], written
     np.testing.assert_array_equal(a.series.state, b.series.state)
     np.testing.assert_array_equal(a.series.covariance, b.series.covariance)
-    with bag.BagReader(out_a) as ra, bag.BagReader(out_b) as rb:
-        assert ra.topics == rb.topics
-        for topic in ra.topics:
-            assert ra.message_count(topic) == rb.message_count(topic) == 5000
-        odom_a = ra.arrays('/tethered_ukf/odom')
-        odom_b = rb.arrays('/tethered_ukf/odom')
-        np.testing.assert_array_equal(odom_a.stamp_ns, odom_b.stamp_ns)
-        np.testing.assert_array_equal(odom_a['position_m'], odom_b['position_m'])
+    np.testing.assert_array_equal(a.series.stamp_s, b.series.stamp_s)
 
 
-def test_output_bag_holds_the_estimates(tmp_path):
-    out = tmp_path / 'est'
-    result = replay(SHIPPED, settings('known'), out=out)
+def test_output_bag_holds_the_estimates(written):
+    out, result = written
     with bag.BagReader(out) as reader:
         assert reader.topics == {'/tethered_ukf/odom': bag.ODOMETRY,
                                  '/tethered_ukf/pose': bag.POSE_STAMPED,
                                  '/tethered_ukf/tether': bag.JOINT_STATE}
+        for topic in reader.topics:
+            assert reader.message_count(topic) == 5000
         tether = reader.read('/tethered_ukf/tether')
         odom = reader.read('/tethered_ukf/odom')
     e = result.estimates[1234]
@@ -142,12 +141,13 @@ def run_cli(*args):
                           capture_output=True, text=True, timeout=300)
 
 
-def test_cli_json_summary(tmp_path):
-    done = run_cli('replay', SHIPPED, '--platform', 'known', '--json', '--out', tmp_path / 'o')
+def test_cli_json_summary():
+    done = run_cli('replay', SHIPPED, '--platform', 'unknown', '--json', '--no-out')
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
-    assert summary['estimates'] == 5000 and summary['platform_motion'] == 'known'
-    assert summary['rms']['q3_m'] == pytest.approx(DOCUMENTED['known']['q3_m'], rel=2e-3)
+    assert summary['estimates'] == 5000 and summary['platform_motion'] == 'unknown'
+    assert summary['rms']['q3_m'] == pytest.approx(DOCUMENTED['unknown']['q3_m'], rel=1e-3)
+    assert summary['output'] is None
     assert summary['speed'] > 1.0
 
 
