@@ -31,6 +31,7 @@ __all__ = [
     'ConfigError',
     'ParamSpec',
     'ESTIMATOR_PARAMS',
+    'GEOMETRY_PARAMS',
     'config_dir',
     'default_config_path',
     'flatten',
@@ -268,6 +269,22 @@ def _p(name: str, default: Any, description: str, unit: str = '', **kw: Any) -> 
     return ParamSpec(name, default, description, unit, **kw)
 
 
+#: The vehicle geometry (paper Fig. 1, eqs. 40, 45, 49), shared by the estimator and the
+#: simulator so that their names, units and defaults cannot drift apart.
+GEOMETRY_PARAMS: tuple[ParamSpec, ...] = (
+    _p('geometry.com_above_joint_m', 0.30,
+       'd: distance of the centre of mass HO above the tether joint PH, along h3', 'm',
+       low=0.0, high=5.0, read_only=True),
+    _p('geometry.imu_from_com_m', [0.05, 0.0, 0.10],
+       'IMU position from HO in the body frame (FLU)', 'm', low=-5.0, high=5.0, length=3,
+       read_only=True),
+    _p('geometry.altimeter_from_joint_m', [0.25, 0.0, 0.05],
+       'Altimeter PA position from the tether joint PH in the body frame (FLU)', 'm',
+       low=-5.0, high=5.0, length=3, read_only=True),
+    _p('geometry.gravity_m_s2', 9.80665, 'Acceleration of gravity', 'm/s^2',
+       low=9.7, high=9.9, read_only=True),
+)
+
 #: The estimator's parameters (``config/estimator.yaml``). Noise defaults are the paper's
 #: Table I; geometry is that of a small helicopter (12-15 kg class).
 ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
@@ -322,18 +339,7 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'Gyroscope bias random walk', 'deg/s/sqrt(s)', low=0.0, high=10.0),
     _p('noise.mag_bias_walk_ut_rts', 1.0e-3,
        'Magnetometer bias random walk', 'uT/sqrt(s)', low=0.0, high=10.0),
-    # Geometry (paper Fig. 1, eqs. 40, 45, 49).
-    _p('geometry.com_above_joint_m', 0.30,
-       'd: distance of the centre of mass HO above the tether joint PH, along h3', 'm',
-       low=0.0, high=5.0, read_only=True),
-    _p('geometry.imu_from_com_m', [0.05, 0.0, 0.10],
-       'IMU position from HO in the body frame (FLU)', 'm', low=-5.0, high=5.0, length=3,
-       read_only=True),
-    _p('geometry.altimeter_from_joint_m', [0.25, 0.0, 0.05],
-       'Altimeter PA position from the tether joint PH in the body frame (FLU)', 'm',
-       low=-5.0, high=5.0, length=3, read_only=True),
-    _p('geometry.gravity_m_s2', 9.80665, 'Acceleration of gravity', 'm/s^2',
-       low=9.7, high=9.9, read_only=True),
+    *GEOMETRY_PARAMS,
     # SR-UKF scaling (DESIGN §5).
     _p('ukf.alpha', 1.0,
        'Sigma-point spread; 1 keeps every weight >= 0 for L = 40 (see srukf docs)',

@@ -20,13 +20,14 @@ the one the filter is configured for.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 import math
 import os
 from pathlib import Path
 from typing import Any
 
-from tethered_ukf.config import (ConfigError, default_config_path, load_parameters,
-                                 ParamSpec)
+from tethered_ukf.config import (ConfigError, default_config_path, GEOMETRY_PARAMS,
+                                 load_parameters, ParamSpec)
 
 __all__ = [
     'SCENARIO_NODE',
@@ -152,18 +153,9 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
        low=1.0, high=1e5, read_only=True),
     _p('vehicle.torque_max_n_m', [20.0, 20.0, 10.0], 'Largest body torque per axis', 'N m',
        low=1e-3, high=1e4, length=3, read_only=True),
-    # Geometry: the estimator's names and defaults.
-    _p('geometry.com_above_joint_m', 0.30,
-       'd: distance of the centre of mass HO above the tether joint PH, along h3', 'm',
-       low=0.0, high=5.0, read_only=True),
-    _p('geometry.imu_from_com_m', [0.05, 0.0, 0.10],
-       'IMU position from HO in the body frame (FLU)', 'm', low=-5.0, high=5.0, length=3,
-       read_only=True),
-    _p('geometry.altimeter_from_joint_m', [0.25, 0.0, 0.05],
-       'Altimeter PA position from the tether joint PH in the body frame (FLU)', 'm',
-       low=-5.0, high=5.0, length=3, read_only=True),
-    _p('geometry.gravity_m_s2', 9.80665, 'Acceleration of gravity', 'm/s^2',
-       low=0.0, high=9.9, read_only=True),
+    # Geometry: the estimator's names and defaults; g may be 0 here for physics tests.
+    *(replace(spec, low=0.0) if spec.name == 'geometry.gravity_m_s2' else spec
+      for spec in GEOMETRY_PARAMS),
     # Tether.
     _p('tether.tension_n', 40.0,
        'TC: constant tension the winch keeps, pulling PH towards PS (0: no tether force)',
