@@ -175,3 +175,18 @@ def test_bad_bags_fail_with_a_clear_message_and_no_traceback(tmp_path, topics, m
     assert done.returncode == 2
     assert 'Traceback' not in done.stderr
     assert re.search(message, done.stderr), done.stderr
+
+
+def test_sqlite3_bags_replay_too(tmp_path):
+    scenario = yaml.safe_load(default_config_path('hover.yaml').read_text())
+    scenario['scenario']['ros__parameters']['duration_s'] = 5.0
+    path = tmp_path / 'hover.yaml'
+    path.write_text(yaml.safe_dump(scenario))
+    out = tmp_path / 'bag'
+    assert cli_main(['simulate', '--scenario', str(path), '--seed', '2', '--out', str(out),
+                     '--storage', 'sqlite3', '--quiet']) == 0
+    assert any(p.suffix == '.db3' for p in out.iterdir())
+    result = replay(out, settings('known'))
+    assert len(result.estimates) == 500
+    rms = rms_errors(result.series, result.truth)
+    assert rms['q1_deg'] < 0.2 and rms['q3_m'] < 0.1
