@@ -22,7 +22,8 @@ its 6x6 covariance, twist in ``base_link``), ``tethered_ukf/pose`` (PoseStamped)
 standard deviations in ``effort``); ``/diagnostics`` at 1 Hz; service ``~/reset``
 (std_srvs/Trigger) reinitialises the filter from the next measurements.
 
-Timing. Subscriptions only convert and queue. A timer at ``rate_hz`` on the node clock
+Timing. Subscriptions (raw, deserialised by ``rosbags`` as the offline replay reads a
+bag) only convert and queue. A timer at ``rate_hz`` on the node clock
 (so ``use_sim_time`` follows ``/clock``) feeds the queued samples to the estimator in
 stamp order, exactly as the offline replay does: one filter step per IMU sample, after
 every sample stamped no later than it. A sample stamped ``t`` is fed once
@@ -306,7 +307,7 @@ class EstimatorNode(Node):
             subscription = self.create_subscription(
                 message_class(msgtype), topic,
                 functools.partial(self._on_message, sensor, msgtype),
-                sensor_qos(depth=50),
+                sensor_qos(depth=50), raw=True,
                 event_callbacks=SubscriptionEventCallbacks(
                     message_lost=functools.partial(self._on_lost, sensor)))
             self.inputs[sensor] = _Input(subscription.topic_name)
@@ -389,11 +390,13 @@ class EstimatorNode(Node):
         return bool(self.get_parameter('use_sim_time').value)
 
     # -- inputs ---------------------------------------------------------------------------
-    def _on_message(self, sensor: str, msgtype: str, msg: Any) -> None:
+    def _on_message(self, sensor: str, msgtype: str, data: bytes) -> None:
         stats = self.inputs[sensor]
         stats.received += 1
         stats.window_received += 1
         try:
+            # The offline replay's deserialiser, and a quarter of rclpy's cost.
+            msg = bag.TYPESTORE.deserialize_cdr(data, msgtype)
             sample = sample_from_record(sensor, bag.record_from_message(msg, msgtype),
                                         self._joint_names)
         except bag.BagError:
