@@ -22,6 +22,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     'evaluate': ('tethered_ukf.commands.evaluate',
                  "Monte Carlo over seeds against the paper's Table II"),
     'bench': ('tethered_ukf.bench', 'time the filter step and print the figures'),
+    'demo': ('tethered_ukf.commands.demo',
+             'run sim_node, estimator_node and the recorder live on experiment 1, then score '
+             'the estimates against the paper'),
 }
 
 

@@ -28,7 +28,8 @@ from . import quaternion as quat
 from .estimator import Estimate
 
 __all__ = ['EstimateSeries', 'NEES_DIM', 'PAPER_TABLE_II', 'RMS_KEYS', 'TruthSeries',
-           'nees', 'nees_band', 'nis_by_sensor', 'pair_by_stamp', 'rms_errors']
+           'nees', 'nees_band', 'nis_by_sensor', 'pair_by_stamp', 'rms_errors',
+           'series_from_outputs']
 
 #: The paper's Table II (experiment 1), RMS errors.
 PAPER_TABLE_II: dict[str, dict[str, float]] = {
@@ -82,6 +83,47 @@ class EstimateSeries:
         return EstimateSeries(self.stamp_s[rows], self.state[rows], self.covariance[rows],
                               self.euler_rad[rows], self.step_time_s[rows],
                               [self.sensors[i] for i in rows], [self.nis[i] for i in rows])
+
+
+def series_from_outputs(stamp_s: np.ndarray, tether: np.ndarray, quaternion: np.ndarray,
+                        velocity_enu_m_s: np.ndarray | None = None) -> EstimateSeries:
+    """
+    Build the estimates of a recorded run from what its messages carry.
+
+    A live run's estimates come back as messages (``tethered_ukf/tether`` and
+    ``tethered_ukf/odom``), not :class:`~tethered_ukf.estimator.Estimate` objects; this
+    fills what :func:`rms_errors` and the figures read. The rest (biases, covariances, step
+    times) is NaN, so NEES and timing cannot be taken from it.
+
+    Parameters
+    ----------
+    stamp_s
+        (N,) stamps, s.
+    tether
+        (N, 3) q1, q2 (rad), q3 (m).
+    quaternion
+        (N, 4) body to ENU, scalar first.
+    velocity_enu_m_s
+        (N, 3) inertial velocity of HO, or None (NaN).
+
+    Returns
+    -------
+    EstimateSeries
+        The series.
+
+    """
+    stamp_s = np.asarray(stamp_s, dtype=float)
+    n = len(stamp_s)
+    q = np.asarray(quaternion, dtype=float).reshape(n, 4)
+    state = np.full((n, model.NX), np.nan)
+    state[:, model.P] = np.asarray(tether, dtype=float).reshape(n, 3)
+    state[:, model.Q] = q
+    if velocity_enu_m_s is not None:
+        state[:, model.V] = np.asarray(velocity_enu_m_s, dtype=float).reshape(n, 3)
+    return EstimateSeries(stamp_s=stamp_s, state=state,
+                          covariance=np.full((n, model.NX, model.NX), np.nan),
+                          euler_rad=quat.euler_from_quaternion(q.T).T.reshape(n, 3),
+                          step_time_s=np.full(n, np.nan), sensors=[()] * n, nis=[{}] * n)
 
 
 def pair_by_stamp(est_stamps: np.ndarray, truth_stamps: np.ndarray,

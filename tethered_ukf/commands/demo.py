@@ -1,0 +1,292 @@
+"""
+``tethered-ukf demo``: the live pipeline on the paper's experiment 1, scored.
+
+It starts, each as its own process on one private DDS domain,
+
+* ``estimator_node`` with ``use_sim_time`` and ``config/estimator.yaml``,
+* ``sim_node`` on ``experiment1`` (seed 1) at ``--rate`` times real time, with ``/clock``,
+  waiting until both the estimator and the recorder subscribe,
+* ``recorder``, writing the estimates, the truth, the IMU and ``/diagnostics`` to a bag,
+
+and stops them all when the scenario is over (or on Ctrl-C: SIGINT, then SIGTERM, then
+SIGKILL). Then it prints the RMS errors of the recorded estimates beside the paper's
+Table II, compares them with the offline replay of the same flight (the shipped bag
+``bags/experiment1_seed1``, or a fresh simulation when the bag is missing), replays that
+flight once more with the platform motion unknown (Table II's second row), and writes
+Figs. 3, 4 and 7 of those replays.
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+import math
+import os
+from pathlib import Path
+import shutil
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from .processes import ProcessSet
+from .. import bag
+from .. import quaternion as quat
+from ..cli import CommandError
+from ..config import default_config_path
+from ..conversions import TETHER_NAMES
+from ..estimator import EstimatorSettings
+from ..evaluation import EstimateSeries, pair_by_stamp, series_from_outputs
+
+__all__ = ['add_arguments', 'compare', 'recorded_diagnostics', 'recorded_estimates', 'run']
+
+_SHIPPED_BAG = Path(__file__).resolve().parents[2] / 'bags' / 'experiment1_seed1'
+_DEG = 180.0 / math.pi
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``demo`` options."""
+    parser.add_argument('--rate', type=float, default=3.0,
+                        help='real-time factor of the simulation (default 3)')
+    parser.add_argument('--out', type=Path, default=Path('out/demo'),
+                        help='directory for the recorded bag, logs and figures '
+                             '(default out/demo; its previous run is replaced)')
+    parser.add_argument('--no-figures', action='store_true', help='skip the figures')
+
+
+def _environment() -> dict[str, str]:
+    env = dict(os.environ)
+    for name in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
+        env.setdefault(name, '1')
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    # A domain of its own, so that a second demo or a test run on the machine never mixes in.
+    env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    return env
+
+
+def recorded_estimates(reader: bag.BagReader,
+                       topics: tuple[str, str] = ('/tethered_ukf/tether', '/tethered_ukf/odom')
+                       ) -> EstimateSeries:
+    """
+    Read the estimates of a recorded run (tether JointState and Odometry) into a series.
+
+    Parameters
+    ----------
+    reader
+        The recorded bag.
+    topics
+        The tether and odometry topics.
+
+    Returns
+    -------
+    EstimateSeries
+        One row per stamp present on both topics (see
+        :func:`tethered_ukf.evaluation.series_from_outputs`).
+
+    """
+    tether = reader.arrays(topics[0], bag.JOINT_STATE)
+    odom = reader.arrays(topics[1], bag.ODOMETRY)
+    if not len(tether) or not len(odom):
+        raise bag.BagError(f'{reader.path}: no estimates recorded')
+    columns = [list(tether.names).index(n) for n in TETHER_NAMES]
+    at = {int(s): i for i, s in enumerate(odom.stamp_ns)}
+    rows = [i for i, s in enumerate(tether.stamp_ns) if int(s) in at]
+    o = np.array([at[int(tether.stamp_ns[i])] for i in rows], dtype=int)
+    q = odom['orientation_wxyz'][o]
+    velocity = quat.rotate(q.T, odom['linear_velocity_m_s'][o].T).T
+    return series_from_outputs(tether.stamp_s[rows], tether['position'][rows][:, columns], q,
+                               velocity)
+
+
+def recorded_diagnostics(reader: bag.BagReader) -> list[dict[str, Any]]:
+    """
+    Read the estimator's ``filter`` statuses from a recorded ``/diagnostics``.
+
+    Parameters
+    ----------
+    reader
+        The recorded bag.
+
+    Returns
+    -------
+    list of dict
+        Per message: ``level`` (int), ``message`` and the key-value pairs.
+
+    """
+    if '/diagnostics' not in reader.topics:
+        return []
+    out = []
+    for _, _, msgtype, data in reader.raw_messages(['/diagnostics']):
+        for status in bag.TYPESTORE.deserialize_cdr(data, msgtype).status:
+            if status.name.endswith(': filter'):
+                out.append({'level': int(status.level), 'message': status.message,
+                            **{kv.key: kv.value for kv in status.values}})
+    return out
+
+
+def compare(live: EstimateSeries, offline: EstimateSeries) -> dict[str, float]:
+    """
+    Differences between two runs' estimates at their common stamps.
+
+    Parameters
+    ----------
+    live, offline
+        The two series (only tether and attitude are compared).
+
+    Returns
+    -------
+    dict
+        ``common`` (stamps in both), ``identical`` (of those, bit-equal tether and
+        quaternion), ``only_offline``, and the largest ``q1_deg``, ``q2_deg``, ``q3_m``
+        and ``attitude_deg`` (rotation angle between the attitudes) differences.
+
+    """
+    i, j = pair_by_stamp(live.stamp_s, offline.stamp_s)
+    a, b = live.state[i], offline.state[j]
+    dp = np.abs(a[:, :3] - b[:, :3])
+    dq = quat.multiply(a[:, 6:10].T, quat.conjugate(b[:, 6:10].T))
+    angle = np.linalg.norm(quat.to_rotation_vector(dq), axis=0) if len(i) else np.zeros(0)
+    same = np.all(a[:, :3] == b[:, :3], axis=1) & np.all(a[:, 6:10] == b[:, 6:10], axis=1)
+
+    def worst(x: np.ndarray) -> float:
+        return float(x.max()) if x.size else math.nan
+
+    return {'common': int(len(i)), 'identical': int(same.sum()),
+            'only_offline': int(len(offline.stamp_s) - len(j)),
+            'q1_deg': worst(dp[:, 0]) * _DEG, 'q2_deg': worst(dp[:, 1]) * _DEG,
+            'q3_m': worst(dp[:, 2]), 'attitude_deg': worst(angle) * _DEG}
+
+
+def _replay(path: str, platform: str) -> Any:
+    from threadpoolctl import threadpool_limits
+
+    from ..replay import replay
+    with threadpool_limits(limits=1):
+        return replay(path, EstimatorSettings.load(overrides={'platform_motion': platform}))
+
+
+def _flight_bag(out: Path) -> Path:
+    """Return the shipped bag of the flight, or simulate it when it is missing."""
+    if (_SHIPPED_BAG / 'metadata.yaml').is_file():
+        return _SHIPPED_BAG
+    from ..cli import main as cli_main
+    path = out / 'experiment1_seed1'
+    if not (path / 'metadata.yaml').is_file():
+        status = cli_main(['simulate', '--scenario', 'experiment1', '--seed', '1', '--quiet',
+                           '--force', '--out', str(path)])
+        if status != 0:
+            raise CommandError('could not simulate experiment1 for the offline replay')
+    return path
+
+
+def _live_run(out: Path, rate: float) -> tuple[float, dict[str, int | None]]:
+    """Run the three nodes; return the wall time and their exit statuses."""
+    from ..sim.scenario import Scenario
+    duration_s = Scenario.load('experiment1').duration_s
+    live = out / 'live'
+    python = sys.executable
+    env = _environment()
+    recorded = ['/tethered_ukf/odom', '/tethered_ukf/pose', '/tethered_ukf/tether',
+                '/sim/truth/odom', '/sim/truth/tether', '/sim/truth/biases', '/imu/data',
+                '/diagnostics:diagnostic_msgs/msg/DiagnosticArray']
+    print(f'live: sim_node (experiment1, seed 1, {duration_s:g} s at {rate:g}x real time) -> '
+          f'estimator_node (use_sim_time) -> recorder ({live}); ROS_DOMAIN_ID '
+          f'{env["ROS_DOMAIN_ID"]}, logs in {out / "logs"}', flush=True)
+    started = time.monotonic()
+    with ProcessSet(out / 'logs', env) as procs:
+        procs.start('estimator_node', [
+            python, '-m', 'tethered_ukf.nodes.estimator_node', '--ros-args',
+            '--params-file', str(default_config_path('estimator.yaml')),
+            '-p', 'use_sim_time:=true'])
+        procs.start('recorder', [
+            python, '-m', 'tethered_ukf.nodes.recorder', '--out', str(live), '--topics',
+            *recorded, '--discovery-timeout', '60', '--ros-args', '-p', 'use_sim_time:=true'])
+        procs.start('sim_node', [
+            python, '-m', 'tethered_ukf.nodes.sim_node', '--ros-args',
+            '-p', 'scenario:=experiment1', '-p', 'seed:=1',
+            '-p', f'real_time_factor:={float(rate)}', '-p', 'wait_for_subscribers:=2'])
+        deadline = time.monotonic() + duration_s / rate + 120.0
+        while procs.procs['sim_node'].poll() is None:
+            failed = {n: s for n, s in procs.exited().items() if n != 'sim_node'}
+            if failed:
+                name = next(iter(failed))
+                raise CommandError(f'{name} stopped (status {failed[name]}):\n'
+                                   + procs.log_tail(name))
+            if time.monotonic() > deadline:
+                raise CommandError('the simulation did not finish in time:\n'
+                                   + procs.log_tail('sim_node'))
+            time.sleep(0.1)
+        if procs.procs['sim_node'].returncode != 0:
+            raise CommandError('sim_node failed:\n' + procs.log_tail('sim_node'))
+        time.sleep(1.0)                          # the last estimates, still in flight
+        statuses = procs.stop(['estimator_node', 'recorder'])
+        statuses['sim_node'] = procs.procs['sim_node'].returncode
+        for name, status in statuses.items():
+            if status != 0:
+                raise CommandError(f'{name} exited with status {status}:\n'
+                                   + procs.log_tail(name))
+        summary = [line for line in procs.log_tail('estimator_node', 40).splitlines()
+                   if 'published' in line]
+    if summary:
+        print('  ' + summary[-1].split('] ', 2)[-1])
+    return time.monotonic() - started, statuses
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the demo."""
+    if not 0.0 < args.rate <= 20.0:
+        raise CommandError('--rate must be in (0, 20]')
+    out = args.out
+    for stale in ('live', 'figures', 'logs'):
+        if (out / stale).exists():
+            shutil.rmtree(out / stale)
+    out.mkdir(parents=True, exist_ok=True)
+    from ..report import format_table
+    from ..replay import read_truth
+    from ..evaluation import rms_errors
+
+    wall, _ = _live_run(out, args.rate)
+    with bag.BagReader(out / 'live') as reader:
+        live = recorded_estimates(reader)
+        truth = read_truth(reader)
+        imu_count = reader.message_count('/imu/data')
+        diagnostics = recorded_diagnostics(reader)
+    if truth is None:
+        raise CommandError(f'{out / "live"}: the truth was not recorded')
+    rate = (len(live.stamp_s) - 1) / (live.stamp_s[-1] - live.stamp_s[0])
+    print(f'  {len(live.stamp_s)} estimates recorded for {imu_count} IMU samples, '
+          f'{rate:.1f} Hz in data time; live run {wall:.1f} s')
+    # The windows while estimates flowed (not the start-up wait, not the end).
+    busy = [d for d in diagnostics if d.get('output rate [Hz]', '0.0') != '0.0']
+    if busy:
+        worst = max(busy, key=lambda d: d['level'])
+        levels = ('OK', 'WARN', 'ERROR', 'STALE')
+        print(f'  diagnostics while estimating: worst {levels[worst["level"]]} '
+              f'({worst["message"]}), {len(busy)} reports')
+
+    flight = _flight_bag(out)
+    started = time.monotonic()
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        known_job = pool.submit(_replay, str(flight), 'auto')
+        unknown_job = pool.submit(_replay, str(flight), 'unknown')
+        known, unknown = known_job.result(), unknown_job.result()
+    diff = compare(live, known.series)
+    print(f'offline replay of {flight} ({time.monotonic() - started:.1f} s): live vs offline '
+          f'at {diff["common"]} common stamps: {diff["identical"]} identical, largest '
+          f'differences q1 {diff["q1_deg"]:.2g} deg, q2 {diff["q2_deg"]:.2g} deg, '
+          f'q3 {diff["q3_m"]:.2g} m, attitude {diff["attitude_deg"]:.2g} deg'
+          + (f'; {diff["only_offline"]} offline estimates not live'
+             if diff['only_offline'] else ''))
+    print()
+    print(format_table([('live estimator_node', 'known', rms_errors(live, truth)),
+                        ('offline replay', 'unknown', rms_errors(unknown.series,
+                                                                 unknown.truth))]))
+    print('(* above the paper)')
+    if not args.no_figures:
+        from ..plots import experiment_figures
+        paths = experiment_figures({'known': known, 'unknown': unknown}, out / 'figures')
+        print('\nfigures (the offline replays of the same flight): '
+              + ', '.join(str(p) for p in paths))
+    return 0
