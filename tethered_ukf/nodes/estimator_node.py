@@ -169,7 +169,7 @@ class InputQueue:
             The due samples, sorted by stamp (arrival order among equal stamps).
 
         """
-        stamp_limit = min(now_s - self.hold_s, *self._newest.values())
+        stamp_limit = min([now_s - self.hold_s, *self._newest.values()])
         wall_limit = wall_s - self.wait_s
         due, keep = [], []
         for item in self._items:
@@ -229,6 +229,8 @@ class _Input:
     last_accepted_wall_s: float | None = None
     window_received: int = 0
     window_first_stamp_s: float | None = None
+    reported_rejected: int = 0
+    reported_lost: int = 0
 
 
 @dataclass
@@ -273,6 +275,16 @@ class EstimatorNode(Node):
     kwargs
         Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
 
+    Attributes
+    ----------
+    values
+        The validated parameter values, by dotted name (as
+        :func:`tethered_ukf.config.load_parameters` returns them).
+    settings
+        The estimator settings built from them.
+    est
+        The estimator.
+
     Raises
     ------
     tethered_ukf.config.ConfigError
@@ -283,9 +295,9 @@ class EstimatorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('estimator_node', **kwargs)
         self._specs: dict[str, ParamSpec] = {s.name: s for s in ESTIMATOR_PARAMS}
-        self._values = {spec.name: self._declare(spec) for spec in ESTIMATOR_PARAMS}
+        self.values = {spec.name: self._declare(spec) for spec in ESTIMATOR_PARAMS}
         try:
-            self.settings = EstimatorSettings.from_parameters(self._values)
+            self.settings = EstimatorSettings.from_parameters(self.values)
         except ValueError as exc:
             raise ConfigError(f'estimator parameters: {exc}') from exc
         self._staged: tuple[dict[str, Any], EstimatorSettings] | None = None
@@ -293,8 +305,8 @@ class EstimatorNode(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         self.est = Estimator(self.settings)
-        self.frames = Frames.from_parameters(self._values)
-        self._joint_names = tuple(self._values['encoder_joint_names'])
+        self.frames = Frames.from_parameters(self.values)
+        self._joint_names = tuple(self.values['encoder_joint_names'])
         period = 1.0 / self.settings.rate_hz
         self.queue = InputQueue(HOLD_PERIODS * period, WAIT_PERIODS * period,
                                 int(_QUEUE_SECONDS * 6 * self.settings.rate_hz))
@@ -303,7 +315,7 @@ class EstimatorNode(Node):
 
         self.inputs: dict[str, _Input] = {}
         for sensor, msgtype in INPUT_TYPES.items():
-            topic = self._values[_INPUT_TOPIC_PARAMETER[sensor]]
+            topic = self.values[_INPUT_TOPIC_PARAMETER[sensor]]
             subscription = self.create_subscription(
                 message_class(msgtype), topic,
                 functools.partial(self._on_message, sensor, msgtype),
@@ -312,7 +324,7 @@ class EstimatorNode(Node):
                     message_lost=functools.partial(self._on_lost, sensor)))
             self.inputs[sensor] = _Input(subscription.topic_name)
         self._outputs = {
-            key: self.create_publisher(message_class(msgtype), self._values[f'topics.{key}'],
+            key: self.create_publisher(message_class(msgtype), self.values[f'topics.{key}'],
                                        RELIABLE_QOS)
             for key, msgtype in OUTPUT_TYPES.items()}
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE_QOS)
@@ -354,7 +366,7 @@ class EstimatorNode(Node):
 
     def _validate_parameters(self, parameters: list[Any]) -> SetParametersResult:
         """Refuse a change the schema does not allow, with the reason (before it is set)."""
-        values = dict(self._values)
+        values = dict(self.values)
         ours = False
         for param in parameters:
             spec = self._specs.get(param.name)
@@ -379,8 +391,8 @@ class EstimatorNode(Node):
             return
         values, settings = self._staged
         self._staged = None
-        changed = {k: v for k, v in values.items() if self._values[k] != v}
-        self._values, self.settings = values, settings
+        changed = {k: v for k, v in values.items() if self.values[k] != v}
+        self.values, self.settings = values, settings
         self.est.set_noise(settings)
         if changed:
             self.get_logger().info('parameters changed: '
@@ -598,8 +610,16 @@ class EstimatorNode(Node):
                 text = {'imu': 'stale IMU: ', 'encoders': 'no encoders: '}.get(sensor, '') + what
         else:
             level, text = _OK, 'arriving'
-            if stats.lost:
-                level, text = _WARN, f'{stats.lost} lost'
+        fresh_rejected = sum(rejected.values()) - stats.reported_rejected
+        fresh_lost = stats.lost - stats.reported_lost
+        stats.reported_rejected, stats.reported_lost = sum(rejected.values()), stats.lost
+        news = ([f'{fresh_rejected} rejected ('
+                 + ', '.join(f'{r} x{n}' for r, n in rejected.items()) + ')']
+                if fresh_rejected else []) + ([f'{fresh_lost} lost'] if fresh_lost else [])
+        if news:
+            level = max(level, _WARN)
+            text = ('' if text == 'arriving' else text + '; ') + ', '.join(news) + \
+                ' since the last report'
         rate = 0.0
         if stats.window_received > 1 and stats.last_stamp_s is not None and \
                 stats.window_first_stamp_s is not None and \

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import os
 import sys
 import time
 from typing import Any
@@ -193,6 +194,8 @@ def main(args: list[str] | None = None) -> int:
     cli = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     try:
         topics = [parse_topic(t) for t in cli.topics]
+        if os.path.exists(cli.out):
+            raise ValueError(f'{cli.out} exists already; not overwriting it')
     except ValueError as exc:
         print(f'recorder: error: {exc}', file=sys.stderr)
         return 2

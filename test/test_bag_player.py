@@ -1,0 +1,156 @@
+"""bag_player and recorder: a bag played onto ROS topics and recorded back, byte for byte."""
+
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from rosbags.interfaces import QosDurability, QosReliability
+
+from tethered_ukf import bag
+
+EPOCH_NS = 1000 * 10 ** 9
+PLAYER = [sys.executable, '-m', 'tethered_ukf.nodes.bag_player']
+RECORDER = [sys.executable, '-m', 'tethered_ukf.nodes.recorder']
+LATCHED = '/latched'
+
+
+def write_small_bag(path, seconds=0.5):
+    """IMU at 100 Hz (sensor QoS), altimeter at 10 Hz (reliable), one latched JointState."""
+    messages = []
+    for k in range(int(seconds * 100)):
+        t = EPOCH_NS + k * 10 ** 7
+        imu = bag.imu_message(t, 'imu_link', [0.01 * k, 0, 0], [0, 0, 9.81])
+        messages.append(('/imu/data', t, imu))
+        if k % 10 == 0:
+            messages.append(('/altimeter', t, bag.range_message(t, 'alt', 10.0 + k, 0.2, 100.0)))
+    messages.insert(1, (LATCHED, EPOCH_NS, bag.joint_state_message(EPOCH_NS, 'x', ['a'], [1.0])))
+    with bag.BagWriter(path, [('/imu/data', bag.IMU, 'sensor'), ('/altimeter', bag.RANGE),
+                              (LATCHED, bag.JOINT_STATE, 'latched')]) as writer:
+        for topic, t, msg in messages:
+            writer.write(topic, t, msg)
+    return [(topic, t, bag.serialize(msg)) for topic, t, msg in messages]
+
+
+def test_raw_messages_are_the_stored_bytes_in_log_time_order(tmp_path):
+    written = write_small_bag(tmp_path / 'small')
+    with bag.BagReader(tmp_path / 'small') as reader:
+        rows = list(reader.raw_messages())
+        assert [(t, n, d) for t, n, _, d in rows] == sorted(
+            written, key=lambda r: r[1])                   # log order, equal stamps stable
+        assert {m for _, _, m, _ in rows} == {bag.IMU, bag.RANGE, bag.JOINT_STATE}
+        window = list(reader.raw_messages({'altimeter': bag.RANGE},
+                                          start_ns=EPOCH_NS + 1, stop_ns=EPOCH_NS + 3 * 10 ** 8))
+        assert [n for _, n, _, _ in window] == [EPOCH_NS + 10 ** 8, EPOCH_NS + 2 * 10 ** 8]
+        with pytest.raises(bag.BagError, match="no topic '/nope'"):
+            list(reader.raw_messages(['/nope']))
+        with pytest.raises(bag.BagError, match='expected sensor_msgs/msg/Imu'):
+            list(reader.raw_messages({'/altimeter': bag.IMU}))
+        assert reader.offered_qos('imu/data')[0].reliability == QosReliability.BEST_EFFORT
+        assert reader.offered_qos(LATCHED)[0].durability == QosDurability.TRANSIENT_LOCAL
+        assert reader.offered_qos('/nope') == []
+
+
+def finish(process, timeout_s):
+    try:
+        out, err = process.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, err = process.communicate()
+        pytest.fail(f'{process.args[2]} did not exit:\n{err}')
+    return process.returncode, err
+
+
+@pytest.fixture
+def start():
+    """Start node processes; kill any that a failing test left running."""
+    started = []
+
+    def run(command, *args):
+        started.append(subprocess.Popen(command + list(args), stdout=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, text=True))
+        return started[-1]
+    yield run
+    for process in started:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_played_bag_is_recorded_back_byte_for_byte_with_its_timing_and_clock(tmp_path, start):
+    written = write_small_bag(tmp_path / 'small')
+    player = start(PLAYER, str(tmp_path / 'small'), '--clock', '--rate', '2',
+                   '--wait-for', 'imu/data', 'altimeter', '/clock', '--delay', '0.5')
+    recorder = start(RECORDER, '--out', str(tmp_path / 'copy'), '--topics', 'imu/data',
+                     '/altimeter', LATCHED, '/clock', '--discovery-timeout', '30')
+    status, err = finish(player, 60.0)
+    assert status == 0, err
+    assert 'played 56 messages' in err             # 50 + 5 + 1, and /clock besides
+    time.sleep(0.5)
+    recorder.send_signal(signal.SIGINT)
+    status, rec_err = finish(recorder, 20.0)
+    assert status == 0, rec_err
+    assert '(sensor_msgs/msg/Imu, sensor)' in rec_err and '(sensor_msgs/msg/Range, reliable)' in \
+        rec_err and f'{LATCHED} (sensor_msgs/msg/JointState, latched)' in rec_err
+    with bag.BagReader(tmp_path / 'copy') as reader:
+        got = {}
+        for topic, log_ns, msgtype, data in reader.raw_messages():
+            got.setdefault(topic, []).append((log_ns, data))
+        clock = [bag.record_from_message(bag.TYPESTORE.deserialize_cdr(d, bag.CLOCK)).stamp_ns
+                 for _, d in got['/clock']]
+    for topic in ('/imu/data', '/altimeter', LATCHED):
+        assert [d for _, d in got[topic]] == [d for t, _, d in written if t == topic], topic
+    # /clock: each distinct log time once, before its messages.
+    assert clock == sorted({t for _, t, _ in written})
+    # Timing: 10 ms of bag time in 5 ms of wall time at --rate 2 (the recorder's log times).
+    wall = np.diff([n for n, _ in got['/imu/data']]) * 1e-9
+    assert np.median(wall) == pytest.approx(0.005, abs=0.0015)
+    assert (np.array([n for n, _ in got['/imu/data']])[-1]
+            - got['/imu/data'][0][0]) * 1e-9 == pytest.approx(0.245, abs=0.06)
+
+
+@pytest.mark.ros
+def test_loop_and_restamp_keep_time_running_forward_from_now(tmp_path, start):
+    write_small_bag(tmp_path / 'small', seconds=0.3)
+    recorder = start(RECORDER, '--out', str(tmp_path / 'copy'), '--topics',
+                     'imu/data:sensor_msgs/msg/Imu', '--discovery-timeout', '0')
+    time.sleep(2.0)                                # the recorder subscribed
+    player = start(PLAYER, str(tmp_path / 'small'), '--loop', '--restamp', '--topics',
+                   'imu/data', '--wait-for', 'imu/data', '--delay', '0.3')
+    played_at = time.time()
+    time.sleep(4.0)
+    player.send_signal(signal.SIGINT)
+    status, err = finish(player, 20.0)
+    assert status == 0, err
+    assert 'stopped after' in err and 'looping, restamped' in err
+    recorder.send_signal(signal.SIGINT)
+    status, rec_err = finish(recorder, 20.0)
+    assert status == 0, rec_err
+    with bag.BagReader(tmp_path / 'copy') as reader:
+        stamps = reader.arrays('/imu/data', bag.IMU).stamp_ns
+    assert len(stamps) > 60                        # more than two passes of 30
+    steps = np.diff(stamps)
+    # One pass is 30 samples 10 ms apart; the next starts 10 ms after it ends.
+    assert (steps == 10 ** 7).all(), np.unique(steps)
+    assert abs(stamps[0] * 1e-9 - played_at) < 3.0
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('command, args, message', [
+    (PLAYER, ['/nonexistent/bag'], 'no bag at /nonexistent/bag'),
+    (PLAYER, ['BAG', '--topics', '/nope'], 'has no topic /nope'),
+    (PLAYER, ['BAG', '--rate', '0'], '--rate must be positive'),
+    (RECORDER, ['--out', 'BAG', '--topics', '/x:sensor_msgs/msg/Imu'], 'exists already'),
+    (RECORDER, ['--out', 'OUT', '--topics', ':sensor_msgs/msg/Imu'], 'no topic name'),
+])
+def test_bad_arguments_exit_with_a_clear_error(tmp_path, start, command, args, message):
+    write_small_bag(tmp_path / 'small', seconds=0.1)
+    args = [str(tmp_path / 'small') if a == 'BAG' else str(tmp_path / 'out') if a == 'OUT'
+            else a for a in args]
+    status, err = finish(start(command, *args, '--discovery-timeout', '0')
+                         if command is RECORDER else start(command, *args), 30.0)
+    assert status == 2 and message in err and 'Traceback' not in err

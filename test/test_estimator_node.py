@@ -1,0 +1,386 @@
+"""estimator_node in-process: the node and a driver in one executor, over real Fast DDS."""
+
+from collections import deque
+import math
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from tethered_ukf import bag
+from tethered_ukf import quaternion as quat
+from tethered_ukf.config import ConfigError, default_config_path, ESTIMATOR_PARAMS, \
+    load_parameters
+from tethered_ukf.conversions import sample_from_record
+from tethered_ukf.estimator import Estimator, EstimatorSettings
+from tethered_ukf.nodes.common import message_class, sensor_qos
+from tethered_ukf.nodes.estimator_node import EstimatorNode, feed, InputQueue, Queued
+from tethered_ukf.replay import replay
+
+SHIPPED = default_config_path('x').parent.parent / 'bags' / 'experiment1_seed1'
+INPUTS = {'/imu/data': 'imu', '/tether/joint_states': 'encoders',
+          '/magnetic_field': 'magnetometer', '/altimeter': 'altimeter',
+          '/platform/odom': 'platform'}
+TYPES = {'/imu/data': bag.IMU, '/tether/joint_states': bag.JOINT_STATE,
+         '/magnetic_field': bag.MAGNETIC_FIELD, '/altimeter': bag.RANGE,
+         '/platform/odom': bag.ODOMETRY}
+SECONDS = 8.0
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture(scope='module')
+def flight(tmp_path_factory):
+    """Cut the shipped bag to its first seconds: the ticks, their replay and the truth."""
+    path = tmp_path_factory.mktemp('flight') / 'first_seconds'
+    ticks = {}
+    with bag.BagReader(SHIPPED) as reader:
+        topics = [(t, m, 'sensor') for t, m in reader.topics.items()]
+        stop = reader.start_ns + int(SECONDS * 1e9)
+        with bag.BagWriter(path, topics) as writer:
+            for topic, log_ns, msgtype, data in reader.raw_messages(stop_ns=stop):
+                writer.write(topic, log_ns, data)
+                if topic in INPUTS:
+                    ticks.setdefault(log_ns, []).append((topic, msgtype, data))
+        truth = {int(r.stamp_ns): r for r in reader.read('/sim/truth/tether')
+                 if r.stamp_ns < stop}
+    return {'ticks': sorted(ticks.items()), 'replay': replay(path, EstimatorSettings.load()),
+            'truth': truth}
+
+
+def sample(topic, msgtype, data):
+    """Convert as the node does."""
+    msg = bag.TYPESTORE.deserialize_cdr(data, msgtype)
+    return sample_from_record(INPUTS[topic], bag.record_from_message(msg, msgtype))
+
+
+def tethers(estimates):
+    return np.array([e.tether for e in estimates]), np.array([e.quaternion for e in estimates])
+
+
+@pytest.mark.parametrize('clock_sensors, equal', [(('imu', 'encoders'), True), ((), False)])
+def test_a_lagging_executor_still_feeds_the_estimator_as_the_replay_does(
+        flight, clock_sensors, equal):
+    # An executor that falls behind takes one message per topic and turn, so the 10 Hz
+    # topics run ahead of the 100 Hz ones while /clock is always the newest. Waiting for
+    # the IMU and encoder streams keeps the replay's order; without it the order breaks.
+    rng = np.random.default_rng(7)
+    est = Estimator(EstimatorSettings.load())
+    queue = InputQueue(hold_s=0.0025, wait_s=0.1, capacity=10_000, clock_sensors=clock_sensors)
+    pending = {topic: deque() for topic in INPUTS}
+    out = []
+
+    def step(_):
+        estimate = est.tick()
+        if estimate is not None:
+            out.append(estimate)
+
+    for log_ns, messages in flight['ticks']:
+        for topic, msgtype, data in messages:
+            pending[topic].append((topic, msgtype, data))
+        if rng.random() < 0.4:
+            continue                                  # busy: the DDS queues fill
+        for _ in range(rng.integers(1, 3)):           # one message per topic and turn
+            for topic in INPUTS:
+                if pending[topic]:
+                    s = sample(*pending[topic].popleft())
+                    queue.push(Queued(s.stamp_s, 0.0, INPUTS[topic], s))
+            feed(est, queue.due(log_ns * 1e-9, 0.0), step)
+    for topic in INPUTS:
+        for item in pending[topic]:
+            s = sample(*item)
+            queue.push(Queued(s.stamp_s, 0.0, INPUTS[topic], s))
+    feed(est, queue.due(math.inf, 0.0), step)
+    expected = flight['replay'].estimates
+    assert len(out) == len(expected) == int(SECONDS * 100)
+    got, want = tethers(out), tethers(expected)
+    assert (np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])) == equal
+    if not equal:                   # 10 Hz samples fed a few steps early: centimetres off
+        assert np.abs(got[0] - want[0]).max() > 1e-3
+
+
+def test_inputs_from_another_clock_are_fed_after_the_wall_clock_wait():
+    queue = InputQueue(hold_s=0.0025, wait_s=0.1, capacity=3)
+    for k, stamp in enumerate((5.0, 5.01, 5.02, 5.03)):   # stamps ahead of the node clock
+        queue.push(Queued(stamp, 100.0 + k * 0.01, 'imu', None))
+    assert queue.dropped == 1 and len(queue) == 3          # the oldest made room
+    assert queue.due(now_s=1.0, wall_s=100.05) == []
+    assert [q.stamp_s for q in queue.due(now_s=1.0, wall_s=100.115)] == [5.01]
+    assert [q.stamp_s for q in queue.due(now_s=1.0, wall_s=100.2)] == [5.02, 5.03]
+
+
+class Harness:
+    """The node under test and a driver node publishing the flight, in one executor."""
+
+    def __init__(self, overrides=(), args=None):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, args=args)
+        self.node = EstimatorNode(context=self.context, parameter_overrides=[
+            Parameter('use_sim_time', value=True), *overrides])
+        self.driver = rclpy.create_node('driver', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.driver)
+        self.pubs = {t: self.driver.create_publisher(
+            message_class(m), t, RELIABLE if t == '/platform/odom' else sensor_qos())
+            for t, m in TYPES.items()}
+        self.clock = self.driver.create_publisher(message_class(bag.CLOCK), '/clock', RELIABLE)
+        self.received = {k: [] for k in ('odom', 'pose', 'tether', 'diagnostics')}
+        for key, topic, msgtype in (('odom', '/tethered_ukf/odom', bag.ODOMETRY),
+                                    ('pose', '/tethered_ukf/pose', bag.POSE_STAMPED),
+                                    ('tether', '/tethered_ukf/tether', bag.JOINT_STATE),
+                                    ('diagnostics', '/diagnostics',
+                                     'diagnostic_msgs/msg/DiagnosticArray')):
+            self.driver.create_subscription(message_class(msgtype), topic,
+                                            self.received[key].append, RELIABLE)
+        self.spin_until(lambda: all(p.get_subscription_count() for p in self.pubs.values()),
+                        10.0)
+
+    def spin_until(self, done, timeout_s):
+        steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
+        end = steady.now().nanoseconds + timeout_s * 1e9
+        while not done() and steady.now().nanoseconds < end:
+            self.executor.spin_once(timeout_sec=0.001)
+        return done()
+
+    def play(self, ticks, period_s=0.0025):
+        """Publish each tick (its /clock first) every ``period_s`` of wall time."""
+        steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
+        next_ns = steady.now().nanoseconds
+        for log_ns, messages in ticks:
+            self.clock.publish(bag.serialize(bag.clock_message(log_ns)))
+            for topic, _, data in messages:
+                self.pubs[topic].publish(data)
+            next_ns += int(period_s * 1e9)
+            # One timeout for every call: rclpy drops its ready list when the arguments change.
+            while steady.now().nanoseconds < next_ns:
+                self.executor.spin_once(timeout_sec=0.001)
+
+    def set_parameters(self, *params):
+        client = AsyncParameterClient(self.driver, 'estimator_node')
+        assert client.wait_for_services(timeout_sec=10.0)
+        future = client.set_parameters(list(params))
+        assert self.spin_until(future.done, 10.0)
+        return future.result().results
+
+    def filter_statuses(self):
+        return [s for m in self.received['diagnostics'] for s in m.status
+                if s.name.endswith(': filter')]
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.driver.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture(scope='module')
+def live(flight):
+    """Start a harness and play the first 6 s of the flight."""
+    harness = Harness()
+    harness.play(flight['ticks'][:600])
+    harness.spin_until(lambda: len(harness.received['tether']) >= 600, 5.0)
+    yield harness
+    harness.close()
+
+
+def stamp_ns(msg):
+    return msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
+
+
+def matrix(covariance):
+    return np.asarray(covariance, dtype=float).reshape(6, 6)
+
+
+@pytest.mark.ros
+def test_one_estimate_per_imu_sample_with_consistent_stamps_frames_and_covariances(live, flight):
+    imu = [n for n, msgs in flight['ticks'][:600] if any(t == '/imu/data' for t, _, _ in msgs)]
+    odom, pose, tether = (live.received[k] for k in ('odom', 'pose', 'tether'))
+    assert len(tether) == len(odom) == len(pose) == len(imu) == 600
+    stamps = [stamp_ns(m) for m in tether]
+    assert stamps == imu                              # the data each estimate describes
+    assert [stamp_ns(m) for m in odom] == stamps == [stamp_ns(m) for m in pose]
+    assert set(np.diff(stamps)) == {10 ** 7}          # 100 Hz
+    for o, p, j in zip(odom, pose, tether):
+        assert (o.header.frame_id, o.child_frame_id) == ('tether_anchor', 'base_link')
+        assert p.header.frame_id == 'tether_anchor' and p.pose == o.pose.pose
+        assert j.header.frame_id == 'base_link' and list(j.name) == ['q1', 'q2', 'q3']
+        assert len(j.effort) == 3 and min(j.effort) > 0.0
+        for cov in (matrix(o.pose.covariance), matrix(o.twist.covariance)):
+            scale = np.abs(cov).max()
+            assert np.abs(cov - cov.T).max() <= 1e-12 * scale
+            assert np.linalg.eigvalsh(cov).min() >= -1e-12 * scale
+            assert (np.diag(cov) > 0).all()
+    # Position in the pose is the tether's geometry: about q3 + d = 10.3 m above the anchor.
+    assert odom[-1].pose.pose.position.z == pytest.approx(10.3, abs=0.05)
+    # The standard deviations shrink from their initial values (2 deg, 0.5 m).
+    assert tether[-1].effort[2] < 0.1 < tether[0].effort[2]
+
+
+@pytest.mark.ros
+def test_the_estimates_track_the_truth_and_equal_the_offline_replay(live, flight):
+    tether = live.received['tether']
+    got = np.array([m.position for m in tether])
+    truth = np.array([flight['truth'][stamp_ns(m)].position for m in tether])
+    late = slice(100, None)                            # after the first second
+    assert np.degrees(np.abs(got[late, :2] - truth[late, :2])).max() < 0.3
+    assert np.abs(got[late, 2] - truth[late, 2]).max() < 0.05
+    offline, q_offline = tethers(flight['replay'].estimates[:len(tether)])
+    q = np.array([[m.pose.pose.orientation.w, m.pose.pose.orientation.x,
+                   m.pose.pose.orientation.y, m.pose.pose.orientation.z]
+                  for m in live.received['odom']])
+    # In one executor the inputs arrive in order: the live node is the replay, to the bit.
+    assert np.array_equal(got, offline)
+    assert np.abs(q - q_offline).max() < 1e-15
+    assert np.abs(quat.normalise(q.T).T - q).max() < 1e-12
+
+
+@pytest.mark.ros
+def test_diagnostics_report_the_inputs_and_an_error_when_the_imu_goes_stale(live):
+    def estimating():
+        statuses = [{v.key: v.value for v in s.values} | {'level': s.level,
+                                                          'message': s.message}
+                    for s in live.filter_statuses()]
+        return [s for s in statuses if s['output rate [Hz]'] != '0.0']
+
+    assert live.spin_until(estimating, 3.0)
+    first = estimating()[0]
+    assert first['level'] == bytes([0]) and first['message'] == 'estimating'
+    assert float(first['output rate [Hz]']) == pytest.approx(100.0, abs=0.5)
+    assert float(first['step time mean [ms]']) > 0.0
+    assert float(first['NIS encoders mean (2 dof)']) < 6.0
+    assert first['BLAS threads'] == '1' and first['dropped samples'] == '0'
+    inputs = [s for m in live.received['diagnostics'] for s in m.status
+              if s.name.endswith('input /imu/data')]
+    assert inputs and {v.key for v in inputs[-1].values} >= {'rate [Hz]', 'age [s]', 'lost'}
+    # Nothing published for longer than max_imu_gap_s (0.5 s): stale IMU is an error.
+    count = len(live.received['diagnostics'])
+    assert live.spin_until(lambda: any(
+        s.level == bytes([2]) and 'stale IMU' in s.message
+        for m in live.received['diagnostics'][count:] for s in m.status
+        if s.name.endswith(': filter')), 3.0)
+
+
+@pytest.mark.ros
+def test_bad_sensor_messages_are_counted_and_the_node_keeps_estimating(live, flight):
+    ticks = flight['ticks'][600:700]
+    t = ticks[0][0] - 5_000_000                       # between two ticks: not out of order
+    est = live.node.est
+    nan = float('nan')
+    live.pubs['/imu/data'].publish(bag.serialize(bag.imu_message(t, 'imu', [0, 0, 0],
+                                                                 [nan, 0, 9.8])))
+    live.pubs['/imu/data'].publish(b'\x00\x01\x00\x00garbage')
+    live.pubs['/tether/joint_states'].publish(bag.serialize(
+        bag.joint_state_message(t, 'x', ['elbow', 'wrist'], [0.1, 0.2])))
+    live.pubs['/altimeter'].publish(bag.serialize(bag.range_message(t, 'a', 150.0, 0.2,
+                                                                    100.0)))
+    live.pubs['/magnetic_field'].publish(bag.serialize(bag.magnetic_field_message(
+        t, 'm', [0.0, 0.0, 0.0])))
+    before = len(live.received['tether'])
+    live.play(ticks)
+    assert live.spin_until(lambda: len(live.received['tether']) >= before + 100, 5.0)
+    for key in (('imu', 'non-finite'), ('imu', 'unreadable message'),
+                ('encoders', 'missing joint names'), ('altimeter', 'out of range'),
+                ('magnetometer', 'out of range')):
+        assert est.rejected[key] == 1, (key, dict(est.rejected))
+    assert est.counts.get('resets', 0) == 0
+    assert len(live.received['tether']) == before + 100
+    count = len(live.received['diagnostics'])
+    assert live.spin_until(lambda: any(
+        'rejected' in s.message for m in live.received['diagnostics'][count:]
+        for s in m.status), 3.0)
+
+
+@pytest.mark.ros
+def test_parameters_bad_values_are_refused_with_their_reason_noise_changes_apply(live):
+    node = live.node
+    results = live.set_parameters(Parameter('platform_motion', value='sometimes'))
+    assert not results[0].successful
+    assert "'platform_motion'" in results[0].reason and "'known'" in results[0].reason
+    results = live.set_parameters(Parameter('noise.gyro_rms_deg_s', value=-1.0))
+    assert not results[0].successful and 'noise.gyro_rms_deg_s' in results[0].reason
+    results = live.set_parameters(Parameter('noise.gyro_rms_deg_s', value='loud'))
+    assert not results[0].successful and 'type' in results[0].reason
+    results = live.set_parameters(Parameter('rate_hz', value=50.0))
+    assert not results[0].successful and 'read-only' in results[0].reason
+    assert node.settings.rate_hz == 100.0 and node.settings.platform_motion == 'auto'
+    results = live.set_parameters(Parameter('noise.encoder_rms_deg', value=1.5))
+    assert results[0].successful, results[0].reason
+    assert node.settings.measurement_noise_std[0] == pytest.approx(math.radians(1.5))
+    assert node.est.settings is node.settings
+    if node.est.initialised:
+        assert node.est._ukf.Sn[0, 0] == pytest.approx(math.radians(1.5))
+    assert node.get_parameter('noise.encoder_rms_deg').value == 1.5
+    live.set_parameters(Parameter('noise.encoder_rms_deg', value=0.5))
+    client = AsyncParameterClient(live.driver, 'estimator_node')
+    future = client.describe_parameters(['noise.gyro_rms_deg_s', 'rate_hz'])
+    assert live.spin_until(future.done, 10.0)
+    gyro, rate = future.result().descriptors
+    assert 'deg/s' in gyro.description and not gyro.read_only
+    assert (gyro.floating_point_range[0].from_value,
+            gyro.floating_point_range[0].to_value) == (1e-6, 100.0)
+    assert rate.read_only
+
+
+@pytest.mark.ros
+def test_reset_service_reinitialises_from_the_next_measurements(live, flight):
+    from std_srvs.srv import Trigger
+    client = live.driver.create_client(Trigger, '/estimator_node/reset')
+    assert client.wait_for_service(timeout_sec=10.0)
+    resets = live.node.est.counts.get('resets', 0)
+    future = client.call_async(Trigger.Request())
+    assert live.spin_until(future.done, 10.0)
+    assert future.result().success and 'reinitialises' in future.result().message
+    assert live.node.est.counts['resets'] == resets + 1 and not live.node.est.initialised
+    before = len(live.received['tether'])
+    live.play(flight['ticks'][700:800])
+    live.spin_until(lambda: len(live.received['tether']) >= before + 100, 5.0)
+    assert live.node.est.initialised
+    # The first estimate after the reset is a fresh initialisation: wide again.
+    restarted = live.received['tether'][before]
+    assert restarted.effort[2] == pytest.approx(0.5, rel=0.05)
+    assert len(live.received['tether']) == before + 100
+    count = len(live.received['diagnostics'])
+    assert live.spin_until(lambda: any(
+        'filter reset (requested on ~/reset)' in s.message
+        for m in live.received['diagnostics'][count:] for s in m.status), 3.0)
+
+
+@pytest.mark.ros
+def test_parameter_files_load_and_bad_ones_are_refused_with_the_reason(tmp_path):
+    shipped = default_config_path('estimator.yaml')
+    good = tmp_path / 'good.yaml'
+    good.write_text('estimator_node:\n  ros__parameters:\n    platform_motion: unknown\n'
+                    '    noise:\n      encoder_rms_deg: 0.7\n    topics:\n      imu: my/imu\n')
+
+    def same_as_loader(node):
+        return node.values == load_parameters(ESTIMATOR_PARAMS, shipped)
+
+    def as_written(node):
+        return (node.settings.platform_motion == 'unknown'
+                and node.inputs['imu'].topic == '/my/imu'
+                and node.settings.measurement_noise_std[0] == pytest.approx(math.radians(0.7)))
+
+    for path, check in ((shipped, same_as_loader), (good, as_written)):
+        context = rclpy.Context()
+        rclpy.init(context=context, args=['--ros-args', '--params-file', str(path)])
+        try:
+            node = EstimatorNode(context=context)
+            assert check(node)
+            node.destroy_node()
+        finally:
+            rclpy.shutdown(context=context)
+    for text, message in (('noise:\n      encoder_rms_deg: 50.0', 'noise.encoder_rms_deg'),
+                          ('rate_hz: 100', 'decimal point')):
+        bad = tmp_path / 'bad.yaml'
+        bad.write_text(f'estimator_node:\n  ros__parameters:\n    {text}\n')
+        context = rclpy.Context()
+        rclpy.init(context=context, args=['--ros-args', '--params-file', str(bad)])
+        try:
+            with pytest.raises(ConfigError, match=message):
+                EstimatorNode(context=context)
+        finally:
+            rclpy.shutdown(context=context)

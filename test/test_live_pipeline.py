@@ -1,0 +1,158 @@
+"""
+The live pipeline as separate processes over Fast DDS, and the offline replay beside it.
+
+sim_node or bag_player feed estimator_node, and the recorder records its estimates.
+
+Live versus offline. With ``/clock`` the node feeds its inputs in the replay's order, so
+the estimates are those of the replay as long as every message of an instant reaches the
+node before the next instant's ``/clock`` does. On a loaded machine a 10 Hz sample
+(magnetometer, altimeter) or a platform sample sometimes arrives after that, and is used
+one step (10 ms) later than offline. Measured on this 2-core machine beside sim_node and
+another engineer's tests (experiment 1, 50 s at 3x): 270 of 5000 estimates bit-identical
+after such a late altimeter at 2.7 s, the largest differences 0.0017 deg in q1 and q2, 7 mm
+in q3 (one altimeter update, undone at the next step) and 0.0043 deg in attitude, median
+q3 difference 0.04 mm; with bag_player at 3x on a quiet machine, 2000 of 2000 identical.
+The tolerance below is a few times those figures, and far below the errors themselves.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tethered_ukf import bag
+from tethered_ukf.commands.demo import compare, recorded_diagnostics, recorded_estimates
+from tethered_ukf.config import default_config_path
+from tethered_ukf.estimator import EstimatorSettings
+from tethered_ukf.evaluation import rms_errors
+from tethered_ukf.replay import read_truth, replay
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+SHIPPED = default_config_path('x').parent.parent / 'bags' / 'experiment1_seed1'
+PYTHON = [sys.executable, '-m']
+OUTPUTS = ['/tethered_ukf/odom', '/tethered_ukf/pose', '/tethered_ukf/tether',
+           '/diagnostics:diagnostic_msgs/msg/DiagnosticArray']
+INPUTS = ['imu/data', 'tether/joint_states', 'magnetic_field', 'altimeter', 'platform/odom']
+#: Live versus offline: largest differences allowed (see the module docstring).
+TOLERANCE = {'q1_deg': 0.01, 'q2_deg': 0.01, 'q3_m': 0.03, 'attitude_deg': 0.03}
+
+
+@pytest.fixture
+def processes():
+    """Start node processes; stop the ones a test leaves running, by their own pids."""
+    started = []
+
+    def start(name, *args, env=None):
+        started.append(subprocess.Popen(PYTHON + [f'tethered_ukf.nodes.{name}', *args],
+                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                        text=True, env=env))
+        return started[-1]
+    yield start
+    for process in started:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+
+
+def stop(process, timeout_s=15.0):
+    """SIGINT, then wait: the node must exit cleanly by itself."""
+    process.send_signal(signal.SIGINT)
+    try:
+        _, err = process.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        _, err = process.communicate()
+        pytest.fail(f'{process.args[2]} did not stop on SIGINT:\n{err}')
+    assert process.returncode == 0, err
+    return err
+
+
+def wait(process, timeout_s):
+    try:
+        _, err = process.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        _, err = process.communicate()
+        pytest.fail(f'{process.args[2]} did not finish:\n{err}')
+    assert process.returncode == 0, err
+    return err
+
+
+def estimator(start, *extra, env=None):
+    return start('estimator_node', '--ros-args', '--params-file',
+                 str(default_config_path('estimator.yaml')), '-p', 'use_sim_time:=true',
+                 *extra, env=env)
+
+
+def test_sim_node_estimator_node_and_recorder_track_the_truth_at_100_hz(tmp_path, processes):
+    scenario = tmp_path / 'short.yaml'
+    scenario.write_text(default_config_path('experiment1.yaml').read_text()
+                        .replace('duration_s: 50.0', 'duration_s: 10.0')
+                        .replace('step_times_s: [5.0, 15.0, 25.0]', 'step_times_s: [2, 4, 6]')
+                        .replace('times_s: [5.0, 15.0]', 'times_s: [2.0, 5.0]'))
+    # BLAS may offer threads here: the node must still hold itself to one.
+    env = {k: v for k, v in os.environ.items() if not k.endswith('_NUM_THREADS')}
+    env['OPENBLAS_NUM_THREADS'] = '2'
+    node = estimator(processes, env=env)
+    recorder = processes('recorder', '--out', str(tmp_path / 'live'), '--topics', *OUTPUTS,
+                         '/sim/truth/odom', '/sim/truth/tether', '/sim/truth/biases',
+                         '/imu/data', '--discovery-timeout', '60', '--ros-args', '-p',
+                         'use_sim_time:=true')
+    sim = processes('sim_node', '--ros-args', '-p', f'scenario:={scenario}',
+                    '-p', 'real_time_factor:=2.0', '-p', 'wait_for_subscribers:=2')
+    sim_err = wait(sim, 120.0)
+    assert 'done: 10 s simulated' in sim_err
+    time.sleep(1.0)
+    started = time.monotonic()
+    node_err = stop(node)
+    stop(recorder)
+    assert time.monotonic() - started < 10.0
+    assert 'Traceback' not in node_err, node_err
+    assert 'published 1000 estimates at 100.0 Hz' in node_err, node_err
+    with bag.BagReader(tmp_path / 'live') as reader:
+        live = recorded_estimates(reader)
+        truth = read_truth(reader)
+        imu = reader.arrays('/imu/data', bag.IMU)
+        diagnostics = recorded_diagnostics(reader)
+    # One estimate per IMU sample, stamped with it, 10 ms apart.
+    assert len(live.stamp_s) == len(imu) == 1000
+    assert np.array_equal(np.round(live.stamp_s * 1e9).astype(np.int64), imu.stamp_ns)
+    assert set(np.diff(imu.stamp_ns)) == {10 ** 7}
+    rms = rms_errors(live, truth)
+    # The paper's Table II (platform motion known), on a shorter and harder run.
+    assert rms['q1_deg'] < 0.1 and rms['q2_deg'] < 0.1 and rms['q3_m'] < 0.05, rms
+    assert rms['roll_deg'] < 0.5 and rms['pitch_deg'] < 0.5 and rms['yaw_deg'] < 1.0, rms
+    busy = [d for d in diagnostics if d['output rate [Hz]'] != '0.0']
+    assert busy and all(d['BLAS threads'] == '1' for d in busy)
+    assert all(abs(float(d['output rate [Hz]']) - 100.0) < 1.0 for d in busy[:-1])
+    assert all(d['level'] == 0 for d in busy[:-1]), [d['message'] for d in busy]
+
+
+def test_bag_player_into_estimator_node_equals_the_offline_replay(tmp_path, processes):
+    seconds = 15.0
+    node = estimator(processes)
+    recorder = processes('recorder', '--out', str(tmp_path / 'live'), '--topics', *OUTPUTS,
+                         '--discovery-timeout', '60', '--ros-args', '-p', 'use_sim_time:=true')
+    time.sleep(3.0)                               # both subscribed before the first message
+    player = processes('bag_player', str(SHIPPED), '--clock', '--rate', '2', '--duration',
+                       str(seconds), '--topics', *INPUTS, '--wait-for', *INPUTS, '/clock',
+                       '--delay', '1.0')
+    offline = replay(SHIPPED, EstimatorSettings.load())
+    wait(player, 120.0)
+    time.sleep(1.0)
+    stop(node)
+    stop(recorder)
+    with bag.BagReader(tmp_path / 'live') as reader:
+        live = recorded_estimates(reader)
+    diff = compare(live, offline.series)
+    assert diff['common'] == len(live.stamp_s) == int(seconds * 100), diff
+    for key, limit in TOLERANCE.items():
+        assert diff[key] <= limit, diff
+    i = np.searchsorted(offline.series.stamp_s, live.stamp_s)
+    q3 = np.abs(live.state[:, 2] - offline.series.state[i, 2])
+    assert np.median(q3) < 1e-4, diff             # late samples are rare and transient
