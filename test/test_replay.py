@@ -190,3 +190,15 @@ def test_sqlite3_bags_replay_too(tmp_path):
     assert len(result.estimates) == 500
     rms = rms_errors(result.series, result.truth)
     assert rms['q1_deg'] < 0.2 and rms['q3_m'] < 0.1
+
+
+def test_copied_inputs_replay_again_without_truth(tmp_path):
+    """An output bag with --copy-inputs holds no truth, and replays to the same estimates."""
+    first_out = tmp_path / 'first'
+    first = replay(SHIPPED_IDEAL, settings('known'), out=first_out, copy_inputs=True)
+    with bag.BagReader(first_out) as reader:
+        assert '/imu/data' in reader.topics and '/sim/truth/odom' not in reader.topics
+        assert reader.message_count('/imu/data') == 5000
+    second = replay(first_out, settings('known'))
+    assert second.truth is None
+    np.testing.assert_array_equal(first.series.state, second.series.state)

@@ -196,7 +196,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
             if pending is not None:
                 tick()
             if writer is not None and copy_inputs:
-                for topic, log_ns, raw in reader.raw_messages(wanted):
+                for topic, log_ns, _, raw in reader.raw_messages(wanted):
                     writer.write(topic, log_ns, raw)
         wall = time.perf_counter() - started
     data_s = estimates[-1].stamp_s - estimates[0].stamp_s if len(estimates) > 1 else 0.0
