@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
                         ('estimator_tick', 'Estimator.tick')):
         r = results[name]
         paper = PAPER_MS.get(name)
-        ratio = f'{paper:.1f} ms ({paper / r["mean_ms"]:.1f}x slower)' if paper else ''
+        ratio = f'{paper:.1f} ms (ours {paper / r["mean_ms"]:.1f}x faster)' if paper else ''
         print(f'{label:24}' + ''.join(f'{r[k]:8.3f} ' for k in
                                       ('mean_ms', 'median_ms', 'p99_ms', 'max_ms'))
               + f'  {ratio}')
