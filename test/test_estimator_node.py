@@ -350,6 +350,25 @@ def test_reset_service_reinitialises_from_the_next_measurements(live, flight):
 
 
 @pytest.mark.ros
+def test_estimates_carry_their_imu_stamp_exactly_even_in_unix_time(flight):
+    # Float seconds of a Unix-time stamp are good to 0.24 us only; the header must still
+    # be the IMU message's own stamp, to the nanosecond, for exact-time pairing.
+    from tethered_ukf.nodes.bag_player import restamped
+    offset = 1_797_000_000_123_456_789 - flight['ticks'][0][0]
+    ticks = [(n + offset, [(t, m, restamped(d, m, offset)) for t, m, d in msgs])
+             for n, msgs in flight['ticks'][:100]]
+    harness = Harness()
+    try:
+        harness.play(ticks)
+        assert harness.spin_until(lambda: len(harness.received['tether']) >= 100, 5.0)
+        stamps = [stamp_ns(m) for m in harness.received['tether']]
+        assert stamps == [n for n, _ in ticks]
+        assert [stamp_ns(m) for m in harness.received['odom']] == stamps
+    finally:
+        harness.close()
+
+
+@pytest.mark.ros
 def test_parameter_files_load_and_bad_ones_are_refused_with_the_reason(tmp_path):
     shipped = default_config_path('estimator.yaml')
     good = tmp_path / 'good.yaml'

@@ -138,7 +138,11 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(tmp_path, proc
     node = estimator(processes)
     recorder = processes('recorder', '--out', str(tmp_path / 'live'), '--topics', *OUTPUTS,
                          '--discovery-timeout', '60', '--ros-args', '-p', 'use_sim_time:=true')
-    time.sleep(3.0)                               # both subscribed before the first message
+    # The recorder creates its bag once subscribed; then give the matching a moment.
+    deadline = time.monotonic() + 60.0
+    while not (tmp_path / 'live').exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
     player = processes('bag_player', str(SHIPPED), '--clock', '--rate', '2', '--duration',
                        str(seconds), '--topics', *INPUTS, '--wait-for', *INPUTS, '/clock',
                        '--delay', '1.0')

@@ -25,6 +25,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     'demo': ('tethered_ukf.commands.demo',
              'run sim_node, estimator_node and the recorder live on experiment 1, then score '
              'the estimates against the paper'),
+    'latency': ('tethered_ukf.commands.latency',
+                "measure the live node's output rate and latency from sensor stamp"),
 }
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 from concurrent.futures import ProcessPoolExecutor
 import math
-import os
 from pathlib import Path
 import shutil
 import sys
@@ -30,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .processes import ProcessSet
+from .processes import node_environment, ProcessSet
 from .. import bag
 from .. import quaternion as quat
 from ..cli import CommandError
@@ -53,17 +52,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='directory for the recorded bag, logs and figures '
                              '(default out/demo; its previous run is replaced)')
     parser.add_argument('--no-figures', action='store_true', help='skip the figures')
-
-
-def _environment() -> dict[str, str]:
-    env = dict(os.environ)
-    for name in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
-        env.setdefault(name, '1')
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    # A domain of its own, so that a second demo or a test run on the machine never mixes in.
-    env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
-    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
-    return env
 
 
 def recorded_estimates(reader: bag.BagReader,
@@ -187,7 +175,7 @@ def _live_run(out: Path, rate: float) -> tuple[float, dict[str, int | None]]:
     duration_s = Scenario.load('experiment1').duration_s
     live = out / 'live'
     python = sys.executable
-    env = _environment()
+    env = node_environment()
     recorded = ['/tethered_ukf/odom', '/tethered_ukf/pose', '/tethered_ukf/tether',
                 '/sim/truth/odom', '/sim/truth/tether', '/sim/truth/biases', '/imu/data',
                 '/diagnostics:diagnostic_msgs/msg/DiagnosticArray']

@@ -16,7 +16,24 @@ import subprocess
 import time
 from typing import Any
 
-__all__ = ['ProcessSet']
+__all__ = ['ProcessSet', 'node_environment']
+
+
+def node_environment() -> dict[str, str]:
+    """
+    Return the environment for node processes: this one, with defaults for a local run.
+
+    One BLAS thread, discovery on this machine only, Fast DDS, and a DDS domain of the
+    run's own (unless ``ROS_DOMAIN_ID`` is set), so that a second run or a test run on the
+    machine never mixes in.
+    """
+    env = dict(os.environ)
+    for name in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
+        env.setdefault(name, '1')
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    return env
 
 
 class ProcessSet:

@@ -23,10 +23,10 @@ standard deviations in ``effort``); ``/diagnostics`` at 1 Hz; service ``~/reset`
 (std_srvs/Trigger) reinitialises the filter from the next measurements.
 
 Timing. Subscriptions (raw, deserialised by ``rosbags`` as the offline replay reads a
-bag) only convert and queue. A timer at ``rate_hz`` on the node clock
-(so ``use_sim_time`` follows ``/clock``) feeds the queued samples to the estimator in
-stamp order, exactly as the offline replay does: one filter step per IMU sample, after
-every sample stamped no later than it. A sample stamped ``t`` is fed once
+bag) only convert and queue. A timer at ``rate_hz`` on the node clock (so that
+``use_sim_time`` follows ``/clock``) feeds the queued samples to the estimator in stamp
+order, exactly as the offline replay does: one filter step per IMU sample, after every
+sample stamped no later than it. A sample stamped ``t`` is fed once
 
 * ``t`` is :data:`HOLD_PERIODS` timer periods old on the node clock, which gives the
   other messages of the same instant time to arrive, and both 100 Hz streams (IMU and
@@ -37,9 +37,14 @@ every sample stamped no later than it. A sample stamped ``t`` is fed once
   stamps from another clock delay the estimates but never stop them.
 
 With ``/clock`` from sim_node or bag_player this makes the live estimates those of the
-offline replay. A late timer costs latency, never a sample: it runs every step that is
-due. Latency from stamp to publication is thus ``HOLD_PERIODS`` to ``HOLD_PERIODS + 1``
-periods plus the step; the node reports it in its diagnostics and when it stops.
+offline replay. The same check also runs :data:`CHECKS_PER_PERIOD` times a period on the
+wall clock, so that on the system clock a sample is fed within a fraction of a period of
+falling due, whatever the phase between the timer and the sensors: the latency from stamp
+to publication is ``HOLD_PERIODS`` to ``HOLD_PERIODS + 1 / CHECKS_PER_PERIOD`` periods
+plus the step (with ``/clock``, what is due depends on the node clock alone, and the
+check feeds nothing sooner). A late timer costs latency, never a sample: every step
+that is due runs. Each estimate is stamped with its IMU message's own stamp. The node
+reports its rate, latency and step time in its diagnostics and when it stops.
 
 Robustness: a message that cannot be converted is counted (never raised); the estimator
 rejects and counts bad samples; resets and platform-mode switches are logged; the
@@ -80,14 +85,16 @@ from tethered_ukf.nodes.common import (descriptor, message_class, RELIABLE_QOS, 
 from tethered_ukf.samples import Sample
 from threadpoolctl import threadpool_info, threadpool_limits
 
-__all__ = ['CLOCK_SENSORS', 'EstimatorNode', 'HOLD_PERIODS', 'InputQueue', 'Queued',
-           'WAIT_PERIODS', 'blas_threads', 'feed', 'main']
+__all__ = ['CHECKS_PER_PERIOD', 'CLOCK_SENSORS', 'EstimatorNode', 'HOLD_PERIODS', 'InputQueue',
+           'Queued', 'WAIT_PERIODS', 'blas_threads', 'feed', 'main']
 
 #: A sample is due when its stamp is this many timer periods old on the node clock (and
 #: the IMU and encoder streams have reached it) ...
 HOLD_PERIODS = 0.25
 #: ... or when it has waited this many periods of wall time, whatever its stamp.
 WAIT_PERIODS = 10.0
+#: Checks for due samples per timer period, on the wall clock.
+CHECKS_PER_PERIOD = 4
 #: The streams that share the 100 Hz clock: every other input waits for them.
 CLOCK_SENSORS = ('imu', 'encoders')
 #: Queue bound, in seconds of 100 Hz inputs; beyond it the oldest samples are dropped.
@@ -97,6 +104,7 @@ _INPUT_TOPIC_PARAMETER = {'imu': 'topics.imu', 'encoders': 'topics.encoders',
                           'altimeter': 'topics.altimeter', 'platform': 'topics.platform_odom'}
 #: Degrees of freedom of each sensor's NIS (the magnetometer in its tangent plane).
 _NIS_DOF = {'encoders': 2, 'altimeter': 1, 'magnetometer': 2}
+_Time = bag.TYPESTORE.types['builtin_interfaces/msg/Time']
 _OK, _WARN, _ERROR = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN),
                       ord(DiagnosticStatus.ERROR))
 _LEVEL_NAMES = {_OK: 'OK', _WARN: 'WARN', _ERROR: 'ERROR'}
@@ -110,6 +118,7 @@ class Queued:
     received_s: float
     sensor: str
     sample: Sample
+    stamp_ns: int = 0
 
 
 class InputQueue:
@@ -342,9 +351,12 @@ class EstimatorNode(Node):
         self._node_time_at_diagnostics: float | None = None
         self._level = _OK
         self.create_timer(period, self._process)
-        # On the wall clock: feeds the inputs that waited too long when the node clock
-        # stalls (no /clock), and reports even then.
-        self.create_timer(0.1, self._process, clock=self._steady)
+        # Also on the wall clock, CHECKS_PER_PERIOD times a period: a sample is then fed
+        # within a fraction of a period of falling due, whatever the phase between the
+        # timer and the sensors, and inputs that wait too long are fed even when the node
+        # clock stalls (use_sim_time without /clock). With /clock it feeds nothing sooner
+        # than the timer would: what is due depends on the node clock alone.
+        self.create_timer(period / CHECKS_PER_PERIOD, self._process, clock=self._steady)
         self.create_timer(1.0, self._on_diagnostics, clock=self._steady)
         self.get_logger().info(
             f'estimating at {self.settings.rate_hz:g} Hz on the '
@@ -408,9 +420,9 @@ class EstimatorNode(Node):
         stats.window_received += 1
         try:
             # The offline replay's deserialiser, and a quarter of rclpy's cost.
-            msg = bag.TYPESTORE.deserialize_cdr(data, msgtype)
-            sample = sample_from_record(sensor, bag.record_from_message(msg, msgtype),
-                                        self._joint_names)
+            record = bag.record_from_message(bag.TYPESTORE.deserialize_cdr(data, msgtype),
+                                             msgtype)
+            sample = sample_from_record(sensor, record, self._joint_names)
         except bag.BagError:
             self.est.rejected[(sensor, 'missing joint names')] += 1
             return
@@ -421,7 +433,8 @@ class EstimatorNode(Node):
         if stats.window_first_stamp_s is None:
             stats.window_first_stamp_s = sample.stamp_s
         stats.last_stamp_s = sample.stamp_s
-        self.queue.push(Queued(sample.stamp_s, time.monotonic(), sensor, sample))
+        self.queue.push(Queued(sample.stamp_s, time.monotonic(), sensor, sample,
+                               record.stamp_ns))
 
     def _on_lost(self, sensor: str, info: Any) -> None:
         self.inputs[sensor].lost += int(getattr(info, 'total_count_change', 1))
@@ -444,14 +457,19 @@ class EstimatorNode(Node):
         estimate = self.est.tick()
         self._log_events()
         if estimate is not None:
-            self._publish(estimate, imu.received_s)
+            self._publish(estimate, imu)
 
-    def _publish(self, estimate: Estimate, received_s: float) -> None:
+    def _publish(self, estimate: Estimate, imu: Queued) -> None:
+        # The IMU message's own integer stamp: float seconds of a Unix-time stamp are only
+        # good to 0.24 us, and a subscriber may pair estimates with samples exactly.
+        sec, nanosec = divmod(imu.stamp_ns, 1_000_000_000)
+        stamp = _Time(sec=sec, nanosec=nanosec)
         for key, msg in estimate_messages(estimate, self.frames).items():
+            msg.header.stamp = stamp
             self._outputs[key].publish(bag.serialize(msg))
         wall = time.monotonic()
         latency_stamp = self.get_clock().now().nanoseconds * 1e-9 - estimate.stamp_s
-        latency_wall = wall - received_s
+        latency_wall = wall - imu.received_s
         self.published += 1
         self._last_estimate_wall_s = wall
         w = self._window

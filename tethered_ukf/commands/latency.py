@@ -1,0 +1,168 @@
+"""
+``tethered-ukf latency``: the live node's output rate and latency, measured.
+
+It plays a bag's sensor topics in real time with their stamps moved to the system clock
+(``bag_player --restamp``, as if the sensors were live and their drivers stamped each
+sample when it was taken), into ``estimator_node`` on the system clock, and subscribes to
+``tethered_ukf/odom`` here. It prints
+
+* the output rate, in data time and in wall time;
+* the latency from the sensor stamp to the reception of the estimate by this subscriber
+  (median, p99, max): what a controller sees, DDS delivery included;
+* the node's own figures from its log: latency from stamp to publication and from the
+  arrival of the IMU message to publication (median, p99), and the step time.
+
+Speed is measured here and printed, never asserted by the unit tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import re
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from .processes import node_environment, ProcessSet
+from ..cli import CommandError
+from ..config import default_config_path
+
+__all__ = ['add_arguments', 'run']
+
+_SHIPPED_BAG = Path(__file__).resolve().parents[2] / 'bags' / 'experiment1_seed1'
+_INPUTS = ['imu/data', 'tether/joint_states', 'magnetic_field', 'altimeter', 'platform/odom']
+_SUMMARY = re.compile(r'latency from stamp median ([\d.]+) ms, p99 ([\d.]+) ms; from arrival '
+                      r'median ([\d.]+) ms, p99 ([\d.]+) ms; step mean ([\d.]+) ms, p99 '
+                      r'([\d.]+) ms')
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``latency`` options."""
+    parser.add_argument('--bag', type=Path, default=_SHIPPED_BAG,
+                        help='bag with the sensor topics (default: bags/experiment1_seed1)')
+    parser.add_argument('--duration', type=float, default=20.0,
+                        help='seconds of the bag to play, in real time (default 20)')
+    parser.add_argument('--out', type=Path, default=Path('out/latency'),
+                        help='directory for the node logs (default out/latency)')
+    parser.add_argument('--json', action='store_true', help='print one JSON object')
+
+
+def _percentiles(ms: np.ndarray) -> dict[str, float]:
+    return {'median': float(np.median(ms)), 'p99': float(np.percentile(ms, 99)),
+            'max': float(ms.max())}
+
+
+def run(args: argparse.Namespace) -> int:
+    """Measure and print."""
+    if not (args.bag / 'metadata.yaml').is_file():
+        raise CommandError(f'no bag at {args.bag}')
+    if not 1.0 <= args.duration <= 3600.0:
+        raise CommandError('--duration must be in [1, 3600] s')
+    env = node_environment()
+    # This process subscribes too: it must join the nodes' domain before rclpy starts.
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
+        os.environ[key] = env[key]
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+
+    from ..nodes.common import message_class
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('latency_probe')
+    received: list[tuple[int, int]] = []
+
+    def on_odom(data: bytes) -> None:
+        now = time.time_ns()
+        # The header stamp's sec and nanosec follow the 4-byte CDR encapsulation header.
+        sec = int.from_bytes(data[4:8], 'little', signed=True)
+        nanosec = int.from_bytes(data[8:12], 'little')
+        received.append((now, sec * 1_000_000_000 + nanosec))
+
+    probe = node.create_subscription(
+        message_class('nav_msgs/msg/Odometry'), 'tethered_ukf/odom', on_odom,
+        QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    python = sys.executable
+    try:
+        with ProcessSet(args.out, env) as procs:
+            procs.start('estimator_node', [
+                python, '-m', 'tethered_ukf.nodes.estimator_node', '--ros-args',
+                '--params-file', str(default_config_path('estimator.yaml'))])
+            # Discovery of a new participant can take seconds: play once this probe hears
+            # the node, or its first estimates are missed.
+            deadline = time.monotonic() + 60.0
+            while probe.get_publisher_count() == 0 and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+                if procs.procs['estimator_node'].poll() is not None:
+                    raise CommandError('estimator_node stopped:\n'
+                                       + procs.log_tail('estimator_node'))
+            procs.start('bag_player', [
+                python, '-m', 'tethered_ukf.nodes.bag_player', str(args.bag), '--restamp',
+                '--duration', str(args.duration), '--topics', *_INPUTS, '--wait-for', *_INPUTS,
+                '--delay', '1.0'])
+            if not args.json:
+                print(f'playing {args.duration:g} s of {args.bag} in real time, restamped, '
+                      f'into estimator_node (ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]})', flush=True)
+            deadline = time.monotonic() + args.duration + 60.0
+            while procs.procs['bag_player'].poll() is None and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+                if procs.procs['estimator_node'].poll() is not None:
+                    raise CommandError('estimator_node stopped:\n'
+                                       + procs.log_tail('estimator_node'))
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            statuses = procs.stop(['bag_player', 'estimator_node'])
+            log = procs.log_tail('estimator_node', 40)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    if statuses['estimator_node'] != 0:
+        raise CommandError(f'estimator_node exited with status {statuses["estimator_node"]}:'
+                           f'\n{log}')
+    if len(received) < 2:
+        raise CommandError('no estimates received:\n' + log)
+    published = re.search(r'published (\d+) estimates', log)
+    recv = np.array(received, dtype=np.int64)
+    latency_ms = (recv[:, 0] - recv[:, 1]) * 1e-6
+    span_data = (recv[-1, 1] - recv[0, 1]) * 1e-9
+    span_wall = (recv[-1, 0] - recv[0, 0]) * 1e-9
+    result: dict[str, Any] = {
+        'estimates': len(recv),
+        'published': int(published.group(1)) if published else None,
+        'rate_hz': (len(recv) - 1) / span_data,
+        'rate_wall_hz': (len(recv) - 1) / span_wall,
+        'latency_stamp_to_reception_ms': _percentiles(latency_ms),
+    }
+    match = _SUMMARY.search(log)
+    if match:
+        v = [float(x) for x in match.groups()]
+        result['node'] = {'latency_stamp_to_publication_ms': {'median': v[0], 'p99': v[1]},
+                          'latency_arrival_to_publication_ms': {'median': v[2], 'p99': v[3]},
+                          'step_ms': {'mean': v[4], 'p99': v[5]}}
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    r = result['latency_stamp_to_reception_ms']
+    print(f'{result["estimates"]} estimates received (of {result["published"]} published) '
+          f'at {result["rate_hz"]:.1f} Hz (data time), {result["rate_wall_hz"]:.1f} Hz (wall)')
+    print(f'latency from sensor stamp to reception: median {r["median"]:.2f} ms, '
+          f'p99 {r["p99"]:.2f} ms, max {r["max"]:.2f} ms')
+    if 'node' in result:
+        n = result['node']
+        print(f'in the node: stamp to publication median '
+              f'{n["latency_stamp_to_publication_ms"]["median"]:.2f} ms, p99 '
+              f'{n["latency_stamp_to_publication_ms"]["p99"]:.2f} ms; IMU arrival to '
+              f'publication median {n["latency_arrival_to_publication_ms"]["median"]:.2f} ms, '
+              f'p99 {n["latency_arrival_to_publication_ms"]["p99"]:.2f} ms; step mean '
+              f'{n["step_ms"]["mean"]:.2f} ms, p99 {n["step_ms"]["p99"]:.2f} ms')
+    return 0
