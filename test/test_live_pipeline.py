@@ -6,13 +6,15 @@ sim_node or bag_player feed estimator_node, and the recorder records its estimat
 Live versus offline. With ``/clock`` the node feeds its inputs in the replay's order, so
 the estimates are those of the replay as long as every message of an instant reaches the
 node before the next instant's ``/clock`` does. On a loaded machine a 10 Hz sample
-(magnetometer, altimeter) or a platform sample sometimes arrives after that, and is used
-one step (10 ms) later than offline. Measured on this 2-core machine beside sim_node and
-another engineer's tests (experiment 1, 50 s at 3x): 270 of 5000 estimates bit-identical
-after such a late altimeter at 2.7 s, the largest differences 0.0017 deg in q1 and q2, 7 mm
-in q3 (one altimeter update, undone at the next step) and 0.0043 deg in attitude, median
-q3 difference 0.04 mm; with bag_player at 3x on a quiet machine, 2000 of 2000 identical.
-The tolerance below is a few times those figures, and far below the errors themselves.
+(magnetometer, altimeter) or a platform sample sometimes arrives after that and is used
+one step (10 ms) later than offline: at that one step the estimates differ by about one
+10 Hz correction, and from the next on by float noise and its echo. Measured on this
+2-core machine (experiment 1, 50 s, sim_node at 3x beside the recorder and another
+engineer's tests): 2 of 5000 estimates beyond 0.01 deg in attitude or 2 mm in q3; at
+those, 0.032 deg (a late magnetometer) and, in another run, 7 mm (a late altimeter); at
+all the others at most 0.0051 deg in attitude, 0.0032 deg in q1 and q2 and 1.8 mm in q3;
+median 0.0004 deg and 0.04 mm. With bag_player at 3x on a quiet machine, 2000 of 2000
+estimates were bit-identical. The tolerances below allow a few times those figures.
 """
 
 import os
@@ -38,8 +40,11 @@ PYTHON = [sys.executable, '-m']
 OUTPUTS = ['/tethered_ukf/odom', '/tethered_ukf/pose', '/tethered_ukf/tether',
            '/diagnostics:diagnostic_msgs/msg/DiagnosticArray']
 INPUTS = ['imu/data', 'tether/joint_states', 'magnetic_field', 'altimeter', 'platform/odom']
-#: Live versus offline: largest differences allowed (see the module docstring).
-TOLERANCE = {'q1_deg': 0.01, 'q2_deg': 0.01, 'q3_m': 0.03, 'attitude_deg': 0.03}
+#: Live versus offline (see the module docstring): the largest difference at any stamp,
+#: which allows one 10 Hz correction used a step late, ...
+TOLERANCE = {'q1_deg': 0.01, 'q2_deg': 0.01, 'q3_m': 0.05, 'attitude_deg': 0.2}
+#: ... and the one at all but 1 % of the stamps.
+CLOSE = {'q3_m': 0.002, 'attitude_deg': 0.01}
 
 
 @pytest.fixture
@@ -153,10 +158,10 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(tmp_path, proc
     stop(recorder)
     with bag.BagReader(tmp_path / 'live') as reader:
         live = recorded_estimates(reader)
-    diff = compare(live, offline.series)
+    diff = compare(live, offline.series, CLOSE['q3_m'], CLOSE['attitude_deg'])
     assert diff['common'] == len(live.stamp_s) == int(seconds * 100), diff
     for key, limit in TOLERANCE.items():
         assert diff[key] <= limit, diff
-    i = np.searchsorted(offline.series.stamp_s, live.stamp_s)
-    q3 = np.abs(live.state[:, 2] - offline.series.state[i, 2])
-    assert np.median(q3) < 1e-4, diff             # late samples are rare and transient
+    # Late samples are rare and their effect transient.
+    assert diff['beyond'] <= 0.01 * diff['common'], diff
+    assert diff['q3_median_m'] < 1e-4 and diff['attitude_median_deg'] < 1e-3, diff

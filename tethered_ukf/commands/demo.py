@@ -23,6 +23,7 @@ from concurrent.futures import ProcessPoolExecutor
 import math
 from pathlib import Path
 import shutil
+import signal
 import sys
 import time
 from typing import Any
@@ -114,7 +115,8 @@ def recorded_diagnostics(reader: bag.BagReader) -> list[dict[str, Any]]:
     return out
 
 
-def compare(live: EstimateSeries, offline: EstimateSeries) -> dict[str, float]:
+def compare(live: EstimateSeries, offline: EstimateSeries, close_q3_m: float = 0.002,
+            close_attitude_deg: float = 0.01) -> dict[str, float]:
     """
     Differences between two runs' estimates at their common stamps.
 
@@ -122,13 +124,17 @@ def compare(live: EstimateSeries, offline: EstimateSeries) -> dict[str, float]:
     ----------
     live, offline
         The two series (only tether and attitude are compared).
+    close_q3_m, close_attitude_deg
+        What counts as close, for ``beyond``.
 
     Returns
     -------
     dict
         ``common`` (stamps in both), ``identical`` (of those, bit-equal tether and
-        quaternion), ``only_offline``, and the largest ``q1_deg``, ``q2_deg``, ``q3_m``
-        and ``attitude_deg`` (rotation angle between the attitudes) differences.
+        quaternion), ``beyond`` (of those, farther apart than close), ``only_offline``,
+        the largest ``q1_deg``, ``q2_deg``, ``q3_m`` and ``attitude_deg`` (rotation angle
+        between the attitudes) differences, and the median ``q3_median_m`` and
+        ``attitude_median_deg``.
 
     """
     i, j = pair_by_stamp(live.stamp_s, offline.stamp_s)
@@ -138,13 +144,19 @@ def compare(live: EstimateSeries, offline: EstimateSeries) -> dict[str, float]:
     angle = np.linalg.norm(quat.to_rotation_vector(dq), axis=0) if len(i) else np.zeros(0)
     same = np.all(a[:, :3] == b[:, :3], axis=1) & np.all(a[:, 6:10] == b[:, 6:10], axis=1)
 
+    beyond = (dp[:, 2] > close_q3_m) | (angle * _DEG > close_attitude_deg)
+
     def worst(x: np.ndarray) -> float:
         return float(x.max()) if x.size else math.nan
 
-    return {'common': int(len(i)), 'identical': int(same.sum()),
+    def median(x: np.ndarray) -> float:
+        return float(np.median(x)) if x.size else math.nan
+
+    return {'common': int(len(i)), 'identical': int(same.sum()), 'beyond': int(beyond.sum()),
             'only_offline': int(len(offline.stamp_s) - len(j)),
             'q1_deg': worst(dp[:, 0]) * _DEG, 'q2_deg': worst(dp[:, 1]) * _DEG,
-            'q3_m': worst(dp[:, 2]), 'attitude_deg': worst(angle) * _DEG}
+            'q3_m': worst(dp[:, 2]), 'attitude_deg': worst(angle) * _DEG,
+            'q3_median_m': median(dp[:, 2]), 'attitude_median_deg': median(angle) * _DEG}
 
 
 def _replay(path: str, platform: str) -> Any:
@@ -222,10 +234,19 @@ def _live_run(out: Path, rate: float) -> tuple[float, dict[str, int | None]]:
     return time.monotonic() - started, statuses
 
 
+def _interrupt(number: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the demo."""
     if not 0.0 < args.rate <= 20.0:
         raise CommandError('--rate must be in (0, 20]')
+    # Ctrl-C and a plain kill both stop the nodes first (a shell may have left SIGINT
+    # ignored for a background job; the demo is then stopped with SIGTERM).
+    signal.signal(signal.SIGTERM, _interrupt)
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, _interrupt)
     out = args.out
     for stale in ('live', 'figures', 'logs'):
         if (out / stale).exists():
@@ -261,8 +282,9 @@ def run(args: argparse.Namespace) -> int:
         unknown_job = pool.submit(_replay, str(flight), 'unknown')
         known, unknown = known_job.result(), unknown_job.result()
     diff = compare(live, known.series)
-    print(f'offline replay of {flight} ({time.monotonic() - started:.1f} s): live vs offline '
-          f'at {diff["common"]} common stamps: {diff["identical"]} identical, largest '
+    print(f'offline replay of {flight} ({time.monotonic() - started:.1f} s); live vs offline '
+          f'at {diff["common"]} common stamps: {diff["identical"]} identical, '
+          f'{diff["beyond"]} beyond 2 mm or 0.01 deg (a 10 Hz sample a step late); largest '
           f'differences q1 {diff["q1_deg"]:.2g} deg, q2 {diff["q2_deg"]:.2g} deg, '
           f'q3 {diff["q3_m"]:.2g} m, attitude {diff["attitude_deg"]:.2g} deg'
           + (f'; {diff["only_offline"]} offline estimates not live'

@@ -119,8 +119,9 @@ class ProcessSet:
 
         """
         chosen = list(self.procs) if names is None else list(names)
-        # A second Ctrl-C must not cut the stopping short and orphan a child.
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # A second Ctrl-C or a kill must not cut the stopping short and orphan a child.
+        previous = {n: signal.signal(n, signal.SIG_IGN) for n in (signal.SIGINT,
+                                                                 signal.SIGTERM)}
         try:
             for sig, wait_s in ((signal.SIGINT, interrupt_s), (signal.SIGTERM, terminate_s),
                                 (signal.SIGKILL, 5.0)):
@@ -137,7 +138,8 @@ class ProcessSet:
                         self.procs[n].poll() is None for n in running):
                     time.sleep(0.05)
         finally:
-            signal.signal(signal.SIGINT, previous)
+            for number, handler in previous.items():
+                signal.signal(number, handler)
         for name in chosen:
             if self.procs[name].poll() is not None and not self._logs[name].closed:
                 self._logs[name].close()
