@@ -120,8 +120,8 @@ class ProcessSet:
         """
         chosen = list(self.procs) if names is None else list(names)
         # A second Ctrl-C or a kill must not cut the stopping short and orphan a child.
-        previous = {n: signal.signal(n, signal.SIG_IGN) for n in (signal.SIGINT,
-                                                                 signal.SIGTERM)}
+        previous = {n: signal.signal(n, signal.SIG_IGN)
+                    for n in (signal.SIGINT, signal.SIGTERM)}
         try:
             for sig, wait_s in ((signal.SIGINT, interrupt_s), (signal.SIGTERM, terminate_s),
                                 (signal.SIGKILL, 5.0)):
