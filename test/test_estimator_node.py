@@ -87,12 +87,12 @@ def test_a_lagging_executor_still_feeds_the_estimator_as_the_replay_does(
             for topic in INPUTS:
                 if pending[topic]:
                     s = sample(*pending[topic].popleft())
-                    queue.push(Queued(s.stamp_s, 0.0, INPUTS[topic], s))
+                    queue.push(Queued(s.stamp_s, 0.0, INPUTS[topic], s, 0))
             feed(est, queue.due(log_ns * 1e-9, 0.0), step)
     for topic in INPUTS:
         for item in pending[topic]:
             s = sample(*item)
-            queue.push(Queued(s.stamp_s, 0.0, INPUTS[topic], s))
+            queue.push(Queued(s.stamp_s, 0.0, INPUTS[topic], s, 0))
     feed(est, queue.due(math.inf, 0.0), step)
     expected = flight['replay'].estimates
     assert len(out) == len(expected) == int(SECONDS * 100)
@@ -105,7 +105,7 @@ def test_a_lagging_executor_still_feeds_the_estimator_as_the_replay_does(
 def test_inputs_from_another_clock_are_fed_after_the_wall_clock_wait():
     queue = InputQueue(hold_s=0.0025, wait_s=0.1, capacity=3)
     for k, stamp in enumerate((5.0, 5.01, 5.02, 5.03)):   # stamps ahead of the node clock
-        queue.push(Queued(stamp, 100.0 + k * 0.01, 'imu', None))
+        queue.push(Queued(stamp, 100.0 + k * 0.01, 'imu', None, 0))
     assert queue.dropped == 1 and len(queue) == 3          # the oldest made room
     assert queue.due(now_s=1.0, wall_s=100.05) == []
     assert [q.stamp_s for q in queue.due(now_s=1.0, wall_s=100.115)] == [5.01]

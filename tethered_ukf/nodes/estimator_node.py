@@ -118,7 +118,7 @@ class Queued:
     received_s: float
     sensor: str
     sample: Sample
-    stamp_ns: int = 0
+    stamp_ns: int
 
 
 class InputQueue:
@@ -233,7 +233,6 @@ class _Input:
     topic: str
     received: int = 0
     lost: int = 0
-    unconvertible: int = 0
     last_stamp_s: float | None = None
     last_accepted_wall_s: float | None = None
     window_received: int = 0
@@ -254,7 +253,6 @@ class _Window:
     latency_stamp_s: list[float] = field(default_factory=list)
     latency_wall_s: list[float] = field(default_factory=list)
     nis: dict[str, list[float]] = field(default_factory=dict)
-    events: list[str] = field(default_factory=list)
     resets: list[str] = field(default_factory=list)
 
 
@@ -342,7 +340,6 @@ class EstimatorNode(Node):
         self.published = 0
         self.imu_gaps = 0
         self._last_imu_stamp: float | None = None
-        self._last_estimate_wall_s: float | None = None
         self._window = _Window(time.monotonic())
         self._run = {'step_s': deque(maxlen=100_000), 'latency_stamp_s': deque(maxlen=100_000),
                      'latency_wall_s': deque(maxlen=100_000)}
@@ -427,7 +424,6 @@ class EstimatorNode(Node):
             self.est.rejected[(sensor, 'missing joint names')] += 1
             return
         except Exception:  # noqa: B902  a sensor message must never stop the node
-            stats.unconvertible += 1
             self.est.rejected[(sensor, 'unreadable message')] += 1
             return
         if stats.window_first_stamp_s is None:
@@ -468,10 +464,9 @@ class EstimatorNode(Node):
             msg.header.stamp = stamp
             self._outputs[key].publish(bag.serialize(msg))
         wall = time.monotonic()
-        latency_stamp = self.get_clock().now().nanoseconds * 1e-9 - estimate.stamp_s
+        latency_stamp = (self.get_clock().now().nanoseconds - imu.stamp_ns) * 1e-9
         latency_wall = wall - imu.received_s
         self.published += 1
-        self._last_estimate_wall_s = wall
         w = self._window
         w.estimates += 1
         if w.first_stamp_s is None:
@@ -498,7 +493,6 @@ class EstimatorNode(Node):
                 log.warning(text)
             else:
                 log.info(text)
-            self._window.events.append(text)
             if 'reset' in event.message:
                 self._window.resets.append(text)
 
@@ -553,8 +547,9 @@ class EstimatorNode(Node):
             reasons.append((_ERROR, 'node clock stopped: use_sim_time is set but /clock does '
                                     'not advance'))
         if not est.initialised:
-            missing = [x for x in ('imu', 'encoders', 'magnetometer', 'altimeter')
-                       if est.latest_stamp(x) is None]
+            needed = ['imu', 'encoders', 'magnetometer', 'altimeter'] + (
+                ['platform'] if s.platform_motion == 'known' else [])
+            missing = [x for x in needed if est.latest_stamp(x) is None]
             reasons.append((_WARN, 'not initialised' + (
                 f' (waiting for {", ".join(missing)})' if missing else '')))
         elif w.estimates == 0:
