@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -238,6 +239,22 @@ class BagPlayer(Node):
                 # The next pass starts one typical message interval after this one ends.
                 span_ns = last - start_ns + (int(np.median(steps)) if steps else 1_000_000)
 
+    def flush(self, timeout_s: float = 1.0) -> None:
+        """
+        Let the last messages reach their subscribers before the node goes away.
+
+        Parameters
+        ----------
+        timeout_s
+            Longest wait for the reliable topics' acknowledgements, s.
+
+        """
+        for pub in list(self.publishers_by_topic.values()) + [self.clock]:
+            if pub is not None and pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                pub.wait_for_all_acked(Duration(seconds=timeout_s))
+        # Best-effort messages have no acknowledgement: give the last ones a moment.
+        time.sleep(0.2)
+
     @staticmethod
     def _wait_until(deadline: float, stop: StopSignals) -> bool:
         while True:
@@ -301,6 +318,7 @@ def main(args: list[str] | None = None) -> int:
             started = time.monotonic()
             done = node.play(stop, cli.rate, cli.start_offset, cli.duration, cli.loop,
                              cli.restamp)
+            node.flush()
             log.info(f'{"played" if done else "stopped after"} {node.played} messages in '
                      f'{time.monotonic() - started:.2f} s')
     except bag.BagError as exc:
