@@ -403,3 +403,18 @@ def test_parameter_files_load_and_bad_ones_are_refused_with_the_reason(tmp_path)
                 EstimatorNode(context=context)
         finally:
             rclpy.shutdown(context=context)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('args, message', [
+    (['-p', 'noise.gyro_rms_deg_s:=-1.0'], "parameter 'noise.gyro_rms_deg_s'"),
+    (['-p', 'rate_hz:=100'], 'decimal point'),
+    (['-p', 'platform_motion:=sometimes'], "one of 'known', 'unknown', 'auto'"),
+])
+def test_the_executable_refuses_bad_parameters_with_a_clear_error(args, message):
+    import subprocess
+    import sys
+    result = subprocess.run([sys.executable, '-m', 'tethered_ukf.nodes.estimator_node',
+                             '--ros-args', *args], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and message in result.stderr, result.stderr
+    assert 'Traceback' not in result.stderr

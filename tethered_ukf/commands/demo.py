@@ -39,9 +39,11 @@ from ..conversions import TETHER_NAMES
 from ..estimator import EstimatorSettings
 from ..evaluation import EstimateSeries, pair_by_stamp, series_from_outputs
 
-__all__ = ['add_arguments', 'compare', 'recorded_diagnostics', 'recorded_estimates', 'run']
+__all__ = ['SHIPPED_BAG', 'add_arguments', 'compare', 'recorded_diagnostics',
+           'recorded_estimates', 'run']
 
-_SHIPPED_BAG = Path(__file__).resolve().parents[2] / 'bags' / 'experiment1_seed1'
+#: The shipped bag of experiment 1 (seed 1).
+SHIPPED_BAG = Path(__file__).resolve().parents[2] / 'bags' / 'experiment1_seed1'
 _DEG = 180.0 / math.pi
 
 
@@ -169,8 +171,8 @@ def _replay(path: str, platform: str) -> Any:
 
 def _flight_bag(out: Path) -> Path:
     """Return the shipped bag of the flight, or simulate it when it is missing."""
-    if (_SHIPPED_BAG / 'metadata.yaml').is_file():
-        return _SHIPPED_BAG
+    if (SHIPPED_BAG / 'metadata.yaml').is_file():
+        return SHIPPED_BAG
     from ..cli import main as cli_main
     path = out / 'experiment1_seed1'
     if not (path / 'metadata.yaml').is_file():

@@ -28,13 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from .demo import SHIPPED_BAG
 from .processes import node_environment, ProcessSet
 from ..cli import CommandError
 from ..config import default_config_path
 
 __all__ = ['add_arguments', 'run']
 
-_SHIPPED_BAG = Path(__file__).resolve().parents[2] / 'bags' / 'experiment1_seed1'
 _INPUTS = ['imu/data', 'tether/joint_states', 'magnetic_field', 'altimeter', 'platform/odom']
 _SUMMARY = re.compile(r'latency from stamp median ([\d.]+) ms, p99 ([\d.]+) ms; from arrival '
                       r'median ([\d.]+) ms, p99 ([\d.]+) ms; step mean ([\d.]+) ms, p99 '
@@ -43,7 +43,7 @@ _SUMMARY = re.compile(r'latency from stamp median ([\d.]+) ms, p99 ([\d.]+) ms; 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``latency`` options."""
-    parser.add_argument('--bag', type=Path, default=_SHIPPED_BAG,
+    parser.add_argument('--bag', type=Path, default=SHIPPED_BAG,
                         help='bag with the sensor topics (default: bags/experiment1_seed1)')
     parser.add_argument('--duration', type=float, default=20.0,
                         help='seconds of the bag to play, in real time (default 20)')

@@ -36,11 +36,10 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import QosDurability, QosReliability
 
 from tethered_ukf import bag
-from tethered_ukf.nodes.common import message_class, StopSignals
+from tethered_ukf.nodes.common import message_class, run_program, StopSignals
 
 __all__ = ['BagPlayer', 'main', 'restamped']
 
@@ -300,35 +299,33 @@ def main(args: list[str] | None = None) -> int:
     if not cli.rate > 0.0:
         print('bag_player: error: --rate must be positive', file=sys.stderr)
         return 2
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopSignals()
-    node = None
-    status = 0
-    try:
+
+    def body(stop: StopSignals) -> int:
         with bag.BagReader(cli.bag) as reader:
             node = BagPlayer(reader, cli.topics, cli.clock)
-            log = node.get_logger()
-            if cli.wait_for and not node.wait_for(cli.wait_for, stop):
-                return 0
-            if cli.delay > 0.0 and not BagPlayer._wait_until(time.monotonic() + cli.delay, stop):
-                return 0
-            log.info(f'playing {reader.path} ({len(node.publishers_by_topic)} topics'
-                     f'{", /clock" if cli.clock else ""}) at {cli.rate:g}x'
-                     f'{", looping" if cli.loop else ""}{", restamped" if cli.restamp else ""}')
-            started = time.monotonic()
-            done = node.play(stop, cli.rate, cli.start_offset, cli.duration, cli.loop,
-                             cli.restamp)
-            node.flush()
-            log.info(f'{"played" if done else "stopped after"} {node.played} messages in '
-                     f'{time.monotonic() - started:.2f} s')
-    except bag.BagError as exc:
-        print(f'bag_player: error: {exc}', file=sys.stderr)
-        status = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+            try:
+                return _play(node, cli, stop)
+            finally:
+                node.destroy_node()
+
+    return run_program('bag_player', argv, body)
+
+
+def _play(node: BagPlayer, cli: argparse.Namespace, stop: StopSignals) -> int:
+    log = node.get_logger()
+    if cli.wait_for and not node.wait_for(cli.wait_for, stop):
+        return 0
+    if cli.delay > 0.0 and not BagPlayer._wait_until(time.monotonic() + cli.delay, stop):
+        return 0
+    log.info(f'playing {node.reader.path} ({len(node.publishers_by_topic)} topics'
+             f'{", /clock" if cli.clock else ""}) at {cli.rate:g}x'
+             f'{", looping" if cli.loop else ""}{", restamped" if cli.restamp else ""}')
+    started = time.monotonic()
+    done = node.play(stop, cli.rate, cli.start_offset, cli.duration, cli.loop, cli.restamp)
+    node.flush()
+    log.info(f'{"played" if done else "stopped after"} {node.played} messages in '
+             f'{time.monotonic() - started:.2f} s')
+    return 0
 
 
 if __name__ == '__main__':

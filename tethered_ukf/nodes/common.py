@@ -8,21 +8,28 @@ effort and reliable subscribers alike match.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import importlib
 import math
 import signal
+import sys
 import threading
 from typing import Any
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
-from rclpy.executors import Executor
+import rclpy
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 
-from tethered_ukf.config import ParamSpec
+from rclpy.signals import SignalHandlerOptions
 
-__all__ = ['RELIABLE_QOS', 'StopSignals', 'descriptor', 'message_class', 'sensor_qos']
+from tethered_ukf.bag import BagError
+from tethered_ukf.config import ConfigError, ParamSpec
+
+__all__ = ['RELIABLE_QOS', 'StopSignals', 'descriptor', 'message_class', 'run_program',
+           'sensor_qos']
 
 #: Estimate publishers: reliable, depth 10.
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -152,3 +159,37 @@ class StopSignals:
         """
         while not self._event.is_set() and executor.context.ok():
             executor.spin_once(timeout_sec=poll_s)
+
+
+def run_program(program: str, args: list[str] | None,
+                body: Callable[[StopSignals], int]) -> int:
+    """
+    Run a node program: rclpy without its signal handlers, errors as one line.
+
+    Parameters
+    ----------
+    program
+        Its name, for the error message.
+    args
+        The command line (None: ``sys.argv``), ROS arguments included.
+    body
+        Creates, spins and destroys the node; returns the exit status. SIGINT and SIGTERM
+        reach it as ``stop.requested``.
+
+    Returns
+    -------
+    int
+        The exit status: 2 for a bad parameter or bag (printed, no traceback).
+
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopSignals()
+    try:
+        return body(stop)
+    except (BagError, ConfigError) as exc:
+        print(f'{program}: error: {exc}', file=sys.stderr)
+        return 2
+    except ExternalShutdownException:
+        return 0
+    finally:
+        rclpy.try_shutdown()

@@ -67,21 +67,19 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 from tethered_ukf import bag
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, validate_value
 from tethered_ukf.conversions import (estimate_messages, Frames, INPUT_TYPES, OUTPUT_TYPES,
                                       sample_from_record)
 from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings
-from tethered_ukf.nodes.common import (descriptor, message_class, RELIABLE_QOS, sensor_qos,
-                                       StopSignals)
+from tethered_ukf.nodes.common import (descriptor, message_class, RELIABLE_QOS, run_program,
+                                       sensor_qos, StopSignals)
 from tethered_ukf.samples import Sample
 from threadpoolctl import threadpool_info, threadpool_limits
 
@@ -727,28 +725,20 @@ def main(args: list[str] | None = None) -> int:
     """Entry point of ``estimator_node``: returns the exit status."""
     # One BLAS thread: the filter's matrices are small, and threads only add tail latency.
     threadpool_limits(limits=1)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopSignals()
-    node = None
+    return run_program('estimator_node', args, _run)
+
+
+def _run(stop: StopSignals) -> int:
+    node = EstimatorNode()
     executor = SingleThreadedExecutor()
-    status = 0
+    executor.add_node(node)
     try:
-        node = EstimatorNode()
-        executor.add_node(node)
         stop.spin(executor)
-    except ConfigError as exc:
-        print(f'estimator_node: error: {exc}', file=sys.stderr)
-        status = 2
-    except ExternalShutdownException:
-        pass
     finally:
-        if node is not None:
-            node.log_summary()
+        node.log_summary()
         executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+        node.destroy_node()
+    return 0
 
 
 if __name__ == '__main__':

@@ -28,13 +28,12 @@ import time
 from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from tethered_ukf import bag
-from tethered_ukf.nodes.common import message_class, StopSignals
+from tethered_ukf.nodes.common import message_class, run_program, StopSignals
 
 __all__ = ['Recorder', 'main', 'parse_topic']
 
@@ -199,36 +198,27 @@ def main(args: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f'recorder: error: {exc}', file=sys.stderr)
         return 2
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopSignals()
-    node = None
-    executor = SingleThreadedExecutor()
-    status = 0
-    try:
+
+    def body(stop: StopSignals) -> int:
         node = Recorder(cli.out, topics, cli.discovery_timeout)
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        plan = node.discover(executor, stop)
-        if stop.requested:
-            pass
-        elif not plan:
-            print('recorder: error: nothing to record', file=sys.stderr)
-            status = 2
-        else:
+        try:
+            plan = node.discover(executor, stop)
+            if stop.requested:
+                return 0
+            if not plan:
+                print('recorder: error: nothing to record', file=sys.stderr)
+                return 2
             node.start(plan)
             stop.spin(executor)
-    except bag.BagError as exc:
-        print(f'recorder: error: {exc}', file=sys.stderr)
-        status = 2
-    except ExternalShutdownException:
-        pass
-    finally:
-        if node is not None:
+        finally:
             node.close()
-        executor.shutdown(timeout_sec=1.0)
-        if node is not None:
+            executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+        return 0
+
+    return run_program('recorder', argv, body)
 
 
 if __name__ == '__main__':
