@@ -369,6 +369,23 @@ def test_estimates_carry_their_imu_stamp_exactly_even_in_unix_time(flight):
 
 
 @pytest.mark.ros
+def test_stamps_from_another_clock_are_estimated_and_reported(flight):
+    # Sensor stamps of 1000 s into a node on the system clock (no use_sim_time): the
+    # estimates still flow, and the diagnostics say why the ages look wrong.
+    harness = Harness(overrides=[Parameter('use_sim_time', value=False)])
+    try:
+        harness.play(flight['ticks'][:150])
+        assert harness.spin_until(lambda: len(harness.received['tether']) >= 150, 5.0)
+        harness.play(flight['ticks'][150:300], period_s=0.01)
+        assert len(harness.received['tether']) == 300
+        assert any('from the node clock' in s.message and s.level == bytes([1])
+                   for m in harness.received['diagnostics'] for s in m.status
+                   if s.name.endswith('input /imu/data'))
+    finally:
+        harness.close()
+
+
+@pytest.mark.ros
 def test_parameter_files_load_and_bad_ones_are_refused_with_the_reason(tmp_path):
     shipped = default_config_path('estimator.yaml')
     good = tmp_path / 'good.yaml'

@@ -619,6 +619,9 @@ class EstimatorNode(Node):
             else:
                 level = _ERROR if sensor == 'imu' else _WARN
                 text = {'imu': 'stale IMU: ', 'encoders': 'no encoders: '}.get(sensor, '') + what
+        elif stats.last_stamp_s is not None and abs(now_s - stats.last_stamp_s) > 1.0:
+            level, text = _WARN, (f'stamps {now_s - stats.last_stamp_s:+.3g} s from the node '
+                                  'clock (use_sim_time without /clock, or clocks not in sync?)')
         else:
             level, text = _OK, 'arriving'
         fresh_rejected = sum(rejected.values()) - stats.reported_rejected
