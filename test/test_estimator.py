@@ -199,12 +199,13 @@ def test_bad_samples_are_counted_not_raised(settings):
     assert not est.add(EncoderSample(2.0, 0.1, math.radians(95.0)))
     assert not est.add(MagnetometerSample(2.0, np.array([1e-3, 0.0, 0.0])))
     assert not est.add(AltimeterSample(2.0, 150.0, 0.2, 100.0))
+    assert not est.add(AltimeterSample(2.0, math.inf, 0.2, 100.0))
     assert not est.add(PlatformSample(2.0, np.zeros(3), np.zeros(4)))
     assert est.rejected == {('imu', 'out of order'): 1, ('imu', 'duplicate stamp'): 1,
                             ('imu', 'non-finite'): 1, ('imu', 'out of range'): 1,
                             ('encoders', 'out of range'): 1,
                             ('magnetometer', 'out of range'): 1,
-                            ('altimeter', 'out of range'): 1,
+                            ('altimeter', 'out of range'): 2,
                             ('platform', 'not a unit quaternion'): 1}
     assert est.accepted == {'imu': 1}
     assert est.tick() is None and not est.initialised

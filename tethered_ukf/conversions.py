@@ -27,8 +27,8 @@ from .estimator import Estimate
 from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSample,
                       PlatformSample, Sample)
 
-__all__ = ['INPUT_TYPES', 'OUTPUT_TYPES', 'TETHER_NAMES', 'Frames', 'estimate_messages',
-           'sample_from_record']
+__all__ = ['INPUT_TOPIC_PARAMETERS', 'INPUT_TYPES', 'OUTPUT_TYPES', 'TETHER_NAMES', 'Frames',
+           'estimate_messages', 'sample_from_record']
 
 #: Estimator input -> its message type.
 INPUT_TYPES: dict[str, str] = {
@@ -37,6 +37,14 @@ INPUT_TYPES: dict[str, str] = {
     'magnetometer': bag.MAGNETIC_FIELD,
     'altimeter': bag.RANGE,
     'platform': bag.ODOMETRY,
+}
+#: Estimator input -> the parameter naming its topic.
+INPUT_TOPIC_PARAMETERS: dict[str, str] = {
+    'imu': 'topics.imu',
+    'encoders': 'topics.encoders',
+    'magnetometer': 'topics.magnetometer',
+    'altimeter': 'topics.altimeter',
+    'platform': 'topics.platform_odom',
 }
 #: Estimator output -> its message type.
 OUTPUT_TYPES: dict[str, str] = {
@@ -74,7 +82,8 @@ def sample_from_record(sensor: str, record: Any,
     """
     t = record.stamp_s
     if sensor == 'imu':
-        return ImuSample(t, record.linear_acceleration_m_s2, record.angular_velocity_rad_s)
+        return ImuSample(t, record.linear_acceleration_m_s2, record.angular_velocity_rad_s,
+                         stamp_ns=record.stamp_ns)
     if sensor == 'encoders':
         q1, q2 = record.positions(joint_names)
         return EncoderSample(t, float(q1), float(q2))
@@ -115,7 +124,7 @@ def estimate_messages(estimate: Estimate, frames: Frames = Frames()) -> dict[str
         'tether': sensor_msgs/JointState}`` as rosbags messages.
 
     """
-    stamp_ns = int(round(estimate.stamp_s * 1e9))
+    stamp_ns = estimate.stamp_ns
     odom = bag.odometry_message(
         stamp_ns, frames.anchor, frames.base_link, estimate.position_enu_m,
         estimate.quaternion, estimate.velocity_body_m_s, estimate.angular_rate_body_rad_s,

@@ -204,8 +204,8 @@ class Estimate:
 
     Attributes
     ----------
-    stamp_s
-        Time of the data this describes, s.
+    stamp_s, stamp_ns
+        Time of the data this describes, s, and as the IMU message's exact integer ns.
     state, covariance
         (19,) state ``[q1, q2, q3, v, q, ba, bg, bm]`` and its (19, 19) covariance.
     tether, tether_std
@@ -244,6 +244,7 @@ class Estimate:
     """
 
     stamp_s: float
+    stamp_ns: int
     state: np.ndarray
     covariance: np.ndarray
     tether: np.ndarray
@@ -455,8 +456,9 @@ class Estimator:
         return None
 
     def _check_range(self, s: AltimeterSample) -> str | None:
-        if not self._finite(s.range_m):
+        if math.isnan(s.range_m):
             return 'non-finite'
+        # +-inf is REP-117's "no return" (too close, or nothing in range): out of range.
         if not (max(s.min_range_m, 0.0) <= s.range_m <= s.max_range_m) or s.range_m <= 0.0:
             return 'out of range'
         return None
@@ -660,7 +662,9 @@ class Estimator:
         R = quat.rotation_matrix(q_mean)
         v_enu = x[model.V].copy()
         return Estimate(
-            stamp_s=imu.stamp_s, state=x.copy(), covariance=P,
+            stamp_s=imu.stamp_s,
+            stamp_ns=imu.stamp_ns if imu.stamp_ns is not None else round(imu.stamp_s * 1e9),
+            state=x.copy(), covariance=P,
             tether=x[model.P].copy(), tether_std=np.sqrt(np.diag(P)[model.P]),
             position_enu_m=model.position_from_anchor(x[model.P], q_mean, d),
             quaternion=q_mean.copy(), euler_rad=quat.euler_from_quaternion(q_mean),

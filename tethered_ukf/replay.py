@@ -26,8 +26,8 @@ from threadpoolctl import threadpool_limits
 
 from . import bag
 from . import quaternion as quat
-from .conversions import (estimate_messages, Frames, INPUT_TYPES, OUTPUT_TYPES,
-                          sample_from_record)
+from .conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS, INPUT_TYPES,
+                          OUTPUT_TYPES, sample_from_record)
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
 from .evaluation import EstimateSeries, TruthSeries
 
@@ -41,9 +41,6 @@ TRUTH_TOPICS = {'tether': '/sim/truth/tether', 'odom': '/sim/truth/odom',
                 'biases': '/sim/truth/biases'}
 _BIAS_NAMES = tuple(f'{kind}_bias_{axis}' for kind in ('accel', 'gyro', 'mag')
                     for axis in 'xyz')
-_TOPIC_PARAMETER = {'imu': 'topics.imu', 'encoders': 'topics.encoders',
-                    'magnetometer': 'topics.magnetometer', 'altimeter': 'topics.altimeter',
-                    'platform': 'topics.platform_odom'}
 
 
 @dataclass
@@ -75,7 +72,7 @@ class ReplayResult:
 def input_topics(settings: EstimatorSettings) -> dict[str, str]:
     """Sensor -> fully qualified input topic, from the ``topics.*`` parameters."""
     return {sensor: bag.topic_name(settings.parameters[name])
-            for sensor, name in _TOPIC_PARAMETER.items()}
+            for sensor, name in INPUT_TOPIC_PARAMETERS.items()}
 
 
 def read_truth(reader: bag.BagReader) -> TruthSeries | None:
@@ -175,9 +172,8 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                 if e is not None:
                     estimates.append(e)
                     if writer is not None:
-                        stamp_ns = int(round(e.stamp_s * 1e9))
                         for key, msg in estimate_messages(e, frames).items():
-                            writer.write(outputs[key], stamp_ns, msg)
+                            writer.write(outputs[key], e.stamp_ns, msg)
 
             for n, (topic, log_ns, record) in enumerate(reader.records(wanted)):
                 if pending is not None and record.stamp_s > pending:

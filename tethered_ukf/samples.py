@@ -18,11 +18,18 @@ __all__ = ['AltimeterSample', 'EncoderSample', 'ImuSample', 'MagnetometerSample'
 
 @dataclass(frozen=True)
 class ImuSample:
-    """Accelerometer specific force (m/s^2, FLU, +g up at rest) and body rate (rad/s)."""
+    """
+    Accelerometer specific force (m/s^2, FLU, +g up at rest) and body rate (rad/s).
+
+    ``stamp_ns`` is the message's exact integer stamp when there is one: the estimates
+    propagated to this sample carry it, since float seconds of a Unix time are only good
+    to a quarter of a microsecond.
+    """
 
     stamp_s: float
     accel_m_s2: np.ndarray
     gyro_rad_s: np.ndarray
+    stamp_ns: int | None = None
 
 
 @dataclass(frozen=True)

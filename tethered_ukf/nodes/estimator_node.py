@@ -75,8 +75,8 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 from tethered_ukf import bag
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, validate_value
-from tethered_ukf.conversions import (estimate_messages, Frames, INPUT_TYPES, OUTPUT_TYPES,
-                                      sample_from_record)
+from tethered_ukf.conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS,
+                                      INPUT_TYPES, OUTPUT_TYPES, sample_from_record)
 from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings
 from tethered_ukf.nodes.common import (descriptor, message_class, RELIABLE_QOS, run_program,
                                        sensor_qos, StopSignals)
@@ -97,12 +97,8 @@ CHECKS_PER_PERIOD = 4
 CLOCK_SENSORS = ('imu', 'encoders')
 #: Queue bound, in seconds of 100 Hz inputs; beyond it the oldest samples are dropped.
 _QUEUE_SECONDS = 2.0
-_INPUT_TOPIC_PARAMETER = {'imu': 'topics.imu', 'encoders': 'topics.encoders',
-                          'magnetometer': 'topics.magnetometer',
-                          'altimeter': 'topics.altimeter', 'platform': 'topics.platform_odom'}
 #: Degrees of freedom of each sensor's NIS (the magnetometer in its tangent plane).
 _NIS_DOF = {'encoders': 2, 'altimeter': 1, 'magnetometer': 2}
-_Time = bag.TYPESTORE.types['builtin_interfaces/msg/Time']
 _OK, _WARN, _ERROR = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN),
                       ord(DiagnosticStatus.ERROR))
 _LEVEL_NAMES = {_OK: 'OK', _WARN: 'WARN', _ERROR: 'ERROR'}
@@ -320,7 +316,7 @@ class EstimatorNode(Node):
 
         self.inputs: dict[str, _Input] = {}
         for sensor, msgtype in INPUT_TYPES.items():
-            topic = self.values[_INPUT_TOPIC_PARAMETER[sensor]]
+            topic = self.values[INPUT_TOPIC_PARAMETERS[sensor]]
             subscription = self.create_subscription(
                 message_class(msgtype), topic,
                 functools.partial(self._on_message, sensor, msgtype),
@@ -454,12 +450,8 @@ class EstimatorNode(Node):
             self._publish(estimate, imu)
 
     def _publish(self, estimate: Estimate, imu: Queued) -> None:
-        # The IMU message's own integer stamp: float seconds of a Unix-time stamp are only
-        # good to 0.24 us, and a subscriber may pair estimates with samples exactly.
-        sec, nanosec = divmod(imu.stamp_ns, 1_000_000_000)
-        stamp = _Time(sec=sec, nanosec=nanosec)
+        # The messages carry the IMU message's exact integer stamp (Estimate.stamp_ns).
         for key, msg in estimate_messages(estimate, self.frames).items():
-            msg.header.stamp = stamp
             self._outputs[key].publish(bag.serialize(msg))
         wall = time.monotonic()
         latency_stamp = (self.get_clock().now().nanoseconds - imu.stamp_ns) * 1e-9

@@ -20,15 +20,12 @@ that ``tethered-ukf simulate`` writes to bags, and publishes the same serialised
 
 from __future__ import annotations
 
-import importlib
-import math
 import sys
 import threading
 import time
 from typing import Any
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -36,7 +33,8 @@ from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 
 from tethered_ukf import bag
-from tethered_ukf.config import ConfigError, ParamSpec, validate_value
+from tethered_ukf.config import ConfigError, validate_value
+from tethered_ukf.nodes.common import descriptor, message_class
 from tethered_ukf.sim.parameters import check_sim_parameters, load_sim_parameters, SIM_PARAMS
 from tethered_ukf.sim.scenario import Scenario
 from tethered_ukf.sim.simulator import Simulation, SimulationError
@@ -44,38 +42,12 @@ from tethered_ukf.sim.topics import SimTopics
 
 __all__ = ['SimNode', 'main']
 
-_TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
-          'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING,
-          'float[]': ParameterType.PARAMETER_DOUBLE_ARRAY,
-          'str[]': ParameterType.PARAMETER_STRING_ARRAY}
 _QOS = {
     'sensor': qos_profile_sensor_data,
     'reliable': QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
     'latched': QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL),
 }
-
-
-def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """ROS parameter descriptor of a spec: type, description with unit and range, limits."""
-    text = spec.description + (f' [{spec.unit}]' if spec.unit else '')
-    d = ParameterDescriptor(name=spec.name, type=_TYPES[spec.kind], description=text,
-                            additional_constraints='allowed: ' + spec.allowed(),
-                            read_only=spec.read_only)
-    if spec.kind == 'float' and (spec.low is not None or spec.high is not None):
-        d.floating_point_range = [FloatingPointRange(
-            from_value=-math.inf if spec.low is None else float(spec.low),
-            to_value=math.inf if spec.high is None else float(spec.high), step=0.0)]
-    elif spec.kind == 'int' and (spec.low is not None or spec.high is not None):
-        d.integer_range = [IntegerRange(
-            from_value=-2 ** 63 if spec.low is None else int(spec.low),
-            to_value=2 ** 63 - 1 if spec.high is None else int(spec.high), step=0)]
-    return d
-
-
-def _message_class(msgtype: str) -> Any:
-    package, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
 class SimNode(Node):
@@ -115,11 +87,11 @@ class SimNode(Node):
         self.sim = Simulation(values, self.scenario)
         self.topics = SimTopics(self.sim)
         self._topic_pubs = {
-            spec.topic: self.create_publisher(_message_class(spec.msgtype), spec.topic,
+            spec.topic: self.create_publisher(message_class(spec.msgtype), spec.topic,
                                               _QOS[spec.qos])
             for spec in self.topics.specs}
         self._imu_publisher = self._topic_pubs[self.topics.specs[0].topic]
-        self._clock = self.create_publisher(_message_class(bag.CLOCK), values['topics.clock'],
+        self._clock = self.create_publisher(message_class(bag.CLOCK), values['topics.clock'],
                                             _QOS['reliable'])
         self.get_logger().info(
             f'scenario {self.scenario.name} ({self.scenario.description}), '
