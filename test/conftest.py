@@ -9,3 +9,21 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+
+from pathlib import Path  # noqa: E402,I100  after the environment, before numpy loads
+
+import pytest  # noqa: E402
+from tethered_ukf.config import default_config_path  # noqa: E402
+import yaml  # noqa: E402
+
+
+@pytest.fixture
+def short_scenario(tmp_path):
+    """Return a maker of shortened copies of a shipped scenario: ``(name, duration_s)``."""
+    def make(name: str, duration_s: float) -> Path:
+        document = yaml.safe_load(default_config_path(f'{name}.yaml').read_text())
+        document['scenario']['ros__parameters']['duration_s'] = duration_s
+        path = tmp_path / f'{name}_{duration_s:g}s.yaml'
+        path.write_text(yaml.safe_dump(document))
+        return path
+    return make

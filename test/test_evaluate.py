@@ -6,9 +6,7 @@ import sys
 
 import pytest
 from tethered_ukf.commands.evaluate import parse_seeds
-from tethered_ukf.config import default_config_path
 from tethered_ukf.evaluation import nees_band, PAPER_TABLE_II, RMS_KEYS
-import yaml
 
 
 @pytest.mark.parametrize('text, seeds', [
@@ -28,11 +26,8 @@ def test_bad_seeds_are_refused(text):
         parse_seeds(text)
 
 
-def test_two_seed_monte_carlo_json(tmp_path):
-    scenario = yaml.safe_load(default_config_path('experiment1.yaml').read_text())
-    scenario['scenario']['ros__parameters']['duration_s'] = 12.0
-    path = tmp_path / 'short.yaml'
-    path.write_text(yaml.safe_dump(scenario))
+def test_two_seed_monte_carlo_json(short_scenario, tmp_path):
+    path = short_scenario('experiment1', 12.0)
     done = subprocess.run([sys.executable, '-m', 'tethered_ukf', 'evaluate', '--scenario',
                            str(path), '--seeds', '11', '12', '--jobs', '2', '--json',
                            '--plots', str(tmp_path / 'figs')],

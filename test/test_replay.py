@@ -17,11 +17,9 @@ import numpy as np
 import pytest
 from tethered_ukf import bag
 from tethered_ukf.cli import main as cli_main
-from tethered_ukf.config import default_config_path
 from tethered_ukf.estimator import EstimatorSettings
 from tethered_ukf.evaluation import nees, nees_band, nis_by_sensor, rms_errors, RMS_KEYS
 from tethered_ukf.replay import replay
-import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ROOT / 'bags' / 'experiment1_seed1'
@@ -77,22 +75,13 @@ def test_ideal_sensors_converge_to_the_truth():
     assert rms['roll_deg'] < 0.01 and rms['pitch_deg'] < 0.01 and rms['yaw_deg'] < 0.08
 
 
-@pytest.fixture(scope='module')
-def fixed_noise_bag(tmp_path_factory):
-    """Simulate 30 s of experiment 1 with every sensor noise at exactly its Table I sigma."""
-    tmp = tmp_path_factory.mktemp('consistency')
-    scenario = yaml.safe_load(default_config_path('experiment1.yaml').read_text())
-    scenario['scenario']['ros__parameters']['duration_s'] = 30.0
-    path = tmp / 'short.yaml'
-    path.write_text(yaml.safe_dump(scenario))
-    out = tmp / 'bag'
-    assert cli_main(['simulate', '--scenario', str(path), '--seed', '3', '--out', str(out),
-                     '--set', 'noise.random_std=false', '--quiet']) == 0
-    return out
-
-
-def test_filter_is_consistent_when_the_noise_matches_its_model(fixed_noise_bag):
-    result = replay(fixed_noise_bag, settings('known'))
+def test_filter_is_consistent_when_the_noise_matches_its_model(short_scenario, tmp_path):
+    """30 s of experiment 1 with every sensor noise at exactly its Table I sigma."""
+    out = tmp_path / 'bag'
+    assert cli_main(['simulate', '--scenario', str(short_scenario('experiment1', 30.0)),
+                     '--seed', '3', '--out', str(out), '--set', 'noise.random_std=false',
+                     '--quiet']) == 0
+    result = replay(out, settings('known'))
     _, values = nees(result.series, result.truth)
     lo, hi = nees_band(1)
     # The time average of one run's NEES: a consistent filter gives about 18 (dof).
@@ -177,14 +166,10 @@ def test_bad_bags_fail_with_a_clear_message_and_no_traceback(tmp_path, topics, m
     assert re.search(message, done.stderr), done.stderr
 
 
-def test_sqlite3_bags_replay_too(tmp_path):
-    scenario = yaml.safe_load(default_config_path('hover.yaml').read_text())
-    scenario['scenario']['ros__parameters']['duration_s'] = 5.0
-    path = tmp_path / 'hover.yaml'
-    path.write_text(yaml.safe_dump(scenario))
+def test_sqlite3_bags_replay_too(short_scenario, tmp_path):
     out = tmp_path / 'bag'
-    assert cli_main(['simulate', '--scenario', str(path), '--seed', '2', '--out', str(out),
-                     '--storage', 'sqlite3', '--quiet']) == 0
+    assert cli_main(['simulate', '--scenario', str(short_scenario('hover', 5.0)), '--seed',
+                     '2', '--out', str(out), '--storage', 'sqlite3', '--quiet']) == 0
     assert any(p.suffix == '.db3' for p in out.iterdir())
     result = replay(out, settings('known'))
     assert len(result.estimates) == 500

@@ -32,6 +32,7 @@ __all__ = [
     'ParamSpec',
     'ESTIMATOR_PARAMS',
     'GEOMETRY_PARAMS',
+    'WMM_PARAMS',
     'config_dir',
     'default_config_path',
     'flatten',
@@ -285,6 +286,20 @@ GEOMETRY_PARAMS: tuple[ParamSpec, ...] = (
        low=9.7, high=9.9, read_only=True),
 )
 
+#: Where and when the World Magnetic Model gives B0 (paper eq. 51); shared with the simulator.
+WMM_PARAMS: tuple[ParamSpec, ...] = (
+    _p('wmm.model', 'WMM2010', 'World Magnetic Model release',
+       choices=('WMM2010', 'WMM2015', 'WMM2015v2', 'WMM2020', 'WMM2025'), read_only=True),
+    _p('wmm.latitude_deg', 37.41, 'Latitude of the operating area (Seville by default)',
+       'deg', low=-90.0, high=90.0, read_only=True),
+    _p('wmm.longitude_deg', -5.99, 'Longitude, east positive', 'deg', low=-180.0,
+       high=180.0, read_only=True),
+    _p('wmm.altitude_m', 0.0, 'Height above the WGS-84 ellipsoid', 'm', low=-1000.0,
+       high=20000.0, read_only=True),
+    _p('wmm.decimal_year', 2012.5, 'Date of the field, as a decimal year inside the '
+       "model's lifespan", 'year', low=1900.0, high=2100.0, read_only=True),
+)
+
 #: The estimator's parameters (``config/estimator.yaml``). Noise defaults are the paper's
 #: Table I; geometry is that of a small helicopter (12-15 kg class).
 ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
@@ -361,15 +376,5 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        low=1e-6, high=100.0),
     _p('initial.mag_bias_ut', 1.0, 'Initial sigma of each magnetometer bias', 'uT',
        low=1e-6, high=100.0),
-    # World Magnetic Model (B0, paper eq. 51).
-    _p('wmm.model', 'WMM2010', 'World Magnetic Model release',
-       choices=('WMM2010', 'WMM2015', 'WMM2015v2', 'WMM2020', 'WMM2025'), read_only=True),
-    _p('wmm.latitude_deg', 37.41, 'Latitude of the operating area (Seville by default)',
-       'deg', low=-90.0, high=90.0, read_only=True),
-    _p('wmm.longitude_deg', -5.99, 'Longitude, east positive', 'deg', low=-180.0,
-       high=180.0, read_only=True),
-    _p('wmm.altitude_m', 0.0, 'Height above the WGS-84 ellipsoid', 'm', low=-1000.0,
-       high=20000.0, read_only=True),
-    _p('wmm.decimal_year', 2012.5, 'Date of the field, as a decimal year inside the '
-       "model's lifespan", 'year', low=1900.0, high=2100.0, read_only=True),
+    *WMM_PARAMS,
 )

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from tethered_ukf.config import (ConfigError, default_config_path, GEOMETRY_PARAMS,
-                                 load_parameters, ParamSpec)
+                                 load_parameters, ParamSpec, WMM_PARAMS)
 
 __all__ = [
     'SCENARIO_NODE',
@@ -210,16 +210,7 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
     _p('sensors.altimeter_field_of_view_rad', 0.35, 'Radar altimeter beam width', 'rad',
        low=0.0, high=3.2, read_only=True),
     # World Magnetic Model: the estimator's names and defaults.
-    _p('wmm.model', 'WMM2010', 'World Magnetic Model release',
-       choices=('WMM2010', 'WMM2015', 'WMM2015v2', 'WMM2020', 'WMM2025'), read_only=True),
-    _p('wmm.latitude_deg', 37.41, 'Latitude of the operating area (Seville by default)',
-       'deg', low=-90.0, high=90.0, read_only=True),
-    _p('wmm.longitude_deg', -5.99, 'Longitude, east positive', 'deg', low=-180.0,
-       high=180.0, read_only=True),
-    _p('wmm.altitude_m', 0.0, 'Height above the WGS-84 ellipsoid', 'm', low=-1000.0,
-       high=20000.0, read_only=True),
-    _p('wmm.decimal_year', 2012.5, 'Date of the field, as a decimal year inside the '
-       "model's lifespan", 'year', low=1900.0, high=2100.0, read_only=True),
+    *WMM_PARAMS,
 )
 
 #: A scenario's parameters (section ``scenario`` of ``config/<name>.yaml``). The defaults
