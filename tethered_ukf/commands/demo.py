@@ -292,9 +292,9 @@ def run(args: argparse.Namespace) -> int:
           + (f'; {diff["only_offline"]} offline estimates not live'
              if diff['only_offline'] else ''))
     print()
-    print(format_table([('live estimator_node', 'known', rms_errors(live, truth)),
-                        ('offline replay', 'unknown', rms_errors(unknown.series,
-                                                                 unknown.truth))]))
+    print(format_table([('live, platform known', 'known', rms_errors(live, truth)),
+                        ('offline, platform unknown', 'unknown',
+                         rms_errors(unknown.series, unknown.truth))]))
     print('(* above the paper)')
     if not args.no_figures:
         from ..plots import experiment_figures
