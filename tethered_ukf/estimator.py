@@ -83,7 +83,7 @@ from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSam
                       PlatformSample, Sample)
 from .srukf import SquareRootUKF
 
-__all__ = ['Estimate', 'Estimator', 'EstimatorSettings', 'Event']
+__all__ = ['Estimate', 'Estimator', 'EstimatorSettings', 'Event', 'MEASUREMENT_ROWS']
 
 _G0 = 9.80665
 _DEG = math.pi / 180.0
@@ -273,8 +273,16 @@ _GYRO_LIMIT_RAD_S = 2000.0 * _DEG
 _FIELD_LIMITS_T = (5e-6, 5e-4)
 
 
-#: Rows of each sensor in the measurement vector (the magnetometer in its tangent plane).
-_ROWS = {'encoders': 2, 'altimeter': 1, 'magnetometer': 2}
+#: Rows of each sensor in the measurement vector (the magnetometer in its tangent plane),
+#: which are also the degrees of freedom of its NIS.
+MEASUREMENT_ROWS = {'encoders': 2, 'altimeter': 1, 'magnetometer': 2}
+
+#: Weights of the unscented transform of the published quantities: the 2 nx + 1 posterior
+#: points x +- sqrt(nx) S (alpha = 1, beta = 2, kappa = 0).
+_OUTPUT_WM = np.full(2 * model.NX + 1, 0.5 / model.NX)
+_OUTPUT_WM[0] = 0.0
+_OUTPUT_WC = _OUTPUT_WM.copy()
+_OUTPUT_WC[0] = 2.0
 
 
 def _tangent_basis(field: np.ndarray) -> np.ndarray:
@@ -575,7 +583,7 @@ class Estimator:
         out: dict[str, float] = {}
         row = 0
         for sensor in sensors:
-            size = _ROWS[sensor]
+            size = MEASUREMENT_ROWS[sensor]
             block = slice(row, row + size)
             e = nu[block]
             out[sensor] = float(e @ np.linalg.solve(Py[block, block], e))
@@ -641,10 +649,7 @@ class Estimator:
         nx = model.NX
         g = math.sqrt(nx)
         X = np.hstack((x[:, None], x[:, None] + g * S, x[:, None] - g * S))
-        wm = np.full(2 * nx + 1, 0.5 / nx)
-        wm[0] = 0.0
-        wc = wm.copy()
-        wc[0] = 2.0
+        wm, wc = _OUTPUT_WM, _OUTPUT_WC
         q_mean = x[model.Q]
         q_points = quat.normalise(X[model.Q])
         d = self.settings.model.com_above_joint_m
@@ -659,16 +664,16 @@ class Estimator:
         twist_cov = C[6:, 6:].copy()
         twist_cov[3:, 3:] += np.eye(3) * self.settings.gyro_noise_rms_rad_s ** 2
         P = ukf.P
-        R = quat.rotation_matrix(q_mean)
         v_enu = x[model.V].copy()
         return Estimate(
             stamp_s=imu.stamp_s,
             stamp_ns=imu.stamp_ns if imu.stamp_ns is not None else round(imu.stamp_s * 1e9),
             state=x.copy(), covariance=P,
             tether=x[model.P].copy(), tether_std=np.sqrt(np.diag(P)[model.P]),
-            position_enu_m=model.position_from_anchor(x[model.P], q_mean, d),
+            position_enu_m=position[:, 0].copy(),        # column 0 is the mean itself
             quaternion=q_mean.copy(), euler_rad=quat.euler_from_quaternion(q_mean),
-            pose_covariance=C[:6, :6], velocity_enu_m_s=v_enu, velocity_body_m_s=R.T @ v_enu,
+            pose_covariance=C[:6, :6], velocity_enu_m_s=v_enu,
+            velocity_body_m_s=v_body[:, 0].copy(),
             angular_rate_body_rad_s=np.asarray(imu.gyro_rad_s) - x[model.BG],
             twist_covariance=twist_cov, accel_bias_m_s2=x[model.BA].copy(),
             gyro_bias_rad_s=x[model.BG].copy(), mag_bias_T=x[model.BM].copy(),

@@ -25,7 +25,7 @@ from scipy.stats import chi2
 
 from . import model
 from . import quaternion as quat
-from .estimator import Estimate
+from .estimator import Estimate, MEASUREMENT_ROWS
 
 __all__ = ['EstimateSeries', 'NEES_DIM', 'PAPER_TABLE_II', 'RMS_KEYS', 'TruthSeries',
            'nees', 'nees_band', 'nis_by_sensor', 'pair_by_stamp', 'rms_errors',
@@ -194,9 +194,8 @@ def nees_band(runs: int, dim: int = NEES_DIM, confidence: float = 0.95) -> tuple
 
 def nis_by_sensor(est: EstimateSeries) -> dict[str, dict[str, float]]:
     """Average NIS per sensor and its degrees of freedom (magnetometer: 2, its tangent plane)."""
-    dof = {'encoders': 2, 'altimeter': 1, 'magnetometer': 2}
     out = {}
-    for sensor, k in dof.items():
+    for sensor, k in MEASUREMENT_ROWS.items():
         values = [n[sensor] for n in est.nis if sensor in n]
         if values:
             out[sensor] = {'mean': float(np.mean(values)), 'dof': k, 'count': len(values)}

@@ -77,7 +77,7 @@ from tethered_ukf import bag
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, validate_value
 from tethered_ukf.conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS,
                                       INPUT_TYPES, OUTPUT_TYPES, sample_from_record)
-from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings
+from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings, MEASUREMENT_ROWS
 from tethered_ukf.nodes.common import (descriptor, message_class, RELIABLE_QOS, run_program,
                                        sensor_qos, StopSignals)
 from tethered_ukf.samples import Sample
@@ -97,8 +97,6 @@ CHECKS_PER_PERIOD = 4
 CLOCK_SENSORS = ('imu', 'encoders')
 #: Queue bound, in seconds of 100 Hz inputs; beyond it the oldest samples are dropped.
 _QUEUE_SECONDS = 2.0
-#: Degrees of freedom of each sensor's NIS (the magnetometer in its tangent plane).
-_NIS_DOF = {'encoders': 2, 'altimeter': 1, 'magnetometer': 2}
 _OK, _WARN, _ERROR = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN),
                       ord(DiagnosticStatus.ERROR))
 _LEVEL_NAMES = {_OK: 'OK', _WARN: 'WARN', _ERROR: 'ERROR'}
@@ -553,7 +551,7 @@ class EstimatorNode(Node):
             reasons.append((_WARN, f'mean step time {mean_step * 1e3:.2f} ms leaves no margin '
                                    f'in the {self._period_s * 1e3:.1f} ms period'))
         nis_values = []
-        for sensor, dof in _NIS_DOF.items():
+        for sensor, dof in MEASUREMENT_ROWS.items():
             values = w.nis.get(sensor)
             if not values:
                 continue
