@@ -78,7 +78,7 @@ def test_force_never_deletes_a_directory_that_is_not_a_bag(tmp_path, scenario, c
     precious.mkdir()
     (precious / 'notes.txt').write_text('keep me')
     assert simulate('--scenario', scenario, '--out', precious, '--force') == 2
-    assert 'not a rosbag2 directory' in capsys.readouterr().err
+    assert 'not a rosbag2 bag' in capsys.readouterr().err
     assert (precious / 'notes.txt').read_text() == 'keep me'
 
 

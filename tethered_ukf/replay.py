@@ -30,6 +30,7 @@ from .conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS, INP
                           OUTPUT_TYPES, sample_from_record)
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
 from .evaluation import EstimateSeries, TruthSeries
+from .output_dirs import WRITER_KEY
 
 __all__ = ['REQUIRED_INPUTS', 'ReplayResult', 'TRUTH_TOPICS', 'input_topics', 'output_topics',
            'read_truth', 'replay']
@@ -162,6 +163,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                 if copy_inputs:
                     declared += [(t, m, 'sensor') for t, m in wanted.items()]
                 writer = stack.enter_context(bag.BagWriter(out, declared, custom_data={
+                    WRITER_KEY: 'replay',
                     'tethered_ukf.source_bag': str(reader.path),
                     'tethered_ukf.platform_motion': mode}))
             pending: float | None = None

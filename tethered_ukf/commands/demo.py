@@ -240,6 +240,12 @@ def _interrupt(number: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+#: The file that marks a directory as the demo's own: only there it replaces anything.
+DEMO_MARKER = '.tethered_ukf_demo'
+#: What the demo writes into its directory.
+DEMO_ENTRIES = ('live', 'figures', 'logs', 'experiment1_seed1', DEMO_MARKER)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the demo."""
     if not 0.0 < args.rate <= 20.0:
@@ -250,10 +256,17 @@ def run(args: argparse.Namespace) -> int:
     if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
         signal.signal(signal.SIGINT, _interrupt)
     out = args.out
+    marker = out / DEMO_MARKER
+    if out.exists() and not (out.is_dir() and (
+            marker.is_file() or {e.name for e in out.iterdir()} <= set(DEMO_ENTRIES))):
+        raise CommandError(f'{out} exists and is not an earlier demo output; not writing '
+                           'into it: choose another --out')
     for stale in ('live', 'figures', 'logs'):
         if (out / stale).exists():
             shutil.rmtree(out / stale)
     out.mkdir(parents=True, exist_ok=True)
+    marker.write_text('written by tethered-ukf demo; the demo replaces live/, figures/ and '
+                      'logs/ here\n')
     from ..report import format_table
     from ..replay import read_truth
     from ..evaluation import rms_errors

@@ -13,6 +13,7 @@ from ..bag import BagError
 from ..cli import CommandError
 from ..config import ConfigError
 from ..estimator import EstimatorSettings
+from ..output_dirs import default_output, OutputError, prepare_output
 from ..replay import replay
 from ..report import format_table, score
 
@@ -25,12 +26,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--config', type=Path,
                         help='estimator parameter file (default: built-in defaults)')
     parser.add_argument('--out', type=Path,
-                        help='output bag directory (default: BAG_estimates beside BAG)')
+                        help='output bag directory (default: BAG_estimates beside the bag '
+                             'directory, never inside it)')
     parser.add_argument('--no-out', action='store_true', help='write no output bag')
     parser.add_argument('--copy-inputs', action='store_true',
                         help='copy the input topics into the output bag too')
     parser.add_argument('--force', action='store_true',
-                        help='replace an existing output directory')
+                        help='replace an existing output directory, if it is an earlier '
+                             'replay output and holds nothing else')
     parser.add_argument('--json', action='store_true',
                         help='print a machine-readable summary on stdout')
     parser.add_argument('--plots', type=Path, help='write figures to this directory')
@@ -45,12 +48,13 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     out = None
     if not args.no_out:
-        out = args.out or args.bag.with_name(args.bag.name.rstrip('/') + '_estimates')
-        if out.exists():
-            if not args.force:
-                raise CommandError(f'{out} exists; use --force to replace it or --out')
-            import shutil
-            shutil.rmtree(out)
+        if not args.bag.exists():
+            raise CommandError(f'no bag at {args.bag}')
+        try:
+            out = prepare_output(args.out or default_output(args.bag, '_estimates'),
+                                 force=args.force, command='replay', inputs=[args.bag])
+        except OutputError as exc:
+            raise CommandError(str(exc)) from None
     try:
         with threadpool_limits(limits=1), tqdm(total=100, unit='%', disable=args.json,
                                                desc='replay', leave=False) as bar:

@@ -25,6 +25,7 @@ from typing import Any
 from tethered_ukf import __version__
 from tethered_ukf.cli import CommandError
 from tethered_ukf.config import ConfigError
+from tethered_ukf.output_dirs import OutputError, prepare_output, WRITER_KEY
 
 __all__ = ['add_arguments', 'run', 'summarize']
 
@@ -70,17 +71,6 @@ def _parse_overrides(items: list[str]) -> dict[str, Any]:
         except yaml.YAMLError as exc:
             raise CommandError(f'--set {name}: {text!r} is not a YAML value ({exc})') from exc
     return out
-
-
-def _prepare_output(out: Path, force: bool) -> None:
-    if not out.exists():
-        return
-    if not force:
-        raise CommandError(f'{out} exists; use --force to replace it')
-    if out.is_dir() and ((out / 'metadata.yaml').is_file() or not any(out.iterdir())):
-        shutil.rmtree(out)
-        return
-    raise CommandError(f'{out} exists and is not a rosbag2 directory; not replacing it')
 
 
 def summarize(time_s: Any, position_m: Any, quaternion: Any, q1_rad: Any, q2_rad: Any,
@@ -148,6 +138,7 @@ def _custom_data(sim: Any, scenario_params: Mapping[str, Any],
         return yaml.safe_dump(value, sort_keys=False, default_flow_style=None, width=99)
 
     return {
+        WRITER_KEY: 'simulate',
         'tethered_ukf.version': __version__,
         'tethered_ukf.sim.command': command,
         'tethered_ukf.sim.scenario': sim.scenario.name,
@@ -183,7 +174,10 @@ def run(args: argparse.Namespace) -> int:
                          ideal_sensors=True if args.ideal_sensors else None)
     except (ConfigError, SimulationError) as exc:
         raise CommandError(str(exc)) from exc
-    _prepare_output(out, args.force)
+    try:
+        prepare_output(out, force=args.force, command='simulate')
+    except OutputError as exc:
+        raise CommandError(str(exc)) from None
 
     topics = SimTopics(sim)
     start = time.perf_counter()
