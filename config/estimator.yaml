@@ -22,6 +22,14 @@ estimator_node:
     rate_hz: 100.0
     platform_timeout_s: 0.5        # auto mode: odometry older than this = platform unknown
     max_imu_gap_s: 0.5             # a longer IMU gap reinitialises the filter
+    initialising_s: 3.0            # estimates flagged as initialising after a (re)start
+    timing:                        # README "Timing"
+      fusion_lag_s: 0.05           # fuse this far behind the newest IMU sample
+      encoders_stamp_offset_s: 0.0 # added to each stamp (e.g. -0.03: stamped 30 ms late)
+      magnetometer_stamp_offset_s: 0.0
+      altimeter_stamp_offset_s: 0.0
+      platform_stamp_offset_s: 0.0
+      max_stamp_lead_s: 1.0        # stamps further ahead of the IMU are rejected
     noise:                         # paper Table I
       accel_density_ug_rthz: 400.0 # InvenSense MPU-6000
       gyro_rms_deg_s: 0.05

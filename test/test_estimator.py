@@ -115,7 +115,8 @@ def test_ideal_sensors_converge_to_the_truth(settings):
     est, estimates = run(settings, hover, 30.0)
     e = estimates[-1]
     assert est.counts['initialisations'] == 1 and est.counts['resets'] == 0
-    assert len(estimates) == 3000
+    # one per IMU sample once the horizon, a fusion lag behind, initialised the filter
+    assert len(estimates) == 3000 - round(settings.fusion_lag_s * 100)
     np.testing.assert_allclose(e.tether[:2], [hover.q1, hover.q2], atol=math.radians(0.005))
     # q3 is seen only by the 0.1 m altimeter at 10 Hz: after 30 s the filter itself claims
     # a few mm, and the error from the initial transient is inside that.
@@ -223,7 +224,8 @@ def test_imu_gap_resets_and_reinitialises_with_an_event(settings):
         est.tick()
     events = est.pop_events()
     assert est.counts['resets'] == 1 and est.counts['initialisations'] == 2
-    assert any(ev.level == 'warn' and 'IMU gap of 1.010 s' in ev.message for ev in events)
+    assert any(ev.level == 'warn' and 'IMU stamps jumped forward by 1.010 s' in ev.message
+               for ev in events)
     assert est.last_estimate.tether[2] == pytest.approx(hover.q3, abs=0.01)
 
 

@@ -27,11 +27,13 @@ SHIPPED_IDEAL = ROOT / 'bags' / 'experiment1_seed1_ideal'
 
 #: RMS of `tethered-ukf replay bags/experiment1_seed1 --platform MODE` (README, bags/README).
 DOCUMENTED = {
-    'known': {'q1_deg': 0.0285351, 'q2_deg': 0.0434378, 'q3_m': 0.0137328,
-              'roll_deg': 0.164693, 'pitch_deg': 0.145962, 'yaw_deg': 0.292641},
-    'unknown': {'q1_deg': 0.0610061, 'q2_deg': 0.108994, 'q3_m': 0.0302353,
-                'roll_deg': 0.200195, 'pitch_deg': 0.40621, 'yaw_deg': 0.322844},
+    'known': {'q1_deg': 0.0294885, 'q2_deg': 0.0461975, 'q3_m': 0.0141102,
+              'roll_deg': 0.165299, 'pitch_deg': 0.146482, 'yaw_deg': 0.292905},
+    'unknown': {'q1_deg': 0.0844885, 'q2_deg': 0.136693, 'q3_m': 0.0369467,
+                'roll_deg': 0.200845, 'pitch_deg': 0.408175, 'yaw_deg': 0.323425},
 }
+#: Estimates missing at the start: the horizon runs the default fusion lag behind the IMU.
+LAG_SAMPLES = round(EstimatorSettings.load().fusion_lag_s * 100)
 
 
 def settings(mode, **overrides):
@@ -46,7 +48,7 @@ def shipped():
 @pytest.mark.parametrize('mode', ['known', 'unknown'])
 def test_shipped_bag_gives_the_documented_table(shipped, mode):
     result = shipped[mode]
-    assert len(result.estimates) == 5000 and result.counts.get('resets', 0) == 0
+    assert len(result.estimates) == 5000 - LAG_SAMPLES and result.counts.get('resets', 0) == 0
     rms = rms_errors(result.series, result.truth)
     for key in RMS_KEYS:
         assert rms[key] == pytest.approx(DOCUMENTED[mode][key], rel=1e-3), key
@@ -113,7 +115,7 @@ def test_output_bag_holds_the_estimates(written):
                                  '/tethered_ukf/pose': bag.POSE_STAMPED,
                                  '/tethered_ukf/tether': bag.JOINT_STATE}
         for topic in reader.topics:
-            assert reader.message_count(topic) == 5000
+            assert reader.message_count(topic) == 5000 - LAG_SAMPLES
         tether = reader.read('/tethered_ukf/tether')
         odom = reader.read('/tethered_ukf/odom')
     e = result.estimates[1234]
@@ -134,7 +136,7 @@ def test_cli_json_summary():
     done = run_cli('replay', SHIPPED, '--platform', 'unknown', '--json', '--no-out')
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
-    assert summary['estimates'] == 5000 and summary['platform_motion'] == 'unknown'
+    assert summary['estimates'] == 5000 - LAG_SAMPLES and summary['platform_motion'] == 'unknown'
     assert summary['rms']['q3_m'] == pytest.approx(DOCUMENTED['unknown']['q3_m'], rel=1e-3)
     assert summary['output'] is None
     assert summary['speed'] > 1.0
@@ -172,7 +174,7 @@ def test_sqlite3_bags_replay_too(short_scenario, tmp_path):
                      '2', '--out', str(out), '--storage', 'sqlite3', '--quiet']) == 0
     assert any(p.suffix == '.db3' for p in out.iterdir())
     result = replay(out, settings('known'))
-    assert len(result.estimates) == 500
+    assert len(result.estimates) == 500 - LAG_SAMPLES
     rms = rms_errors(result.series, result.truth)
     assert rms['q1_deg'] < 0.2 and rms['q3_m'] < 0.1
 

@@ -331,8 +331,24 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'In auto mode, platform motion counts as unknown when its odometry is older than this',
        's', low=0.01, high=60.0),
     _p('max_imu_gap_s', 0.5,
-       'An IMU gap longer than this reinitialises the filter (the estimate is reported lost)',
+       'An IMU gap longer than this reinitialises the filter (the estimate is reported '
+       'lost); IMU stamps further than this from the stream are a glitch until confirmed',
        's', low=0.02, high=60.0),
+    _p('initialising_s', 3.0,
+       'Estimates are flagged as initialising for this long after an initialisation', 's',
+       low=0.0, high=600.0),
+    # Timing (README "Timing"): the delayed fusion horizon and the sensors' stamps.
+    _p('timing.fusion_lag_s', 0.05,
+       'The filter fuses on a horizon this far behind the newest IMU sample: samples '
+       'arriving up to this late are fused at their stamps, older ones are dropped as late',
+       's', low=0.0, high=2.0, read_only=True),
+    *(_p(f'timing.{sensor}_stamp_offset_s', 0.0,
+         f'Added to every {sensor} stamp before fusion (negative for a driver that stamps '
+         'on reception, by its latency)', 's', low=-1.0, high=1.0, read_only=True)
+      for sensor in ('encoders', 'magnetometer', 'altimeter', 'platform')),
+    _p('timing.max_stamp_lead_s', 1.0,
+       'An aiding sample stamped further than this after the newest IMU sample is '
+       'rejected as implausible', 's', low=0.01, high=60.0, read_only=True),
     # Noise, paper Table I.
     _p('noise.accel_density_ug_rthz', 400.0,
        'Accelerometer white-noise density', 'ug/sqrt(Hz)', low=1e-3, high=1e5),

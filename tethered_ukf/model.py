@@ -182,6 +182,9 @@ class ProcessInput:
         ``gyro_rad_s`` on the first step.
     dt_s
         Step length, s.
+    angular_accel_rad_s2
+        (3,) ``dω̃/dt`` of eq. 40 when given; otherwise ``(gyro - gyro_prev) / dt_s``. A
+        step split at a measurement's stamp passes the whole IMU interval's value.
     platform_velocity_enu_m_s
         (3,) velocity of the anchor PS, ENU, m/s (eq. 46);
         zeros when the platform motion is unknown.
@@ -197,8 +200,12 @@ class ProcessInput:
     dt_s: float
     platform_velocity_enu_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
     platform_quat: np.ndarray = field(default_factory=lambda: quat.IDENTITY.copy())
+    angular_accel_rad_s2: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.angular_accel_rad_s2 is not None:
+            self.angular_accel_rad_s2 = _vector(self.angular_accel_rad_s2, 3,
+                                                'angular_accel_rad_s2')
         self.accel_m_s2 = _vector(self.accel_m_s2, 3, 'accel_m_s2')
         self.gyro_rad_s = _vector(self.gyro_rad_s, 3, 'gyro_rad_s')
         self.gyro_prev_rad_s = _vector(self.gyro_prev_rad_s, 3, 'gyro_prev_rad_s')
@@ -221,22 +228,27 @@ class MeasurementInput:
         The three unit-field rows are present (eq. 52).
     platform_quat
         (4,) platform attitude qS ``[w, x, y, z]``; the identity when unknown.
+    encoders
+        The two encoder rows are present (eqs. 47-48; the paper always has them, a
+        sample fused at its own stamp may come without them).
 
     """
 
     altimeter: bool = False
     magnetometer: bool = False
     platform_quat: np.ndarray = field(default_factory=lambda: quat.IDENTITY.copy())
+    encoders: bool = True
 
     def __post_init__(self) -> None:
         self.altimeter = bool(self.altimeter)
         self.magnetometer = bool(self.magnetometer)
+        self.encoders = bool(self.encoders)
         self.platform_quat = _unit_quaternion(self.platform_quat, 'platform_quat')
 
     @property
     def size(self) -> int:
-        """Return the number of rows ``h`` returns: 2, 3, 5 or 6 (eq. 53)."""
-        return measurement_size(self.altimeter, self.magnetometer)
+        """Return the number of rows ``h`` returns: 0 to 6 (eq. 53)."""
+        return measurement_size(self.altimeter, self.magnetometer, self.encoders)
 
 
 @dataclass
@@ -247,9 +259,9 @@ class StepInput:
     measurement: MeasurementInput
 
 
-def measurement_size(altimeter: bool, magnetometer: bool) -> int:
+def measurement_size(altimeter: bool, magnetometer: bool, encoders: bool = True) -> int:
     """Rows of ``y`` (eq. 53): the 2 encoders, plus 1 altimeter, plus 3 magnetometer."""
-    return 2 + int(bool(altimeter)) + 3 * int(bool(magnetometer))
+    return 2 * int(bool(encoders)) + int(bool(altimeter)) + 3 * int(bool(magnetometer))
 
 
 def tether_direction_body(q1: ArrayLike, q2: ArrayLike) -> np.ndarray:
@@ -616,7 +628,8 @@ class TetheredHelicopterModel:
         w_t = pu.gyro_rad_s[:, np.newaxis] - X[BG] - noise[NG] * inv_sqrt_dt     # eq. 42
         # the raw difference: the bias cancels, and the noise of the previous sample is not
         # in this step's noise vector
-        w_dot = (pu.gyro_rad_s - pu.gyro_prev_rad_s) / dt
+        w_dot = (pu.angular_accel_rad_s2 if pu.angular_accel_rad_s2 is not None
+                 else (pu.gyro_rad_s - pu.gyro_prev_rad_s) / dt)
         delta_a = imu_lever_arm_acceleration(w_t, w_dot, prm.imu_from_com_m)     # eq. 40
         v_dot = _apply(r, a_t - delta_a)                                         # eq. 34
         v_dot[2] -= prm.gravity_m_s2
@@ -650,8 +663,9 @@ class TetheredHelicopterModel:
 
         Returns
         -------
-        (ny,) or (ny, m) with rows ``[q1, q2]``, then ``q_alt`` (m) if the altimeter is
-        present, then the unit magnetometer vector (3 rows) if the magnetometer is.
+        (ny,) or (ny, m) with rows ``[q1, q2]`` if the encoders are present, then
+        ``q_alt`` (m) if the altimeter is present, then the unit magnetometer vector
+        (3 rows) if the magnetometer is.
 
         """
         mu = getattr(u, 'measurement', u)
@@ -659,9 +673,11 @@ class TetheredHelicopterModel:
         m = X.shape[1]
         noise = self._noise(measurement_noise, NN, m, 'measurement_noise')
         y = np.empty((mu.size, m))
-        y[0] = X[0] + noise[N_Q1]                                                # eq. 47
-        y[1] = X[1] + noise[N_Q2]                                                # eq. 48
-        row = 2
+        row = 0
+        if mu.encoders:
+            y[0] = X[0] + noise[N_Q1]                                            # eq. 47
+            y[1] = X[1] + noise[N_Q2]                                            # eq. 48
+            row = 2
         if mu.altimeter or mu.magnetometer:
             r = quat.rotation_matrix(self._direction(X[Q]))
         if mu.altimeter:

@@ -2,10 +2,9 @@
 Offline replay: a rosbag2 bag through the estimator, deterministically, as fast as it goes.
 
 The bag's input messages are fed to :class:`tethered_ukf.estimator.Estimator` in log-time
-order, exactly as the live node receives them, and the estimator is ticked once per IMU
-sample: right after the last message whose stamp is not later than that sample's (so the
-encoder sample of the same instant joins its step, as it does live when it arrives
-before the 100 Hz timer fires). The estimates can be written to an MCAP bag
+order (the order in which they arrived when recorded), by the same rule as the live node
+(:func:`tethered_ukf.scheduling.feed`): one estimate per IMU sample, the fusion horizon
+putting the other samples in stamp order. The estimates can be written to an MCAP bag
 (``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``), and when the bag
 holds the simulator's truth they are scored against it (:mod:`tethered_ukf.evaluation`).
 """
@@ -31,6 +30,7 @@ from .conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS, INP
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
 from .evaluation import EstimateSeries, TruthSeries
 from .output_dirs import WRITER_KEY
+from .scheduling import feed
 
 __all__ = ['REQUIRED_INPUTS', 'ReplayResult', 'TRUTH_TOPICS', 'input_topics', 'output_topics',
            'read_truth', 'replay']
@@ -166,33 +166,22 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                     WRITER_KEY: 'replay',
                     'tethered_ukf.source_bag': str(reader.path),
                     'tethered_ukf.platform_motion': mode}))
-            pending: float | None = None
-
-            def tick() -> None:
-                e = est.tick()
+            for n, (topic, log_ns, record) in enumerate(reader.records(wanted)):
+                sensor = by_topic[topic]
+                try:
+                    sample = sample_from_record(sensor, record, joint_names)
+                except bag.BagError:
+                    est.reject(sensor, 'missing joint names')
+                    continue
+                e = feed(est, sensor, sample)
                 events.extend(est.pop_events())
                 if e is not None:
                     estimates.append(e)
                     if writer is not None:
                         for key, msg in estimate_messages(e, frames).items():
                             writer.write(outputs[key], e.stamp_ns, msg)
-
-            for n, (topic, log_ns, record) in enumerate(reader.records(wanted)):
-                if pending is not None and record.stamp_s > pending:
-                    tick()
-                    pending = None
-                sensor = by_topic[topic]
-                try:
-                    sample = sample_from_record(sensor, record, joint_names)
-                except bag.BagError:
-                    est.rejected[(sensor, 'missing joint names')] += 1
-                    continue
-                if est.add(sample) and sensor == 'imu':
-                    pending = sample.stamp_s
                 if progress is not None and n % 2000 == 0:
                     progress((log_ns - start_ns) / span_ns)
-            if pending is not None:
-                tick()
             if writer is not None and copy_inputs:
                 for topic, log_ns, _, raw in reader.raw_messages(wanted):
                     writer.write(topic, log_ns, raw)

@@ -53,13 +53,15 @@ positive definiteness raises :class:`DowndateError`; it is never skipped.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 import math
 from typing import Any
 
 import numpy as np
 from scipy.linalg import qr, solve_triangular
 
-__all__ = ['DowndateError', 'SquareRootUKF', 'cholupdate', 'qr_lower', 'sigma_weights']
+__all__ = ['DowndateError', 'MeasurementPrediction', 'Prediction', 'SquareRootUKF', 'cholupdate',
+           'qr_lower', 'sigma_weights']
 
 ProcessFn = Callable[[np.ndarray, np.ndarray, Any], np.ndarray]
 MeasurementFn = Callable[[np.ndarray, np.ndarray, Any], np.ndarray]
@@ -191,6 +193,55 @@ def _lower_factor(name: str, M: np.ndarray, n: int | None = None) -> np.ndarray:
     return M
 
 
+@dataclass(frozen=True)
+class Prediction:
+    """
+    A time update before it is committed (:meth:`SquareRootUKF.predict`).
+
+    Attributes
+    ----------
+    prior
+        ``(nx, 2L+1)`` state part of the sigma points the step started from.
+    points
+        ``(nx, 2L+1)`` the points propagated by ``f`` (eq. 15).
+    deviations
+        ``points - x`` (for the cross covariance, eq. 23).
+    x, S
+        Predicted mean and square root (eqs. 16-18).
+    noise
+        ``(nn, 2L+1)`` measurement-noise sigma points.
+
+    """
+
+    prior: np.ndarray
+    points: np.ndarray
+    deviations: np.ndarray
+    x: np.ndarray
+    S: np.ndarray
+    noise: np.ndarray
+
+
+@dataclass(frozen=True)
+class MeasurementPrediction:
+    """Predicted measurement ``y-``, ``Sy`` and ``Pxy`` of one step (eqs. 19-23)."""
+
+    prediction: Prediction
+    y: np.ndarray
+    Sy: np.ndarray
+    Pxy: np.ndarray
+
+    def nis(self, y: np.ndarray, rows: slice | None = None) -> float:
+        """Normalised innovation squared of ``y`` (optionally of a block of rows)."""
+        e = np.asarray(y, dtype=float) - self.y
+        Sy = self.Sy
+        if rows is not None:
+            P = (Sy @ Sy.T)[rows, rows]
+            e = e[rows]
+            return float(e @ np.linalg.solve(P, e))
+        z = solve_triangular(Sy, e, lower=True, check_finite=False)
+        return float(z @ z)
+
+
 class SquareRootUKF:
     """
     Augmented-form Square-Root Unscented Kalman Filter (paper eqs. 9-31).
@@ -319,6 +370,9 @@ class SquareRootUKF:
         """
         Run one time update and, when ``y`` is given, one measurement update.
 
+        ``step(f, h, y, u)`` is :meth:`predict`, then :meth:`predict_measurement` and
+        :meth:`update` when ``y`` is given; nothing is committed unless all succeed.
+
         Parameters
         ----------
         f
@@ -342,44 +396,89 @@ class SquareRootUKF:
             When ``f`` or ``h`` return the wrong shape or non-finite values.
 
         """
+        prediction = self.predict(f, u)
+        if y is None:
+            self.commit(prediction)
+            return
+        if h is None:
+            raise ValueError('a measurement y needs a measurement function h')
+        self.update(self.predict_measurement(prediction, h, u), y)
+
+    def predict(self, f: ProcessFn, u: Any = None) -> Prediction:
+        """
+        Time update (eqs. 14-18), not yet committed: :meth:`commit` or :meth:`update` does.
+
+        Returns
+        -------
+        Prediction
+            The prior sigma points, the propagated ones, ``x-`` and ``S-``.
+
+        """
         nx, nv = self.nx, self.nv
-        Wm, Wc = self.Wm, self.Wc
         chi = self.sigma_points()
         X = np.asarray(f(chi[:nx], chi[nx:nx + nv], u), dtype=float)
         if X.shape != (nx, chi.shape[1]):
             raise ValueError(f'f returned shape {X.shape}, expected {(nx, chi.shape[1])}')
         if not np.all(np.isfinite(X)):
             raise ValueError('f returned non-finite values')
-        x_pred = X @ Wm
+        x_pred = X @ self.Wm
         dX = X - x_pred[:, None]
-        sqrt_w1 = math.sqrt(Wc[1])
-        S_pred = cholupdate(qr_lower(sqrt_w1 * dX[:, 1:]), dX[:, 0], Wc[0])
+        S_pred = cholupdate(qr_lower(math.sqrt(self.Wc[1]) * dX[:, 1:]), dX[:, 0], self.Wc[0])
+        return Prediction(prior=chi[:nx].copy(), points=X, deviations=dX, x=x_pred, S=S_pred,
+                          noise=chi[nx + nv:].copy())
 
-        if y is None:
-            self._x, self._S = x_pred, S_pred
-            self.innovation = self.Sy = self.y_predicted = None
-            return
+    def commit(self, prediction: Prediction) -> None:
+        """Adopt a time update alone (no measurement this step)."""
+        self._x, self._S = prediction.x, prediction.S
+        self.innovation = self.Sy = self.y_predicted = None
 
-        if h is None:
-            raise ValueError('a measurement y needs a measurement function h')
-        y = np.asarray(y, dtype=float).reshape(-1)
-        Y = np.asarray(h(X, chi[nx + nv:], u), dtype=float)
-        if Y.ndim != 2 or Y.shape != (y.shape[0], chi.shape[1]):
-            raise ValueError(f'h returned shape {Y.shape}, expected {(y.shape[0], chi.shape[1])}')
+    def predict_measurement(self, prediction: Prediction, h: MeasurementFn,
+                            u: Any = None) -> MeasurementPrediction:
+        """
+        Predicted measurement, its square root and cross covariance (eqs. 19-23).
+
+        ``h`` is called with the propagated points, the measurement-noise points and ``u``;
+        it may read ``prediction.prior`` too (a measurement stamped inside the step is
+        predicted on points interpolated between the two). Nothing is committed, so a
+        caller can gate on the innovation before :meth:`update`.
+        """
+        Y = np.asarray(h(prediction.points, prediction.noise, u), dtype=float)
+        columns = prediction.points.shape[1]
+        if Y.ndim != 2 or Y.shape[1] != columns:
+            raise ValueError(f'h returned shape {Y.shape}, expected (ny, {columns})')
         if not np.all(np.isfinite(Y)):
             raise ValueError('h returned non-finite values')
+        Wm, Wc = self.Wm, self.Wc
         y_pred = Y @ Wm
         dY = Y - y_pred[:, None]
-        Sy = cholupdate(qr_lower(sqrt_w1 * dY[:, 1:]), dY[:, 0], Wc[0])
-        Pxy = (dX * Wc) @ dY.T
+        Sy = cholupdate(qr_lower(math.sqrt(Wc[1]) * dY[:, 1:]), dY[:, 0], Wc[0])
+        Pxy = (prediction.deviations * Wc) @ dY.T
+        return MeasurementPrediction(prediction=prediction, y=y_pred, Sy=Sy, Pxy=Pxy)
+
+    def update(self, mp: MeasurementPrediction, y: np.ndarray) -> None:
+        """
+        Measurement update with ``y`` and commit the step (eqs. 24-27).
+
+        Raises
+        ------
+        DowndateError
+            The covariance update would lose positive definiteness; nothing is changed.
+        ValueError
+            ``y`` has the wrong shape.
+
+        """
+        y = np.asarray(y, dtype=float).reshape(-1)
+        if y.shape != mp.y.shape:
+            raise ValueError(f'y has shape {y.shape}, expected {mp.y.shape}')
+        Sy, pred = mp.Sy, mp.prediction
         # K Sy Sy^T = Pxy, by a forward then a backward substitution (eq. 24).
-        Z = solve_triangular(Sy, Pxy.T, lower=True, check_finite=False)
+        Z = solve_triangular(Sy, mp.Pxy.T, lower=True, check_finite=False)
         K = solve_triangular(Sy.T, Z, lower=False, check_finite=False).T
-        innovation = y - y_pred
-        S_new = cholupdate(S_pred, K @ Sy, -1.0)
-        self._x = x_pred + K @ innovation
+        innovation = y - mp.y
+        S_new = cholupdate(pred.S, K @ Sy, -1.0)
+        self._x = pred.x + K @ innovation
         self._S = S_new
-        self.innovation, self.Sy, self.y_predicted = innovation, Sy, y_pred
+        self.innovation, self.Sy, self.y_predicted = innovation, Sy, mp.y
 
     def nis(self) -> float | None:
         """Normalised innovation squared of the last measurement update, or None."""

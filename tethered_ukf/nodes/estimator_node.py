@@ -22,28 +22,16 @@ its 6x6 covariance, twist in ``base_link``), ``tethered_ukf/pose`` (PoseStamped)
 standard deviations in ``effort``); ``/diagnostics`` at 1 Hz; service ``~/reset``
 (std_srvs/Trigger) reinitialises the filter from the next measurements.
 
-Timing. Subscriptions (raw, deserialised by ``rosbags`` as the offline replay reads a
-bag) only convert and queue. A timer at ``rate_hz`` on the node clock (so that
-``use_sim_time`` follows ``/clock``) feeds the queued samples to the estimator in stamp
-order, exactly as the offline replay does: one filter step per IMU sample, after every
-sample stamped no later than it. A sample stamped ``t`` is fed once
-
-* ``t`` is :data:`HOLD_PERIODS` timer periods old on the node clock, which gives the
-  other messages of the same instant time to arrive, and both 100 Hz streams (IMU and
-  encoders) have delivered a sample stamped ``t`` or later: an executor that has fallen
-  behind takes one message per topic and turn, so the sparse 10 Hz topics run ahead of
-  the dense ones and must wait for them; or
-* it has waited :data:`WAIT_PERIODS` periods of wall time, so that a silent stream or
-  stamps from another clock delay the estimates but never stop them.
-
-With ``/clock`` from sim_node or bag_player this makes the live estimates those of the
-offline replay. The same check also runs :data:`CHECKS_PER_PERIOD` times a period on the
-wall clock, so that on the system clock a sample is fed within a fraction of a period of
-falling due, whatever the phase between the timer and the sensors: the latency from stamp
-to publication is ``HOLD_PERIODS`` to ``HOLD_PERIODS + 1 / CHECKS_PER_PERIOD`` periods
-plus the step (with ``/clock``, what is due depends on the node clock alone, and the
-check feeds nothing sooner). A late timer costs latency, never a sample: every step
-that is due runs. Each estimate is stamped with its IMU message's own stamp. The node
+Timing (README "Timing"). Subscriptions are raw, deserialised by ``rosbags`` as the
+offline replay reads a bag. Each message is converted and given to the estimator at once,
+in the subscription callback, by the replay's own rule
+(:func:`tethered_ukf.scheduling.feed`): after every accepted IMU sample the estimator
+ticks and the estimate stamped with that sample is published. The estimator fuses on a
+horizon ``timing.fusion_lag_s`` behind the newest IMU sample and carries its estimate
+forward to that sample (:mod:`tethered_ukf.horizon`, :mod:`tethered_ukf.outputs`), so
+samples arriving late or in any order within the lag give the estimates of the replay,
+while the latency from an IMU message to its estimate is the step alone. No timer feeds
+the filter, so neither the node clock nor ``/clock`` affects what is estimated; the node
 reports its rate, latency and step time in its diagnostics and when it stops.
 
 Robustness: a message that cannot be converted is counted (never raised); the estimator
@@ -56,7 +44,7 @@ from __future__ import annotations
 
 import array
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 import functools
 import math
@@ -80,142 +68,14 @@ from tethered_ukf.conversions import (estimate_messages, Frames, INPUT_TOPIC_PAR
 from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings, MEASUREMENT_ROWS
 from tethered_ukf.nodes.common import (descriptor, message_class, RELIABLE_QOS, run_program,
                                        sensor_qos, StopSignals)
-from tethered_ukf.samples import Sample
+from tethered_ukf.scheduling import feed
 from threadpoolctl import threadpool_info, threadpool_limits
 
-__all__ = ['CHECKS_PER_PERIOD', 'CLOCK_SENSORS', 'EstimatorNode', 'HOLD_PERIODS', 'InputQueue',
-           'Queued', 'WAIT_PERIODS', 'blas_threads', 'feed', 'main']
+__all__ = ['EstimatorNode', 'blas_threads', 'main']
 
-#: A sample is due when its stamp is this many timer periods old on the node clock (and
-#: the IMU and encoder streams have reached it) ...
-HOLD_PERIODS = 0.25
-#: ... or when it has waited this many periods of wall time, whatever its stamp.
-WAIT_PERIODS = 10.0
-#: Checks for due samples per timer period, on the wall clock.
-CHECKS_PER_PERIOD = 4
-#: The streams that share the 100 Hz clock: every other input waits for them.
-CLOCK_SENSORS = ('imu', 'encoders')
-#: Queue bound, in seconds of 100 Hz inputs; beyond it the oldest samples are dropped.
-_QUEUE_SECONDS = 2.0
 _OK, _WARN, _ERROR = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN),
                       ord(DiagnosticStatus.ERROR))
 _LEVEL_NAMES = {_OK: 'OK', _WARN: 'WARN', _ERROR: 'ERROR'}
-
-
-@dataclass(frozen=True)
-class Queued:
-    """A converted input waiting to be fed: its stamp and wall-clock arrival."""
-
-    stamp_s: float
-    received_s: float
-    sensor: str
-    sample: Sample
-    stamp_ns: int
-
-
-class InputQueue:
-    """
-    Inputs between their arrival and the timer that feeds them to the estimator.
-
-    Parameters
-    ----------
-    hold_s
-        A sample is due once ``stamp <= now - hold_s`` on the node clock and every stream
-        of ``clock_sensors`` has delivered a sample stamped no earlier ...
-    wait_s
-        ... or once it arrived ``wait_s`` ago on the wall clock.
-    capacity
-        At most this many samples wait; the oldest is dropped (and counted) beyond it.
-    clock_sensors
-        The streams every sample waits for.
-
-    """
-
-    def __init__(self, hold_s: float, wait_s: float, capacity: int,
-                 clock_sensors: tuple[str, ...] = CLOCK_SENSORS) -> None:
-        self.hold_s = hold_s
-        self.wait_s = wait_s
-        self.capacity = capacity
-        self.dropped = 0
-        self._items: list[Queued] = []
-        self._newest: dict[str, float] = dict.fromkeys(clock_sensors, -math.inf)
-
-    def __len__(self) -> int:
-        """Return the number of waiting samples."""
-        return len(self._items)
-
-    def push(self, item: Queued) -> None:
-        """Queue a sample (dropping the oldest when full)."""
-        if len(self._items) >= self.capacity:
-            del self._items[0]
-            self.dropped += 1
-        self._items.append(item)
-        if item.sensor in self._newest:
-            self._newest[item.sensor] = max(self._newest[item.sensor], item.stamp_s)
-
-    def due(self, now_s: float, wall_s: float) -> list[Queued]:
-        """
-        Remove and return the samples that are due, in stamp order.
-
-        Parameters
-        ----------
-        now_s
-            Node-clock time, s.
-        wall_s
-            Wall-clock (monotonic) time, s.
-
-        Returns
-        -------
-        list
-            The due samples, sorted by stamp (arrival order among equal stamps).
-
-        """
-        stamp_limit = min([now_s - self.hold_s, *self._newest.values()])
-        wall_limit = wall_s - self.wait_s
-        due, keep = [], []
-        for item in self._items:
-            if item.stamp_s <= stamp_limit or item.received_s <= wall_limit:
-                due.append(item)
-            else:
-                keep.append(item)
-        self._items = keep
-        due.sort(key=lambda item: item.stamp_s)
-        return due
-
-
-def feed(estimator: Estimator, samples: Iterable[Queued],
-         step: Callable[[Queued], None]) -> set[str]:
-    """
-    Feed samples in stamp order, stepping once per accepted IMU sample (the replay's rule).
-
-    Parameters
-    ----------
-    estimator
-        Receives each sample with :meth:`~tethered_ukf.estimator.Estimator.add`.
-    samples
-        Sorted by stamp.
-    step
-        Called with the IMU sample once every sample stamped no later than it was added.
-
-    Returns
-    -------
-    set
-        The sensors of which a sample was accepted.
-
-    """
-    accepted = set()
-    pending = None
-    for item in samples:
-        if pending is not None and item.stamp_s > pending.stamp_s:
-            step(pending)
-            pending = None
-        if estimator.add(item.sample):
-            accepted.add(item.sensor)
-            if item.sensor == 'imu':
-                pending = item
-    if pending is not None:
-        step(pending)
-    return accepted
 
 
 @dataclass
@@ -306,10 +166,7 @@ class EstimatorNode(Node):
         self.est = Estimator(self.settings)
         self.frames = Frames.from_parameters(self.values)
         self._joint_names = tuple(self.values['encoder_joint_names'])
-        period = 1.0 / self.settings.rate_hz
-        self.queue = InputQueue(HOLD_PERIODS * period, WAIT_PERIODS * period,
-                                int(_QUEUE_SECONDS * 6 * self.settings.rate_hz))
-        self._period_s = period
+        self._period_s = 1.0 / self.settings.rate_hz
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         self.inputs: dict[str, _Input] = {}
@@ -339,13 +196,6 @@ class EstimatorNode(Node):
         self._last_stamp_s: float | None = None
         self._node_time_at_diagnostics: float | None = None
         self._level = _OK
-        self.create_timer(period, self._process)
-        # Also on the wall clock, CHECKS_PER_PERIOD times a period: a sample is then fed
-        # within a fraction of a period of falling due, whatever the phase between the
-        # timer and the sensors, and inputs that wait too long are fed even when the node
-        # clock stalls (use_sim_time without /clock). With /clock it feeds nothing sooner
-        # than the timer would: what is due depends on the node clock alone.
-        self.create_timer(period / CHECKS_PER_PERIOD, self._process, clock=self._steady)
         self.create_timer(1.0, self._on_diagnostics, clock=self._steady)
         self.get_logger().info(
             f'estimating at {self.settings.rate_hz:g} Hz on the '
@@ -413,47 +263,42 @@ class EstimatorNode(Node):
                                              msgtype)
             sample = sample_from_record(sensor, record, self._joint_names)
         except bag.BagError:
-            self.est.rejected[(sensor, 'missing joint names')] += 1
+            self.est.reject(sensor, 'missing joint names')
             return
         except Exception:  # noqa: B902  a sensor message must never stop the node
-            self.est.rejected[(sensor, 'unreadable message')] += 1
+            self.est.reject(sensor, 'unreadable message')
             return
         if stats.window_first_stamp_s is None:
             stats.window_first_stamp_s = sample.stamp_s
         stats.last_stamp_s = sample.stamp_s
-        self.queue.push(Queued(sample.stamp_s, time.monotonic(), sensor, sample,
-                               record.stamp_ns))
+        received = time.monotonic()
+        accepted = self.est.accepted[sensor]
+        estimate = feed(self.est, sensor, sample)
+        if self.est.accepted[sensor] != accepted:
+            stats.last_accepted_wall_s = received
+            if sensor == 'imu':
+                self._count_imu_gaps(sample.stamp_s)
+        self._log_events()
+        if estimate is not None:
+            self._publish(estimate, received)
 
     def _on_lost(self, sensor: str, info: Any) -> None:
         self.inputs[sensor].lost += int(getattr(info, 'total_count_change', 1))
 
     # -- the filter -----------------------------------------------------------------------
-    def _process(self) -> None:
-        """Feed the due samples and publish the estimates of the steps they make."""
-        now_s = self.get_clock().now().nanoseconds * 1e-9
-        due = self.queue.due(now_s, time.monotonic())
-        if due:
-            wall = time.monotonic()
-            for sensor in feed(self.est, due, self._step):
-                self.inputs[sensor].last_accepted_wall_s = wall
-
-    def _step(self, imu: Queued) -> None:
+    def _count_imu_gaps(self, stamp_s: float) -> None:
         if self._last_imu_stamp is not None:
-            missing = round((imu.stamp_s - self._last_imu_stamp) / self._period_s) - 1
+            missing = round((stamp_s - self._last_imu_stamp) / self._period_s) - 1
             self.imu_gaps += max(missing, 0)
-        self._last_imu_stamp = imu.stamp_s
-        estimate = self.est.tick()
-        self._log_events()
-        if estimate is not None:
-            self._publish(estimate, imu)
+        self._last_imu_stamp = stamp_s
 
-    def _publish(self, estimate: Estimate, imu: Queued) -> None:
+    def _publish(self, estimate: Estimate, received_s: float) -> None:
         # The messages carry the IMU message's exact integer stamp (Estimate.stamp_ns).
         for key, msg in estimate_messages(estimate, self.frames).items():
             self._outputs[key].publish(bag.serialize(msg))
         wall = time.monotonic()
-        latency_stamp = (self.get_clock().now().nanoseconds - imu.stamp_ns) * 1e-9
-        latency_wall = wall - imu.received_s
+        latency_stamp = (self.get_clock().now().nanoseconds - estimate.stamp_ns) * 1e-9
+        latency_wall = wall - received_s
         self.published += 1
         w = self._window
         w.estimates += 1
@@ -545,7 +390,7 @@ class EstimatorNode(Node):
         for text in w.resets:
             reasons.append((_WARN, text))
         rejected = sum(est.rejected.values())
-        lost = sum(st.lost for st in self.inputs.values()) + self.queue.dropped + self.imu_gaps
+        lost = sum(st.lost for st in self.inputs.values()) + est.horizon.dropped + self.imu_gaps
         mean_step = float(np.mean(w.step_s)) if w.step_s else math.nan
         if w.step_s and mean_step > 0.8 * self._period_s:
             reasons.append((_WARN, f'mean step time {mean_step * 1e3:.2f} ms leaves no margin '
@@ -582,8 +427,9 @@ class EstimatorNode(Node):
             ('rejected samples', str(rejected)),
             ('dropped samples', str(lost)),
             ('IMU gaps (samples)', str(self.imu_gaps)),
-            ('queue overflow', str(self.queue.dropped)),
-            ('queued', str(len(self.queue))),
+            ('buffer overflow', str(est.horizon.dropped)),
+            ('fusion lag [ms]', f'{s.fusion_lag_s * 1e3:.0f}'),
+            ('late samples', str(sum(n for (_, r), n in est.rejected.items() if r == 'late'))),
             ('resets', str(est.counts.get('resets', 0))),
             ('time updates only', str(est.counts.get('time_updates_only', 0))),
             ('BLAS threads', str(blas_threads())),

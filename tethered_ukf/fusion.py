@@ -1,0 +1,143 @@
+"""
+Aiding measurements fused at their own stamps: batches, rows and the interpolating ``h``.
+
+Each IMU interval ``(t_{k-1}, t_k]`` that the fusion horizon releases holds the aiding
+samples stamped inside it (:class:`tethered_ukf.horizon.Interval`). They are fused in
+*batches* that hold at most one sample of each sensor (the augmented state has one set of
+measurement-noise columns per sensor): usually the whole interval is one batch and costs
+one SR-UKF step; a sensor that repeats inside the interval (a faster sensor, jitter)
+splits the interval at the repeated sample's stamp, at the price of one more prediction.
+
+Own stamps, exact to first order. One prediction over a (sub-)interval ``[t0, t1]`` maps
+the prior sigma points ``X0`` at ``t0`` to ``X1`` at ``t1``. A sample stamped ``t`` inside
+it is predicted from the points ``X0 + (t - t0) / (t1 - t0) (X1 - X0)``: the state
+interpolated to its stamp, point by point, so its cross covariance with the state at
+``t1`` is the right one to first order in the step (the trajectory over 10 ms is a
+straight line to far better than the sensors' noise). A sample stamped at ``t1`` uses
+``X1`` itself, which is the paper's synchronous step (eq. 53) exactly; no sensor waits for
+another.
+
+Magnetometer direction (eqs. 51-52). The measurement is the unit vector of the field; a
+unit vector has two degrees of freedom, so its 3x3 predicted covariance is singular along
+the vector itself, and the unscented mean of unit vectors is shorter than one by about
+``|nm|^2 / |B|^2``. Fed as three components, that spurious radial innovation (~5e-5,
+every 10 Hz step) passes through a near-singular ``Sy`` into yaw and the magnetometer
+bias, which a static hover cannot tell apart: with ideal sensors the yaw drifted by
+0.15 deg in 20 s, and by 0.8 deg with a 40 times quieter magnetometer. The fusion
+therefore measures the direction in the plane orthogonal to the measured unit vector
+``m``: ``y = T m = 0`` and ``h = T (B_H / |B_H|)``, with ``T`` (2x3) an orthonormal basis
+of that plane fixed for the step. This is eq. 52's measurement, with its null direction
+removed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import model
+from .samples import AltimeterSample, EncoderSample, MagnetometerSample, Sample
+from .srukf import Prediction
+
+__all__ = ['AIDING_SENSORS', 'Batch', 'MEASUREMENT_ROWS', 'MeasurementPart', 'batches',
+           'measurement_parts', 'stacked_h', 'tangent_basis']
+
+#: The aiding sensors, in the order of their rows in a stacked measurement.
+AIDING_SENSORS = ('encoders', 'altimeter', 'magnetometer')
+#: Rows of each sensor in the measurement vector (the magnetometer in its tangent plane),
+#: which are also the degrees of freedom of its NIS.
+MEASUREMENT_ROWS = {'encoders': 2, 'altimeter': 1, 'magnetometer': 2}
+
+
+def tangent_basis(field: np.ndarray) -> np.ndarray:
+    """(2, 3) orthonormal basis of the plane orthogonal to ``field``."""
+    m = np.asarray(field, dtype=float) / np.linalg.norm(field)
+    helper = np.zeros(3)
+    helper[np.argmin(np.abs(m))] = 1.0
+    e1 = np.cross(m, helper)
+    e1 /= np.linalg.norm(e1)
+    return np.vstack((e1, np.cross(m, e1)))
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Aiding samples fused by one SR-UKF step that ends at ``end_s``."""
+
+    end_s: float
+    samples: tuple[tuple[str, Sample], ...]
+
+
+def batches(start_s: float, end_s: float,
+            samples: Sequence[tuple[str, Sample]]) -> list[Batch]:
+    """
+    Split the interval ``(start_s, end_s]`` into steps with at most one sample per sensor.
+
+    ``samples`` are sorted by stamp. A sub-interval ends at the stamp of the last sample
+    before a repeated sensor; the last one ends at ``end_s``. An interval without aiding
+    samples is one step without a measurement.
+    """
+    groups: list[list[tuple[str, Sample]]] = [[]]
+    for sensor, sample in samples:
+        if any(s == sensor for s, _ in groups[-1]):
+            groups.append([])
+        groups[-1].append((sensor, sample))
+    out = [Batch(max(s.stamp_s for _, s in group), tuple(group)) for group in groups[:-1]]
+    out.append(Batch(end_s, tuple(groups[-1])))
+    return out
+
+
+@dataclass(frozen=True)
+class MeasurementPart:
+    """One sensor's rows of a stacked measurement."""
+
+    sensor: str
+    fraction: float
+    inputs: model.MeasurementInput
+    y: np.ndarray
+    basis: np.ndarray | None = None
+
+
+def measurement_parts(batch: Batch, start_s: float,
+                      platform_quat: np.ndarray) -> list[MeasurementPart]:
+    """Return each sample's rows, in :data:`AIDING_SENSORS` order, with its time fraction."""
+    span = batch.end_s - start_s
+    parts = {}
+    for sensor, s in batch.samples:
+        fraction = min(max((s.stamp_s - start_s) / span, 0.0), 1.0)
+        if isinstance(s, EncoderSample):
+            part = MeasurementPart(sensor, fraction, model.MeasurementInput(
+                encoders=True, platform_quat=platform_quat), np.array([s.q1_rad, s.q2_rad]))
+        elif isinstance(s, AltimeterSample):
+            part = MeasurementPart(sensor, fraction, model.MeasurementInput(
+                encoders=False, altimeter=True, platform_quat=platform_quat),
+                np.array([s.range_m]))
+        elif isinstance(s, MagnetometerSample):
+            part = MeasurementPart(sensor, fraction, model.MeasurementInput(
+                encoders=False, magnetometer=True, platform_quat=platform_quat),
+                np.zeros(2), tangent_basis(s.field_T))
+        else:
+            raise TypeError(f'not an aiding sample: {type(s).__name__}')
+        parts[sensor] = part
+    return [parts[s] for s in AIDING_SENSORS if s in parts]
+
+
+def stacked_h(tethered: model.TetheredHelicopterModel, prediction: Prediction,
+              parts: Sequence[MeasurementPart]):
+    """
+    Return ``h(X, N, u)`` of the stacked rows of ``parts``, each at its own stamp.
+
+    Each part's rows are predicted on the sigma points interpolated to its stamp
+    (module notes); the magnetometer's in its tangent plane.
+    """
+    prior = prediction.prior
+
+    def h(X: np.ndarray, N: np.ndarray, u: object) -> np.ndarray:
+        rows = []
+        for part in parts:
+            Xm = X if part.fraction == 1.0 else prior + part.fraction * (X - prior)
+            Y = tethered.h(Xm, N, part.inputs)
+            rows.append(Y if part.basis is None else part.basis @ Y)
+        return np.vstack(rows)
+    return h

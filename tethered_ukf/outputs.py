@@ -1,0 +1,244 @@
+"""
+What the estimator publishes: :class:`Estimate`, and how the filter state becomes one.
+
+The filter runs on the delayed fusion horizon (:mod:`tethered_ukf.horizon`); the
+published estimate is stamped with the newest IMU sample. :class:`OutputPredictor`
+carries the horizon's mean forward over the IMU samples of the lag, the role of PX4
+EKF2's output predictor: each new IMU sample extends the predicted chain by one step of
+the process model (eqs. 33-46, noise-free), and each time the horizon advances, the
+difference between its new posterior and the chain's state at the same stamp is applied
+to the whole chain (additively, and for the attitude as a rotation on the left), so the
+output is the horizon's estimate propagated through the newest IMU data, to first order
+in the correction, and never drifts from it. The published covariances are those of the
+horizon (at most the lag older); the process noise over the lag (gyro 0.05 deg/s rms per
+sample, about 0.001 deg over 60 ms) is far below them.
+
+:func:`describe` turns a state and the horizon's square-root covariance into the
+published quantities: position, rotation and body velocity are nonlinear in the state,
+so their joint covariance comes from the posterior sigma points ``x +- sqrt(nx) S`` (an
+unscented transform with alpha = 1, beta = 2), with the rotation of each point taken
+exactly as the rotation vector of ``q_i q^-1`` (fixed ENU axes).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from . import model
+from . import quaternion as quat
+from .samples import ImuSample
+
+__all__ = ['Estimate', 'OutputPredictor', 'describe']
+
+#: Weights of the unscented transform of the published quantities: the 2 nx + 1 posterior
+#: points x +- sqrt(nx) S (alpha = 1, beta = 2, kappa = 0).
+_OUTPUT_WM = np.full(2 * model.NX + 1, 0.5 / model.NX)
+_OUTPUT_WM[0] = 0.0
+_OUTPUT_WC = _OUTPUT_WM.copy()
+_OUTPUT_WC[0] = 2.0
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """
+    The estimate after one filter step, stamped with the IMU sample it was propagated to.
+
+    Attributes
+    ----------
+    stamp_s, stamp_ns
+        Time of the data this describes, s, and as the IMU message's exact integer ns.
+    state, covariance
+        (19,) state ``[q1, q2, q3, v, q, ba, bg, bm]`` and its (19, 19) covariance.
+    tether, tether_std
+        ``[q1 (rad), q2 (rad), q3 (m)]`` and their standard deviations.
+    position_enu_m
+        p_PS->HO, the centre of mass relative to the anchor, ENU axes.
+    quaternion
+        Unit body-to-ENU attitude ``[q0, q4, q5, q6]``.
+    euler_rad
+        roll, pitch, yaw by the paper's eqs. 54-56.
+    pose_covariance
+        (6, 6) covariance of ``[position (m), rotation (rad)]``; the rotation is a small
+        rotation about the fixed ENU axes (the ``nav_msgs/Odometry`` convention), from the
+        filter's own posterior sigma points (an unscented transform, exact rotation
+        vectors, no linearisation).
+    velocity_enu_m_s, velocity_body_m_s
+        Velocity of HO (inertial, ENU) and the same vector in the body axes.
+    angular_rate_body_rad_s
+        Bias-corrected body rate of the latest IMU sample.
+    twist_covariance
+        (6, 6) covariance of ``[velocity_body, angular_rate_body]`` (the angular block
+        adds the gyroscope's white noise to the bias uncertainty).
+    accel_bias_m_s2, gyro_bias_rad_s, mag_bias_T
+        Bias estimates.
+    platform_known
+        Whether platform motion was fed to this step.
+    sensors
+        The sensors fused by the filter steps of this tick: a subset of ``encoders``,
+        ``altimeter``, ``magnetometer`` (empty when none was).
+    innovation, nis
+        Innovation of the last measurement update of this tick and the normalised
+        innovation squared per sensor fused in this tick (the magnetometer's in its 2-D
+        tangent plane, see :mod:`tethered_ukf.fusion`).
+    step_time_s
+        Wall time of this tick: the filter steps it ran and this estimate's computation.
+    fusion_stamp_s
+        Time of the fusion horizon the filter had reached (``stamp_s`` minus the lag):
+        the estimate is that state carried forward to ``stamp_s`` by the IMU samples in
+        between (:class:`OutputPredictor`), while the covariances are the horizon's.
+    initialising
+        True for the estimates of the first ``initialising_s`` after an initialisation
+        (the biases are not yet observed).
+
+    """
+
+    stamp_s: float
+    stamp_ns: int
+    state: np.ndarray
+    covariance: np.ndarray
+    tether: np.ndarray
+    tether_std: np.ndarray
+    position_enu_m: np.ndarray
+    quaternion: np.ndarray
+    euler_rad: np.ndarray
+    pose_covariance: np.ndarray
+    velocity_enu_m_s: np.ndarray
+    velocity_body_m_s: np.ndarray
+    angular_rate_body_rad_s: np.ndarray
+    twist_covariance: np.ndarray
+    accel_bias_m_s2: np.ndarray
+    gyro_bias_rad_s: np.ndarray
+    mag_bias_T: np.ndarray
+    platform_known: bool
+    sensors: tuple[str, ...]
+    innovation: np.ndarray | None
+    nis: Mapping[str, float]
+    step_time_s: float
+    fusion_stamp_s: float = math.nan
+    initialising: bool = False
+
+
+def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample,
+             com_above_joint_m: float, gyro_noise_rms_rad_s: float, **fields) -> Estimate:
+    """
+    Turn a state into an :class:`Estimate` (see the module notes).
+
+    Parameters
+    ----------
+    x
+        (19,) the published state (the horizon's, carried to ``imu``).
+    x_horizon, S
+        The horizon's mean and lower-triangular covariance factor: the covariances.
+    imu
+        The IMU sample the estimate is stamped with (its rate is the published rate).
+    com_above_joint_m
+        d, for the position of HO.
+    gyro_noise_rms_rad_s
+        Added to the angular-rate variance.
+    fields
+        The remaining :class:`Estimate` fields (``platform_known``, ``sensors``, ...).
+
+    """
+    nx = model.NX
+    g = math.sqrt(nx)
+    X = np.hstack((x_horizon[:, None], x_horizon[:, None] + g * S, x_horizon[:, None] - g * S))
+    q_points = quat.normalise(X[model.Q])
+    position = model.position_from_anchor(X[model.P], q_points, com_above_joint_m)
+    rotation = quat.to_rotation_vector(quat.multiply(q_points,
+                                                     quat.conjugate(x_horizon[model.Q])))
+    v_body_points = quat.rotate_inverse(q_points, X[model.V])
+    Z = np.vstack((position, rotation, v_body_points, -X[model.BG]))
+    z_mean = Z @ _OUTPUT_WM
+    z_mean[3:6] = 0.0                     # the rotation is measured from the mean
+    dZ = Z - z_mean[:, None]
+    C = (dZ * _OUTPUT_WC) @ dZ.T
+    twist_cov = C[6:, 6:].copy()
+    twist_cov[3:, 3:] += np.eye(3) * gyro_noise_rms_rad_s ** 2
+    P = S @ S.T
+    q = quat.normalise(x[model.Q])
+    return Estimate(
+        stamp_s=imu.stamp_s,
+        stamp_ns=imu.stamp_ns if imu.stamp_ns is not None else round(imu.stamp_s * 1e9),
+        state=x.copy(), covariance=P,
+        tether=x[model.P].copy(), tether_std=np.sqrt(np.diag(P)[model.P]),
+        position_enu_m=model.position_from_anchor(x[model.P, None], q[:, None],
+                                                  com_above_joint_m)[:, 0],
+        quaternion=q, euler_rad=quat.euler_from_quaternion(q),
+        pose_covariance=C[:6, :6], velocity_enu_m_s=x[model.V].copy(),
+        velocity_body_m_s=quat.rotate_inverse(q, x[model.V]),
+        angular_rate_body_rad_s=np.asarray(imu.gyro_rad_s) - x[model.BG],
+        twist_covariance=twist_cov, accel_bias_m_s2=x[model.BA].copy(),
+        gyro_bias_rad_s=x[model.BG].copy(), mag_bias_T=x[model.BM].copy(), **fields)
+
+
+Propagate = Callable[[np.ndarray, ImuSample, ImuSample], np.ndarray]
+
+
+class OutputPredictor:
+    """
+    The horizon's mean carried forward to the newest IMU sample (see the module notes).
+
+    Parameters
+    ----------
+    propagate
+        ``propagate(x, previous_imu, imu) -> x``: one noise-free step of the process model.
+
+    """
+
+    def __init__(self, propagate: Propagate) -> None:
+        self._propagate = propagate
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget the chain (after a reset)."""
+        self._stamps: deque[float] = deque()
+        self._states: deque[np.ndarray] = deque()
+        self._last_imu: ImuSample | None = None
+
+    def follow(self, x_horizon: np.ndarray, horizon_imu: ImuSample,
+               pending: tuple[ImuSample, ...]) -> np.ndarray:
+        """
+        Return the output state at the newest IMU sample.
+
+        Parameters
+        ----------
+        x_horizon
+            The filter's posterior at ``horizon_imu``.
+        horizon_imu
+            The IMU sample the horizon has reached.
+        pending
+            The IMU samples after it, oldest first (the newest last).
+
+        """
+        t_h = horizon_imu.stamp_s
+        while self._stamps and self._stamps[0] < t_h:
+            self._stamps.popleft()
+            self._states.popleft()
+        if not self._stamps or self._stamps[0] != t_h:
+            # No chain through the horizon (start, reset): build it from the horizon.
+            self._stamps = deque([t_h])
+            self._states = deque([x_horizon.copy()])
+            self._last_imu = horizon_imu
+        else:
+            self._correct(x_horizon)
+        for imu in pending:
+            if imu.stamp_s > self._stamps[-1]:
+                self._states.append(self._propagate(self._states[-1], self._last_imu, imu))
+                self._stamps.append(imu.stamp_s)
+                self._last_imu = imu
+        return self._states[-1]
+
+    def _correct(self, x_horizon: np.ndarray) -> None:
+        """Shift the chain by the horizon's correction at its first stamp."""
+        chain = np.array(self._states).T                       # (19, n)
+        error = x_horizon - chain[:, 0]
+        rotation = quat.multiply(x_horizon[model.Q], quat.conjugate(chain[model.Q, 0]))
+        chain += error[:, None]
+        chain[model.Q] = quat.normalise(quat.multiply(rotation[:, None], chain[model.Q]
+                                                      - error[model.Q, None]))
+        self._states = deque(chain.T.copy())
