@@ -3,7 +3,9 @@
 #   tethered-ukf replay BAG --config config/estimator.yaml
 # Every parameter, its unit and its allowed range: tethered_ukf/config.py (ESTIMATOR_PARAMS).
 # The values here are the built-in defaults.
-estimator_node:
+# "/**" applies to whichever node is given this file, under any namespace or node name
+# (a key "estimator_node:" is silently skipped by /uav/estimator_node).
+/**:
   ros__parameters:
     frames:
       anchor: tether_anchor        # PS, ENU axes: parent frame of the pose

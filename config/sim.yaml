@@ -4,7 +4,9 @@
 # Every parameter, its unit and its allowed range: tethered_ukf/sim/parameters.py
 # (SIM_PARAMS). The values here are the built-in defaults; geometry, noise, frames, topics
 # and wmm equal the estimator's (config/estimator.yaml).
-sim_node:
+# "/**" applies to whichever node is given this file, under any namespace or node name
+# (a key "sim_node:" is silently skipped by /uav/sim_node).
+/**:
   ros__parameters:
     scenario: experiment1          # a name in config/ or a scenario file path
     seed: 1                        # sensor errors, noise and gusts all follow from it

@@ -2,7 +2,7 @@
 
 import pytest
 from tethered_ukf.config import (ConfigError, default_config_path, ESTIMATOR_PARAMS,
-                                 flatten, load_parameters)
+                                 flatten, load_parameters, node_section_applies)
 import yaml
 
 
@@ -15,7 +15,9 @@ def write(tmp_path, text):
 def test_shipped_estimator_yaml_is_complete_and_equals_the_built_in_defaults():
     path = default_config_path('estimator.yaml')
     document = yaml.safe_load(path.read_text())
-    in_file = flatten(document['estimator_node']['ros__parameters'])
+    # The wildcard key, so that a namespaced or renamed node still reads the file.
+    assert list(document) == ['/**']
+    in_file = flatten(document['/**']['ros__parameters'])
     names = {s.name for s in ESTIMATOR_PARAMS}
     assert set(in_file) == names, 'estimator.yaml must list every parameter'
     assert load_parameters(ESTIMATOR_PARAMS, path) == load_parameters(ESTIMATOR_PARAMS)
@@ -41,9 +43,53 @@ def test_file_values_override_defaults_and_ints_become_floats(tmp_path):
     assert values['noise.encoder_rms_deg'] == 0.5
 
 
-def test_wildcard_node_section_is_accepted(tmp_path):
-    path = write(tmp_path, '/**:\n  ros__parameters:\n    platform_motion: known\n')
-    assert load_parameters(ESTIMATOR_PARAMS, path)['platform_motion'] == 'known'
+@pytest.mark.parametrize('key', ['/**', 'estimator_node', '/estimator_node',
+                                 '/uav/estimator_node', '/fleet/uav1/estimator_node',
+                                 '/**/estimator_node', '/*/estimator_node', '/uav/*'])
+def test_every_key_ros_would_apply_to_the_node_is_read(tmp_path, key):
+    path = write(tmp_path, f'{key}:\n  ros__parameters:\n    platform_motion: known\n'
+                           '    ukf: {alpha: 0.5}\n')
+    values = load_parameters(ESTIMATOR_PARAMS, path)
+    assert values['platform_motion'] == 'known'
+    assert values['ukf.alpha'] == 0.5
+
+
+@pytest.mark.parametrize('key, node, applies', [
+    # The fully qualified rows agree with what rclpy (Jazzy) reads through --params-file;
+    # a bare name (offline tools, namespace unknown) takes every key that could apply.
+    ('/**', '/estimator_node', True), ('/**', '/uav/estimator_node', True),
+    ('estimator_node', '/estimator_node', True), ('estimator_node', '/uav/estimator_node', False),
+    ('/uav/estimator_node', '/estimator_node', False),
+    ('/uav/estimator_node', '/uav/estimator_node', True),
+    ('/**/estimator_node', '/estimator_node', True),
+    ('/**/estimator_node', '/a/b/estimator_node', True),
+    ('/uav/*', '/estimator_node', False), ('/uav/*', '/uav/estimator_node', True),
+    ('/*', '/uav/estimator_node', False), ('/**/other_node', '/uav/estimator_node', False),
+    ('sim_node', 'estimator_node', False), ('/uav/*', 'estimator_node', True),
+    ('/uav/estimator_node', 'estimator_node', True), ('/uav/sim_node', 'estimator_node', False),
+])
+def test_section_keys_match_as_in_ros(key, node, applies):
+    assert node_section_applies(key, node) is applies
+
+
+def test_sections_merge_in_file_order_later_wins(tmp_path):
+    path = write(tmp_path, '/**:\n  ros__parameters:\n    ukf: {alpha: 0.5, beta: 3.0}\n'
+                           'estimator_node:\n  ros__parameters:\n    ukf: {alpha: 0.25}\n'
+                           'sim_node:\n  ros__parameters:\n    seed: 4\n')
+    values = load_parameters(ESTIMATOR_PARAMS, path)
+    assert (values['ukf.alpha'], values['ukf.beta']) == (0.25, 3.0)
+    # A fully qualified name in another namespace skips the relative key, as ROS does.
+    values = load_parameters(ESTIMATOR_PARAMS, path, '/uav/estimator_node')
+    assert (values['ukf.alpha'], values['ukf.beta']) == (0.5, 3.0)
+
+
+def test_two_literal_namespaces_are_refused_when_the_namespace_is_unknown(tmp_path):
+    text = ('/a/estimator_node:\n  ros__parameters:\n    ukf: {alpha: 0.5}\n'
+            '/b/estimator_node:\n  ros__parameters:\n    ukf: {alpha: 0.25}\n')
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError, match=r'several namespaces \(/a, /b\); keep one'):
+        load_parameters(ESTIMATOR_PARAMS, path)
+    assert load_parameters(ESTIMATOR_PARAMS, path, '/b/estimator_node')['ukf.alpha'] == 0.25
 
 
 @pytest.mark.parametrize('body, message', [

@@ -3,7 +3,7 @@ Parameters: one schema, read from ROS 2 parameter files by the node and the offl
 
 A parameter file has the ROS 2 layout::
 
-    estimator_node:
+    /**:
       ros__parameters:
         noise:
           gyro_rms_deg_s: 0.05
@@ -37,6 +37,7 @@ __all__ = [
     'default_config_path',
     'flatten',
     'load_parameters',
+    'node_section_applies',
     'validate_value',
 ]
 
@@ -201,7 +202,11 @@ def load_parameters(specs: Iterable[ParamSpec], path: str | os.PathLike | None =
     path
         A ROS 2 parameter file, or None for the built-in defaults alone.
     node_name
-        The top-level key to read (``/**`` is accepted too, as in ROS 2).
+        The node whose sections to read: every top-level key that applies to it, as
+        :func:`node_section_applies` decides (``/**``, ``estimator_node``,
+        ``/uav/estimator_node``, ``/**/estimator_node``, ...), merged in file order
+        with the later ones winning, as in ROS 2. A bare name matches in any namespace;
+        a fully qualified one (``/uav/estimator_node``) only in its own.
     overrides
         Dotted name -> value, applied after the file (command-line ``--set``).
 
@@ -231,32 +236,90 @@ def load_parameters(specs: Iterable[ParamSpec], path: str | os.PathLike | None =
     return values
 
 
+def _key_tokens(key: str) -> list[str]:
+    # A relative key ``estimator_node`` names the node in the root namespace, as in rcl.
+    return [t for t in key.strip('/').split('/') if t]
+
+
+def _tokens_match(pattern: list[str], name: list[str]) -> bool:
+    # ROS 2 parameter-file wildcards: ``*`` is one token, ``**`` zero or more tokens.
+    if not pattern:
+        return not name
+    head, rest = pattern[0], pattern[1:]
+    if head == '**':
+        return any(_tokens_match(rest, name[i:]) for i in range(len(name) + 1))
+    return bool(name) and head in ('*', name[0]) and _tokens_match(rest, name[1:])
+
+
+def node_section_applies(key: str, node_name: str) -> bool:
+    """
+    Whether a parameter-file section key applies to a node, as ROS 2 decides it.
+
+    Parameters
+    ----------
+    key
+        A top-level key of a ROS 2 parameter file: a node name (``estimator_node``), a
+        fully qualified name (``/uav/estimator_node``) or a wildcard pattern (``/**``,
+        ``/**/estimator_node``, ``/uav/*``).
+    node_name
+        A fully qualified node name (``/uav/estimator_node``), or a bare node name
+        (``estimator_node``) for a node whose namespace is not known (the offline tools):
+        then every key that would match the node in some namespace applies.
+
+    Returns
+    -------
+    bool
+        True when the node would read the section's ``ros__parameters``.
+
+    """
+    pattern = _key_tokens(key)
+    if node_name.startswith('/'):
+        return _tokens_match(pattern, _key_tokens(node_name))
+    # Some namespace exists for which the pattern matches /<ns>/<node_name> exactly when
+    # the pattern's last token matches the node name: the tokens before it can all be
+    # matched by a namespace of that many literal tokens.
+    return bool(pattern) and pattern[-1] in ('*', '**', node_name)
+
+
 def _read_node_section(document: Any, path: Any, node_name: str,
                        by_name: Mapping[str, ParamSpec]) -> dict[str, Any]:
     if document is None:
         return {}
     if not isinstance(document, Mapping):
-        raise ConfigError(f'{path}: expected a mapping "{node_name}: ros__parameters: ..."')
-    section = None
-    for key in (node_name, '/' + node_name, '/**'):
-        if key in document:
-            section = document[key]
-            break
-    if section is None:
-        raise ConfigError(f'{path}: no section for node {node_name!r} '
+        raise ConfigError(f'{path}: expected a mapping "/**: ros__parameters: ..."')
+    sections = [(str(k), v) for k, v in document.items()
+                if node_section_applies(str(k), node_name)]
+    if not sections:
+        raise ConfigError(f'{path}: no section for node {node_name!r}: expected "/**:", '
+                          f'"{node_name}:" or "/<namespace>/{node_name}:" '
                           f'(found: {", ".join(map(str, document)) or "nothing"})')
-    if not isinstance(section, Mapping) or 'ros__parameters' not in section:
-        raise ConfigError(f'{path}: section {node_name!r} must hold "ros__parameters:"')
-    params = section['ros__parameters'] or {}
-    if not isinstance(params, Mapping):
-        raise ConfigError(f'{path}: {node_name}.ros__parameters must be a mapping')
+    # With no namespace known, sections for two different literal namespaces cannot
+    # both be right: refuse rather than silently merge them. A trailing ``**`` can
+    # absorb any namespace, so it names none.
+    namespaces = set()
+    for key, _ in sections:
+        tokens = _key_tokens(key)
+        if tokens[-1] != '**' and not {'*', '**'} & set(tokens[:-1]):
+            namespaces.add('/' + '/'.join(tokens[:-1]))
+    if not node_name.startswith('/') and len(namespaces) > 1:
+        raise ConfigError(f'{path}: sections {", ".join(k for k, _ in sections)} give '
+                          f'{node_name!r} in several namespaces '
+                          f'({", ".join(sorted(namespaces))}); keep one')
     values = {}
-    for name, value in flatten(params).items():
-        if name in ('use_sim_time',):
-            continue
-        if name not in by_name:
-            raise ConfigError(f'{path}: unknown parameter {name!r}{_suggest(name, by_name)}')
-        values[name] = validate_value(by_name[name], value, str(path))
+    # Later sections override earlier ones, parameter by parameter, as in rclpy.
+    for key, section in sections:
+        if not isinstance(section, Mapping) or 'ros__parameters' not in section:
+            raise ConfigError(f'{path}: section {key!r} must hold "ros__parameters:"')
+        params = section['ros__parameters'] or {}
+        if not isinstance(params, Mapping):
+            raise ConfigError(f'{path}: {key}.ros__parameters must be a mapping')
+        for name, value in flatten(params).items():
+            if name in ('use_sim_time',):
+                continue
+            if name not in by_name:
+                raise ConfigError(f'{path}: unknown parameter {name!r}'
+                                  f'{_suggest(name, by_name)}')
+            values[name] = validate_value(by_name[name], value, str(path))
     return values
 
 
