@@ -22,7 +22,6 @@ setup(
         'scipy>=1.11',
         'pyyaml>=6.0',
         'rosbags>=0.10',
-        'mcap>=1.1',
         'pygeomag>=1.1',
         'matplotlib>=3.8',
         'threadpoolctl>=3.1',
@@ -38,6 +37,8 @@ setup(
         'test': [
             'pytest>=8',
             'hypothesis>=6.100',
+            # test_bag.py decodes the written bags with mcap and mcap_ros2, not rosbags.
+            'mcap>=1.1',
             'mcap-ros2-support>=0.5',
             'colcon-common-extensions',
             'ros-jazzy-ament-flake8',
@@ -57,7 +58,8 @@ setup(
     },
     zip_safe=True,
     maintainer='tethered_ukf maintainers',
-    maintainer_email='maintainers@tethered-ukf.invalid',
+    maintainer_email='maintainers@tethered-ukf.org',
+    url='https://github.com/tethered-ukf/tethered_ukf',
     description='SR-UKF attitude and tether-relative position estimation '
                 'for a tethered unmanned helicopter',
     license='Apache-2.0',
