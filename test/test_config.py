@@ -81,6 +81,11 @@ def test_sections_merge_in_file_order_later_wins(tmp_path):
     # A fully qualified name in another namespace skips the relative key, as ROS does.
     values = load_parameters(ESTIMATOR_PARAMS, path, '/uav/estimator_node')
     assert (values['ukf.alpha'], values['ukf.beta']) == (0.5, 3.0)
+    message = (r"no section for node '/uav/sim_node': expected "
+               r'"/\*\*:" or "/uav/sim_node:" \(found: estimator_node\)')
+    with pytest.raises(ConfigError, match=message):
+        load_parameters(ESTIMATOR_PARAMS, write(tmp_path, 'estimator_node: {}\n'),
+                        '/uav/sim_node')
 
 
 def test_two_literal_namespaces_are_refused_when_the_namespace_is_unknown(tmp_path):

@@ -290,9 +290,10 @@ def _read_node_section(document: Any, path: Any, node_name: str,
     sections = [(str(k), v) for k, v in document.items()
                 if node_section_applies(str(k), node_name)]
     if not sections:
-        raise ConfigError(f'{path}: no section for node {node_name!r}: expected "/**:", '
-                          f'"{node_name}:" or "/<namespace>/{node_name}:" '
-                          f'(found: {", ".join(map(str, document)) or "nothing"})')
+        keys = (f'"{node_name}:"' if node_name.startswith('/')
+                else f'"{node_name}:" or "/<namespace>/{node_name}:"')
+        raise ConfigError(f'{path}: no section for node {node_name!r}: expected "/**:" or '
+                          f'{keys} (found: {", ".join(map(str, document)) or "nothing"})')
     # With no namespace known, sections for two different literal namespaces cannot
     # both be right: refuse rather than silently merge them. A trailing ``**`` can
     # absorb any namespace, so it names none.
