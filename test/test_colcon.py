@@ -2,6 +2,7 @@
 
 import os
 from pathlib import Path
+import re
 import shutil
 import subprocess
 import sys
@@ -20,7 +21,7 @@ def colcon():
 
 @pytest.mark.skipif(colcon() is None, reason='colcon is not installed (pip install '
                                              'colcon-common-extensions)')
-def test_colcon_build_installs_the_executables_and_the_configuration(tmp_path):
+def test_colcon_build_installs_the_executables_configuration_and_launch_files(tmp_path):
     build = subprocess.run(
         [colcon(), '--log-base', str(tmp_path / 'log'), 'build', '--base-paths', str(ROOT),
          '--build-base', str(tmp_path / 'build'), '--install-base', str(tmp_path / 'install'),
@@ -38,6 +39,14 @@ def test_colcon_build_installs_the_executables_and_the_configuration(tmp_path):
             / 'tethered_ukf').is_file()
     for name in ('estimator.yaml', 'sim.yaml', 'experiment1.yaml'):
         assert (share / 'config' / name).read_text() == (ROOT / 'config' / name).read_text()
+    # The launch files, and every package file they name, where ros2 launch finds them.
+    for name in ('estimator.launch.xml', 'sim_pipeline.launch.xml'):
+        text = (share / 'launch' / name).read_text()
+        assert text == (ROOT / 'launch' / name).read_text()
+        named = re.findall(r'\$\(find-pkg-share tethered_ukf\)/([^"\s]+)', text)
+        assert named and all((share / relative).is_file() for relative in named), named
+        for executable in re.findall(r'<node pkg="tethered_ukf" exec="([^"]+)"', text):
+            assert executable in EXECUTABLES, executable
     # The installed package, away from the source tree, finds its configuration through
     # the ament index, and its executables start.
     site = next(install.glob('lib/python3*/site-packages'))
