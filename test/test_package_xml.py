@@ -1,6 +1,7 @@
 """package.xml: a well-formed format-3 manifest that declares every import of the package."""
 
 import ast
+import hashlib
 from pathlib import Path
 import re
 import sys
@@ -291,3 +292,24 @@ def test_ament_xmllint_accepts_the_manifest():
     main = pytest.importorskip('ament_xmllint.main', reason='ament_xmllint is not installed '
                                '(apt: ros-jazzy-ament-xmllint; no PyPI wheel)').main
     assert main(argv=[str(MANIFEST)] + [str(p) for p in sorted(ROOT.glob('launch/*.xml'))]) == 0
+
+
+# catkin_pkg's changelog parser still calls docutils' deprecated Node.traverse().
+@pytest.mark.filterwarnings('ignore:nodes.Node.traverse:DeprecationWarning')
+def test_changelog_is_catkin_style_with_this_version_and_a_forthcoming_section(manifest):
+    from catkin_pkg.changelog import get_changelog_from_path
+    path = ROOT / 'CHANGELOG.rst'
+    changelog = get_changelog_from_path(str(path), 'tethered_ukf')
+    versions = [version for version, _, _ in changelog.foreach_version()]
+    assert versions[0] == manifest.findtext('version')
+    headings = re.findall(r'^(.+)\n-+$', path.read_text(), re.MULTILINE)
+    assert headings[0] == 'Forthcoming'
+    assert headings[1] == f'{versions[0]} ({changelog.get_date_of_version(versions[0]):%Y-%m-%d})'
+
+
+def test_license_is_the_apache_2_text():
+    data = (ROOT / 'LICENSE').read_bytes()
+    # Byte for byte Debian's /usr/share/common-licenses/Apache-2.0, the text of
+    # apache.org/licenses/LICENSE-2.0.txt that pip packages ship too.
+    assert hashlib.md5(data).hexdigest() == '3b83ef96387f14655fc854ddc3c6bd57'
+    assert data.split()[:4] == [b'Apache', b'License', b'Version', b'2.0,']
