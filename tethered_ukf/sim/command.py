@@ -137,6 +137,11 @@ def _custom_data(sim: Any, scenario_params: Mapping[str, Any],
     def dump(value: Any) -> str:
         return yaml.safe_dump(value, sort_keys=False, default_flow_style=None, width=99)
 
+    # The timing parameters are listed only when a sensor uses them, so that a bag made
+    # without them is byte for byte what it was before they existed.
+    timed = any(not t.exact for t in sim.timing.values())
+    parameters = {k: v for k, v in sim.params.items() if timed or not k.startswith('timing.')}
+
     return {
         WRITER_KEY: 'simulate',
         'tethered_ukf.version': __version__,
@@ -144,7 +149,7 @@ def _custom_data(sim: Any, scenario_params: Mapping[str, Any],
         'tethered_ukf.sim.scenario': sim.scenario.name,
         'tethered_ukf.sim.seed': str(sim.seed),
         'tethered_ukf.sim.ideal_sensors': str(sim.ideal_sensors).lower(),
-        'tethered_ukf.sim.parameters': dump(dict(sim.params)),
+        'tethered_ukf.sim.parameters': dump(parameters),
         'tethered_ukf.sim.scenario_parameters': dump({k: v for k, v in scenario_params.items()
                                                       if k != 'path'}),
         'tethered_ukf.sim.sensor_errors': dump(dict(sim.errors.named())),
@@ -192,14 +197,19 @@ def run(args: argparse.Namespace) -> int:
                      disable=True if args.quiet else None, leave=False,
                      bar_format='{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]'
                      ) as progress:
-            for batch in sim.batches():
-                for stamp, topic, msg in topics.messages(batch):
-                    writer.write(topic, stamp, msg)
-                for key, value in (('t', batch.time_s), ('p', batch.position_m),
-                                   ('q', batch.quaternion), ('q1', batch.tether.q1_rad),
-                                   ('q2', batch.tether.q2_rad), ('q3', batch.tether.q3_m)):
-                    keep[key].append(value)
-                progress.update(len(batch.tick) / sim.tick_rate_hz)
+            def recorded(batches: Any) -> Any:
+                for batch in batches:
+                    for key, value in (('t', batch.time_s), ('p', batch.position_m),
+                                       ('q', batch.quaternion), ('q1', batch.tether.q1_rad),
+                                       ('q2', batch.tether.q2_rad), ('q3', batch.tether.q3_m)):
+                        keep[key].append(value)
+                    yield batch
+                    progress.update(len(batch.tick) / sim.tick_rate_hz)
+
+            # Log time is the delivery time (the stamp unless a sensor is delayed), and
+            # the messages go in log-time order, as a recorder would have written them.
+            for log_ns, _, topic, msg in topics.delivered(recorded(sim.batches())):
+                writer.write(topic, log_ns, msg)
         written = True
     finally:
         if not written and out.exists():

@@ -34,6 +34,8 @@ __all__ = [
     'SCENARIO_PARAMS',
     'SIM_NODE',
     'SIM_PARAMS',
+    'TIMED_SENSORS',
+    'TIMING_SUFFIXES',
     'load_scenario_parameters',
     'load_sim_parameters',
     'resolve_scenario_path',
@@ -50,6 +52,40 @@ def _p(name: str, default: Any, description: str, unit: str = '', **kw: Any) -> 
 
 
 _RATE = {'low': 1, 'high': 10000, 'read_only': True}
+
+#: Sensors whose sampling and delivery timing can be configured (``timing.<sensor>.*``),
+#: by stream name (the same names as ``rates.<sensor>_hz``); truth is always exact.
+TIMED_SENSORS = ('imu', 'encoders', 'magnetometer', 'altimeter', 'platform')
+#: The timing parameters of each sensor, by suffix (the IMU has no phase: it is the grid).
+TIMING_SUFFIXES = ('phase_s', 'jitter_s', 'delay_s', 'delay_jitter_s', 'drop_probability')
+
+
+def _timing_params(sensor: str) -> tuple[ParamSpec, ...]:
+    rate = f'rates.{sensor}_hz'
+    prefix = f'timing.{sensor}.'
+    specs = [] if sensor == 'imu' else [
+        _p(prefix + 'phase_s', 0.0,
+           f'Sampling instant after the IMU grid: sample k is taken at k / {rate} + phase '
+           '(below one period)', 's', low=0.0, high=1.0, read_only=True)]
+    specs += [
+        _p(prefix + 'jitter_s', 0.0,
+           'Sampling jitter, half-width of a uniform distribution: each sample is taken at '
+           'its nominal instant plus U(-jitter, +jitter); the header stamp is that actual '
+           'instant and the value the truth there (below half a period)', 's',
+           low=0.0, high=0.5, read_only=True),
+        _p(prefix + 'delay_s', 0.0,
+           'Delivery delay: a sample is logged (bag log time) and published (sim_node) at '
+           'its stamp plus this', 's', low=0.0, high=10.0, read_only=True),
+        _p(prefix + 'delay_jitter_s', 0.0,
+           'Half-width of a uniform variation of the delivery delay (at most delay_s, and '
+           'below half a period so that messages arrive in the order they were measured)',
+           's', low=0.0, high=10.0, read_only=True),
+        _p(prefix + 'drop_probability', 0.0,
+           'Probability that a sample is lost (never logged nor published); seeded', '',
+           low=0.0, high=0.99, read_only=True),
+    ]
+    return tuple(specs)
+
 
 #: The simulator's parameters (``config/sim.yaml``, section ``sim_node``).
 SIM_PARAMS: tuple[ParamSpec, ...] = (
@@ -211,6 +247,9 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
        low=0.0, high=3.2, read_only=True),
     # World Magnetic Model: the estimator's names and defaults.
     *WMM_PARAMS,
+    # Sensor timing (all off by default: every sample exactly on its rate's grid, logged
+    # and published at its stamp).
+    *(spec for sensor in TIMED_SENSORS for spec in _timing_params(sensor)),
 )
 
 #: A scenario's parameters (section ``scenario`` of ``config/<name>.yaml``). The defaults
@@ -354,7 +393,8 @@ def check_sim_parameters(values: Mapping[str, Any], where: str) -> None:
     ------
     ConfigError
         A rate that does not divide the physics rate, a tick that is not a whole number
-        of nanoseconds, an inertia that is not positive definite, or inverted ranges.
+        of nanoseconds, an inertia that is not positive definite, inverted ranges, or a
+        sensor timing that does not fit the sensor's period.
 
     """
     physics = values['physics_rate_hz']
@@ -376,6 +416,30 @@ def check_sim_parameters(values: Mapping[str, Any], where: str) -> None:
     if values['sensors.altimeter_min_range_m'] >= values['sensors.altimeter_max_range_m']:
         raise ConfigError(f'{where}: sensors.altimeter_min_range_m must be below '
                           'sensors.altimeter_max_range_m')
+    for sensor in TIMED_SENSORS:
+        _check_timing(values, where, sensor)
+
+
+def _check_timing(values: Mapping[str, Any], where: str, sensor: str) -> None:
+    period = 1.0 / values[f'rates.{sensor}_hz']
+    prefix = f'{where}: timing.{sensor}.'
+    phase = values.get(f'timing.{sensor}.phase_s', 0.0)
+    jitter = values[f'timing.{sensor}.jitter_s']
+    delay = values[f'timing.{sensor}.delay_s']
+    delay_jitter = values[f'timing.{sensor}.delay_jitter_s']
+    if phase >= period:
+        raise ConfigError(f"{prefix}phase_s = {phase:g} s must be below the sensor's period "
+                          f'{period:g} s (rates.{sensor}_hz)')
+    # Within half a period each sensor's samples keep their order, in stamp and in delivery.
+    if jitter >= 0.5 * period:
+        raise ConfigError(f"{prefix}jitter_s = {jitter:g} s must be below half the sensor's "
+                          f'period ({0.5 * period:g} s)')
+    if delay_jitter >= 0.5 * period:
+        raise ConfigError(f'{prefix}delay_jitter_s = {delay_jitter:g} s must be below half '
+                          f"the sensor's period ({0.5 * period:g} s)")
+    if delay_jitter > delay:
+        raise ConfigError(f'{prefix}delay_jitter_s = {delay_jitter:g} s must not exceed '
+                          f'delay_s = {delay:g} s: a sample cannot arrive before it is taken')
 
 
 def load_scenario_parameters(scenario: str | os.PathLike,

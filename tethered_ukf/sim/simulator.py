@@ -11,6 +11,13 @@ all at the same 100 Hz instants, and the 10 Hz sensors at every tenth of them.
 Stamps are integer nanoseconds ``epoch + k * tick`` (simulation time, starting at the
 configured epoch, not at 0, so that they are valid ROS times).
 
+A sensor with ``timing.<sensor>.*`` parameters (:mod:`tethered_ukf.sim.timing`) is sampled
+at its own instants instead: phase-shifted and jittered off the grid, each value is the
+truth at its stamp - the physics state there is one RK4 sub-step from the physics step
+before it, with the command held over that step, as the trajectory itself is integrated -
+and each sample carries its delivery time (stamp plus delay) and may be dropped. Truth
+stays on the grid.
+
 Random streams are spawned from the seed in a fixed order (sensor errors, wind, then one
 per sensor), so a seed always gives the same run whatever the batch size, and adding a
 stream later does not change the others.
@@ -27,11 +34,13 @@ import numpy as np
 
 from tethered_ukf.sim import sensors
 from tethered_ukf.sim.controller import ControllerInput, ControllerParams, HoverController
+from tethered_ukf.sim.parameters import TIMED_SENSORS
 from tethered_ukf.sim.physics import (HelicopterDynamics, POS, QUAT, RATES, STATE_SIZE, THRUST,
                                       VehicleParams, VEL)
 from tethered_ukf.sim.platform_motion import PlatformState
 from tethered_ukf.sim.scenario import Scenario
 from tethered_ukf.sim.tether import tether_geometry, TetherGeometry
+from tethered_ukf.sim.timing import Samples, Schedule, SensorTiming
 from tethered_ukf.sim.wind import Wind
 
 __all__ = ['Batch', 'Readings', 'Simulation', 'SimulationError', 'STREAMS']
@@ -44,7 +53,7 @@ _RATE_PARAM = {'imu': 'rates.imu_hz', 'encoders': 'rates.encoders_hz',
                'biases': 'rates.biases_hz'}
 # SeedSequence children, by purpose; append new purposes at the end.
 _RNG_ORDER = ('errors', 'wind', 'accelerometer', 'gyroscope', 'encoders', 'magnetometer',
-              'altimeter')
+              'altimeter', 'timing')
 
 
 class SimulationError(RuntimeError):
@@ -56,13 +65,19 @@ class Readings:
     """
     One stream's samples in a batch: ``rows`` index the batch's ticks.
 
-    ``values`` holds the readings, one row per sample (IMU: ``[gyro(3), accel(3)]``;
-    encoders: ``[q1, q2]`` rad; magnetometer: field T; altimeter: range m); empty for
-    streams that only select truth (platform, truth, biases).
+    ``rows`` is the tick at or before each sample (the sample's own tick unless its timing
+    moves it off the grid). ``values`` holds the readings, one row per sample (IMU:
+    ``[gyro(3), accel(3)]``; encoders: ``[q1, q2]`` rad; magnetometer: field T; altimeter:
+    range m; platform: ``[position(3), quaternion(4), velocity(3), angular velocity(3)]``,
+    world ENU); empty for truth and biases. ``stamp_ns`` is each sample's header stamp
+    (the instant it was taken) and ``delivery_ns`` when it is logged or published. Dropped
+    samples are not in it.
     """
 
     rows: np.ndarray
     values: np.ndarray
+    stamp_ns: np.ndarray
+    delivery_ns: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -187,12 +202,24 @@ class Simulation:
         self.tick_ns = 1_000_000_000 // self.tick_rate_hz
         self.n_ticks = max(1, math.ceil(scenario.duration_s * self.tick_rate_hz - 1e-9))
         self.epoch_ns = round(params['epoch_s'] * 1e9)
+        self.step_ns = 1_000_000_000 // self.physics_rate_hz
+        self.end_ns = self.n_ticks * self.tick_ns
+        self.timing = {s: SensorTiming.from_parameters(params, s) for s in TIMED_SENSORS}
+        #: The sensors sampled on their own schedule (the others sit on the tick grid).
+        self.scheduled = tuple(s for s in TIMED_SENSORS if not self.timing[s].exact)
 
     # -- set-up ----------------------------------------------------------------------
 
     def _rngs(self) -> dict[str, np.random.Generator]:
         children = np.random.SeedSequence(self.seed).spawn(len(_RNG_ORDER))
         return {name: np.random.default_rng(c) for name, c in zip(_RNG_ORDER, children)}
+
+    def _schedules(self) -> dict[str, Schedule]:
+        # The timing child spawns one sequence per timed sensor, in a fixed order.
+        timing = np.random.SeedSequence(self.seed).spawn(len(_RNG_ORDER))[-1]
+        seeds = dict(zip(TIMED_SENSORS, timing.spawn(len(TIMED_SENSORS))))
+        return {s: Schedule(self.timing[s], 1_000_000_000 // self.rates_hz[s], self.end_ns,
+                            seeds[s]) for s in self.scheduled}
 
     @property
     def duration_s(self) -> float:
@@ -220,7 +247,11 @@ class Simulation:
         return x
 
     def stream_count(self, stream: str) -> int:
-        """Count the samples a stream gets over the whole run."""
+        """Count the samples a stream takes over the whole run (dropped ones included)."""
+        if stream in self.scheduled:
+            period = 1_000_000_000 // self.rates_hz[stream]
+            phase = round(self.timing[stream].phase_s * 1e9)
+            return len(range(phase, self.end_ns, period))
         return len(range(0, self.n_ticks, self.every[stream]))
 
     # -- running ---------------------------------------------------------------------
@@ -265,6 +296,9 @@ class Simulation:
             raise ValueError('ticks_per_batch must be at least 1')
         epoch = self.epoch_ns if epoch_ns is None else int(epoch_ns)
         rngs = self._rngs()
+        schedules = self._schedules()
+        physical = [s for s in self.scheduled if s != 'platform']   # platform: analytic
+        step_ns = self.step_ns
         dyn = self.dynamics
         controller = HoverController(self.controller_params, self.vehicle,
                                      self.controller_every / self.physics_rate_hz)
@@ -286,6 +320,14 @@ class Simulation:
             states = np.empty((n, STATE_SIZE))
             rates = np.empty((n, STATE_SIZE))
             commands = np.empty((n, 4))
+            samples = {s: schedules[s].take_before((first + n) * self.tick_ns)
+                       for s in self.scheduled}
+            # Every off-grid instant a sensor needs the physics state at, in order.
+            need = (np.unique(np.concatenate([samples[s].time_ns for s in physical]))
+                    if physical else np.empty(0, np.int64)).tolist()
+            at_state = np.empty((len(need), STATE_SIZE))
+            at_rate = np.empty((len(need), STATE_SIZE))
+            i_need = 0
             for j in range(n):
                 for s in range(sub):
                     t = step / rate
@@ -298,16 +340,30 @@ class Simulation:
                         states[j] = x
                         rates[j] = derivative
                         commands[j] = cmd
+                    step_end_ns = (step + 1) * step_ns
+                    while i_need < len(need) and need[i_need] < step_end_ns:
+                        tau = (need[i_need] - step * step_ns) * 1e-9
+                        if tau == 0.0:
+                            at_state[i_need], at_rate[i_need] = x, derivative
+                        else:
+                            # The truth at the instant: the same RK4 over the part-step.
+                            x_tau, _ = dyn.step(t, x, cmd, tau)
+                            at_state[i_need] = x_tau
+                            at_rate[i_need] = dyn.derivative(t + tau, x_tau, cmd)
+                        i_need += 1
                     x = x_next
                     step += 1
-            yield self._batch(first, states, rates, commands, rngs, epoch)
+            yield self._batch(first, states, rates, commands, rngs, epoch,
+                              samples, (np.array(need, dtype=np.int64), at_state, at_rate))
 
     def run(self, ticks_per_batch: int = 500) -> Batch:
         """Run the whole scenario and return it as one batch (tests, analysis)."""
         return concatenate(list(self.batches(ticks_per_batch)))
 
     def _batch(self, first: int, states: np.ndarray, rates: np.ndarray, commands: np.ndarray,
-               rngs: Mapping[str, np.random.Generator], epoch_ns: int) -> Batch:
+               rngs: Mapping[str, np.random.Generator], epoch_ns: int,
+               samples: Mapping[str, Samples],
+               off_grid: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Batch:
         n = len(states)
         tick = np.arange(first, first + n, dtype=np.int64)
         time_s = tick / self.tick_rate_hz
@@ -318,32 +374,89 @@ class Simulation:
                                  platform.position_m, platform.velocity_m_s,
                                  self.vehicle.com_above_joint_m)
         rows = {s: np.flatnonzero(tick % self.every[s] == 0) for s in STREAMS}
-        g, e, p = self.geometry, self.errors, self.params
         empty = np.empty((0, 0))
-        readings = {s: Readings(rows[s], empty) for s in ('platform', 'truth', 'biases')}
-
-        r = rows['imu']
-        force = sensors.specific_force(quat[r], rates[r][:, VEL], rates_body[r],
-                                       rates[r][:, RATES], g.imu_from_com_m, g.gravity_m_s2)
-        readings['imu'] = Readings(r, np.column_stack([
-            sensors.gyroscope(rates_body[r], e, rngs['gyroscope']),
-            sensors.accelerometer(force, e, rngs['accelerometer'])]))
-        r = rows['encoders']
-        readings['encoders'] = Readings(r, sensors.encoders(
-            tether.q1_rad[r], tether.q2_rad[r], e, rngs['encoders'],
-            p['sensors.encoder_bits']))
-        r = rows['magnetometer']
-        readings['magnetometer'] = Readings(r, sensors.magnetometer(
-            quat[r], self.earth_field_T, e, rngs['magnetometer']))
-        r = rows['altimeter']
-        true_range = sensors.altimeter_range(tether.joint_m[r], quat[r], platform.position_m[r],
-                                             platform.quaternion[r], g.altimeter_from_joint_m)
-        readings['altimeter'] = Readings(r, sensors.altimeter(
-            true_range, e, rngs['altimeter'], p['sensors.altimeter_min_range_m'],
-            p['sensors.altimeter_max_range_m']))
+        readings = {s: Readings(rows[s], empty, stamp_ns[rows[s]], stamp_ns[rows[s]])
+                    for s in ('truth', 'biases')}
+        for stream in TIMED_SENSORS:
+            if stream in samples:
+                readings[stream] = self._scheduled_readings(stream, samples[stream], first,
+                                                            rngs, epoch_ns, off_grid)
+            else:
+                r = rows[stream]
+                at = _Instants(states[r], rates[r], _select(platform, r), _select(tether, r))
+                readings[stream] = Readings(r, self._read(stream, at, rngs), stamp_ns[r],
+                                            stamp_ns[r])
         wind = self.wind.sample(time_s)
         return Batch(tick, time_s, stamp_ns, states, rates, commands, platform, tether, wind,
                      readings)
+
+    def _scheduled_readings(self, stream: str, samples: Samples, first: int,
+                            rngs: Mapping[str, np.random.Generator], epoch_ns: int,
+                            off_grid: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Readings:
+        t_ns = samples.time_ns
+        platform = self.scenario.platform.sample(t_ns * 1e-9)
+        if stream == 'platform':
+            at = _Instants(None, None, platform, None)
+        else:
+            need, at_state, at_rate = off_grid
+            i = np.searchsorted(need, t_ns)
+            state = at_state[i]
+            tether = tether_geometry(state[:, POS], state[:, VEL], state[:, QUAT],
+                                     state[:, RATES], platform.position_m,
+                                     platform.velocity_m_s, self.vehicle.com_above_joint_m)
+            at = _Instants(state, at_rate[i], platform, tether)
+        # Every sample draws its noise, dropped or not: drops change no other reading.
+        values = self._read(stream, at, rngs)
+        kept = samples.kept
+        stamp = epoch_ns + t_ns[kept]
+        return Readings(t_ns[kept] // self.tick_ns - first, values[kept], stamp,
+                        stamp + samples.delay_ns[kept])
+
+    def _read(self, stream: str, at: _Instants,
+              rngs: Mapping[str, np.random.Generator]) -> np.ndarray:
+        g, e, p = self.geometry, self.errors, self.params
+        if stream == 'platform':
+            pl = at.platform
+            return np.column_stack([pl.position_m, pl.quaternion, pl.velocity_m_s,
+                                    pl.angular_velocity_rad_s])
+        quat = at.state[:, QUAT]
+        if stream == 'imu':
+            rates_body = at.state[:, RATES]
+            force = sensors.specific_force(quat, at.rate[:, VEL], rates_body,
+                                           at.rate[:, RATES], g.imu_from_com_m,
+                                           g.gravity_m_s2)
+            return np.column_stack([sensors.gyroscope(rates_body, e, rngs['gyroscope']),
+                                    sensors.accelerometer(force, e, rngs['accelerometer'])])
+        if stream == 'encoders':
+            return sensors.encoders(at.tether.q1_rad, at.tether.q2_rad, e, rngs['encoders'],
+                                    p['sensors.encoder_bits'])
+        if stream == 'magnetometer':
+            return sensors.magnetometer(quat, self.earth_field_T, e, rngs['magnetometer'])
+        if stream == 'altimeter':
+            true_range = sensors.altimeter_range(at.tether.joint_m, quat,
+                                                 at.platform.position_m,
+                                                 at.platform.quaternion,
+                                                 g.altimeter_from_joint_m)
+            return sensors.altimeter(true_range, e, rngs['altimeter'],
+                                     p['sensors.altimeter_min_range_m'],
+                                     p['sensors.altimeter_max_range_m'])
+        raise AssertionError(f'no sensor {stream!r}')  # pragma: no cover
+
+
+@dataclass(frozen=True)
+class _Instants:
+    """The truth at a sensor's sampling instants: physics state and derivative, etc."""
+
+    state: np.ndarray | None
+    rate: np.ndarray | None
+    platform: PlatformState
+    tether: TetherGeometry | None
+
+
+def _select(arrays: Any, rows: np.ndarray) -> Any:
+    """Select rows of a dataclass of arrays (:class:`PlatformState`, :class:`TetherGeometry`)."""
+    cls = type(arrays)
+    return cls(*(getattr(arrays, f)[rows] for f in cls.__dataclass_fields__))
 
 
 def concatenate(batches: list[Batch]) -> Batch:
@@ -377,7 +490,9 @@ def concatenate(batches: list[Batch]) -> Batch:
     for s in batches[0].readings:
         rows = np.concatenate([b.readings[s].rows + o for b, o in zip(batches, offsets)])
         values = [b.readings[s].values for b in batches]
-        readings[s] = Readings(rows, np.concatenate(values) if values[0].size else values[0])
+        readings[s] = Readings(rows, np.concatenate(values) if values[0].size else values[0],
+                               cat(lambda b: b.readings[s].stamp_ns),
+                               cat(lambda b: b.readings[s].delivery_ns))
     return Batch(cat(lambda b: b.tick), cat(lambda b: b.time_s), cat(lambda b: b.stamp_ns),
                  cat(lambda b: b.state), cat(lambda b: b.state_rate),
                  cat(lambda b: b.command), dataclass_cat([b.platform for b in batches]),

@@ -35,11 +35,18 @@ deviations ``accel_noise_std_{x,y,z}``, ``gyro_noise_std_{x,y,z}``,
 ``mag_noise_std_{x,y,z}``, ``encoder_noise_std_{q1,q2}`` (rad) and
 ``altimeter_noise_std`` (m). Biases are constant; the message repeats at
 ``rates.biases_hz`` so that late subscribers get it (live it is also transient-local).
+
+Each message has a header stamp (when its sample was taken) and a delivery time (when a
+driver would hand it over: the bag's log time, ``sim_node``'s publication time); they are
+equal unless ``timing.<sensor>.delay_s`` delays a sensor (:mod:`tethered_ukf.sim.timing`).
+:meth:`SimTopics.delivered` puts the messages of successive batches in delivery order
+through a reorder buffer, so that a delayed magnetometer sample comes after the IMU
+samples taken after it, as a reader of the bag or a subscriber sees it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,8 +55,12 @@ import numpy as np
 from tethered_ukf import bag
 from tethered_ukf.sim.physics import rotation_matrix
 from tethered_ukf.sim.simulator import Batch, Simulation, STREAMS
+from tethered_ukf.sim.timing import DeliveryQueue
 
-__all__ = ['SimTopics', 'TopicSpec']
+__all__ = ['CLOCK', 'SimTopics', 'TopicSpec']
+
+#: Topic name that :meth:`SimTopics.events` gives to the clock ticks it is asked for.
+CLOCK = None
 
 
 @dataclass(frozen=True)
@@ -109,86 +120,117 @@ class SimTopics:
         stream = {'truth_odom': 'truth', 'truth_tether': 'truth'}
         return {s.topic: self.sim.rates_hz[stream.get(s.stream, s.stream)] for s in self.specs}
 
-    def by_tick(self, batch: Batch) -> Iterator[tuple[int, list[tuple[str, Any]]]]:
+    def events(self, batch: Batch, clock: bool = False
+               ) -> Iterator[tuple[int, int, str | None, Any]]:
         """
-        Group the batch's messages by tick, in time order.
+        List the batch's messages in simulation order.
 
         Parameters
         ----------
         batch
             A batch of :meth:`Simulation.batches`.
+        clock
+            Also give a clock tick (topic :data:`CLOCK`, no message) first at every tick.
 
         Yields
         ------
         tuple
-            ``(stamp_ns, [(topic, message), ...])`` for every tick, messages in the order
-            of :data:`~tethered_ukf.sim.simulator.STREAMS`.
+            ``(delivery_ns, stamp_ns, topic, message)``: per tick (the tick at or before
+            each sample), the messages in the order of
+            :data:`~tethered_ukf.sim.simulator.STREAMS`.
 
         """
-        per_row: list[list[tuple[str, Any]]] = [[] for _ in range(len(batch.tick))]
+        per_row: list[list[tuple[int, int, str | None, Any]]] = [
+            [] for _ in range(len(batch.tick))]
+        if clock:
+            for row, stamp in enumerate(batch.stamp_ns.tolist()):
+                per_row[row].append((stamp, stamp, CLOCK, None))
         for spec in self.specs:
-            for row, msg in self._stream(spec, batch):
-                per_row[row].append((spec.topic, msg))
-        for stamp, messages in zip(batch.stamp_ns.tolist(), per_row):
-            yield stamp, messages
+            for row, stamp, delivery, msg in self._stream(spec, batch):
+                per_row[row].append((delivery, stamp, spec.topic, msg))
+        for messages in per_row:
+            yield from messages
 
-    def messages(self, batch: Batch) -> Iterator[tuple[int, str, Any]]:
+    def delivered(self, batches: Iterable[Batch], clock: bool = False
+                  ) -> Iterator[tuple[int, int, str | None, Any]]:
         """
-        List the batch's messages in time order.
+        List the messages of successive batches in delivery order.
+
+        Messages due at the same time keep their simulation order, so without delays this
+        is the order of :meth:`events`.
 
         Parameters
         ----------
-        batch
-            A batch of :meth:`Simulation.batches`.
+        batches
+            Consecutive batches of one run.
+        clock
+            Include the clock ticks (see :meth:`events`).
 
         Yields
         ------
         tuple
-            ``(stamp_ns, topic, message)``.
+            ``(delivery_ns, stamp_ns, topic, message)``, delivery times non-decreasing.
 
         """
-        for stamp, messages in self.by_tick(batch):
-            for topic, msg in messages:
-                yield stamp, topic, msg
+        queue = DeliveryQueue()
+        for batch in batches:
+            for event in self.events(batch, clock):
+                queue.push(event[0], event)
+            # Later batches only hold samples taken (so delivered) from this batch's end on.
+            end_ns = int(batch.stamp_ns[-1]) + self.sim.tick_ns
+            yield from (event for _, event in queue.pop_before(end_ns))
+        yield from (event for _, event in queue.pop_before())
 
-    def _stream(self, spec: TopicSpec, b: Batch) -> Iterator[tuple[int, Any]]:
-        f = self.frames
-        stamps = b.stamp_ns
+    def _stream(self, spec: TopicSpec, b: Batch) -> Iterator[tuple[int, int, int, Any]]:
+        """Yield ``(row, stamp_ns, delivery_ns, message)`` of one topic."""
         name = spec.stream
-        if name in ('truth_odom', 'truth_tether'):
-            rows = b.readings['truth'].rows
-        else:
-            rows = b.readings[name].rows
-            values = b.readings[name].values
+        if name in ('truth_odom', 'truth_tether', 'biases'):
+            # Truth is exact: on the tick grid, delivered at its stamp.
+            for r, msg in self._truth(name, b):
+                stamp = int(b.stamp_ns[r])
+                yield r, stamp, stamp, msg
+            return
+        f = self.frames
+        readings = b.readings[name]
+        values = readings.values
+        items = zip(readings.rows.tolist(), readings.stamp_ns.tolist(),
+                    readings.delivery_ns.tolist())
         if name == 'imu':
             gyro_cov, accel_cov = [self._var['gyro']] * 3, [self._var['accel']] * 3
-            for i, r in enumerate(rows.tolist()):
-                yield r, bag.imu_message(stamps[r], f['imu'], values[i, :3], values[i, 3:],
-                                         gyro_cov, accel_cov)
+            for i, (r, stamp, delivery) in enumerate(items):
+                yield r, stamp, delivery, bag.imu_message(
+                    stamp, f['imu'], values[i, :3], values[i, 3:], gyro_cov, accel_cov)
         elif name == 'encoders':
-            for i, r in enumerate(rows.tolist()):
-                yield r, bag.joint_state_message(stamps[r], f['encoders'], self.encoder_names,
-                                                 values[i])
+            for i, (r, stamp, delivery) in enumerate(items):
+                yield r, stamp, delivery, bag.joint_state_message(
+                    stamp, f['encoders'], self.encoder_names, values[i])
         elif name == 'magnetometer':
             cov = [self._var['mag']] * 3
-            for i, r in enumerate(rows.tolist()):
-                yield r, bag.magnetic_field_message(stamps[r], f['magnetometer'], values[i],
-                                                    cov)
+            for i, (r, stamp, delivery) in enumerate(items):
+                yield r, stamp, delivery, bag.magnetic_field_message(
+                    stamp, f['magnetometer'], values[i], cov)
         elif name == 'altimeter':
             low, high, fov = self._span
-            for i, r in enumerate(rows.tolist()):
-                yield r, bag.range_message(stamps[r], f['altimeter'], values[i], low, high,
-                                           fov, self._var['alt'])
+            for i, (r, stamp, delivery) in enumerate(items):
+                yield r, stamp, delivery, bag.range_message(
+                    stamp, f['altimeter'], values[i], low, high, fov, self._var['alt'])
         elif name == 'platform':
-            pl = b.platform
+            position, quaternion = values[:, 0:3], values[:, 3:7]
             # REP-105: the twist in the child frame, here the platform's own axes.
-            v_platform = _rotate_inverse(pl.quaternion, pl.velocity_m_s)
-            w_platform = _rotate_inverse(pl.quaternion, pl.angular_velocity_rad_s)
-            for r in rows.tolist():
-                yield r, bag.odometry_message(stamps[r], f['world'], f['platform'],
-                                              pl.position_m[r], pl.quaternion[r],
-                                              v_platform[r], w_platform[r])
-        elif name == 'truth_odom':
+            v_platform = _rotate_inverse(quaternion, values[:, 7:10])
+            w_platform = _rotate_inverse(quaternion, values[:, 10:13])
+            for i, (r, stamp, delivery) in enumerate(items):
+                yield r, stamp, delivery, bag.odometry_message(
+                    stamp, f['world'], f['platform'], position[i], quaternion[i],
+                    v_platform[i], w_platform[i])
+        else:  # pragma: no cover - specs and streams are both defined in this package
+            raise AssertionError(f'unknown stream {name!r}; streams: {STREAMS}')
+
+    def _truth(self, name: str, b: Batch) -> Iterator[tuple[int, Any]]:
+        f = self.frames
+        stamps = b.stamp_ns
+        rows = b.readings['biases' if name == 'biases' else 'truth'].rows
+        if name == 'truth_odom':
             rel = b.position_m - b.platform.position_m
             # R^T v: the inertial velocity of HO in body axes (REP-105 twist frame).
             q = b.quaternion
