@@ -12,6 +12,9 @@ QoS, truth and platform reliable with depth 10, the constant sensor errors relia
 transient-local) and ``/clock``, paced at ``real_time_factor`` simulated seconds per
 wall-clock second (0: as fast as it can). Parameters are declared from
 :data:`~tethered_ukf.sim.parameters.SIM_PARAMS`, with ``config/sim.yaml`` as defaults.
+A sensor delayed by ``timing.<sensor>.delay_s`` is published at its stamp plus the delay,
+after the IMU messages taken meanwhile, as a real driver delivers it
+(``config/sim_realistic_timing.yaml``).
 At the scenario's end it exits (or starts again with ``loop``); Ctrl-C stops it cleanly.
 
 No maths here: the node steps the very :class:`~tethered_ukf.sim.simulator.Simulation`
@@ -38,7 +41,7 @@ from tethered_ukf.nodes.common import descriptor, message_class
 from tethered_ukf.sim.parameters import check_sim_parameters, load_sim_parameters, SIM_PARAMS
 from tethered_ukf.sim.scenario import Scenario
 from tethered_ukf.sim.simulator import Simulation, SimulationError
-from tethered_ukf.sim.topics import SimTopics
+from tethered_ukf.sim.topics import CLOCK, SimTopics
 
 __all__ = ['SimNode', 'main']
 
@@ -159,28 +162,31 @@ class SimNode(Node):
         pubs, clock = self._topic_pubs, self._clock
         anchor_wall = time.monotonic()
         anchor_sim = 0.0
-        for batch in self.sim.batches(ticks_per_batch=10, epoch_ns=epoch_ns):
-            for stamp, messages in self.topics.by_tick(batch):
-                if not rclpy.ok(context=self.context):
-                    return False
-                t_sim = (stamp - epoch_ns) * 1e-9
-                if self._rate_changed.is_set():
-                    self._rate_changed.clear()
-                    anchor_wall, anchor_sim = time.monotonic(), t_sim
-                    self.get_logger().info(f'real-time factor {self._rtf_text()}')
-                rtf = self.real_time_factor
-                if rtf > 0.0:
-                    delay = anchor_wall + (t_sim - anchor_sim) / rtf - time.monotonic()
-                    if delay > 0.0:
-                        time.sleep(delay)
-                try:
+        batches = self.sim.batches(ticks_per_batch=10, epoch_ns=epoch_ns)
+        # Each message goes out at its delivery time (its stamp unless timing.* delays the
+        # sensor), /clock at every tick before the messages due then.
+        for delivery, stamp, topic, msg in self.topics.delivered(batches, clock=True):
+            if not rclpy.ok(context=self.context):
+                return False
+            t_sim = (delivery - epoch_ns) * 1e-9
+            if self._rate_changed.is_set():
+                self._rate_changed.clear()
+                anchor_wall, anchor_sim = time.monotonic(), t_sim
+                self.get_logger().info(f'real-time factor {self._rtf_text()}')
+            rtf = self.real_time_factor
+            if rtf > 0.0:
+                delay = anchor_wall + (t_sim - anchor_sim) / rtf - time.monotonic()
+                if delay > 0.0:
+                    time.sleep(delay)
+            try:
+                if topic is CLOCK:
                     clock.publish(bag.serialize(bag.clock_message(stamp)))
-                    for topic, msg in messages:
-                        pubs[topic].publish(bag.serialize(msg))
-                except Exception:  # noqa: B902  rclpy's RCLError once Ctrl-C shut it down
-                    if rclpy.ok(context=self.context):
-                        raise
-                    return False
+                else:
+                    pubs[topic].publish(bag.serialize(msg))
+            except Exception:  # noqa: B902  rclpy's RCLError once Ctrl-C shut it down
+                if rclpy.ok(context=self.context):
+                    raise
+                return False
         return True
 
 
