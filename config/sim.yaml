@@ -89,3 +89,37 @@ sim_node:
       longitude_deg: -5.99
       altitude_m: 0.0
       decimal_year: 2012.5
+    timing:                        # per sensor, all 0: on the IMU's grid, logged at once
+      # phase_s: sampled this long after the IMU; jitter_s: +- uniform on the sampling
+      # instant (the stamp is the actual instant); delay_s (+- delay_jitter_s): logged /
+      # published at stamp + delay; drop_probability: lost samples. See bags/README.md,
+      # and config/sim_realistic_timing.yaml for a realistic set.
+      imu:
+        jitter_s: 0.0
+        delay_s: 0.0
+        delay_jitter_s: 0.0
+        drop_probability: 0.0
+      encoders:
+        phase_s: 0.0
+        jitter_s: 0.0
+        delay_s: 0.0
+        delay_jitter_s: 0.0
+        drop_probability: 0.0
+      magnetometer:
+        phase_s: 0.0
+        jitter_s: 0.0
+        delay_s: 0.0
+        delay_jitter_s: 0.0
+        drop_probability: 0.0
+      altimeter:
+        phase_s: 0.0
+        jitter_s: 0.0
+        delay_s: 0.0
+        delay_jitter_s: 0.0
+        drop_probability: 0.0
+      platform:
+        phase_s: 0.0
+        jitter_s: 0.0
+        delay_s: 0.0
+        delay_jitter_s: 0.0
+        drop_probability: 0.0

@@ -72,6 +72,11 @@ def test_simulate_refuses_a_bad_timing_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert 'timing.encoders.jitter_s = 0.006 s must be below half' in err
     assert 'Traceback' not in err and not (tmp_path / 'x').exists()
+    # The timing file is a simulator parameter file, not a scenario.
+    assert main(['simulate', '--quiet', '--out', str(tmp_path / 'y'),
+                 '--scenario', 'nope']) == 2
+    err = capsys.readouterr().err
+    assert '(experiment1, experiment2, hover)' in err and 'sim_realistic_timing' not in err
 
 
 def test_phase_and_jitter_move_the_stamps_and_the_values_are_the_truth_at_the_stamp():

@@ -340,8 +340,9 @@ def resolve_scenario_path(scenario: str | os.PathLike) -> Path:
         shipped = default_config_path(text + '.yaml')
         if shipped.is_file():
             return shipped
+    # Simulator (sim*.yaml) and estimator parameter files are not scenarios.
     available = sorted(p.stem for p in default_config_path('x').parent.glob('*.yaml')
-                       if p.stem not in ('sim', 'estimator'))
+                       if p.stem != 'estimator' and not p.stem.startswith('sim'))
     raise ConfigError(f'no scenario {text!r}: not a file, nor one of the shipped scenarios '
                       f'({", ".join(available) or "none"})')
 
