@@ -89,10 +89,19 @@ class BagWriter:
         return self
 
     def __exit__(self, exc_type: Any, *exc: Any) -> None:
-        """Finish the bag (or abandon it after an error)."""
+        """
+        Finish the bag, also after an error in the ``with`` block.
+
+        What was written before the error stays a readable bag (footer, summary and
+        ``metadata.yaml``): a replay that fails midway keeps its estimates up to there.
+        Only when finishing fails too is the bag abandoned as it is.
+        """
         if exc_type is None:
             self._writer.close()
-        else:
+            return
+        try:
+            self._writer.close()
+        except Exception:  # noqa: B902  the first error is the one to report
             self._writer.abort()
 
     def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
