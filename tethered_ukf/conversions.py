@@ -76,8 +76,9 @@ def sample_from_record(sensor: str, record: Any,
 
     Raises
     ------
-    tethered_ukf.bag.BagError
-        A JointState without the named entries.
+    tethered_ukf.bag.RecordError
+        A JointState without the named entries (reason ``missing joint names``) or
+        without positions (``no joint positions``).
 
     """
     t = record.stamp_s

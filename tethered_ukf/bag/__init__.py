@@ -24,16 +24,18 @@ Conventions at this boundary (DESIGN §3, §6):
 Reading: :class:`BagReader` opens a bag directory, checks that the wanted topics exist
 with the wanted types (clear :class:`BagError` otherwise), and yields typed records
 (:class:`ImuRecord`, :class:`JointStateRecord`, ...) in log-time order, or stacks one
-topic into numpy arrays (:meth:`BagReader.arrays`).
+topic into numpy arrays (:meth:`BagReader.arrays`). A damaged bag is read as far as it
+goes: bad messages are skipped and counted, a cut MCAP file is salvaged up to its last
+whole chunk, and :attr:`BagReader.problems` (:class:`ReadProblems`) says what was lost.
 """
 
 from .arrays import TopicArrays
-from .errors import BagError
+from .errors import BagError, RecordError
 from .messages import (CLOCK, clock_message, IMU, imu_message, JOINT_STATE,
                        joint_state_message, MAGNETIC_FIELD, magnetic_field_message, ODOMETRY,
                        odometry_message, POSE_STAMPED, pose_stamped_message, RANGE,
                        range_message, serialize, topic_name, TYPESTORE)
-from .reader import BagReader
+from .reader import BagReader, ReadProblems
 from .records import (ClockRecord, ImuRecord, JointStateRecord, MagneticFieldRecord,
                       OdometryRecord, PoseRecord, RangeRecord, Record, record_from_message,
                       SUPPORTED_TYPES)
@@ -42,7 +44,7 @@ from .writer import BagWriter, QOS_PROFILES
 __all__ = [
     'CLOCK', 'IMU', 'JOINT_STATE', 'MAGNETIC_FIELD', 'ODOMETRY', 'POSE_STAMPED',
     'QOS_PROFILES', 'RANGE', 'SUPPORTED_TYPES', 'TYPESTORE', 'BagError', 'BagReader',
-    'BagWriter', 'ClockRecord', 'ImuRecord',
+    'BagWriter', 'ClockRecord', 'ImuRecord', 'ReadProblems', 'RecordError',
     'JointStateRecord', 'MagneticFieldRecord', 'OdometryRecord', 'PoseRecord', 'RangeRecord',
     'Record', 'TopicArrays', 'clock_message', 'imu_message', 'joint_state_message',
     'magnetic_field_message', 'odometry_message', 'pose_stamped_message', 'range_message',

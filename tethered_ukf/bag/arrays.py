@@ -77,7 +77,8 @@ def _stack(topic: str, msgtype: str, log_times: list[int], records: list[Any]) -
             if r.names != names:
                 raise BagError(f'{topic}: message {i} has entries {r.names}, the first had '
                                f'{names}; stack by name with records() instead')
-            position[i] = r.position
+            if r.position.size:     # empty (legal in a JointState) stays NaN
+                position[i] = r.position
             if r.velocity.size:
                 velocity[i] = r.velocity
         fields = {'position': position, 'velocity': velocity}

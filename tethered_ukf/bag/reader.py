@@ -1,22 +1,79 @@
-"""Reading a rosbag2 directory (MCAP or sqlite3) with ``rosbags``: :class:`BagReader`."""
+"""
+Reading a rosbag2 directory (MCAP or sqlite3) with ``rosbags``: :class:`BagReader`.
+
+A damaged bag is read as far as it goes, never refused for one bad message: a message
+that does not deserialise, or whose fields do not make a record, is skipped and counted
+in :attr:`BagReader.problems`; an MCAP file that ``rosbags`` cannot open (cut short,
+without its summary or footer) is read record by record (:mod:`.salvage`), and the
+truncation is reported there too.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Collection, Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
 import os
 from pathlib import Path
 from typing import Any
 
 from rosbags.highlevel import AnyReader
-from rosbags.interfaces import Qos
+from rosbags.interfaces import Connection, Qos
 import yaml
 
 from .arrays import _stack, TopicArrays
-from .errors import BagError
+from .errors import BagError, RecordError
 from .messages import topic_name, TYPESTORE
-from .records import _CONVERTERS, Record
+from .records import _CONVERTERS, Record, record_from_message
+from .salvage import SalvagedMcap
 
-__all__ = ['BagReader']
+__all__ = ['BagReader', 'ReadProblems']
+
+
+@dataclass
+class ReadProblems:
+    """
+    What a :class:`BagReader` could not read, and read around.
+
+    Attributes
+    ----------
+    skipped
+        ``(topic, reason) -> messages`` skipped while reading records; reasons are
+        ``undecodable`` (bad CDR) and the :class:`~tethered_ukf.bag.RecordError` reasons
+        (``inconsistent joint state``, ``inconsistent message``).
+    damage
+        One line per damaged file (``x.mcap: truncated after N messages (...)``) or read
+        error.
+    first_errors
+        ``(topic, reason) ->`` the error of the first such message.
+
+    """
+
+    skipped: dict[tuple[str, str], int] = field(default_factory=dict)
+    damage: list[str] = field(default_factory=list)
+    first_errors: dict[tuple[str, str], str] = field(default_factory=dict)
+
+    def __bool__(self) -> bool:
+        """Whether anything was skipped or damaged."""
+        return bool(self.skipped or self.damage)
+
+    @property
+    def skipped_total(self) -> int:
+        """Return the number of messages skipped."""
+        return sum(self.skipped.values())
+
+    def summary(self) -> str:
+        """Return one line: the damage, then the skipped messages by topic and reason."""
+        parts = list(self.damage)
+        if self.skipped:
+            n = self.skipped_total
+            parts.append(f'skipped {n} message{"s" if n != 1 else ""}: ' + ', '.join(
+                f'{t} {r} x{c}' for (t, r), c in sorted(self.skipped.items())))
+        return '; '.join(parts) or 'no problems'
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready counts: ``skipped`` (``'topic: reason'`` -> n), its total, ``damage``."""
+        return {'skipped': {f'{t}: {r}': c for (t, r), c in sorted(self.skipped.items())},
+                'skipped_total': self.skipped_total, 'damage': list(self.damage)}
 
 
 class BagReader:
@@ -30,35 +87,81 @@ class BagReader:
             for topic, log_time_ns, record in bag.records(['imu/data', 'altimeter']):
                 ...
             imu = bag.arrays('imu/data', IMU)
+            if bag.problems:
+                print(bag.problems.summary())
 
-    Topic names may be given with or without the leading slash.
+    Topic names may be given with or without the leading slash. An MCAP bag that
+    ``rosbags`` cannot open (a file cut short, a directory whose ``metadata.yaml`` is
+    missing or lists a file without its footer) is read as far as its whole chunks go;
+    :attr:`problems` says so, and counts the messages :meth:`records` skipped.
 
     Parameters
     ----------
     path
-        The bag directory.
+        The bag directory, or one ``.mcap`` file.
 
     Raises
     ------
     BagError
-        Not a readable bag.
+        Not a bag, or nothing in it is readable.
 
     """
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
+        self.problems = ReadProblems()
+        # Each skipped message is counted once, however many times it is read.
+        self._seen: set[tuple[str, str, int, int]] = set()
         if not self.path.exists():
             raise BagError(f'no bag at {self.path}')
-        if self.path.is_dir() and not (self.path / 'metadata.yaml').is_file():
+        has_metadata = (self.path / 'metadata.yaml').is_file()
+        mcaps = self._mcap_files(has_metadata)
+        if self.path.is_dir() and not has_metadata and not mcaps:
             raise BagError(f'{self.path} is not a rosbag2 directory (no metadata.yaml)')
         try:
-            self._reader = AnyReader([self.path], default_typestore=TYPESTORE)
+            if self.path.is_dir() and not has_metadata:
+                raise BagError('no metadata.yaml')
+            self._reader: AnyReader | SalvagedMcap = AnyReader(
+                [self.path], default_typestore=TYPESTORE)
             self._reader.open()
         except Exception as exc:  # noqa: B902  rosbags raises many types; name the bag
-            raise BagError(f'cannot open bag {self.path}: {exc}') from exc
-        self._connections = {}
+            if not mcaps:
+                raise BagError(f'cannot open bag {self.path}: {exc}') from exc
+            self._reader = self._salvage(mcaps, exc)
+        self._connections: dict[str, list[Connection]] = {}
         for c in self._reader.connections:
             self._connections.setdefault(topic_name(c.topic), []).append(c)
+
+    def _mcap_files(self, has_metadata: bool) -> list[Path]:
+        """Return the bag's MCAP files that exist, in order (empty for sqlite3)."""
+        if self.path.is_file():
+            return [self.path] if self.path.suffix == '.mcap' else []
+        if not self.path.is_dir():
+            return []
+        listed: list[str] = []
+        if has_metadata:
+            try:
+                with open(self.path / 'metadata.yaml', encoding='utf-8') as stream:
+                    info = yaml.safe_load(stream)['rosbag2_bagfile_information']
+                listed = [str(f) for f in info.get('relative_file_paths') or ()]
+            except (OSError, KeyError, TypeError, AttributeError, yaml.YAMLError):
+                listed = []
+        if not listed:
+            listed = sorted(p.name for p in self.path.glob('*.mcap'))
+        return [self.path / f for f in listed
+                if f.endswith('.mcap') and (self.path / f).is_file()]
+
+    def _salvage(self, files: list[Path], cause: Exception) -> SalvagedMcap:
+        reader = SalvagedMcap(files)
+        damage = [line for line in (f.describe() for f in reader.files) if line]
+        if not sum(f.messages for f in reader.files):
+            detail = '; '.join(damage) or 'no messages'
+            raise BagError(f'cannot open bag {self.path}: {cause}; nothing readable in it '
+                           f'({detail})') from cause
+        # A whole file that rosbags still refused (e.g. a bad metadata.yaml): say why.
+        self.problems.damage.extend(damage or [f'{self.path.name}: rosbags cannot open it '
+                                               f'({cause}); read record by record'])
+        return reader
 
     def __enter__(self) -> BagReader:
         """Return self."""
@@ -155,9 +258,51 @@ class BagReader:
             self.require(topics)
             names = [topic_name(t) for t in topics]
         connections = [c for t in names for c in self._connections[t]]
-        for connection, log_time, raw in self._reader.messages(connections=connections):
-            msg = self._reader.deserialize(raw, connection.msgtype)
-            yield topic_name(connection.topic), int(log_time), _CONVERTERS[connection.msgtype](msg)
+        ordinal: dict[tuple[str, int], int] = {}
+        for connection, log_time, raw in self._messages(connections):
+            topic, log_time = topic_name(connection.topic), int(log_time)
+            try:
+                msg = self._reader.deserialize(raw, connection.msgtype)
+            except Exception as exc:  # noqa: B902  bad CDR: struct, index, unicode errors...
+                self._skip(topic, 'undecodable', log_time, ordinal, exc)
+                continue
+            try:
+                record = record_from_message(msg, connection.msgtype)
+            except RecordError as exc:
+                self._skip(topic, exc.reason, log_time, ordinal, exc)
+                continue
+            yield topic, log_time, record
+
+    def _skip(self, topic: str, reason: str, log_time: int,
+              ordinal: dict[tuple[str, int], int], exc: Exception) -> None:
+        """Count one skipped message, once per message however often it is read."""
+        # Messages of one topic sharing a log time are told apart by their order.
+        n = ordinal[(topic, log_time)] = ordinal.get((topic, log_time), -1) + 1
+        key = (topic, reason, log_time, n)
+        if key in self._seen:
+            return
+        self._seen.add(key)
+        self.problems.skipped[(topic, reason)] = self.problems.skipped.get((topic, reason),
+                                                                           0) + 1
+        self.problems.first_errors.setdefault((topic, reason), f'{type(exc).__name__}: {exc}')
+
+    def _messages(self, connections: Collection[Connection], start: int | None = None,
+                  stop: int | None = None) -> Iterator[tuple[Connection, int, bytes]]:
+        """Yield the storage's messages; a storage error ends them, noted in problems."""
+        read = 0
+        iterator = self._reader.messages(connections=connections, start=start, stop=stop)
+        while True:
+            try:
+                item = next(iterator)
+            except StopIteration:
+                return
+            except Exception as exc:  # noqa: B902  a damaged chunk or page inside the file
+                line = f'{self.path.name}: unreadable after {read} messages ({exc})'
+                if line not in self.problems.damage:
+                    self.problems.damage.append(line)
+                return
+            read += 1
+            yield item
 
     def raw_messages(self, topics: Mapping[str, str] | Iterable[str] | None = None, *,
                      start_ns: int | None = None, stop_ns: int | None = None
@@ -204,8 +349,7 @@ class BagReader:
                                    f'{have[name]}, expected {msgtype}')
                 names.append(name)
         connections = [c for t in names for c in self._connections[t]]
-        for connection, log_time, raw in self._reader.messages(
-                connections=connections, start=start_ns, stop=stop_ns):
+        for connection, log_time, raw in self._messages(connections, start_ns, stop_ns):
             yield topic_name(connection.topic), int(log_time), connection.msgtype, bytes(raw)
 
     def offered_qos(self, topic: str) -> list[Qos]:

@@ -8,7 +8,7 @@ from typing import Any, Union
 
 import numpy as np
 
-from .errors import BagError
+from .errors import BagError, RecordError
 from .messages import (_NS, CLOCK, IMU, JOINT_STATE, MAGNETIC_FIELD, ODOMETRY, POSE_STAMPED,
                        RANGE)
 
@@ -80,15 +80,21 @@ class JointStateRecord(_Stamped):
 
         Raises
         ------
-        BagError
-            A name is missing.
+        RecordError
+            A name is missing (reason ``missing joint names``), or the message has no
+            position for each name (``no joint positions``).
 
         """
         index = {n: i for i, n in enumerate(self.names)}
         missing = [n for n in names if n not in index]
         if missing:
-            raise BagError(f'joint state has no entry {", ".join(map(repr, missing))} '
-                           f'(it has: {", ".join(self.names) or "none"})')
+            raise RecordError(f'joint state has no entry {", ".join(map(repr, missing))} '
+                              f'(it has: {", ".join(self.names) or "none"})',
+                              'missing joint names')
+        if self.position.size != len(self.names):
+            # Empty is legal (a JointState may carry only velocities), but gives no angle.
+            raise RecordError(f'joint state has {self.position.size} positions for '
+                              f'{len(self.names)} names', 'no joint positions')
         return self.position[[index[n] for n in names]]
 
 
@@ -168,10 +174,16 @@ def _imu(m: Any) -> ImuRecord:
 
 
 def _joint_state(m: Any) -> JointStateRecord:
-    return JointStateRecord(_ns(m.header.stamp), m.header.frame_id, tuple(m.name),
-                            np.asarray(m.position, dtype=float),
-                            np.asarray(m.velocity, dtype=float),
-                            np.asarray(m.effort, dtype=float))
+    names = tuple(str(n) for n in m.name)
+    arrays = {what: np.asarray(getattr(m, what), dtype=float).reshape(-1)
+              for what in ('position', 'velocity', 'effort')}
+    for what, values in arrays.items():
+        # sensor_msgs/JointState: each array has one value per name, or is empty.
+        if values.size not in (0, len(names)):
+            raise RecordError(f'joint state has {values.size} {what} values for '
+                              f'{len(names)} names', 'inconsistent joint state')
+    return JointStateRecord(_ns(m.header.stamp), m.header.frame_id, names,
+                            arrays['position'], arrays['velocity'], arrays['effort'])
 
 
 def _magnetic_field(m: Any) -> MagneticFieldRecord:
@@ -230,13 +242,24 @@ def record_from_message(msg: Any, msgtype: str | None = None) -> Record:
 
     Raises
     ------
+    RecordError
+        A message whose fields do not make a record: a JointState whose arrays do not
+        match its names, a covariance of the wrong size, a field of the wrong kind.
     BagError
         A type this module does not convert.
 
     """
     msgtype = msgtype or getattr(msg, '__msgtype__', None)
     try:
-        return _CONVERTERS[msgtype](msg)
-    except KeyError:
+        converter = _CONVERTERS[msgtype]
+    except (KeyError, TypeError):
         raise BagError(f'cannot convert {msgtype!r} messages (supported: '
                        f'{", ".join(SUPPORTED_TYPES)})') from None
+    try:
+        return converter(msg)
+    except RecordError:
+        raise
+    # What numpy and the builtins raise on a field of the wrong size or kind.
+    except (AttributeError, IndexError, OverflowError, TypeError, ValueError) as exc:
+        raise RecordError(f'{msgtype} message with a bad field: {exc}',
+                          'inconsistent message') from None
