@@ -59,6 +59,8 @@ class ReplayResult:
     data_s: float
     output: Path | None = None
     series: EstimateSeries | None = field(default=None, repr=False)
+    #: What the bag reader skipped or salvaged (empty for a whole bag).
+    problems: bag.ReadProblems = field(default_factory=bag.ReadProblems)
 
     def __post_init__(self) -> None:
         if self.estimates and self.series is None:
@@ -125,7 +127,9 @@ def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
     Raises
     ------
     tethered_ukf.bag.BagError
-        The bag cannot be read, or lacks a required topic, or has one of the wrong type.
+        The bag cannot be read at all, or lacks a required topic, or has one of the wrong
+        type. A damaged bag is replayed as far as it reads: the skipped messages and the
+        truncation are in ``ReplayResult.problems``.
 
     """
     # Small matrices: BLAS threads only add overhead and tail latency (2.3x slower here).
@@ -184,8 +188,8 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                 sensor = by_topic[topic]
                 try:
                     sample = sample_from_record(sensor, record, joint_names)
-                except bag.BagError:
-                    est.rejected[(sensor, 'missing joint names')] += 1
+                except bag.RecordError as exc:    # e.g. 'missing joint names'
+                    est.rejected[(sensor, exc.reason)] += 1
                     continue
                 if est.add(sample) and sensor == 'imu':
                     pending = sample.stamp_s
@@ -201,7 +205,8 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
     return ReplayResult(estimates=estimates, truth=truth, accepted=dict(est.accepted),
                         rejected=dict(est.rejected), counts=dict(est.counts), events=events,
                         platform_motion=mode, wall_s=wall, data_s=data_s,
-                        output=Path(out) if out is not None else None)
+                        output=Path(out) if out is not None else None,
+                        problems=reader.problems)
 
 
 def output_topics(settings: EstimatorSettings) -> dict[str, str]:

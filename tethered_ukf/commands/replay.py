@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+import sys
 
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
@@ -18,8 +19,17 @@ from ..replay import replay
 from ..report import format_table, score
 
 
+#: What the exit status means, for ``--help`` (the README says the same).
+EPILOG = ('Exit status: 0 when the bag was replayed; also 0, with a one-line warning on '
+          'stderr, when messages were skipped (undecodable or inconsistent) or the file was '
+          'truncated and read as far as it goes (the --json summary counts them under '
+          '"bag_problems"); 2 for unusable input: no bag, a missing or mistyped topic, '
+          'nothing readable.')
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``replay`` options."""
+    parser.epilog = EPILOG
     parser.add_argument('bag', type=Path, help='rosbag2 directory (MCAP or sqlite3)')
     parser.add_argument('--platform', choices=('known', 'unknown', 'auto'),
                         help='platform motion (default: the configuration, auto)')
@@ -67,6 +77,10 @@ def run(args: argparse.Namespace) -> int:
                            f'{dict(result.counts)}, rejected: {dict(result.rejected)})')
     summary = score(result)
     summary['bag'] = str(args.bag)
+    summary['bag_problems'] = result.problems.as_dict()
+    if result.problems:
+        print(f'tethered-ukf replay: warning: {args.bag}: {result.problems.summary()}',
+              file=sys.stderr)
     summary['output'] = str(out) if out else None
     if args.plots is not None:
         from ..plots import replay_figures
