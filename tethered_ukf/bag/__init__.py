@@ -37,8 +37,8 @@ from .messages import (CLOCK, clock_message, IMU, imu_message, JOINT_STATE,
                        range_message, serialize, topic_name, TYPESTORE)
 from .reader import BagReader, ReadProblems
 from .records import (ClockRecord, ImuRecord, JointStateRecord, MagneticFieldRecord,
-                      OdometryRecord, PoseRecord, RangeRecord, Record, record_from_message,
-                      SUPPORTED_TYPES)
+                      OdometryRecord, PoseRecord, RangeRecord, Record, record_from_cdr,
+                      record_from_message, SUPPORTED_TYPES)
 from .writer import BagWriter, QOS_PROFILES
 
 __all__ = [
@@ -48,5 +48,5 @@ __all__ = [
     'JointStateRecord', 'MagneticFieldRecord', 'OdometryRecord', 'PoseRecord', 'RangeRecord',
     'Record', 'TopicArrays', 'clock_message', 'imu_message', 'joint_state_message',
     'magnetic_field_message', 'odometry_message', 'pose_stamped_message', 'range_message',
-    'record_from_message', 'serialize', 'topic_name',
+    'record_from_cdr', 'record_from_message', 'serialize', 'topic_name',
 ]

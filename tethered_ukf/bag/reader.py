@@ -23,7 +23,7 @@ import yaml
 from .arrays import _stack, TopicArrays
 from .errors import BagError, RecordError
 from .messages import topic_name, TYPESTORE
-from .records import _CONVERTERS, Record, record_from_message
+from .records import _CONVERTERS, Record, record_from_cdr
 from .salvage import SalvagedMcap
 
 __all__ = ['BagReader', 'ReadProblems']
@@ -262,12 +262,7 @@ class BagReader:
         for connection, log_time, raw in self._messages(connections):
             topic, log_time = topic_name(connection.topic), int(log_time)
             try:
-                msg = self._reader.deserialize(raw, connection.msgtype)
-            except Exception as exc:  # noqa: B902  bad CDR: struct, index, unicode errors...
-                self._skip(topic, 'undecodable', log_time, ordinal, exc)
-                continue
-            try:
-                record = record_from_message(msg, connection.msgtype)
+                record = record_from_cdr(raw, connection.msgtype, self._reader.deserialize)
             except RecordError as exc:
                 self._skip(topic, exc.reason, log_time, ordinal, exc)
                 continue

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Union
 
@@ -10,11 +10,11 @@ import numpy as np
 
 from .errors import BagError, RecordError
 from .messages import (_NS, CLOCK, IMU, JOINT_STATE, MAGNETIC_FIELD, ODOMETRY, POSE_STAMPED,
-                       RANGE)
+                       RANGE, TYPESTORE)
 
 __all__ = ['ClockRecord', 'ImuRecord', 'JointStateRecord', 'MagneticFieldRecord',
            'OdometryRecord', 'PoseRecord', 'RangeRecord', 'Record', 'SUPPORTED_TYPES',
-           'record_from_message']
+           'record_from_cdr', 'record_from_message']
 
 
 def _ns(time: Any) -> int:
@@ -263,3 +263,42 @@ def record_from_message(msg: Any, msgtype: str | None = None) -> Record:
     except (AttributeError, IndexError, OverflowError, TypeError, ValueError) as exc:
         raise RecordError(f'{msgtype} message with a bad field: {exc}',
                           'inconsistent message') from None
+
+
+def record_from_cdr(data: bytes, msgtype: str,
+                    deserialize: Callable[[bytes, str], Any] | None = None) -> Record:
+    """
+    Deserialise one stored message and convert it to its typed record.
+
+    Parameters
+    ----------
+    data
+        The CDR bytes, as a bag stores them.
+    msgtype
+        The message type (one of :data:`SUPPORTED_TYPES`).
+    deserialize
+        ``(data, msgtype) -> message``; None: the Jazzy :data:`TYPESTORE`'s.
+
+    Returns
+    -------
+    Record
+        The record.
+
+    Raises
+    ------
+    RecordError
+        Bytes that do not deserialise (reason ``undecodable``), or a message that makes no
+        record (as :func:`record_from_message`).
+    BagError
+        A type this module does not convert.
+
+    """
+    if msgtype not in _CONVERTERS:
+        raise BagError(f'cannot convert {msgtype!r} messages (supported: '
+                       f'{", ".join(SUPPORTED_TYPES)})')
+    try:
+        msg = (deserialize or TYPESTORE.deserialize_cdr)(data, msgtype)
+    except Exception as exc:  # noqa: B902  bad CDR raises struct, index, unicode errors...
+        raise RecordError(f'{msgtype}: {len(data)} bytes that do not deserialise '
+                          f'({type(exc).__name__}: {exc})', 'undecodable') from None
+    return record_from_message(msg, msgtype)
