@@ -36,6 +36,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-pygeomag-pip</exec_depend>
   <exec_depend>python3-threadpoolctl-pip</exec_depend>
 

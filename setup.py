@@ -23,6 +23,8 @@ setup(
         'scipy>=1.11',
         'pyyaml>=6.0',
         'rosbags>=0.10',
+        # the salvage of truncated MCAP files (tethered_ukf/bag/salvage.py)
+        'mcap>=1.1',
         'pygeomag>=1.1',
         'matplotlib>=3.8',
         'threadpoolctl>=3.1',
@@ -38,8 +40,7 @@ setup(
         'test': [
             'pytest>=8',
             'hypothesis>=6.100',
-            # test_bag.py decodes the written bags with mcap and mcap_ros2, not rosbags.
-            'mcap>=1.1',
+            # test_bag.py decodes the written bags with mcap_ros2, not rosbags.
             'mcap-ros2-support>=0.5',
             'colcon-common-extensions',
             'ros-jazzy-ament-flake8',

@@ -30,3 +30,16 @@ python3-threadpoolctl-pip:
   ubuntu:
     pip:
       packages: [threadpoolctl]
+python3-mcap-pip:
+  debian:
+    pip:
+      packages: [mcap]
+  fedora:
+    pip:
+      packages: [mcap]
+  osx:
+    pip:
+      packages: [mcap]
+  ubuntu:
+    pip:
+      packages: [mcap]

@@ -43,7 +43,7 @@ RUNTIME_KEYS = {
 TEST_KEYS = {
     'pytest': 'python3-pytest',
     'hypothesis': 'python3-hypothesis',
-    'mcap': 'mcap-ros2-support',        # mcap-ros2-support depends on mcap
+    'mcap': 'python3-mcap-pip',
     'mcap_ros2': 'mcap-ros2-support',
     'catkin_pkg': 'python3-catkin-pkg',
     'ament_flake8': 'ament_flake8',

@@ -262,8 +262,8 @@ class EstimatorNode(Node):
             record = bag.record_from_message(bag.TYPESTORE.deserialize_cdr(data, msgtype),
                                              msgtype)
             sample = sample_from_record(sensor, record, self._joint_names)
-        except bag.BagError:
-            self.est.reject(sensor, 'missing joint names')
+        except bag.RecordError as exc:    # e.g. 'missing joint names'
+            self.est.reject(sensor, exc.reason)
             return
         except Exception:  # noqa: B902  a sensor message must never stop the node
             self.est.reject(sensor, 'unreadable message')
