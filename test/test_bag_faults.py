@@ -22,6 +22,8 @@ import yaml
 
 DURATION_S = 10.0      # three MCAP chunks (rosbags closes one at 1 MiB uncompressed)
 BAD_IMU_INDEX = 200    # the IMU message made undecodable (t = 2.00 s)
+#: Estimates missing at the start: the horizon runs the default fusion lag behind the IMU.
+LAG_SAMPLES = round(EstimatorSettings.load().fusion_lag_s * 100)
 
 
 def settings():
@@ -48,7 +50,7 @@ def simulated(tmp_path_factory):
 def clean(simulated):
     """Replay the undamaged bag."""
     result = replay(simulated, settings())
-    assert len(result.estimates) == 1000 and not result.problems
+    assert len(result.estimates) == 1000 - LAG_SAMPLES and not result.problems
     return result
 
 
@@ -105,19 +107,20 @@ def test_an_undecodable_imu_message_is_skipped_counted_and_the_replay_completes(
     assert code == 0
     assert summary['bag_problems'] == {'skipped': {'/imu/data: undecodable': 1},
                                        'skipped_total': 1, 'damage': []}
-    assert summary['estimates'] == 999
+    assert summary['estimates'] == 999 - LAG_SAMPLES
     assert warnings == ['tethered-ukf replay: warning: '
                         f'{damaged}: skipped 1 message: /imu/data undecodable x1']
     # Up to the lost sample the estimates are the undamaged replay's, and the output bag
     # holds every estimate.
     result = replay(damaged, settings())
-    np.testing.assert_array_equal(result.series.state[:BAD_IMU_INDEX],
-                                  clean.series.state[:BAD_IMU_INDEX])
+    before = BAD_IMU_INDEX - LAG_SAMPLES         # the estimates of the IMU samples before it
+    np.testing.assert_array_equal(result.series.state[:before], clean.series.state[:before])
     assert abs(result.series.state[-1] - clean.series.state[-1]).max() < 1e-3
     assert (out / 'metadata.yaml').is_file()
     with bag.BagReader(out) as reader:
         odom = reader.arrays('tethered_ukf/odom', bag.ODOMETRY)
-    assert len(odom) == 999 and BAD_IMU_INDEX not in (odom.stamp_ns - odom.stamp_ns[0]) // 10**7
+    assert len(odom) == 999 - LAG_SAMPLES
+    assert before not in (odom.stamp_ns - odom.stamp_ns[0]) // 10**7
 
 
 @pytest.mark.parametrize('positions', [1, 0])
@@ -148,7 +151,7 @@ def test_a_joint_state_with_fewer_positions_than_names_is_a_counted_rejection(
             joints[150].positions(['tether_q1', 'tether_q2'])
         assert caught.value.reason == 'no joint positions'
     code, summary, warnings, _ = run(capsys, damaged, '--no-out')
-    assert code == 0 and summary['estimates'] == 1000
+    assert code == 0 and summary['estimates'] == 1000 - LAG_SAMPLES
     if positions == 1:
         assert summary['bag_problems']['skipped'] == {
             '/tether/joint_states: inconsistent joint state': 1}
@@ -179,7 +182,7 @@ def test_a_cut_mcap_is_salvaged_up_to_its_last_whole_chunk(simulated, clean, tmp
     assert f'{mcap.name}: truncated after {expected} messages' in warnings[0]
     assert summary['bag_problems']['damage'] == [warnings[0].split(f'{damaged}: ', 1)[1]]
     # Whole chunks of 1 MiB hold about 4.7 s of this bag.
-    assert summary['estimates'] == pytest.approx(expected / 5.21, abs=5)
+    assert summary['estimates'] == pytest.approx(expected / 5.21 - LAG_SAMPLES, abs=5)
     assert summary['rms']['q1_deg'] < 0.2
     # Every estimate but those of the last instants matches the undamaged replay.
     result = replay(damaged, settings())

@@ -19,6 +19,7 @@ MANIFEST = ROOT / 'package.xml'
 # at the top of a module or lazily inside a function, and every ROS package whose
 # messages it names as 'package/msg/Type' (the nodes import those classes by name).
 RUNTIME_KEYS = {
+    'mcap': 'python3-mcap-pip',
     'numpy': 'python3-numpy',
     'scipy': 'python3-scipy',
     'yaml': 'python3-yaml',
@@ -43,7 +44,6 @@ RUNTIME_KEYS = {
 TEST_KEYS = {
     'pytest': 'python3-pytest',
     'hypothesis': 'python3-hypothesis',
-    'mcap': 'python3-mcap-pip',
     'mcap_ros2': 'mcap-ros2-support',
     'catkin_pkg': 'python3-catkin-pkg',
     'ament_flake8': 'ament_flake8',
@@ -52,7 +52,8 @@ TEST_KEYS = {
 }
 # Keys that ros/rosdistro's rosdep/python.yaml does not define (checked by hand): the
 # package defines them in rosdep/tethered_ukf.yaml, with the pip package they install.
-LOCAL_KEYS = {'python3-pygeomag-pip': 'pygeomag', 'python3-threadpoolctl-pip': 'threadpoolctl'}
+LOCAL_KEYS = {'python3-pygeomag-pip': 'pygeomag', 'python3-threadpoolctl-pip': 'threadpoolctl',
+              'python3-mcap-pip': 'mcap'}
 # pip distribution name -> import name, where they differ.
 DISTRIBUTION_IMPORTS = {'pyyaml': 'yaml'}
 
