@@ -165,7 +165,7 @@ def test_without_arguments_it_runs_experiment1_in_real_time_and_stops_on_ctrl_c(
 
 @pytest.mark.parametrize('args, message', [
     (['-p', 'rates.imu_hz:=300'], 'must divide physics_rate_hz'),
-    (['-p', 'scenario:=experiment2'], 'feedback=truth'),
+    (['-p', 'scenario:=experiment2'], 'on truth feedback: give -p scenario:=FILE'),
     (['-p', 'real_time_factor:=3'], 'decimal point'),
     (['-p', 'scenario:=nope'], "no scenario 'nope'"),
 ])

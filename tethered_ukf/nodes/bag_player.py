@@ -32,14 +32,14 @@ import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import QosDurability, QosReliability
 
 from tethered_ukf import bag
-from tethered_ukf.nodes.common import message_class, run_program, StopSignals
+from tethered_ukf.nodes.common import (message_class, node_arguments, node_parser,
+                                       run_program, StopSignals)
 
 __all__ = ['BagPlayer', 'main', 'restamped']
 
@@ -267,9 +267,9 @@ class BagPlayer(Node):
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the command-line parser."""
-    parser = argparse.ArgumentParser(
-        prog='bag_player', description='Play a rosbag2 directory (MCAP or sqlite3) onto ROS '
-                                       'topics with the recorded timing.')
+    parser = node_parser(
+        'bag_player', 'Play a rosbag2 directory (MCAP or sqlite3) onto ROS topics with the '
+                      'recorded timing.')
     parser.add_argument('bag', help='rosbag2 directory')
     parser.add_argument('--rate', type=float, default=1.0,
                         help='playback speed factor (default 1)')
@@ -295,7 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``bag_player``: returns the exit status."""
     argv = sys.argv if args is None else args
-    cli = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    cli = node_arguments(build_parser(), argv)
     if not cli.rate > 0.0:
         print('bag_player: error: --rate must be positive', file=sys.stderr)
         return 2

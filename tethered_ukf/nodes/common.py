@@ -8,11 +8,13 @@ effort and reliable subscribers alike match.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import argparse
+from collections.abc import Callable, Iterable, Sequence
 import importlib
 import math
 import signal
 import sys
+import textwrap
 import threading
 from typing import Any
 
@@ -26,10 +28,18 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data,
 from rclpy.signals import SignalHandlerOptions
 
 from tethered_ukf.bag import BagError
-from tethered_ukf.config import ConfigError, ParamSpec
+from tethered_ukf.config import ConfigError, default_config_path, ParamSpec
 
-__all__ = ['RELIABLE_QOS', 'StopSignals', 'descriptor', 'message_class', 'run_program',
+__all__ = ['RELIABLE_QOS', 'ROS_ARGUMENTS', 'StopSignals', 'descriptor', 'message_class',
+           'node_arguments', 'node_parser', 'parameter_summary', 'ros_usage', 'run_program',
            'sensor_qos']
+
+#: The ``--help`` epilog of a node without parameters of its own.
+ROS_ARGUMENTS = ('ROS arguments go after --ros-args, e.g. --ros-args -p use_sim_time:=true '
+                 '-r __ns:=/robot --log-level debug.')
+
+#: Width of the ``--help`` texts (the project's line length).
+_WIDTH = 99
 
 #: Estimate publishers: reliable, depth 10.
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -121,6 +131,127 @@ def message_class(msgtype: str) -> Any:
         return getattr(importlib.import_module(f'{parts[0]}.msg'), parts[2])
     except (ImportError, AttributeError) as exc:
         raise ValueError(f'message type {msgtype} is not installed ({exc})') from None
+
+
+def parameter_summary(specs: Iterable[ParamSpec]) -> str:
+    """
+    List parameters briefly: each top-level one with its description, groups by prefix.
+
+    Parameters
+    ----------
+    specs
+        The node's parameter schema.
+
+    Returns
+    -------
+    str
+        Lines for a ``--help`` text: ``name  description [unit]`` for undotted names, then
+        ``prefix.*  first, second, ...`` for each dotted group.
+
+    """
+    single: list[ParamSpec] = []
+    groups: dict[str, list[str]] = {}
+    for spec in specs:
+        prefix, dot, rest = spec.name.partition('.')
+        if dot:
+            groups.setdefault(prefix, []).append(rest)
+        else:
+            single.append(spec)
+    width = max([len(s.name) for s in single] + [len(g) + 2 for g in groups] + [0]) + 2
+    entries = [(s.name, s.description + (f' [{s.unit}]' if s.unit else '')) for s in single]
+    entries += [(g + '.*', ', '.join(names)) for g, names in groups.items()]
+    return '\n'.join(textwrap.fill(text, _WIDTH, initial_indent=f'  {name:{width}}',
+                                   subsequent_indent=' ' * (width + 2),
+                                   break_on_hyphens=False)
+                     for name, text in entries)
+
+
+def ros_usage(specs: Iterable[ParamSpec], params_file: str, schema: str) -> str:
+    """
+    Say how to set a node's ROS parameters, and list them, for a ``--help`` epilog.
+
+    Parameters
+    ----------
+    specs
+        The node's parameter schema.
+    params_file
+        The shipped parameter file, e.g. ``config/estimator.yaml``.
+    schema
+        Where each parameter's unit and range are documented (a module).
+
+    Returns
+    -------
+    str
+        The text.
+
+    """
+    head = ('ROS parameters: --ros-args -p NAME:=VALUE, or --ros-args --params-file FILE; '
+            f'defaults in {params_file}, units and ranges in {schema} or '
+            '"ros2 param describe" on the running node.')
+    return textwrap.fill(head, _WIDTH, break_on_hyphens=False) + '\n' + parameter_summary(specs)
+
+
+def node_parser(program: str, description: str, specs: Iterable[ParamSpec] | None = None,
+                params_file: str = '', schema: str = '') -> argparse.ArgumentParser:
+    """
+    Build the command-line parser of a node, with its ROS parameters in the epilog.
+
+    Parameters
+    ----------
+    program
+        The executable's name.
+    description
+        What the node does, one sentence.
+    specs
+        The node's parameter schema; None for a node without parameters of its own.
+    params_file
+        The shipped parameter file's name in the config directory, e.g. ``estimator.yaml``.
+    schema
+        The module documenting each parameter, e.g. ``tethered_ukf/config.py``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        A parser that refuses abbreviated options; add the node's own options to it.
+
+    """
+    if specs is None:
+        epilog = textwrap.fill(ROS_ARGUMENTS, _WIDTH, break_on_hyphens=False)
+    else:
+        try:
+            where = str(default_config_path(params_file))
+        except ConfigError:
+            where = f'config/{params_file}'
+        epilog = ros_usage(specs, where, schema)
+    return argparse.ArgumentParser(prog=program, description=textwrap.fill(description, _WIDTH),
+                                   epilog=epilog,
+                                   allow_abbrev=False,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def node_arguments(parser: argparse.ArgumentParser,
+                   args: Sequence[str] | None = None) -> argparse.Namespace:
+    """
+    Parse a node's own command line, its ROS arguments left aside, before rclpy starts.
+
+    ``--help`` prints the usage and exits here, so that it starts nothing (no rclpy
+    context, no DDS participant); a bad argument exits with status 2 and the usage.
+
+    Parameters
+    ----------
+    parser
+        The node's parser; its ``prog`` names the program.
+    args
+        The full command line with the program name first (None: ``sys.argv``).
+
+    Returns
+    -------
+    argparse.Namespace
+        The parsed arguments.
+
+    """
+    argv = list(sys.argv if args is None else args)
+    return parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
 
 
 class StopSignals:

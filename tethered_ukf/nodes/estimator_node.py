@@ -78,8 +78,8 @@ from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, valida
 from tethered_ukf.conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS,
                                       INPUT_TYPES, OUTPUT_TYPES, sample_from_record)
 from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings, MEASUREMENT_ROWS
-from tethered_ukf.nodes.common import (descriptor, message_class, RELIABLE_QOS, run_program,
-                                       sensor_qos, StopSignals)
+from tethered_ukf.nodes.common import (descriptor, message_class, node_arguments, node_parser,
+                                       RELIABLE_QOS, run_program, sensor_qos, StopSignals)
 from tethered_ukf.samples import Sample
 from threadpoolctl import threadpool_info, threadpool_limits
 
@@ -716,6 +716,11 @@ def _status(level: int, name: str, message: str, values: list[tuple[str, str]],
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``estimator_node``: returns the exit status."""
+    # Before rclpy starts: --help prints the usage and exits, starting nothing.
+    node_arguments(node_parser(
+        'estimator_node', 'The SR-UKF attitude and tether-relative position estimator, live: '
+        'sensor topics in, tethered_ukf/odom, pose, tether and /diagnostics out.',
+        ESTIMATOR_PARAMS, 'estimator.yaml', 'tethered_ukf/config.py'), args)
     # One BLAS thread: the filter's matrices are small, and threads only add tail latency.
     threadpool_limits(limits=1)
     return run_program('estimator_node', args, _run)

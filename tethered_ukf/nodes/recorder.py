@@ -33,7 +33,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from tethered_ukf import bag
-from tethered_ukf.nodes.common import message_class, run_program, StopSignals
+from tethered_ukf.nodes.common import (message_class, node_arguments, node_parser,
+                                       run_program, StopSignals)
 
 __all__ = ['Recorder', 'main', 'parse_topic']
 
@@ -177,8 +178,8 @@ class Recorder(Node):
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the command-line parser."""
-    parser = argparse.ArgumentParser(
-        prog='recorder', description='Record ROS 2 topics to a rosbag2 MCAP directory.')
+    parser = node_parser(
+        'recorder', 'Record ROS 2 topics to a rosbag2 MCAP directory.')
     parser.add_argument('--out', required=True, help='bag directory to create')
     parser.add_argument('--topics', nargs='+', required=True, metavar='TOPIC[:TYPE]',
                         help='topics to record, optionally with their type')
@@ -190,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``recorder``: returns the exit status."""
     argv = sys.argv if args is None else args
-    cli = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    cli = node_arguments(build_parser(), argv)
     try:
         topics = [parse_topic(t) for t in cli.topics]
         if os.path.exists(cli.out):

@@ -34,8 +34,9 @@ from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
 
 from tethered_ukf import bag
 from tethered_ukf.config import ConfigError, validate_value
-from tethered_ukf.nodes.common import descriptor, message_class
-from tethered_ukf.sim.parameters import check_sim_parameters, load_sim_parameters, SIM_PARAMS
+from tethered_ukf.nodes.common import descriptor, message_class, node_arguments, node_parser
+from tethered_ukf.sim.parameters import (check_sim_parameters, load_sim_parameters,
+                                         resolve_scenario_path, SIM_PARAMS)
 from tethered_ukf.sim.scenario import Scenario
 from tethered_ukf.sim.simulator import Simulation, SimulationError
 from tethered_ukf.sim.topics import SimTopics
@@ -84,6 +85,13 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.scenario = Scenario.load(values['scenario'])
+        if self.scenario.feedback == 'estimate':
+            # Say how to do it with this node's parameters, not the simulator's generic way.
+            raise ConfigError(
+                f'scenario {self.scenario.name!r} closes the loop on the estimate (feedback: '
+                'estimate), which needs the estimator in the loop; sim_node runs on truth '
+                'feedback: give -p scenario:=FILE, a copy of '
+                f'{resolve_scenario_path(values["scenario"])} with feedback: truth')
         self.sim = Simulation(values, self.scenario)
         self.topics = SimTopics(self.sim)
         self._topic_pubs = {
@@ -186,6 +194,12 @@ class SimNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``sim_node``: returns the exit status."""
+    # Before rclpy starts: --help prints the usage and exits, starting nothing.
+    node_arguments(node_parser(
+        'sim_node', 'The tethered-helicopter simulator, live: publishes the sensor topics, '
+        'the platform odometry, the truth and /clock, paced at real_time_factor; the '
+        'scenario parameter is a shipped name (experiment1, experiment2, hover) or a '
+        'scenario file.', SIM_PARAMS, 'sim.yaml', 'tethered_ukf/sim/parameters.py'), args)
     rclpy.init(args=args)
     node = None
     spinner = None
