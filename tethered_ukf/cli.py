@@ -35,9 +35,14 @@ class CommandError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Return the parser with one sub-parser per available command."""
+    """
+    Return the parser with one sub-parser per available command.
+
+    Abbreviated options are refused (``--plot`` is not taken for ``--plots``): a typo must
+    be an error, not a different option.
+    """
     parser = argparse.ArgumentParser(
-        prog='tethered-ukf',
+        prog='tethered-ukf', allow_abbrev=False,
         description='SR-UKF attitude and tether-relative position estimation '
                     'for a tethered unmanned helicopter.')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
@@ -48,16 +53,25 @@ def build_parser() -> argparse.ArgumentParser:
             if exc.name != module_name:
                 raise
             continue
-        command = sub.add_parser(name, help=help_text, description=help_text)
+        command = sub.add_parser(name, help=help_text, description=help_text,
+                                 allow_abbrev=False)
         module.add_arguments(command)
-        command.set_defaults(run=module.run)
+        command.set_defaults(run=module.run, parser=command)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``tethered-ukf``."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    args, unknown = parser.parse_known_args(words)
+    if unknown:
+        # argparse leaves a sub-command's unknown options to the top-level parser, which
+        # would print its own usage; the user needs the sub-command's, unless the unknown
+        # word came before the command's name.
+        before = words[:words.index(args.command)]
+        owner = parser if any(u in before for u in unknown) else args.parser
+        owner.error(f'unrecognized arguments: {" ".join(unknown)}')
     try:
         return int(args.run(args) or 0)
     except CommandError as exc:
