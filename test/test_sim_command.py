@@ -84,8 +84,8 @@ def test_force_never_deletes_a_directory_that_is_not_a_bag(tmp_path, scenario, c
 
 @pytest.mark.parametrize('args, message', [
     (['--scenario', 'nope'], "no scenario 'nope'"),
-    (['--scenario', 'experiment2'], 'feedback=truth'),
-    (['--set', 'tether.tension=3'], "unknown parameter 'tether.tension'"),
+    (['--scenario', 'experiment2'], 'add --feedback truth'),
+    (['--set', 'tether.tension=3'], "--set: unknown parameter 'tether.tension'"),
     (['--set', 'rates.imu_hz=300'], 'must divide physics_rate_hz'),
     (['--set', 'novalue'], 'NAME=VALUE'),
 ])

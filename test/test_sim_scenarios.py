@@ -64,7 +64,7 @@ def test_experiment2_on_truth_feedback_keeps_the_tether_vertical():
 
 
 def test_estimate_feedback_needs_an_estimator():
-    with pytest.raises(SimulationError, match='feedback=truth'):
+    with pytest.raises(SimulationError, match=r'truth feedback instead \(feedback: truth\)'):
         Simulation(load_sim_parameters(), Scenario.load('experiment2'))
 
 

@@ -190,7 +190,8 @@ def default_config_path(name: str) -> Path:
 
 def load_parameters(specs: Iterable[ParamSpec], path: str | os.PathLike | None = None,
                     node_name: str = 'estimator_node',
-                    overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                    overrides: Mapping[str, Any] | None = None,
+                    overrides_where: str | None = None) -> dict[str, Any]:
     """
     Read and validate one node's parameters; missing ones take their defaults.
 
@@ -204,6 +205,9 @@ def load_parameters(specs: Iterable[ParamSpec], path: str | os.PathLike | None =
         The top-level key to read (``/**`` is accepted too, as in ROS 2).
     overrides
         Dotted name -> value, applied after the file (command-line ``--set``).
+    overrides_where
+        Where the overrides came from (e.g. ``--set``), named when one is wrong; default:
+        the file, or ``overrides`` without one.
 
     Returns
     -------
@@ -224,6 +228,7 @@ def load_parameters(specs: Iterable[ParamSpec], path: str | os.PathLike | None =
         except yaml.YAMLError as exc:
             raise ConfigError(f'{path} is not valid YAML: {exc}') from exc
         values.update(_read_node_section(document, path, node_name, by_name))
+    where = overrides_where or where
     for name, value in (overrides or {}).items():
         if name not in by_name:
             raise ConfigError(f'{where}: unknown parameter {name!r}{_suggest(name, by_name)}')

@@ -5,6 +5,7 @@
 
     tethered-ukf simulate --scenario experiment1 --seed 1 --out bags/experiment1_seed1
     tethered-ukf simulate --scenario my_scenario.yaml --ideal-sensors --out /tmp/run
+    tethered-ukf simulate --scenario experiment2 --feedback truth --duration 5 --out /tmp/e2
 
 The bag (MCAP storage, zstd-compressed chunks) holds the sensor topics, the platform
 odometry and the truth of :mod:`tethered_ukf.sim.topics`, stamped in simulation time from
@@ -24,10 +25,10 @@ from typing import Any
 
 from tethered_ukf import __version__
 from tethered_ukf.cli import CommandError
-from tethered_ukf.config import ConfigError
+from tethered_ukf.config import ConfigError, default_config_path
 from tethered_ukf.output_dirs import OutputError, prepare_output, WRITER_KEY
 
-__all__ = ['add_arguments', 'run', 'summarize']
+__all__ = ['SCENARIO_OPTIONS', 'add_arguments', 'parse_overrides', 'run', 'summarize']
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "config's, 1)")
     parser.add_argument('--out', required=True, metavar='DIR',
                         help='bag directory to create')
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help="simulated time, s (default: the scenario's duration_s)")
     parser.add_argument('--ideal-sensors', action='store_true',
                         help='noise-free, bias-free sensors')
     parser.add_argument('--force', action='store_true',
@@ -59,17 +62,58 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--quiet', action='store_true', help='no progress bar, no summary')
 
 
-def _parse_overrides(items: list[str]) -> dict[str, Any]:
+#: Scenario parameters that ``simulate`` has an option for, named by the --set error.
+SCENARIO_OPTIONS = {'duration_s': '--duration', 'feedback': '--feedback'}
+
+
+def parse_overrides(items: list[str], option: str = '--set',
+                    scenario_options: Mapping[str, str] = SCENARIO_OPTIONS) -> dict[str, Any]:
+    """
+    Parse ``NAME=VALUE`` simulator overrides, refusing scenario parameters by name.
+
+    Parameters
+    ----------
+    items
+        The option's values, each ``NAME=VALUE`` with a YAML value.
+    option
+        The option's name, for the messages (``--set``, or ``--sim-set`` of evaluate).
+    scenario_options
+        Scenario parameter -> the command's option that sets it, offered instead.
+
+    Returns
+    -------
+    dict
+        Name -> value; the names are checked against the simulator's schema later.
+
+    Raises
+    ------
+    tethered_ukf.cli.CommandError
+        A malformed item, or a scenario parameter (it is not a simulator parameter).
+
+    """
     import yaml
+
+    from tethered_ukf.sim.parameters import SCENARIO_PARAMS, SIM_PARAMS
+
+    simulator = {s.name for s in SIM_PARAMS}
+    scenario = {s.name for s in SCENARIO_PARAMS}
     out = {}
     for item in items:
         name, sep, text = item.partition('=')
-        if not sep or not name.strip():
-            raise CommandError(f'--set expects NAME=VALUE, got {item!r}')
+        name = name.strip()
+        if not sep or not name:
+            raise CommandError(f'{option} expects NAME=VALUE, got {item!r}')
+        if name in scenario and name not in simulator:
+            # The overrides reach config/sim.yaml's parameters only, never the scenario's.
+            other = scenario_options.get(name)
+            raise CommandError(f'{name} is a scenario parameter; use '
+                               + (f'{other} or ' if other else '') + 'a scenario file '
+                               '(--scenario FILE, e.g. an edited copy of '
+                               f'{default_config_path("experiment1.yaml")})')
         try:
-            out[name.strip()] = yaml.safe_load(text)
+            out[name] = yaml.safe_load(text)
         except yaml.YAMLError as exc:
-            raise CommandError(f'--set {name}: {text!r} is not a YAML value ({exc})') from exc
+            raise CommandError(f'{option} {name}: {text!r} is not a YAML value ({exc})') from exc
     return out
 
 
@@ -117,7 +161,8 @@ def summarize(time_s: Any, position_m: Any, quaternion: Any, q1_rad: Any, q2_rad
 def _command_line(args: argparse.Namespace) -> str:
     words = ['tethered-ukf', 'simulate']
     for flag, value in (('--config', args.config), ('--scenario', args.scenario),
-                        ('--seed', args.seed), ('--feedback', args.feedback),
+                        ('--seed', args.seed), ('--duration', args.duration),
+                        ('--feedback', args.feedback),
                         ('--storage', args.storage if args.storage != 'mcap' else None)):
         if value is not None:
             words += [flag, str(value)]
@@ -164,12 +209,21 @@ def run(args: argparse.Namespace) -> int:
     from tethered_ukf.sim.topics import SimTopics
 
     out = Path(args.out)
+    scenario_overrides: dict[str, Any] = {}
+    if args.feedback:
+        scenario_overrides['feedback'] = args.feedback
+    if args.duration is not None:
+        scenario_overrides['duration_s'] = args.duration
     try:
-        params = load_sim_parameters(args.config, _parse_overrides(args.overrides))
-        scenario_overrides = {'feedback': args.feedback} if args.feedback else {}
+        params = load_sim_parameters(args.config, parse_overrides(args.overrides), '--set')
         scenario_params = load_scenario_parameters(args.scenario or params['scenario'],
-                                                   scenario_overrides)
+                                                   scenario_overrides, '--duration')
         scenario = Scenario.from_parameters(scenario_params)
+        if scenario.feedback == 'estimate':
+            # The simulator's own message cannot know this command's option.
+            raise CommandError(f'scenario {scenario.name!r} closes the loop on the estimate '
+                               '(feedback: estimate), which needs the estimator in the loop; '
+                               'run it on truth feedback: add --feedback truth')
         sim = Simulation(params, scenario, seed=args.seed,
                          ideal_sensors=True if args.ideal_sensors else None)
     except (ConfigError, SimulationError) as exc:

@@ -308,7 +308,8 @@ def resolve_scenario_path(scenario: str | os.PathLike) -> Path:
 
 
 def load_sim_parameters(path: str | os.PathLike | None = None,
-                        overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                        overrides: Mapping[str, Any] | None = None,
+                        overrides_where: str | None = None) -> dict[str, Any]:
     """
     Read and check the simulator parameters.
 
@@ -319,6 +320,8 @@ def load_sim_parameters(path: str | os.PathLike | None = None,
         ``config/sim.yaml`` when it exists, else uses the built-in defaults.
     overrides
         Dotted name -> value, applied last (``--set``).
+    overrides_where
+        Where the overrides came from (``--set``), named in error messages.
 
     Returns
     -------
@@ -334,8 +337,11 @@ def load_sim_parameters(path: str | os.PathLike | None = None,
     if path is None:
         shipped = default_config_path('sim.yaml')
         path = shipped if shipped.is_file() else None
-    values = load_parameters(SIM_PARAMS, path, SIM_NODE, overrides)
-    check_sim_parameters(values, str(path) if path is not None else 'built-in defaults')
+    values = load_parameters(SIM_PARAMS, path, SIM_NODE, overrides, overrides_where)
+    where = str(path) if path is not None else 'built-in defaults'
+    if overrides and overrides_where:
+        where += f' with {overrides_where}'
+    check_sim_parameters(values, where)
     return values
 
 
@@ -379,7 +385,8 @@ def check_sim_parameters(values: Mapping[str, Any], where: str) -> None:
 
 
 def load_scenario_parameters(scenario: str | os.PathLike,
-                             overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                             overrides: Mapping[str, Any] | None = None,
+                             overrides_where: str | None = None) -> dict[str, Any]:
     """
     Read and check a scenario file.
 
@@ -390,6 +397,8 @@ def load_scenario_parameters(scenario: str | os.PathLike,
         :func:`resolve_scenario_path`).
     overrides
         Dotted name -> value, applied after the file.
+    overrides_where
+        Where the overrides came from (command-line options), named in error messages.
 
     Returns
     -------
@@ -404,7 +413,7 @@ def load_scenario_parameters(scenario: str | os.PathLike,
 
     """
     path = resolve_scenario_path(scenario)
-    values = load_parameters(SCENARIO_PARAMS, path, SCENARIO_NODE, overrides)
+    values = load_parameters(SCENARIO_PARAMS, path, SCENARIO_NODE, overrides, overrides_where)
     _check_schedule(values, path, 'platform.step_times_s', 'platform.step_offsets_m', 3)
     _check_schedule(values, path, 'yaw_reference.times_s', 'yaw_reference.values_deg', 1)
     values['name'] = path.stem

@@ -158,8 +158,8 @@ class Simulation:
         if scenario.feedback == 'estimate' and feedback is None:
             raise SimulationError(
                 f'scenario {scenario.name!r} closes the loop on the estimate '
-                '(feedback: estimate), which needs the estimator in the loop; run it with '
-                'truth feedback instead (scenario override feedback=truth)')
+                '(feedback: estimate), which needs the estimator in the loop; run it on '
+                'truth feedback instead (feedback: truth)')
         self._feedback = feedback
         self.vehicle = VehicleParams.from_parameters(params)
         self.controller_params = ControllerParams.from_parameters(params)
