@@ -4,9 +4,12 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+from tethered_ukf.cli import main
 from tethered_ukf.commands.evaluate import parse_seeds
 from tethered_ukf.evaluation import nees_band, PAPER_TABLE_II, RMS_KEYS
+from tethered_ukf.report import NEES_LEGEND, TABLE_LEGEND
 
 
 @pytest.mark.parametrize('text, seeds', [
@@ -26,24 +29,57 @@ def test_bad_seeds_are_refused(text):
         parse_seeds(text)
 
 
-def test_two_seed_monte_carlo_json(short_scenario, tmp_path):
-    path = short_scenario('experiment1', 12.0)
+def test_two_seed_monte_carlo_json(tmp_path):
     done = subprocess.run([sys.executable, '-m', 'tethered_ukf', 'evaluate', '--scenario',
-                           str(path), '--seeds', '11', '12', '--jobs', '2', '--json',
-                           '--plots', str(tmp_path / 'figs')],
+                           'experiment1', '--duration', '12', '--seeds', '11', '12', '--jobs',
+                           '2', '--json', '--plots', str(tmp_path / 'figs')],
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
-    assert summary['seeds'] == [11, 12]
+    # The progress bar went to stderr even with --json, and stdout is the JSON alone.
+    assert 'evaluate:' in done.stderr and '2/2' in done.stderr
+    assert summary['seeds'] == [11, 12] and summary['duration_s'] == 12.0
     assert summary['paper'] == PAPER_TABLE_II
     for mode in ('known', 'unknown'):
         m = summary['modes'][mode]
         assert set(m['rms']) == set(RMS_KEYS)
         for cell in m['rms'].values():
             assert cell['mean'] > 0.0 and cell['std'] >= 0.0
+            # Each seed's RMS, in seed order, beside the mean and spread made from them.
+            assert len(cell['per_seed']) == 2 and min(cell['per_seed']) > 0.0
+            assert cell['mean'] == pytest.approx(np.mean(cell['per_seed']), rel=1e-12)
+            assert cell['std'] == pytest.approx(np.std(cell['per_seed']), rel=1e-9)
+        assert len(m['nees']['per_seed_mean']) == 2
+        assert m['nees']['mean'] == pytest.approx(np.mean(m['nees']['per_seed_mean']),
+                                                  rel=1e-9)
         assert m['nees']['band95'] == pytest.approx(list(nees_band(2)))
         assert m['resets'] == 0
     # 12 s of experiment 1 (one platform step): the tether angles within a tenth of a degree.
     assert summary['modes']['known']['rms']['q1_deg']['mean'] < 0.1
     names = sorted(p.name for p in (tmp_path / 'figs').iterdir())
     assert names == ['fig3_tether.png', 'fig4_attitude.png', 'fig7_tet.png']
+
+
+def test_one_seed_table_speaks_of_one_seed_and_explains_its_marks(capsys):
+    assert main(['evaluate', '--seeds', '1', '--jobs', '1', '--duration', '3']) == 0
+    printed = capsys.readouterr().out
+    lines = printed.splitlines()
+    assert lines[0] == 'experiment1: 1 seed (seed 1); the RMS errors'
+    assert '±' not in printed and '1 seeds' not in printed
+    assert TABLE_LEGEND in lines and lines[-1] == NEES_LEGEND
+    assert 'averaged over 1 run)' in printed
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--scenario', 'experiment2'], 'evaluate simulates on truth feedback: pass --scenario '
+                                    'FILE, a copy of'),
+    (['--sim-set', 'duration_s=3'], 'duration_s is a scenario parameter; use --duration or'),
+    (['--sim-set', 'feedback=truth'], 'feedback is a scenario parameter; use a scenario file'),
+    (['--sim-set', 'tether.tension=3'], "--sim-set: unknown parameter 'tether.tension'"),
+    (['--scenario', 'nope'], "no scenario 'nope'"),
+])
+def test_bad_inputs_are_refused_before_any_seed_runs(capsys, args, message):
+    assert main(['evaluate', '--seeds', '3', '--jobs', '1', *args]) == 2
+    err = capsys.readouterr().err
+    # No progress bar (0/3 seeds) was drawn: nothing ran.
+    assert message in err and 'a seed failed' not in err and '0/3' not in err

@@ -15,7 +15,14 @@ import numpy as np
 from .evaluation import nees, nees_band, nis_by_sensor, PAPER_TABLE_II, rms_errors, RMS_KEYS
 from .replay import ReplayResult
 
-__all__ = ['COLUMN_LABELS', 'format_table', 'score']
+__all__ = ['COLUMN_LABELS', 'NEES_LEGEND', 'TABLE_LEGEND', 'format_table', 'plural', 'score']
+
+#: The last line of :func:`format_table`: what its mark means.
+TABLE_LEGEND = "* above the paper's value (Table II, same platform mode)"
+
+#: Printed under NEES figures: which side of the band means what.
+NEES_LEGEND = ('NEES below the band: conservative (covariance larger than the error); '
+               'above: overconfident (covariance smaller than the error)')
 
 COLUMN_LABELS = {'q1_deg': 'q1 [deg]', 'q2_deg': 'q2 [deg]', 'q3_m': 'q3 [m]',
                  'roll_deg': 'roll [deg]', 'pitch_deg': 'pitch [deg]', 'yaw_deg': 'yaw [deg]'}
@@ -57,8 +64,16 @@ def score(result: ReplayResult) -> dict[str, Any]:
     return out
 
 
+def plural(count: int, noun: str) -> str:
+    """Return ``'1 seed'``, ``'2 seeds'``: the count and the noun, plural unless one."""
+    return f'{count} {noun}' + ('' if count == 1 else 's')
+
+
 def _cell(value: Any) -> str:
     if isinstance(value, Mapping):
+        # A standard deviation over a single seed says nothing: show the value alone.
+        if len(value.get('per_seed', (0, 0))) < 2:
+            return f'{value["mean"]:.4f}'
         return f'{value["mean"]:.4f} ± {value["std"]:.4f}'
     return f'{value:.4f}'
 
@@ -71,12 +86,14 @@ def format_table(rows: Sequence[tuple[str, str, Mapping[str, Any]]]) -> str:
     ----------
     rows
         ``(label, mode, rms)``: ``mode`` is ``known`` or ``unknown``; ``rms`` maps the keys
-        of Table II to numbers, or to ``{'mean', 'std'}`` for Monte Carlo results.
+        of Table II to numbers, or to ``{'mean', 'std', 'per_seed'}`` for Monte Carlo
+        results (``± std`` is shown only over two seeds or more).
 
     Returns
     -------
     str
-        A text table; a cell above the paper's value is marked with ``*``.
+        A text table; a cell above the paper's value is marked with ``*``, and the last
+        line, :data:`TABLE_LEGEND`, says so.
 
     """
     width = max(19, max((len(_cell(r[2][k])) for r in rows for k in RMS_KEYS), default=0) + 1)
@@ -94,4 +111,5 @@ def format_table(rows: Sequence[tuple[str, str, Mapping[str, Any]]]) -> str:
         if paper is not None:
             lines.append(f'{"  paper, Table II (" + mode + ")":28}'
                          + ''.join(f'{paper[k]:>{width - 1}.4f} ' for k in RMS_KEYS))
+    lines.append(TABLE_LEGEND)
     return '\n'.join(lines)

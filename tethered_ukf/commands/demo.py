@@ -308,7 +308,6 @@ def run(args: argparse.Namespace) -> int:
     print(format_table([('live, platform known', 'known', rms_errors(live, truth)),
                         ('offline, platform unknown', 'unknown',
                          rms_errors(unknown.series, unknown.truth))]))
-    print('(* above the paper)')
     if not args.no_figures:
         from ..plots import experiment_figures
         paths = experiment_figures({'known': known, 'unknown': unknown}, out / 'figures')

@@ -7,7 +7,8 @@ known and unknown, and scores both. Seeds run in parallel processes (one BLAS th
 each). It prints the mean and standard deviation over seeds of every RMS cell beside the
 paper's row, and the consistency: the NEES averaged over runs and time, with the 95 %
 band of a run-average over that many runs (:func:`tethered_ukf.evaluation.nees_band`),
-and the per-sensor NIS.
+and the per-sensor NIS. ``--json`` prints the same as one JSON object, with each seed's
+RMS errors beside the means. The progress bar goes to stderr, with ``--json`` too.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from concurrent.futures import as_completed, ProcessPoolExecutor
 import json
 import os
 from pathlib import Path
+import sys
 import tempfile
 from typing import Any
 
@@ -65,6 +67,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '(seeds 1..N); default 20')
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
                         help='parallel processes (default: the number of cores)')
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help="simulated time per seed, s (default: the scenario's)")
     parser.add_argument('--config', type=Path, help='estimator parameter file')
     parser.add_argument('--ideal-sensors', action='store_true',
                         help='simulate noise-free, bias-free sensors')
@@ -76,7 +80,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
-                  sim_set: list[str], plots: str | None) -> dict[str, Any]:
+                  sim_set: list[str], plots: str | None,
+                  duration_s: float | None = None) -> dict[str, Any]:
     """Simulate one seed and replay it in both platform modes; return the scores."""
     from threadpoolctl import threadpool_limits
 
@@ -92,6 +97,8 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                 str(bag_dir), '--quiet'] + (['--ideal-sensors'] if ideal else [])
         for item in sim_set:
             args += ['--set', item]
+        if duration_s is not None:
+            args += ['--duration', repr(duration_s)]
         if cli_main(args) != 0:
             raise RuntimeError(f'simulate failed for seed {seed}')
         out: dict[str, Any] = {'seed': seed}
@@ -113,12 +120,32 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
     return out
 
 
+def _check_inputs(args: argparse.Namespace) -> None:
+    """Refuse, before any seed runs, what every seed's simulation would refuse."""
+    from ..config import ConfigError
+    from ..sim.command import parse_overrides
+    from ..sim.parameters import load_scenario_parameters, load_sim_parameters
+
+    overrides = parse_overrides(args.sim_set, '--sim-set', {'duration_s': '--duration'})
+    duration = {} if args.duration is None else {'duration_s': args.duration}
+    try:
+        load_sim_parameters(None, overrides, '--sim-set')
+        scenario = load_scenario_parameters(args.scenario, duration, '--duration')
+    except ConfigError as exc:
+        raise CommandError(str(exc)) from None
+    if scenario['feedback'] == 'estimate':
+        raise CommandError(f'scenario {scenario["name"]!r} closes the loop on the estimate '
+                           '(feedback: estimate), which needs the estimator in the loop; '
+                           'evaluate simulates on truth feedback: pass --scenario FILE, a copy '
+                           f'of {scenario["path"]} with feedback: truth')
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the Monte Carlo and print the table."""
     from tqdm import tqdm
 
     from ..evaluation import nees_band, PAPER_TABLE_II, RMS_KEYS
-    from ..report import format_table
+    from ..report import format_table, NEES_LEGEND, plural
 
     try:
         seeds = parse_seeds(args.seeds)
@@ -126,14 +153,18 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     if args.jobs < 1:
         raise CommandError('--jobs must be at least 1')
+    _check_inputs(args)
     config = str(args.config) if args.config else None
     runs: list[dict[str, Any]] = []
+    # The bar goes to stderr even with --json (stdout holds only the JSON): a run takes
+    # minutes and must not look hung.
     with ProcessPoolExecutor(max_workers=min(args.jobs, len(seeds))) as pool, \
-            tqdm(total=len(seeds), unit='seed', desc='evaluate', disable=args.json,
-                 leave=False) as bar:
+            tqdm(total=len(seeds), unit='seed', desc='evaluate', file=sys.stderr,
+                 disable=False, leave=False) as bar:
         futures = [pool.submit(evaluate_seed, args.scenario, seed, config, args.ideal_sensors,
                                args.sim_set,
-                               str(args.plots) if args.plots and i == 0 else None)
+                               str(args.plots) if args.plots and i == 0 else None,
+                               args.duration)
                    for i, seed in enumerate(seeds)]
         for future in as_completed(futures):
             try:
@@ -143,6 +174,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(1)
     runs.sort(key=lambda r: r['seed'])
     summary: dict[str, Any] = {'scenario': args.scenario, 'seeds': seeds,
+                               'duration_s': args.duration,
                                'ideal_sensors': args.ideal_sensors, 'modes': {}}
     for mode in MODES:
         table = np.array([[r[mode]['rms'][k] for k in RMS_KEYS] for r in runs])
@@ -155,10 +187,13 @@ def run(args: argparse.Namespace) -> int:
                 for sensor, value in step.items():
                     nis.setdefault(sensor, []).append(value)
         summary['modes'][mode] = {
-            'rms': {k: {'mean': float(table[:, i].mean()), 'std': float(table[:, i].std())}
+            # per_seed: each seed's RMS, in the order of summary['seeds'].
+            'rms': {k: {'mean': float(table[:, i].mean()), 'std': float(table[:, i].std()),
+                        'per_seed': [float(v) for v in table[:, i]]}
                     for i, k in enumerate(RMS_KEYS)},
             'nees': {'mean': float(nees_avg.mean()), 'band95': [lo, hi],
-                     'fraction_in_band': float(np.mean((nees_avg >= lo) & (nees_avg <= hi)))},
+                     'fraction_in_band': float(np.mean((nees_avg >= lo) & (nees_avg <= hi))),
+                     'per_seed_mean': [float(np.mean(r[mode]['nees'])) for r in runs]},
             'nis': {s: float(np.mean(v)) for s, v in nis.items()},
             'resets': int(sum(r[mode]['resets'] for r in runs)),
             'replay_speed': float(np.mean([r[mode]['speed'] for r in runs])),
@@ -170,19 +205,23 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    print(f'{args.scenario}: {len(seeds)} seeds ({seeds[0]}..{seeds[-1]})'
-          f'{", ideal sensors" if args.ideal_sensors else ""}; mean ± std over seeds of '
-          'the RMS errors (* = above the paper)')
+    span = f'seed {seeds[0]}' if len(seeds) == 1 else f'seeds {seeds[0]}..{seeds[-1]}'
+    what = ('the RMS errors' if len(seeds) == 1
+            else 'mean ± standard deviation over the seeds of the RMS errors')
+    print(f'{args.scenario}: {plural(len(seeds), "seed")} ({span})'
+          f'{", ideal sensors" if args.ideal_sensors else ""}; {what}')
     print(format_table([(f'platform motion {m}', m, summary['modes'][m]['rms'])
                         for m in MODES]))
     for mode in MODES:
         s = summary['modes'][mode]
         n = s['nees']
-        print(f'{mode:8} NEES (18 dof, averaged over {len(seeds)} runs): mean {n["mean"]:.2f}, '
+        print(f'{mode:8} NEES (18 dof, averaged over {plural(len(seeds), "run")}): '
+              f'mean {n["mean"]:.2f}, '
               f'95 % band [{n["band95"][0]:.2f}, {n["band95"][1]:.2f}], '
               f'{100 * n["fraction_in_band"]:.0f} % of instants in band; NIS '
               + ', '.join(f'{k} {v:.2f}' for k, v in s['nis'].items())
               + f'; resets {s["resets"]}; replay {s["replay_speed"]:.1f}x real time')
+    print(NEES_LEGEND)
     for p in summary.get('plots', []):
         print(f'figure: {p}')
     return 0

@@ -15,7 +15,7 @@ from ..config import ConfigError
 from ..estimator import EstimatorSettings
 from ..output_dirs import default_output, OutputError, prepare_output
 from ..replay import replay
-from ..report import format_table, score
+from ..report import format_table, NEES_LEGEND, score
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         n = summary['nees']
         print(f'\nNEES (18 dof): mean {n["mean"]:.2f}, 95 % band for one run '
               f'[{n["band95"][0]:.2f}, {n["band95"][1]:.2f}]')
+        print(NEES_LEGEND)
     print('NIS: ' + ', '.join(f'{k} {v["mean"]:.2f} ({v["dof"]} dof)'
                               for k, v in summary['nis'].items()))
     if summary['rejected']:
