@@ -348,7 +348,8 @@ def resolve_scenario_path(scenario: str | os.PathLike) -> Path:
 
 
 def load_sim_parameters(path: str | os.PathLike | None = None,
-                        overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                        overrides: Mapping[str, Any] | None = None,
+                        overrides_where: str | None = None) -> dict[str, Any]:
     """
     Read and check the simulator parameters.
 
@@ -359,6 +360,8 @@ def load_sim_parameters(path: str | os.PathLike | None = None,
         ``config/sim.yaml`` when it exists, else uses the built-in defaults.
     overrides
         Dotted name -> value, applied last (``--set``).
+    overrides_where
+        Where the overrides came from (``--set``), named in error messages.
 
     Returns
     -------
@@ -374,8 +377,11 @@ def load_sim_parameters(path: str | os.PathLike | None = None,
     if path is None:
         shipped = default_config_path('sim.yaml')
         path = shipped if shipped.is_file() else None
-    values = load_parameters(SIM_PARAMS, path, SIM_NODE, overrides)
-    check_sim_parameters(values, str(path) if path is not None else 'built-in defaults')
+    values = load_parameters(SIM_PARAMS, path, SIM_NODE, overrides, overrides_where)
+    where = str(path) if path is not None else 'built-in defaults'
+    if overrides and overrides_where:
+        where += f' with {overrides_where}'
+    check_sim_parameters(values, where)
     return values
 
 
@@ -444,7 +450,8 @@ def _check_timing(values: Mapping[str, Any], where: str, sensor: str) -> None:
 
 
 def load_scenario_parameters(scenario: str | os.PathLike,
-                             overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                             overrides: Mapping[str, Any] | None = None,
+                             overrides_where: str | None = None) -> dict[str, Any]:
     """
     Read and check a scenario file.
 
@@ -455,6 +462,8 @@ def load_scenario_parameters(scenario: str | os.PathLike,
         :func:`resolve_scenario_path`).
     overrides
         Dotted name -> value, applied after the file.
+    overrides_where
+        Where the overrides came from (command-line options), named in error messages.
 
     Returns
     -------
@@ -469,7 +478,7 @@ def load_scenario_parameters(scenario: str | os.PathLike,
 
     """
     path = resolve_scenario_path(scenario)
-    values = load_parameters(SCENARIO_PARAMS, path, SCENARIO_NODE, overrides)
+    values = load_parameters(SCENARIO_PARAMS, path, SCENARIO_NODE, overrides, overrides_where)
     _check_schedule(values, path, 'platform.step_times_s', 'platform.step_offsets_m', 3)
     _check_schedule(values, path, 'yaw_reference.times_s', 'yaw_reference.values_deg', 1)
     values['name'] = path.stem
