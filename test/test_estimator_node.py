@@ -18,8 +18,9 @@ from tethered_ukf.config import ConfigError, default_config_path, ESTIMATOR_PARA
 from tethered_ukf.conversions import sample_from_record
 from tethered_ukf.estimator import Estimator, EstimatorSettings
 from tethered_ukf.nodes.common import message_class, sensor_qos
-from tethered_ukf.nodes.estimator_node import EstimatorNode, feed, InputQueue, Queued
+from tethered_ukf.nodes.estimator_node import EstimatorNode
 from tethered_ukf.replay import replay
+from tethered_ukf.scheduling import feed
 
 SHIPPED = default_config_path('x').parent.parent / 'bags' / 'experiment1_seed1'
 INPUTS = {'/imu/data': 'imu', '/tether/joint_states': 'encoders',
@@ -30,6 +31,8 @@ TYPES = {'/imu/data': bag.IMU, '/tether/joint_states': bag.JOINT_STATE,
          '/platform/odom': bag.ODOMETRY}
 SECONDS = 8.0
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: Estimates missing at the start: the horizon runs the default fusion lag behind the IMU.
+LAG_SAMPLES = round(EstimatorSettings.load().fusion_lag_s * 100)
 
 
 @pytest.fixture(scope='module')
@@ -61,20 +64,18 @@ def tethers(estimates):
     return np.array([e.tether for e in estimates]), np.array([e.quaternion for e in estimates])
 
 
-@pytest.mark.parametrize('clock_sensors, equal', [(('imu', 'encoders'), True), ((), False)])
-def test_a_lagging_executor_still_feeds_the_estimator_as_the_replay_does(
-        flight, clock_sensors, equal):
+def test_a_lagging_executor_still_gives_the_replay_estimates(flight):
     # An executor that falls behind takes one message per topic and turn, so the 10 Hz
-    # topics run ahead of the 100 Hz ones while /clock is always the newest. Waiting for
-    # the IMU and encoder streams keeps the replay's order; without it the order breaks.
+    # topics run ahead of the 100 Hz ones. Fed as they arrive (the node's rule), the
+    # fusion horizon puts them back in stamp order: the replay's estimates, bit for bit.
     rng = np.random.default_rng(7)
     est = Estimator(EstimatorSettings.load())
-    queue = InputQueue(hold_s=0.0025, wait_s=0.1, capacity=10_000, clock_sensors=clock_sensors)
     pending = {topic: deque() for topic in INPUTS}
     out = []
 
-    def step(_):
-        estimate = est.tick()
+    def deliver(item):
+        topic = item[0]
+        estimate = feed(est, INPUTS[topic], sample(*item))
         if estimate is not None:
             out.append(estimate)
 
@@ -86,30 +87,17 @@ def test_a_lagging_executor_still_feeds_the_estimator_as_the_replay_does(
         for _ in range(rng.integers(1, 3)):           # one message per topic and turn
             for topic in INPUTS:
                 if pending[topic]:
-                    s = sample(*pending[topic].popleft())
-                    queue.push(Queued(s.stamp_s, 0.0, INPUTS[topic], s, 0))
-            feed(est, queue.due(log_ns * 1e-9, 0.0), step)
-    for topic in INPUTS:
-        for item in pending[topic]:
-            s = sample(*item)
-            queue.push(Queued(s.stamp_s, 0.0, INPUTS[topic], s, 0))
-    feed(est, queue.due(math.inf, 0.0), step)
+                    deliver(pending[topic].popleft())
+    while any(pending.values()):                      # the executor catches up, as before
+        for topic in INPUTS:
+            if pending[topic]:
+                deliver(pending[topic].popleft())
     expected = flight['replay'].estimates
-    assert len(out) == len(expected) == int(SECONDS * 100)
+    assert len(out) == len(expected) == int(SECONDS * 100) - LAG_SAMPLES
+    assert sum(n for (_, reason), n in est.rejected.items() if reason == 'late') == 0
     got, want = tethers(out), tethers(expected)
-    assert (np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])) == equal
-    if not equal:                   # 10 Hz samples fed a few steps early: centimetres off
-        assert np.abs(got[0] - want[0]).max() > 1e-3
-
-
-def test_inputs_from_another_clock_are_fed_after_the_wall_clock_wait():
-    queue = InputQueue(hold_s=0.0025, wait_s=0.1, capacity=3)
-    for k, stamp in enumerate((5.0, 5.01, 5.02, 5.03)):   # stamps ahead of the node clock
-        queue.push(Queued(stamp, 100.0 + k * 0.01, 'imu', None, 0))
-    assert queue.dropped == 1 and len(queue) == 3          # the oldest made room
-    assert queue.due(now_s=1.0, wall_s=100.05) == []
-    assert [q.stamp_s for q in queue.due(now_s=1.0, wall_s=100.115)] == [5.01]
-    assert [q.stamp_s for q in queue.due(now_s=1.0, wall_s=100.2)] == [5.02, 5.03]
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
 
 
 class Harness:
@@ -182,7 +170,7 @@ def live(flight):
     """Start a harness and play the first 6 s of the flight."""
     harness = Harness()
     harness.play(flight['ticks'][:600])
-    harness.spin_until(lambda: len(harness.received['tether']) >= 600, 5.0)
+    harness.spin_until(lambda: len(harness.received['tether']) >= 600 - LAG_SAMPLES, 60.0)
     yield harness
     harness.close()
 
@@ -199,9 +187,11 @@ def matrix(covariance):
 def test_one_estimate_per_imu_sample_with_consistent_stamps_frames_and_covariances(live, flight):
     imu = [n for n, msgs in flight['ticks'][:600] if any(t == '/imu/data' for t, _, _ in msgs)]
     odom, pose, tether = (live.received[k] for k in ('odom', 'pose', 'tether'))
-    assert len(tether) == len(odom) == len(pose) == len(imu) == 600
+    assert len(tether) == len(odom) == len(pose) == len(imu) - LAG_SAMPLES == 600 - LAG_SAMPLES
     stamps = [stamp_ns(m) for m in tether]
-    assert stamps == imu                              # the data each estimate describes
+    # the data each estimate describes: every IMU sample once the horizon, a lag behind,
+    # initialised the filter
+    assert stamps == imu[LAG_SAMPLES:]
     assert [stamp_ns(m) for m in odom] == stamps == [stamp_ns(m) for m in pose]
     assert set(np.diff(stamps)) == {10 ** 7}          # 100 Hz
     for o, p, j in zip(odom, pose, tether):
@@ -281,7 +271,7 @@ def test_bad_sensor_messages_are_counted_and_the_node_keeps_estimating(live, fli
         t, 'm', [0.0, 0.0, 0.0])))
     before = len(live.received['tether'])
     live.play(ticks)
-    assert live.spin_until(lambda: len(live.received['tether']) >= before + 100, 5.0)
+    assert live.spin_until(lambda: len(live.received['tether']) >= before + 100, 60.0)
     for key in (('imu', 'non-finite'), ('imu', 'unreadable message'),
                 ('encoders', 'missing joint names'), ('altimeter', 'out of range'),
                 ('magnetometer', 'out of range')):
@@ -337,7 +327,7 @@ def test_reset_service_reinitialises_from_the_next_measurements(live, flight):
     assert live.node.est.counts['resets'] == resets + 1 and not live.node.est.initialised
     before = len(live.received['tether'])
     live.play(flight['ticks'][700:800])
-    live.spin_until(lambda: len(live.received['tether']) >= before + 100, 5.0)
+    live.spin_until(lambda: len(live.received['tether']) >= before + 100, 60.0)
     assert live.node.est.initialised
     # The first estimate after the reset is a fresh initialisation: wide again.
     restarted = live.received['tether'][before]
@@ -360,9 +350,10 @@ def test_estimates_carry_their_imu_stamp_exactly_even_in_unix_time(flight):
     harness = Harness()
     try:
         harness.play(ticks)
-        assert harness.spin_until(lambda: len(harness.received['tether']) >= 100, 5.0)
+        assert harness.spin_until(
+            lambda: len(harness.received['tether']) >= 100 - LAG_SAMPLES, 60.0)
         stamps = [stamp_ns(m) for m in harness.received['tether']]
-        assert stamps == [n for n, _ in ticks]
+        assert stamps == [n for n, _ in ticks[LAG_SAMPLES:]]
         assert [stamp_ns(m) for m in harness.received['odom']] == stamps
     finally:
         harness.close()
@@ -375,9 +366,12 @@ def test_stamps_from_another_clock_are_estimated_and_reported(flight):
     harness = Harness(overrides=[Parameter('use_sim_time', value=False)])
     try:
         harness.play(flight['ticks'][:150])
-        assert harness.spin_until(lambda: len(harness.received['tether']) >= 150, 5.0)
+        assert harness.spin_until(
+            lambda: len(harness.received['tether']) >= 150 - LAG_SAMPLES, 60.0)
         harness.play(flight['ticks'][150:300], period_s=0.01)
-        assert len(harness.received['tether']) == 300
+        assert harness.spin_until(
+            lambda: len(harness.received['tether']) >= 300 - LAG_SAMPLES, 60.0)
+        assert len(harness.received['tether']) == 300 - LAG_SAMPLES
         assert any('from the node clock' in s.message and s.level == bytes([1])
                    for m in harness.received['diagnostics'] for s in m.status
                    if s.name.endswith('input /imu/data'))

@@ -244,6 +244,8 @@ class Estimator:
         self._last_estimate: Estimate | None = None
         self._platform_known: bool | None = None
         self._platform_sample: PlatformSample | None = None
+        # The latest released sample of each aiding sensor: what (re)initialises the filter.
+        self._recent: dict[str, Sample] = {}
         self._last_output_imu: ImuSample | None = None
         self.horizon = FusionHorizon(settings.fusion_lag_s, settings.stamp_offsets_s,
                                      settings.max_imu_gap_s, settings.max_stamp_lead_s)
@@ -275,7 +277,6 @@ class Estimator:
         self._sv_known = True
         self._filter_imu: ImuSample | None = None
         self._initialised_s: float | None = None
-        self._first: dict[str, Sample] = {}
         self._accel_window: deque[np.ndarray] = deque(maxlen=20)
         self._output.clear()
         self._last_estimate = None
@@ -361,6 +362,8 @@ class Estimator:
         direction = 'forward' if jump.jump_s > 0 else 'back'
         self._latest = dict.fromkeys(self.SENSORS)
         self._latest['imu'] = jump.samples[-1]
+        self._recent = {}
+        self._platform_sample = None
         self._last_output_imu = None
         self.reset(f'IMU stamps jumped {direction} by {abs(jump.jump_s):.3f} s')
 
@@ -495,10 +498,10 @@ class Estimator:
             else:
                 aiding.append((sensor, sample))
         imu = interval.imu
+        for sensor, sample in aiding:
+            self._recent[sensor] = sample
         if self._ukf is None:
             self._accel_window.append(np.asarray(imu.accel_m_s2, dtype=float))
-            for sensor, sample in aiding:
-                self._first[sensor] = sample
             self._initialise(imu)
             return None
         previous = self._filter_imu
@@ -558,7 +561,7 @@ class Estimator:
         return nis, innovation
 
     def _initialise(self, imu: ImuSample) -> None:
-        first = self._first
+        first = self._recent
         needed = ['encoders', 'magnetometer', 'altimeter']
         if self.settings.platform_motion == 'known' and self._platform_sample is None:
             self.counts['ticks_waiting_for_sensors'] += 1

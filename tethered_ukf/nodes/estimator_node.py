@@ -66,15 +66,9 @@ from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, valida
 from tethered_ukf.conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS,
                                       INPUT_TYPES, OUTPUT_TYPES, sample_from_record)
 from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings, MEASUREMENT_ROWS
-<<<<<<< HEAD
-from tethered_ukf.nodes.common import (descriptor, message_class, RELIABLE_QOS, run_program,
-                                       sensor_qos, StopSignals)
-from tethered_ukf.scheduling import feed
-=======
 from tethered_ukf.nodes.common import (descriptor, message_class, node_arguments, node_parser,
                                        RELIABLE_QOS, run_program, sensor_qos, StopSignals)
-from tethered_ukf.samples import Sample
->>>>>>> cli-polish
+from tethered_ukf.scheduling import feed
 from threadpoolctl import threadpool_info, threadpool_limits
 
 __all__ = ['EstimatorNode', 'blas_threads', 'main']
