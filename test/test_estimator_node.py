@@ -135,13 +135,23 @@ class Harness:
         return done()
 
     def play(self, ticks, period_s=0.0025):
-        """Publish each tick (its /clock first) every ``period_s`` of wall time."""
+        """
+        Publish each tick (its /clock first) every ``period_s`` of wall time.
+
+        A tick is published only once the node has received the IMU messages before it
+        (waiting on counts, 10 s at most): on a loaded machine the best-effort queues
+        would otherwise overflow, and these tests are about what the node computes.
+        """
         steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
         next_ns = steady.now().nanoseconds
+        imu = self.node.inputs['imu']
+        sent = imu.received
         for log_ns, messages in ticks:
+            self.spin_until(lambda: imu.received >= sent, 10.0)
             self.clock.publish(bag.serialize(bag.clock_message(log_ns)))
             for topic, _, data in messages:
                 self.pubs[topic].publish(data)
+                sent += topic == '/imu/data'
             next_ns += int(period_s * 1e9)
             # One timeout for every call: rclpy drops its ready list when the arguments change.
             while steady.now().nanoseconds < next_ns:
