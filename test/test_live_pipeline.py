@@ -118,15 +118,17 @@ def test_sim_node_estimator_node_and_recorder_track_the_truth_at_100_hz(tmp_path
     stop(recorder)
     assert time.monotonic() - started < 10.0
     assert 'Traceback' not in node_err, node_err
-    assert 'published 1000 estimates at 100.0 Hz' in node_err, node_err
+    # one estimate per IMU sample once the horizon, a fusion lag (5 samples) behind, started
+    assert 'published 995 estimates at 100.0 Hz' in node_err, node_err
     with bag.BagReader(tmp_path / 'live') as reader:
         live = recorded_estimates(reader)
         truth = read_truth(reader)
         imu = reader.arrays('/imu/data', bag.IMU)
         diagnostics = recorded_diagnostics(reader)
-    # One estimate per IMU sample, stamped with it, 10 ms apart.
-    assert len(live.stamp_s) == len(imu) == 1000
-    assert np.array_equal(np.round(live.stamp_s * 1e9).astype(np.int64), imu.stamp_ns)
+    # One estimate per IMU sample from the sixth on (the horizon starts a lag behind),
+    # stamped with it, 10 ms apart.
+    assert len(live.stamp_s) == len(imu) - 5 == 995
+    assert np.array_equal(np.round(live.stamp_s * 1e9).astype(np.int64), imu.stamp_ns[5:])
     assert set(np.diff(imu.stamp_ns)) == {10 ** 7}
     rms = rms_errors(live, truth)
     # The paper's Table II (platform motion known), on a shorter and harder run.
@@ -159,7 +161,7 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(tmp_path, proc
     with bag.BagReader(tmp_path / 'live') as reader:
         live = recorded_estimates(reader)
     diff = compare(live, offline.series, CLOSE['q3_m'], CLOSE['attitude_deg'])
-    assert diff['common'] == len(live.stamp_s) == int(seconds * 100), diff
+    assert diff['common'] == len(live.stamp_s) == int(seconds * 100) - 5, diff
     for key, limit in TOLERANCE.items():
         assert diff[key] <= limit, diff
     # Late samples are rare and their effect transient.

@@ -175,7 +175,8 @@ class EstimatorNode(Node):
             subscription = self.create_subscription(
                 message_class(msgtype), topic,
                 functools.partial(self._on_message, sensor, msgtype),
-                sensor_qos(depth=50), raw=True,
+                # deep: a busy flight computer may stall the executor for a while
+                sensor_qos(depth=500), raw=True,
                 event_callbacks=SubscriptionEventCallbacks(
                     message_lost=functools.partial(self._on_lost, sensor)))
             self.inputs[sensor] = _Input(subscription.topic_name)
