@@ -13,6 +13,7 @@ os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
 from pathlib import Path  # noqa: E402,I100  after the environment, before numpy loads
 
 import pytest  # noqa: E402
+from setuptools._distutils.core import run_setup  # noqa: E402
 from tethered_ukf.config import default_config_path  # noqa: E402
 import yaml  # noqa: E402
 
@@ -27,3 +28,14 @@ def short_scenario(tmp_path):
         path.write_text(yaml.safe_dump(document))
         return path
     return make
+
+
+@pytest.fixture(scope='session')
+def distribution():
+    """Run setup.py up to its configuration (setup.cfg read), as colcon and pip do."""
+    here = os.getcwd()
+    os.chdir(Path(__file__).resolve().parents[1])
+    try:
+        return run_setup('setup.py', stop_after='config')
+    finally:
+        os.chdir(here)

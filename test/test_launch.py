@@ -8,14 +8,12 @@ file is installed by setup.py's data files, every ``$(var)`` names a declared ar
 and every parameter set on a node is in that node's schema with a valid value.
 """
 
-import os
 from pathlib import Path
 import re
 import shlex
 import xml.etree.ElementTree as ElementTree
 
 import pytest
-from setuptools._distutils.core import run_setup
 from tethered_ukf.config import ESTIMATOR_PARAMS, load_parameters, validate_value
 from tethered_ukf.sim.parameters import SIM_PARAMS
 import yaml
@@ -27,21 +25,10 @@ SCHEMAS = {'estimator_node': ESTIMATOR_PARAMS, 'sim_node': SIM_PARAMS, 'recorder
 SUBSTITUTION = re.compile(r'\$\((\S+)(?: ([^)]*))?\)')
 
 
-@pytest.fixture(scope='module')
-def dist():
-    """setup.py, run up to its configuration as colcon does (from the source folder)."""
-    here = os.getcwd()
-    os.chdir(ROOT)
-    try:
-        return run_setup('setup.py', stop_after='config')
-    finally:
-        os.chdir(here)
-
-
-def installed_files(dist):
+def installed_files(distribution):
     """Install path (relative to the prefix) -> source file, from setup.py's data files."""
     return {f'{folder}/{Path(source).name}': ROOT / source
-            for folder, sources in dist.data_files for source in sources}
+            for folder, sources in distribution.data_files for source in sources}
 
 
 def arguments(root):
@@ -74,13 +61,15 @@ def test_there_are_the_two_launch_files():
 
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
-def test_nodes_name_executables_that_setup_py_installs(path, dist):
+def test_nodes_name_executables_that_setup_py_installs(path, distribution):
     root = ElementTree.parse(path).getroot()
     assert root.tag == 'launch'
-    scripts = {entry.split('=')[0].strip() for entry in dist.entry_points['console_scripts']}
+    scripts = {entry.split('=')[0].strip()
+               for entry in distribution.entry_points['console_scripts']}
     # colcon's ament_python build installs console scripts where setup.cfg says; ros2 run
     # and launch look for them in lib/<package>.
-    assert dist.get_option_dict('install')['install_scripts'][1] == '$base/lib/tethered_ukf'
+    install = distribution.get_option_dict('install')
+    assert install['install_scripts'][1] == '$base/lib/tethered_ukf'
     nodes = list(root.iter('node'))
     assert nodes
     for node in nodes:
@@ -90,11 +79,11 @@ def test_nodes_name_executables_that_setup_py_installs(path, dist):
 
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
-def test_package_files_are_installed_and_arguments_are_declared_and_used(path, dist):
+def test_package_files_are_installed_and_arguments_are_declared_and_used(path, distribution):
     text = path.read_text()
     root = ElementTree.fromstring(text)
     args = arguments(root)
-    installed = installed_files(dist)
+    installed = installed_files(distribution)
     # The file itself is installed where $(find-pkg-share tethered_ukf)/launch finds it.
     assert installed[f'share/tethered_ukf/launch/{path.name}'] == path
     shared = re.findall(r'\$\(find-pkg-share tethered_ukf\)/([^"\s]+)', text)
@@ -128,10 +117,10 @@ def test_node_parameters_are_in_the_schema_and_valid(path):
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
 @pytest.mark.parametrize('namespace', ['', 'uav1'])
-def test_parameter_files_reach_the_node_under_a_namespace(path, namespace, dist):
+def test_parameter_files_reach_the_node_under_a_namespace(path, namespace, distribution):
     root = ElementTree.parse(path).getroot()
     args = dict(arguments(root), namespace=namespace)
-    installed = installed_files(dist)
+    installed = installed_files(distribution)
     for node in root.iter('node'):
         files = [substitute(p.get('from'), args) for p in node.findall('param')
                  if p.get('from') is not None]

@@ -9,7 +9,6 @@ import xml.etree.ElementTree as ElementTree
 
 from catkin_pkg.package import parse_package_string
 import pytest
-from setuptools._distutils.core import run_setup
 import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,17 +71,6 @@ ATTRIBUTES = {'maintainer': {'email'}, 'author': {'email'}, 'license': {'file'},
               **{tag: VERSION_ATTRIBUTES for tag in DEPENDENCIES}}
 EMAIL = re.compile(r'^[-a-zA-Z0-9_%+]+(\.[-a-zA-Z0-9_%+]+)*@[-a-zA-Z0-9%]+'
                    r'(\.[-a-zA-Z0-9%]+)*\.[a-zA-Z]{2,}$')
-
-
-def setup_distribution():
-    """Run setup.py up to its configuration (setup.cfg read), as colcon and pip do."""
-    import os
-    here = os.getcwd()
-    os.chdir(ROOT)
-    try:
-        return run_setup('setup.py', stop_after='config')
-    finally:
-        os.chdir(here)
 
 
 def check_manifest(text):
@@ -259,8 +247,8 @@ def test_every_test_import_is_declared(manifest):
     assert missing == set()
 
 
-def test_manifest_and_setup_py_agree(manifest):
-    dist = setup_distribution()
+def test_manifest_and_setup_py_agree(manifest, distribution):
+    dist = distribution
     meta = dist.metadata
     assert manifest.findtext('name') == meta.name
     assert manifest.findtext('version') == meta.version
@@ -277,12 +265,13 @@ def test_manifest_and_setup_py_agree(manifest):
         assert DISTRIBUTION_IMPORTS.get(dist_name, dist_name) in imports, requirement
 
 
-def test_keys_missing_from_rosdistro_are_defined_in_the_shipped_rosdep_file(manifest):
+def test_keys_missing_from_rosdistro_are_defined_in_the_shipped_rosdep_file(
+        manifest, distribution):
     sources = yaml.safe_load((ROOT / 'rosdep' / 'tethered_ukf.yaml').read_text())
     assert set(sources) == set(LOCAL_KEYS)
     assert set(LOCAL_KEYS) <= declared(manifest, 'exec_depend')
     requirements = {re.match(r'[A-Za-z0-9_.-]+', r).group().lower()
-                    for r in setup_distribution().install_requires}
+                    for r in distribution.install_requires}
     for key, pip_name in LOCAL_KEYS.items():
         assert pip_name in requirements, key
         for platform in ('ubuntu', 'debian'):

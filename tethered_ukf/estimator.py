@@ -431,8 +431,12 @@ class Estimator:
         if mode == 'known' and sample is None:
             self.counts['known_mode_without_platform'] += 1
         self._platform_known = known
-        if known:
-            return sample.velocity_enu_m_s, sample.quat, True
+        return self._platform_inputs(known)
+
+    def _platform_inputs(self, known: bool) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Return vS, qS of the latest platform sample when known, else zeros, identity."""
+        if known and self._platform_sample is not None:
+            return self._platform_sample.velocity_enu_m_s, self._platform_sample.quat, True
         return np.zeros(3), quat.IDENTITY.copy(), False
 
     # -- the filter -----------------------------------------------------------------------
@@ -474,7 +478,8 @@ class Estimator:
 
     def _propagate_mean(self, x: np.ndarray, previous: ImuSample, imu: ImuSample) -> np.ndarray:
         """One noise-free process step of the mean (the output predictor's)."""
-        v_platform, q_platform, _ = self._platform_now()
+        # the platform motion of the horizon's last step, without the mode bookkeeping
+        v_platform, q_platform, _ = self._platform_inputs(bool(self._platform_known))
         u = model.ProcessInput(accel_m_s2=imu.accel_m_s2, gyro_rad_s=imu.gyro_rad_s,
                                gyro_prev_rad_s=previous.gyro_rad_s,
                                dt_s=imu.stamp_s - previous.stamp_s,
@@ -482,12 +487,6 @@ class Estimator:
         out = self._model.f(x, None, u)
         out[model.Q] = quat.normalise(out[model.Q])
         return out
-
-    def _platform_now(self) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Return the platform motion of the horizon's last step (no mode bookkeeping)."""
-        if self._platform_known and self._platform_sample is not None:
-            return self._platform_sample.velocity_enu_m_s, self._platform_sample.quat, True
-        return np.zeros(3), quat.IDENTITY.copy(), False
 
     def _run_interval(self, interval: Interval) -> tuple[dict[str, float], Any] | None:
         """Run one IMU interval; return its NIS per fused sensor and innovation, if any."""
@@ -505,9 +504,6 @@ class Estimator:
             self._initialise(imu)
             return None
         previous = self._filter_imu
-        if interval.previous is not previous:
-            # The horizon's previous sample is the filter's unless a reset intervened.
-            previous = interval.previous or previous
         dt = imu.stamp_s - previous.stamp_s
         v_platform, q_platform, known = self._platform(imu.stamp_s)
         self._use_process_noise(known)

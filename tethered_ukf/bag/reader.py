@@ -204,6 +204,23 @@ class BagReader:
             return {}
         return dict(info.get('custom_data') or {})
 
+    def _checked_topics(self, expected: Mapping[str, str] | Iterable[str]) -> list[str]:
+        """Return the fully qualified names of ``expected``, checked to exist with its types."""
+        wanted = dict(expected) if isinstance(expected, Mapping) else dict.fromkeys(expected)
+        have = self.topics
+        names = []
+        for topic, msgtype in wanted.items():
+            name = topic_name(topic)
+            if name not in have:
+                listing = ', '.join(f'{t} ({m})' for t, m in sorted(have.items()))
+                raise BagError(f'bag {self.path} has no topic {name!r}; it has: '
+                               f'{listing or "no topics"}')
+            if msgtype is not None and have[name] != msgtype:
+                raise BagError(f'topic {name!r} in bag {self.path} has type {have[name]}, '
+                               f'expected {msgtype}')
+            names.append(name)
+        return names
+
     def require(self, expected: Mapping[str, str] | Iterable[str]) -> None:
         """
         Check that topics exist, and have the given types.
@@ -219,18 +236,8 @@ class BagReader:
             A topic is missing or has another type; the message lists what the bag has.
 
         """
-        wanted = (dict(expected) if isinstance(expected, Mapping)
-                  else dict.fromkeys(expected))
         have = self.topics
-        for topic, msgtype in wanted.items():
-            name = topic_name(topic)
-            if name not in have:
-                listing = ', '.join(f'{t} ({m})' for t, m in sorted(have.items()))
-                raise BagError(f'bag {self.path} has no topic {name!r}; it has: '
-                               f'{listing or "no topics"}')
-            if msgtype is not None and have[name] != msgtype:
-                raise BagError(f'topic {name!r} in bag {self.path} has type {have[name]}, '
-                               f'expected {msgtype}')
+        for name in self._checked_topics(expected):
             if have[name] not in _CONVERTERS:
                 raise BagError(f'topic {name!r} in bag {self.path} has type {have[name]}, '
                                f'which tethered_ukf.bag does not convert')
@@ -327,22 +334,7 @@ class BagReader:
             A topic is missing or has another type than the one given.
 
         """
-        have = self.topics
-        if topics is None:
-            names = list(have)
-        else:
-            wanted = dict(topics) if isinstance(topics, Mapping) else dict.fromkeys(topics)
-            names = []
-            for topic, msgtype in wanted.items():
-                name = topic_name(topic)
-                if name not in have:
-                    listing = ', '.join(f'{t} ({m})' for t, m in sorted(have.items()))
-                    raise BagError(f'bag {self.path} has no topic {name!r}; it has: '
-                                   f'{listing or "no topics"}')
-                if msgtype is not None and have[name] != msgtype:
-                    raise BagError(f'topic {name!r} in bag {self.path} has type '
-                                   f'{have[name]}, expected {msgtype}')
-                names.append(name)
+        names = list(self.topics) if topics is None else self._checked_topics(topics)
         connections = [c for t in names for c in self._connections[t]]
         for connection, log_time, raw in self._messages(connections, start_ns, stop_ns):
             yield topic_name(connection.topic), int(log_time), connection.msgtype, bytes(raw)
