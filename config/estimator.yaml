@@ -52,6 +52,28 @@
       alpha: 1.0
       beta: 2.0
       kappa: 0.0
+    gating:                        # README "Faults": chi^2 gates of the NIS (0: off)
+      encoders_nis_gate: 25.0      # P(chi^2(2) > 25) = 4e-6, chi^2(1): 6e-7
+      altimeter_nis_gate: 25.0
+      magnetometer_nis_gate: 25.0
+      encoders_reset_after_s: 5.0  # gated out this long: reset q1, q2 to the encoders
+      altimeter_reset_after_s: 5.0 # ... q3 to the altimeter
+      magnetometer_reset_after_s: 10.0  # ... yaw and the magnetometer bias
+    imu:                           # implausible samples are held, not integrated
+      max_angular_accel_rad_s2: 300.0
+      max_accel_step_m_s2: 30.0
+      implausible_confirm: 5       # this many agreeing implausible samples are real
+    limits:                        # largest bias estimates, each axis
+      accel_bias_m_s2: 0.5
+      gyro_bias_deg_s: 5.0
+      mag_bias_ut: 20.0
+    integrity:                     # the health of each estimate (README "Faults")
+      window_s: 1.0
+      nis_warn: 3.0                # mean NIS per degree of freedom over the window
+      nis_error: 10.0
+      encoders_stale_s: 0.5        # WARN when not fused for this long
+      altimeter_stale_s: 1.0
+      magnetometer_stale_s: 1.0
     initial:                       # initial standard deviations (diagonal covariance)
       tether_angle_deg: 2.0
       tether_length_m: 0.5

@@ -449,6 +449,45 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _p('ukf.kappa', 0.0, 'Secondary scaling parameter', low=-30.0, high=100.0,
        read_only=True),
     # Initial standard deviations of the state (the initial covariance, diagonal).
+    # Fault handling (README "Faults"): innovation gates, lock-out resets, IMU and bias
+    # plausibility, the integrity monitor.
+    *(_p(f'gating.{sensor}_nis_gate', 25.0,
+         f'A {sensor} measurement whose normalised innovation squared exceeds this is not '
+         'fused (counted, reported); 0 turns the gate off', 'chi^2', low=0.0, high=1e6)
+      for sensor in ('encoders', 'altimeter', 'magnetometer')),
+    *(_p(f'gating.{sensor}_reset_after_s', after,
+         f'When every {sensor} measurement is gated out for this long, the states it '
+         'observes are reset to it (never locked out)', 's', low=0.05, high=600.0)
+      for sensor, after in (('encoders', 5.0), ('altimeter', 5.0), ('magnetometer', 10.0))),
+    _p('imu.max_angular_accel_rad_s2', 300.0,
+       'A gyro sample implying a larger angular acceleration than this from the previous '
+       'one is implausible: held (the previous sample used instead), counted', 'rad/s^2',
+       low=1.0, high=1e6),
+    _p('imu.max_accel_step_m_s2', 30.0,
+       'An accelerometer sample differing from the previous one by more than this is '
+       'implausible: held, counted', 'm/s^2', low=0.1, high=1e4),
+    _p('imu.implausible_confirm', 5,
+       'Consecutive implausible IMU samples that agree with each other are a real change: '
+       'accepted from then on', low=1, high=1000),
+    _p('limits.accel_bias_m_s2', 0.5, 'Largest accelerometer bias estimate (each axis)',
+       'm/s^2', low=1e-4, high=50.0),
+    _p('limits.gyro_bias_deg_s', 5.0, 'Largest gyroscope bias estimate (each axis)', 'deg/s',
+       low=1e-4, high=500.0),
+    _p('limits.mag_bias_ut', 20.0, 'Largest magnetometer bias estimate (each axis)', 'uT',
+       low=1e-3, high=500.0),
+    _p('integrity.window_s', 1.0,
+       'The integrity monitor judges each sensor over its innovations of this long', 's',
+       low=0.05, high=60.0),
+    _p('integrity.nis_warn', 3.0,
+       "WARN while a sensor's mean NIS per degree of freedom over the window exceeds this",
+       low=1.0, high=1e6),
+    _p('integrity.nis_error', 10.0,
+       "ERROR while a sensor's mean NIS per degree of freedom over the window exceeds this",
+       low=1.0, high=1e6),
+    *(_p(f'integrity.{sensor}_stale_s', stale,
+         f'WARN while no {sensor} measurement was fused for this long', 's', low=0.01,
+         high=600.0)
+      for sensor, stale in (('encoders', 0.5), ('altimeter', 1.0), ('magnetometer', 1.0))),
     _p('initial.tether_angle_deg', 2.0, 'Initial sigma of q1, q2', 'deg', low=1e-3, high=90.0),
     _p('initial.tether_length_m', 0.5, 'Initial sigma of q3', 'm', low=1e-4, high=100.0),
     _p('initial.velocity_m_s', 0.5, 'Initial sigma of each velocity component', 'm/s',

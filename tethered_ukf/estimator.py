@@ -70,8 +70,10 @@ from .config import ESTIMATOR_PARAMS, load_parameters
 from .fusion import MEASUREMENT_ROWS
 from .horizon import FusionHorizon, Interval, TimeJump
 from .initialisation import attitude_from_gravity_and_field, tether_length_from_altimeter
+from .integrity import IntegrityMonitor
 from .magnetic import earth_field_enu
 from .outputs import describe, Estimate, OutputPredictor
+from .plausibility import ImuPlausibility
 from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSample,
                       PlatformSample, Sample)
 from .srukf import SquareRootUKF
@@ -80,6 +82,58 @@ __all__ = ['Estimate', 'Estimator', 'EstimatorSettings', 'Event', 'MEASUREMENT_R
 
 _G0 = 9.80665
 _DEG = math.pi / 180.0
+
+
+_AIDING = ('encoders', 'altimeter', 'magnetometer')
+
+
+@dataclass(frozen=True)
+class FaultSettings:
+    """
+    Fault handling (``gating.*``, ``imu.*``, ``limits.*``, ``integrity.*``), SI units.
+
+    Attributes
+    ----------
+    nis_gate, reset_after_s
+        Sensor -> chi^2 gate of its NIS (0: off) and lock-out time before a reset, s.
+    max_angular_accel_rad_s2, max_accel_step_m_s2, implausible_confirm
+        IMU plausibility (:mod:`tethered_ukf.plausibility`).
+    bias_limits
+        (9,) largest accelerometer (m/s^2), gyroscope (rad/s), magnetometer (T) biases.
+    window_s, nis_warn, nis_error, stale_s
+        The integrity monitor (:mod:`tethered_ukf.integrity`).
+
+    """
+
+    nis_gate: Mapping[str, float] = field(default_factory=lambda: dict.fromkeys(_AIDING, 25.0))
+    reset_after_s: Mapping[str, float] = field(default_factory=lambda: {
+        'encoders': 5.0, 'altimeter': 5.0, 'magnetometer': 10.0})
+    max_angular_accel_rad_s2: float = 300.0
+    max_accel_step_m_s2: float = 30.0
+    implausible_confirm: int = 5
+    bias_limits: np.ndarray = field(default_factory=lambda: np.concatenate((
+        np.full(3, 0.5), np.full(3, 5.0 * _DEG), np.full(3, 20e-6))))
+    window_s: float = 1.0
+    nis_warn: float = 3.0
+    nis_error: float = 10.0
+    stale_s: Mapping[str, float] = field(default_factory=lambda: {
+        'encoders': 0.5, 'altimeter': 1.0, 'magnetometer': 1.0})
+
+    @classmethod
+    def from_parameters(cls, v: Mapping[str, Any]) -> FaultSettings:
+        """Convert validated parameter values (paper units) to SI settings."""
+        return cls(
+            nis_gate={s: v[f'gating.{s}_nis_gate'] for s in _AIDING},
+            reset_after_s={s: v[f'gating.{s}_reset_after_s'] for s in _AIDING},
+            max_angular_accel_rad_s2=v['imu.max_angular_accel_rad_s2'],
+            max_accel_step_m_s2=v['imu.max_accel_step_m_s2'],
+            implausible_confirm=v['imu.implausible_confirm'],
+            bias_limits=np.concatenate((np.full(3, v['limits.accel_bias_m_s2']),
+                                        np.full(3, v['limits.gyro_bias_deg_s'] * _DEG),
+                                        np.full(3, v['limits.mag_bias_ut'] * 1e-6))),
+            window_s=v['integrity.window_s'], nis_warn=v['integrity.nis_warn'],
+            nis_error=v['integrity.nis_error'],
+            stale_s={s: v[f'integrity.{s}_stale_s'] for s in _AIDING})
 
 
 @dataclass(frozen=True)
@@ -137,6 +191,7 @@ class EstimatorSettings:
     stamp_offsets_s: Mapping[str, float] = field(default_factory=dict)
     max_stamp_lead_s: float = 1.0
     initialising_s: float = 3.0
+    faults: FaultSettings = field(default_factory=lambda: FaultSettings())
     parameters: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -185,7 +240,8 @@ class EstimatorSettings:
                    stamp_offsets_s={s: v[f'timing.{s}_stamp_offset_s'] for s in
                                     ('encoders', 'magnetometer', 'altimeter', 'platform')},
                    max_stamp_lead_s=v['timing.max_stamp_lead_s'],
-                   initialising_s=v['initialising_s'], parameters=dict(values))
+                   initialising_s=v['initialising_s'], faults=FaultSettings.from_parameters(v),
+                   parameters=dict(values))
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None,
@@ -250,6 +306,10 @@ class Estimator:
         self.horizon = FusionHorizon(settings.fusion_lag_s, settings.stamp_offsets_s,
                                      settings.max_imu_gap_s, settings.max_stamp_lead_s)
         self._output = OutputPredictor(self._propagate_mean)
+        f = settings.faults
+        self._imu_check = ImuPlausibility(f.max_angular_accel_rad_s2, f.max_accel_step_m_s2,
+                                          f.implausible_confirm)
+        self.integrity = IntegrityMonitor(f.window_s, f.nis_warn, f.nis_error, f.stale_s)
         self.reset('start')
 
     # -- configuration ------------------------------------------------------------------
@@ -280,6 +340,9 @@ class Estimator:
         self._accel_window: deque[np.ndarray] = deque(maxlen=20)
         self._output.clear()
         self._last_estimate = None
+        self._gated_since: dict[str, float] = {}
+        self._gated_sample: dict[str, Sample] = {}
+        self.integrity.clear()
         if reason != 'start':
             self.counts['resets'] += 1
             stamp = self._latest['imu'].stamp_s if self._latest['imu'] is not None else 0.0
@@ -343,6 +406,10 @@ class Estimator:
             reason = 'non-finite stamp'
         if reason is None:
             if sensor == 'imu':
+                sample, plausible = self._imu_check.check(sample)
+                if not plausible:
+                    self.counts['imu_samples_held'] += 1
+                    self.integrity.hold('implausible IMU sample held', sample.stamp_s)
                 result = self.horizon.push_imu(sample)
                 if isinstance(result, TimeJump):
                     self._time_jump(result)
@@ -364,6 +431,7 @@ class Estimator:
         self._latest['imu'] = jump.samples[-1]
         self._recent = {}
         self._platform_sample = None
+        self._imu_check.reset()
         self._last_output_imu = None
         self.reset(f'IMU stamps jumped {direction} by {abs(jump.jump_s):.3f} s')
 
@@ -465,14 +533,16 @@ class Estimator:
         if self._ukf is None:
             return None
         ukf = self._ukf
+        initialising = newest.stamp_s - self._initialised_s < self.settings.initialising_s
+        health = self.integrity.health(self._filter_imu.stamp_s, initialising)
         x_out = self._output.follow(ukf.x, self._filter_imu, self.horizon.pending_imu())
         s = self.settings
         estimate = describe(
             x_out, ukf.x, ukf.S, newest, s.model.com_above_joint_m, s.gyro_noise_rms_rad_s,
             platform_known=bool(self._platform_known), sensors=tuple(fused),
             innovation=innovation, nis=fused, step_time_s=time.perf_counter() - started,
-            fusion_stamp_s=self._filter_imu.stamp_s,
-            initialising=newest.stamp_s - self._initialised_s < s.initialising_s)
+            fusion_stamp_s=self._filter_imu.stamp_s, initialising=initialising,
+            health=health.level, health_reasons=health.reasons)
         self._last_estimate = estimate
         return estimate
 
@@ -528,22 +598,18 @@ class Estimator:
                     angular_accel_rad_s2=angular_accel)
                 prediction = ukf.predict(self._model.f, process)
                 parts = fusion.measurement_parts(batch, start, q_platform)
+                mp = None
                 if parts:
-                    mp = ukf.predict_measurement(
-                        prediction, fusion.stacked_h(self._model, prediction, parts))
-                    y = np.concatenate([p.y for p in parts])
-                    row = 0
-                    for part in parts:
-                        size = MEASUREMENT_ROWS[part.sensor]
-                        nis[part.sensor] = mp.nis(y, slice(row, row + size))
-                        row += size
-                    ukf.update(mp, y)
+                    mp, parts = self._gate(prediction, parts, batch, imu, nis)
+                if mp is not None:
+                    ukf.update(mp, np.concatenate([p.y for p in parts]))
                     innovation = ukf.innovation.copy()
                 else:
                     ukf.commit(prediction)
                     self.counts['time_updates_only'] += 1
                 x = ukf.x.copy()
                 x[model.Q] = quat.normalise(x[model.Q])
+                self._limit_biases(x, imu.stamp_s)
                 ukf.x = x
                 if not np.all(np.isfinite(x)) or not np.all(np.isfinite(ukf.S)):
                     raise ValueError('non-finite state')
@@ -554,7 +620,102 @@ class Estimator:
             return None
         self.counts['steps'] += 1
         self._filter_imu = imu
+        for sensor, since in list(self._gated_since.items()):
+            if imu.stamp_s - since > self.settings.faults.reset_after_s[sensor]:
+                self._reset_observed(sensor, imu)
         return nis, innovation
+
+    def _gate(self, prediction: Any, parts: list, batch: fusion.Batch, imu: ImuSample,
+              nis: dict[str, float]) -> tuple[Any, list]:
+        """
+        Predict ``parts``, drop those beyond their innovation gate; return what to fuse.
+
+        Each sensor's NIS is judged in its own rows of the stacked prediction; a gated
+        sensor is counted, reported to the integrity monitor and left out (the prediction
+        is made again without it). Returns ``(prediction, parts)`` or ``(None, [])``.
+        """
+        ukf, gates = self._ukf, self.settings.faults.nis_gate
+        mp = ukf.predict_measurement(prediction, fusion.stacked_h(self._model, prediction,
+                                                                  parts))
+        y = np.concatenate([p.y for p in parts])
+        kept, row = [], 0
+        for part in parts:
+            size = MEASUREMENT_ROWS[part.sensor]
+            value = mp.nis(y, slice(row, row + size))
+            row += size
+            stamp = next(s.stamp_s for n, s in batch.samples if n == part.sensor)
+            gate = gates[part.sensor]
+            fused = not (gate > 0.0 and value > gate)
+            self.integrity.predicted(part.sensor, stamp, value / size, fused)
+            if fused:
+                nis[part.sensor] = value
+                kept.append(part)
+                self._gated_since.pop(part.sensor, None)
+            else:
+                self.rejected[(part.sensor, 'innovation gate')] += 1
+                self._gated_since.setdefault(part.sensor, stamp)
+                self._gated_sample[part.sensor] = next(s for n, s in batch.samples
+                                                       if n == part.sensor)
+        if len(kept) == len(parts):
+            return mp, parts
+        if not kept:
+            return None, []
+        return ukf.predict_measurement(prediction, fusion.stacked_h(self._model, prediction,
+                                                                    kept)), kept
+
+    def _limit_biases(self, x: np.ndarray, stamp_s: float) -> None:
+        """Hold the bias estimates within their limits (reported when they reach them)."""
+        limits = self.settings.faults.bias_limits
+        biases = x[model.BA.start:model.BM.stop]
+        if np.any(np.abs(biases) > limits):
+            x[model.BA.start:model.BM.stop] = np.clip(biases, -limits, limits)
+            self.counts['bias_limited'] += 1
+            self.integrity.hold('a bias estimate is at its limit', stamp_s)
+
+    def _reset_observed(self, sensor: str, imu: ImuSample) -> None:
+        """
+        Reset the states ``sensor`` observes to its latest (gated-out) measurement.
+
+        Encoders: q1, q2. Altimeter: q3 (eqs. 49-50 inverted). Magnetometer: yaw (the
+        tilt kept) and the magnetometer bias. The other states and their correlations with
+        the reset ones are dropped; the reset block gets its initial covariance.
+        """
+        sample = self._gated_sample.pop(sensor)
+        self._gated_since.pop(sensor, None)
+        ukf, s = self._ukf, self.settings
+        x = ukf.x.copy()
+        if sensor == 'encoders':
+            rows = np.r_[model.P][:2]
+            x[rows] = [sample.q1_rad, sample.q2_rad]
+        elif sensor == 'altimeter':
+            rows = np.array([2])
+            _, q_platform, _ = self._platform_inputs(bool(self._platform_known))
+            try:
+                x[2] = tether_length_from_altimeter(sample.range_m, x[0], x[1], x[model.Q],
+                                                    q_platform, s.model)
+            except ValueError:
+                return
+        else:
+            rows = np.r_[np.r_[model.Q], np.r_[model.BM]]
+            try:
+                q = attitude_from_gravity_and_field(imu.accel_m_s2, sample.field_T,
+                                                    s.model.earth_field_enu_T)
+            except ValueError:
+                return
+            roll, pitch, _ = quat.euler_from_quaternion(x[model.Q])
+            x[model.Q] = quat.quaternion_from_euler(roll, pitch,
+                                                    quat.euler_from_quaternion(q)[2])
+            x[model.BM] = 0.0
+        P = ukf.P
+        P[rows, :] = 0.0
+        P[:, rows] = 0.0
+        P[rows, rows] = s.initial_std[rows] ** 2
+        ukf.x = x
+        ukf.S = np.linalg.cholesky(P)
+        self.counts[f'{sensor}_resets'] += 1
+        message = f'{sensor} gated out for too long: the states it observes reset to it'
+        self.integrity.hold(message, imu.stamp_s)
+        self._event(imu.stamp_s, 'warn', message)
 
     def _initialise(self, imu: ImuSample) -> None:
         first = self._recent
@@ -587,6 +748,7 @@ class Estimator:
                                   np.diag(s.measurement_noise_std), s.alpha, s.beta, s.kappa)
         self._filter_imu = imu
         self._initialised_s = imu.stamp_s
+        self.integrity.start(imu.stamp_s)
         self.counts['initialisations'] += 1
         self._event(imu.stamp_s, 'info',
                     f'initialised: q1 {math.degrees(enc.q1_rad):.2f} deg, q2 '

@@ -94,6 +94,10 @@ class Estimate:
     initialising
         True for the estimates of the first ``initialising_s`` after an initialisation
         (the biases are not yet observed).
+    health, health_reasons
+        ``ok``, ``warn`` or ``error`` and why, from the integrity monitor
+        (:mod:`tethered_ukf.integrity`): never ``ok`` while the innovations say the
+        estimate is wrong.
 
     """
 
@@ -121,6 +125,8 @@ class Estimate:
     step_time_s: float
     fusion_stamp_s: float = math.nan
     initialising: bool = False
+    health: str = 'ok'
+    health_reasons: tuple[str, ...] = ()
 
 
 def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample,
