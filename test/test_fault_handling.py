@@ -1,0 +1,234 @@
+"""The estimator meets bad data: gated, held, limited, reset, and always reported."""
+
+from dataclasses import replace
+import math
+
+import numpy as np
+import pytest
+from tethered_ukf import bag
+from tethered_ukf import quaternion as quat
+from tethered_ukf.config import default_config_path
+from tethered_ukf.conversions import sample_from_record
+from tethered_ukf.estimator import Estimator, EstimatorSettings
+from tethered_ukf.integrity import IntegrityMonitor
+from tethered_ukf.plausibility import ImuPlausibility
+from tethered_ukf.replay import input_topics, read_truth
+from tethered_ukf.samples import ImuSample
+from tethered_ukf.scheduling import feed
+
+SHIPPED = default_config_path('x').parent.parent / 'bags' / 'experiment1_seed1'
+SECONDS = 15.0
+T0 = 1000.0
+
+
+@pytest.fixture(scope='module')
+def flight():
+    """Read the first seconds of the shipped flight: samples in arrival order, truth."""
+    settings = EstimatorSettings.load(overrides={'platform_motion': 'known'})
+    topics = input_topics(settings)
+    by_topic = {t: s for s, t in topics.items()}
+    samples = []
+    with bag.BagReader(SHIPPED) as reader:
+        truth = read_truth(reader)
+        stop = reader.start_ns + int(SECONDS * 1e9)
+        for topic, log_ns, record in reader.records(list(topics.values())):
+            if log_ns >= stop:
+                break
+            sensor = by_topic[topic]
+            samples.append((sensor, sample_from_record(
+                sensor, record, settings.parameters['encoder_joint_names'])))
+    return samples, truth
+
+
+def run(flight, change=lambda sensor, s: s, **overrides):
+    """Feed the flight through ``change``; return the estimator, estimates and errors."""
+    samples, truth = flight
+    est = Estimator(EstimatorSettings.load(overrides={'platform_motion': 'known',
+                                                      **overrides}))
+    estimates = []
+    for sensor, sample in samples:
+        sample = change(sensor, sample)
+        if sample is not None:
+            e = feed(est, sensor, sample)
+            if e is not None:
+                estimates.append(e)
+    rows = {round(t, 3): i for i, t in enumerate(truth.stamp_s)}
+    index = np.array([rows[round(e.stamp_s, 3)] for e in estimates])
+    t = np.array([e.stamp_s for e in estimates]) - T0
+    tether = np.array([e.tether for e in estimates])
+    error = np.abs(tether - truth.tether[index])
+    error[:, :2] = np.degrees(error[:, :2])
+    yaw = np.array([quat.euler_from_quaternion(e.quaternion)[2] for e in estimates])
+    true_yaw = np.array([quat.euler_from_quaternion(q)[2] for q in truth.quaternion[index]])
+    yaw_error = np.degrees(np.abs(np.angle(np.exp(1j * (yaw - true_yaw)))))
+    return est, estimates, t, np.column_stack((error, yaw_error))
+
+
+def between(t, a, b):
+    return (t >= a) & (t < b)
+
+
+def levels(estimates, mask):
+    return {e.health for e, m in zip(estimates, mask) if m}
+
+
+def test_clean_data_is_never_gated_and_healthy_after_initialising(flight):
+    est, estimates, t, error = run(flight)
+    assert not any(reason == 'innovation gate' for _, reason in est.rejected)
+    assert est.counts.get('imu_samples_held', 0) == 0 and est.counts.get('bias_limited', 0) == 0
+    settled = [e for e in estimates if not e.initialising]
+    assert settled and all(e.health == 'ok' for e in settled)
+    assert all(e.health == 'warn' and 'initialising' in e.health_reasons
+               for e in estimates if e.initialising)
+
+
+@pytest.mark.parametrize('field, spike', [('gyro_rad_s', [0.0, 0.0, 10.0]),
+                                          ('accel_m_s2', [50.0, 0.0, 0.0])])
+def test_an_impossible_imu_sample_is_held_not_integrated(flight, field, spike):
+    # Integrated, one +10 rad/s sample turned the yaw by 37.7 deg for the rest of the flight.
+    clean = run(flight)[3]
+
+    def change(sensor, s):
+        if sensor == 'imu' and abs(s.stamp_s - (T0 + 8.0)) < 1e-6:
+            return replace(s, **{field: np.asarray(getattr(s, field)) + spike})
+        return s
+
+    est, estimates, t, error = run(flight, change)
+    assert est.counts['imu_samples_held'] == 1
+    assert np.abs(error - clean).max() < 0.05            # deg / m: as if nothing happened
+    held = between(t, 8.05, 8.5)
+    assert levels(estimates, held) == {'warn'}
+    assert any('implausible IMU sample held' in r
+               for e, m in zip(estimates, held) if m for r in e.health_reasons)
+
+
+def test_an_altimeter_outlier_burst_is_gated_and_reported(flight):
+    # Fused, +5 m for 1 s put q3 2.68 m (65 sigma) off, 17 s to recover.
+    def change(sensor, s):
+        if sensor == 'altimeter' and T0 + 10.0 <= s.stamp_s < T0 + 11.0:
+            return replace(s, range_m=s.range_m + 5.0)
+        return s
+
+    est, estimates, t, error = run(flight, change)
+    assert est.rejected[('altimeter', 'innovation gate')] == 10
+    assert error[between(t, 10.0, 15.0), 2].max() < 0.05
+    assert levels(estimates, between(t, 10.1, 11.0)) == {'error'}
+
+
+def test_a_magnetic_disturbance_is_gated_and_yaw_holds(flight):
+    # Fused, 43 uT sideways for 3 s gave a 15.9 deg yaw error.
+    def change(sensor, s):
+        if sensor == 'magnetometer' and T0 + 10.0 <= s.stamp_s < T0 + 13.0:
+            return replace(s, field_T=np.asarray(s.field_T) + [0.0, 43e-6, 0.0])
+        return s
+
+    est, estimates, t, error = run(flight, change)
+    assert est.rejected[('magnetometer', 'innovation gate')] == 30
+    assert error[between(t, 10.0, 15.0), 3].max() < 1.0
+    assert levels(estimates, between(t, 10.1, 13.0)) == {'error'}
+
+
+def test_tether_slack_is_gated_for_its_duration_and_reported(flight):
+    # Fused, encoders +8/+4 deg for 4 s put q1 10.4 deg off and left a 4.5 deg yaw offset.
+    clean = run(flight)[3]
+
+    def change(sensor, s):
+        if sensor == 'encoders' and T0 + 8.0 <= s.stamp_s < T0 + 12.0:
+            return replace(s, q1_rad=s.q1_rad + math.radians(8.0),
+                           q2_rad=s.q2_rad + math.radians(4.0))
+        return s
+
+    est, estimates, t, error = run(flight, change)
+    assert est.rejected[('encoders', 'innovation gate')] == 400
+    assert est.counts.get('encoders_resets', 0) == 0        # shorter than the lock-out time
+    assert error[between(t, 8.0, 15.0), :2].max() < 0.5
+    assert levels(estimates, between(t, 8.1, 12.0)) == {'error'}
+    # Within 2x the clean run's error (RMS per variable) from 1 s after the slack ends (the
+    # integrity window, plus the fusion lag by which the health trails the estimate).
+    after = between(t, 13.1, 15.0)
+    rms = np.sqrt(np.mean(error[after] ** 2, axis=0))
+    assert np.all(rms <= 2.0 * np.sqrt(np.mean(clean[after] ** 2, axis=0)))
+    assert levels(estimates, after) == {'ok'}
+
+
+def test_a_sensor_that_disagrees_for_good_is_never_locked_out(flight):
+    # A permanent +10 deg offset of q1 (a re-mounted encoder): gated, then after
+    # gating.encoders_reset_after_s the tether angles are reset to the encoders and fused.
+    def change(sensor, s):
+        if sensor == 'encoders' and s.stamp_s >= T0 + 5.0:
+            return replace(s, q1_rad=s.q1_rad + math.radians(10.0))
+        return s
+
+    est, estimates, t, error = run(flight, change, **{'gating.encoders_reset_after_s': 2.0})
+    assert est.counts['encoders_resets'] == 1
+    assert sum(n for (s, r), n in est.rejected.items() if r == 'innovation gate') <= 210
+    assert any('encoders gated out for too long' in r for e in estimates
+               for r in e.health_reasons)
+    tail = between(t, 10.0, 15.0)
+    assert error[tail, 0] == pytest.approx(np.full(tail.sum(), 10.0), abs=0.3)
+    assert all('encoders' in e.nis for e, m in zip(estimates, tail) if m)
+
+
+def test_bias_estimates_are_held_at_their_limits_and_reported(flight):
+    est, estimates, t, error = run(flight, **{'limits.gyro_bias_deg_s': 1e-3})
+    assert est.counts['bias_limited'] > 0
+    limit = math.radians(1e-3)
+    assert max(np.abs(e.gyro_bias_rad_s).max() for e in estimates) <= limit * (1 + 1e-12)
+    assert any('a bias estimate is at its limit' in e.health_reasons for e in estimates)
+
+
+def test_one_far_future_stamp_latches_no_sensor_out(flight):
+    def change(sensor, s):
+        if sensor == 'encoders' and abs(s.stamp_s - (T0 + 8.0)) < 1e-6:
+            return replace(s, stamp_s=s.stamp_s + 1000.0)
+        return s
+
+    est, estimates, t, error = run(flight, change)
+    assert est.rejected[('encoders', 'implausible stamp (ahead of the IMU)')] == 1
+    assert all('encoders' in e.nis for e, m in zip(estimates, between(t, 8.2, 15.0)) if m)
+    assert error[between(t, 8.0, 15.0), :2].max() < 0.3
+
+
+def test_a_backward_time_jump_resets_cleanly_and_estimation_resumes(flight):
+    # A looped bag: every stamp from 10 s on is 10 s earlier.
+    def change(sensor, s):
+        if s.stamp_s >= T0 + 10.0:
+            s = replace(s, stamp_s=s.stamp_s - 10.0)
+            if isinstance(s, ImuSample):
+                s = replace(s, stamp_ns=round(s.stamp_s * 1e9))
+        return s
+
+    est = run(flight, change)[0]
+    assert est.counts['time_jumps'] == 1 and est.counts['initialisations'] == 2
+    assert est.last_estimate is not None and est.last_estimate.stamp_s < T0 + 5.1
+
+
+def test_imu_plausibility_accepts_a_real_step_after_confirmation():
+    check = ImuPlausibility(300.0, 30.0, confirm=3)
+
+    def imu(k, a):
+        return ImuSample(k * 0.01, np.array([0.0, 0.0, a]), np.zeros(3), k)
+    first = imu(0, 9.8)
+    assert check.check(first) == (first, True)
+    held = [check.check(imu(k, 59.8)) for k in (1, 2)]
+    assert [ok for _, ok in held] == [False, False]
+    assert all(s.accel_m_s2[2] == 9.8 and s.stamp_ns == k for (s, _), k in zip(held, (1, 2)))
+    assert check.check(imu(3, 59.8))[1]                  # the third agreeing sample: real
+    assert check.check(imu(4, 59.9))[1]
+
+
+def test_the_integrity_monitor_returns_to_ok_only_when_consistent_again():
+    monitor = IntegrityMonitor(1.0, 3.0, 10.0, {'encoders': 0.5})
+    monitor.start(0.0)
+    for k in range(100):
+        monitor.predicted('encoders', k * 0.01, 1.0, True)
+    assert monitor.health(0.99, False).level == 'ok'
+    for k in range(100, 120):
+        monitor.predicted('encoders', k * 0.01, 60.0, False)
+    health = monitor.health(1.19, False)
+    assert health.level == 'error' and any('rejected by the innovation gate' in r
+                                           for r in health.reasons)
+    for k in range(120, 240):
+        monitor.predicted('encoders', k * 0.01, 1.0, True)
+    assert monitor.health(2.39, False).level == 'ok'
+    assert monitor.health(3.0, False).reasons == ('no encoders fused for 0.6 s',)
