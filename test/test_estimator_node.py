@@ -248,7 +248,9 @@ def test_diagnostics_report_the_inputs_and_an_error_when_the_imu_goes_stale(live
 
     assert live.spin_until(estimating, 3.0)
     first = estimating()[0]
-    assert first['level'] == bytes([0]) and first['message'] == 'estimating'
+    # Nothing wrong but, in a window that holds the first 3 s after the start, initialising.
+    assert (first['level'], first['message']) in ((bytes([0]), 'estimating'),
+                                                  (bytes([1]), 'initialising'))
     assert float(first['output rate [Hz]']) == pytest.approx(100.0, abs=0.5)
     assert float(first['step time mean [ms]']) > 0.0
     assert float(first['NIS encoders mean (2 dof)']) < 6.0

@@ -137,7 +137,10 @@ def test_sim_node_estimator_node_and_recorder_track_the_truth_at_100_hz(tmp_path
     busy = [d for d in diagnostics if d['output rate [Hz]'] != '0.0']
     assert busy and all(d['BLAS threads'] == '1' for d in busy)
     assert all(abs(float(d['output rate [Hz]']) - 100.0) < 1.0 for d in busy[:-1])
-    assert all(d['level'] == 0 for d in busy[:-1]), [d['message'] for d in busy]
+    # OK throughout, but WARN 'initialising' over the first 3 s of estimates.
+    assert all(d['level'] == 0 or (d['level'] == 1 and d['message'] == 'initialising')
+               for d in busy[:-1]), [d['message'] for d in busy]
+    assert busy[0]['message'] == 'initialising' and busy[-2]['level'] == 0
 
 
 def test_bag_player_into_estimator_node_equals_the_offline_replay(tmp_path, processes):

@@ -76,6 +76,7 @@ __all__ = ['EstimatorNode', 'blas_threads', 'main']
 _OK, _WARN, _ERROR = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN),
                       ord(DiagnosticStatus.ERROR))
 _LEVEL_NAMES = {_OK: 'OK', _WARN: 'WARN', _ERROR: 'ERROR'}
+_HEALTH_LEVELS = {'ok': _OK, 'warn': _WARN, 'error': _ERROR}
 
 
 @dataclass
@@ -106,6 +107,8 @@ class _Window:
     latency_wall_s: list[float] = field(default_factory=list)
     nis: dict[str, list[float]] = field(default_factory=dict)
     resets: list[str] = field(default_factory=list)
+    health_level: int = 0
+    health_reasons: tuple[str, ...] = ()
 
 
 def _python_value(value: Any) -> Any:
@@ -315,6 +318,10 @@ class EstimatorNode(Node):
             self._run[name].append(value)
         for sensor, value in estimate.nis.items():
             w.nis.setdefault(sensor, []).append(value)
+        # The window reports its worst estimate's health (the latest of equal levels).
+        level = _HEALTH_LEVELS[estimate.health]
+        if level >= w.health_level and estimate.health_reasons:
+            w.health_level, w.health_reasons = level, estimate.health_reasons
 
     def _log_events(self) -> None:
         log = self.get_logger()
@@ -403,9 +410,9 @@ class EstimatorNode(Node):
                 continue
             mean = float(np.mean(values))
             nis_values.append(KeyValue(key=f'NIS {sensor} mean ({dof} dof)', value=f'{mean:.3f}'))
-            if len(values) >= 5 and mean > 3.0 * dof:
-                reasons.append((_WARN, f'{sensor} NIS {mean:.1f} (expected {dof}): measurements '
-                                       'disagree with the filter'))
+        # The estimator's integrity monitor: gated sensors, inconsistent innovations, held
+        # IMU samples, biases at their limits, initialising (tethered_ukf/integrity.py).
+        reasons.extend((w.health_level, text) for text in w.health_reasons)
         level = max([lvl for lvl, _ in reasons], default=_OK)
         message = '; '.join(text for lvl, text in sorted(reasons, key=lambda r: -r[0])) or \
             'estimating'
