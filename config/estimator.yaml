@@ -31,7 +31,8 @@
       magnetometer_stamp_offset_s: 0.0
       altimeter_stamp_offset_s: 0.0
       platform_stamp_offset_s: 0.0
-      max_stamp_lead_s: 1.0        # stamps further ahead of the IMU are rejected
+      max_stamp_lead_s: 5.0        # stamps further ahead of the IMU are rejected (a busy
+                                   # executor may hold the IMU back a second or more)
     noise:                         # paper Table I
       accel_density_ug_rthz: 400.0 # InvenSense MPU-6000
       gyro_rms_deg_s: 0.05

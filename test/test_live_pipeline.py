@@ -145,7 +145,10 @@ def test_sim_node_estimator_node_and_recorder_track_the_truth_at_100_hz(tmp_path
 
 def test_bag_player_into_estimator_node_equals_the_offline_replay(tmp_path, processes):
     seconds = 15.0
-    node = estimator(processes)
+    # A lag of 0.2 s of bag time (0.1 s of wall time at --rate 2): a loaded machine may
+    # deliver a message tens of ms late, and within the lag lateness changes nothing.
+    lag = 0.2
+    node = estimator(processes, '-p', f'timing.fusion_lag_s:={lag}')
     recorder = processes('recorder', '--out', str(tmp_path / 'live'), '--topics', *OUTPUTS,
                          '--discovery-timeout', '60', '--ros-args', '-p', 'use_sim_time:=true')
     # The recorder creates its bag once subscribed; then give the matching a moment.
@@ -156,15 +159,16 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(tmp_path, proc
     player = processes('bag_player', str(SHIPPED), '--clock', '--rate', '2', '--duration',
                        str(seconds), '--topics', *INPUTS, '--wait-for', *INPUTS, '/clock',
                        '--delay', '1.0')
-    offline = replay(SHIPPED, EstimatorSettings.load())
+    offline = replay(SHIPPED, EstimatorSettings.load(overrides={'timing.fusion_lag_s': lag}))
     wait(player, 120.0)
     time.sleep(1.0)
-    stop(node)
+    node_err = stop(node)
     stop(recorder)
     with bag.BagReader(tmp_path / 'live') as reader:
         live = recorded_estimates(reader)
     diff = compare(live, offline.series, CLOSE['q3_m'], CLOSE['attitude_deg'])
-    assert diff['common'] == len(live.stamp_s) == int(seconds * 100) - 5, diff
+    diff['node'] = node_err.splitlines()[-1:]
+    assert diff['common'] == len(live.stamp_s) == int(seconds * 100) - round(lag * 100), diff
     for key, limit in TOLERANCE.items():
         assert diff[key] <= limit, diff
     # Late samples are rare and their effect transient.

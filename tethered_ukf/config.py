@@ -415,7 +415,7 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
          f'Added to every {sensor} stamp before fusion (negative for a driver that stamps '
          'on reception, by its latency)', 's', low=-1.0, high=1.0, read_only=True)
       for sensor in ('encoders', 'magnetometer', 'altimeter', 'platform')),
-    _p('timing.max_stamp_lead_s', 1.0,
+    _p('timing.max_stamp_lead_s', 5.0,
        'An aiding sample stamped further than this after the newest IMU sample is '
        'rejected as implausible', 's', low=0.01, high=60.0, read_only=True),
     # Noise, paper Table I.

@@ -189,7 +189,7 @@ class EstimatorSettings:
     max_imu_gap_s: float
     fusion_lag_s: float = 0.05
     stamp_offsets_s: Mapping[str, float] = field(default_factory=dict)
-    max_stamp_lead_s: float = 1.0
+    max_stamp_lead_s: float = 5.0
     initialising_s: float = 3.0
     faults: FaultSettings = field(default_factory=lambda: FaultSettings())
     parameters: Mapping[str, Any] = field(default_factory=dict)

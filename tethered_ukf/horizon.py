@@ -43,6 +43,8 @@ __all__ = ['FusionHorizon', 'Interval', 'JUMP_CONFIRM', 'TimeJump']
 JUMP_CONFIRM = 3
 #: At most this many aiding samples wait in the buffer (the oldest go first).
 _AIDING_CAPACITY = 4000
+#: Slack of the horizon's comparison of stamps, s.
+_STAMP_SLACK_S = 1e-6
 #: At most this many IMU samples wait (seconds of 100 Hz data beyond any sane lag).
 _IMU_CAPACITY = 2000
 
@@ -193,7 +195,10 @@ class FusionHorizon:
         ``t_k + lag``. Aiding samples stamped before the first IMU sample of a time base
         are released with it.
         """
-        while self._imu and self._imu[0].stamp_s <= self.newest_imu.stamp_s - self.lag_s:
+        # 1 us of slack: float seconds would make a lag of whole periods release a step
+        # late or early depending on rounding.
+        while self._imu and (self._imu[0].stamp_s
+                             <= self.newest_imu.stamp_s - self.lag_s + _STAMP_SLACK_S):
             imu = self._imu.popleft()
             measurements = []
             aiding = self._aiding
