@@ -9,6 +9,8 @@ paper's row, and the consistency: the NEES averaged over runs and time, with the
 band of a run-average over that many runs (:func:`tethered_ukf.evaluation.nees_band`),
 and the per-sensor NIS. ``--json`` prints the same as one JSON object, with each seed's
 RMS errors beside the means. The progress bar goes to stderr, with ``--json`` too.
+
+``--faults`` runs the fault-injection suite instead (:mod:`tethered_ukf.commands.faults`).
 """
 
 from __future__ import annotations
@@ -62,9 +64,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``evaluate`` options."""
     parser.add_argument('--scenario', default='experiment1',
                         help='scenario name or file (default experiment1)')
-    parser.add_argument('--seeds', nargs='+', default=['20'],
+    parser.add_argument('--seeds', nargs='+', default=None,
                         help='seeds: a list (101 102 103), a range (1-20) or a count N '
-                             '(seeds 1..N); default 20')
+                             '(seeds 1..N); default 20, with --faults 1')
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
                         help='parallel processes (default: the number of cores)')
     parser.add_argument('--duration', type=float, default=None, metavar='S',
@@ -77,6 +79,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.add_argument('--plots', type=Path,
                         help='write Figs. 3, 4, 7 of the first seed to this directory')
+    parser.add_argument('--faults', action='store_true',
+                        help='run the fault-injection suite: one clean run and one run per '
+                             'fault of tethered_ukf/sim/faults.py per seed')
+    parser.add_argument('--fault', action='append', default=[], metavar='NAME',
+                        help='with --faults: only this fault (repeatable; default all)')
+    parser.add_argument('--fault-start', type=float, default=None, metavar='S',
+                        help='with --faults: start every fault at S s (default: 32 s, the '
+                             'stuck encoder 24.5 s, during a platform move)')
 
 
 def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
@@ -120,7 +130,7 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
     return out
 
 
-def _check_inputs(args: argparse.Namespace) -> None:
+def _check_inputs(args: argparse.Namespace) -> dict[str, Any]:
     """Refuse, before any seed runs, what every seed's simulation would refuse."""
     from ..config import ConfigError
     from ..sim.command import parse_overrides
@@ -138,6 +148,7 @@ def _check_inputs(args: argparse.Namespace) -> None:
                            '(feedback: estimate), which needs the estimator in the loop; '
                            'evaluate simulates on truth feedback: pass --scenario FILE, a copy '
                            f'of {scenario["path"]} with feedback: truth')
+    return scenario
 
 
 def run(args: argparse.Namespace) -> int:
@@ -148,12 +159,19 @@ def run(args: argparse.Namespace) -> int:
     from ..report import format_table, NEES_LEGEND, plural
 
     try:
-        seeds = parse_seeds(args.seeds)
+        seeds = parse_seeds(args.seeds or (['1'] if args.faults else ['20']))
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     if args.jobs < 1:
         raise CommandError('--jobs must be at least 1')
-    _check_inputs(args)
+    if not args.faults and (args.fault or args.fault_start is not None):
+        raise CommandError('--fault and --fault-start need --faults')
+    scenario = _check_inputs(args)
+    if args.faults:
+        if args.plots:
+            raise CommandError('--plots is not available with --faults')
+        from .faults import run_faults
+        return run_faults(args, seeds, float(scenario['duration_s']))
     config = str(args.config) if args.config else None
     runs: list[dict[str, Any]] = []
     # The bar goes to stderr even with --json (stdout holds only the JSON): a run takes
