@@ -342,6 +342,7 @@ class Estimator:
         self._last_estimate = None
         self._gated_since: dict[str, float] = {}
         self._gated_sample: dict[str, Sample] = {}
+        self._carried_biases: tuple[np.ndarray, np.ndarray] | None = None
         self.integrity.clear()
         if reason != 'start':
             self.counts['resets'] += 1
@@ -433,7 +434,12 @@ class Estimator:
         self._platform_sample = None
         self._imu_check.reset()
         self._last_output_imu = None
+        # An outage or a new time base says nothing against the sensor biases: carry them
+        # (and their covariance) into the next initialisation, whose tilt and yaw they
+        # correct, instead of learning them again (0.7 deg of yaw for 28 s and more).
+        carried = self._bias_estimate()
         self.reset(f'IMU stamps jumped {direction} by {abs(jump.jump_s):.3f} s')
+        self._carried_biases = carried
 
     @staticmethod
     def _finite(*values: Any) -> bool:
@@ -663,6 +669,13 @@ class Estimator:
         return ukf.predict_measurement(prediction, fusion.stacked_h(self._model, prediction,
                                                                     kept)), kept
 
+    def _bias_estimate(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Return the running filter's biases and their covariance, or None."""
+        if self._ukf is None:
+            return None
+        rows = slice(model.BA.start, model.BM.stop)
+        return self._ukf.x[rows].copy(), self._ukf.P[rows, rows].copy()
+
     def _limit_biases(self, x: np.ndarray, stamp_s: float) -> None:
         """Hold the bias estimates within their limits (reported when they reach them)."""
         limits = self.settings.faults.bias_limits
@@ -730,8 +743,11 @@ class Estimator:
         v_platform, q_platform, known = self._platform(imu.stamp_s)
         enc, mag, alt = first['encoders'], first['magnetometer'], first['altimeter']
         accel = np.mean(self._accel_window, axis=0) if self._accel_window else imu.accel_m_s2
+        carried = self._carried_biases
+        biases = carried[0] if carried is not None else np.zeros(9)
         try:
-            q = attitude_from_gravity_and_field(accel, mag.field_T, prm.earth_field_enu_T)
+            q = attitude_from_gravity_and_field(accel - biases[:3], mag.field_T - biases[6:],
+                                                prm.earth_field_enu_T)
             q3 = tether_length_from_altimeter(alt.range_m, enc.q1_rad, enc.q2_rad, q,
                                               q_platform, prm)
         except ValueError as exc:
@@ -743,8 +759,14 @@ class Estimator:
         x0[model.V] = v_platform
         x0[model.Q] = q
         s = self.settings
+        S0 = np.diag(s.initial_std)
+        if carried is not None:
+            x0[model.BA.start:model.BM.stop] = biases
+            S0[model.BA.start:, model.BA.start:] = np.linalg.cholesky(carried[1])
+            self._carried_biases = None
+            self.counts['biases_carried'] += 1
         self._sv_known = known
-        self._ukf = SquareRootUKF(x0, np.diag(s.initial_std), self._process_noise(known),
+        self._ukf = SquareRootUKF(x0, S0, self._process_noise(known),
                                   np.diag(s.measurement_noise_std), s.alpha, s.beta, s.kappa)
         self._filter_imu = imu
         self._initialised_s = imu.stamp_s
