@@ -232,3 +232,21 @@ def test_the_integrity_monitor_returns_to_ok_only_when_consistent_again():
         monitor.predicted('encoders', k * 0.01, 1.0, True)
     assert monitor.health(2.39, False).level == 'ok'
     assert monitor.health(3.0, False).reasons == ('no encoders fused for 0.6 s',)
+
+
+def test_after_an_imu_outage_the_filter_restarts_with_its_biases(flight):
+    # A 1 s IMU outage resets the filter; the biases it had learnt (and their covariance)
+    # carry into the new initialisation, so 2 s after the outage every variable is within
+    # 2x the clean run's error (relearnt from zero, a tilt/bias ambiguity of hover lasted
+    # for tens of seconds).
+    _, _, t_clean, clean = run(flight)
+
+    def change(sensor, s):
+        return None if sensor == 'imu' and T0 + 8.0 <= s.stamp_s < T0 + 9.0 else s
+
+    est, estimates, t, error = run(flight, change)
+    assert est.counts['time_jumps'] == 1 and est.counts['biases_carried'] == 1
+    assert est.counts['initialisations'] == 2
+    window, clean_window = between(t, 11.0, 15.0), between(t_clean, 11.0, 15.0)
+    rms = np.sqrt(np.mean(error[window] ** 2, axis=0))
+    assert np.all(rms <= 2.0 * np.sqrt(np.mean(clean[clean_window] ** 2, axis=0)))
