@@ -405,12 +405,22 @@ class Estimator:
             raise TypeError(f'not a sensor sample: {type(sample).__name__}')
         if reason is None and not math.isfinite(sample.stamp_s):
             reason = 'non-finite stamp'
+        plausible = None
+        if sensor == 'imu' and reason == 'non-finite' and math.isfinite(sample.stamp_s):
+            held = self._imu_check.hold(sample, self.settings.max_imu_gap_s)
+            if held is not None:
+                self.rejected[(sensor, 'non-finite (held)')] += 1
+                self.counts['imu_samples_held'] += 1
+                self.integrity.hold('non-finite IMU samples held', sample.stamp_s)
+                # its values rejected, the last plausible ones stand in at its stamp
+                sample, reason, plausible = held, None, False
         if reason is None:
             if sensor == 'imu':
-                sample, plausible = self._imu_check.check(sample)
-                if not plausible:
-                    self.counts['imu_samples_held'] += 1
-                    self.integrity.hold('implausible IMU sample held', sample.stamp_s)
+                if plausible is None:       # a held sample is not judged again
+                    sample, plausible = self._imu_check.check(sample)
+                    if not plausible:
+                        self.counts['imu_samples_held'] += 1
+                        self.integrity.hold('implausible IMU sample held', sample.stamp_s)
                 result = self.horizon.push_imu(sample)
                 if isinstance(result, TimeJump):
                     self._time_jump(result)

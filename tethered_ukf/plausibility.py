@@ -10,7 +10,8 @@ explaining it with the biases. Such a sample is replaced by the last plausible o
 zero-order hold at the new stamp), counted and reported. When
 ``imu.implausible_confirm`` consecutive samples are all implausible against the last
 plausible one but agree with each other, the change is real (a hard landing, a mounting
-shock) and they are accepted from then on.
+shock) and they are accepted from then on. A sample with non-finite values is held the
+same way for up to ``max_imu_gap_s`` (a burst of NaNs is no outage to reset for).
 """
 
 from __future__ import annotations
@@ -56,6 +57,19 @@ class ImuPlausibility:
         dw = np.linalg.norm(np.asarray(sample.gyro_rad_s) - np.asarray(reference.gyro_rad_s))
         da = np.linalg.norm(np.asarray(sample.accel_m_s2) - np.asarray(reference.accel_m_s2))
         return dw <= self.max_angular_accel_rad_s2 * dt and da <= self.max_accel_step_m_s2
+
+    def hold(self, sample: ImuSample, max_age_s: float) -> ImuSample | None:
+        """
+        Return the last plausible sample's values at ``sample``'s stamp, or None.
+
+        For a sample that cannot be used at all (non-finite values): the stream stays
+        continuous for up to ``max_age_s`` after the last plausible sample, instead of a gap
+        that resets the filter. None when there is nothing recent to hold.
+        """
+        last = self._last
+        if last is None or not 0.0 < sample.stamp_s - last.stamp_s <= max_age_s:
+            return None
+        return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns)
 
     def check(self, sample: ImuSample) -> tuple[ImuSample, bool]:
         """
