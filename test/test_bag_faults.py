@@ -49,8 +49,8 @@ def simulated(tmp_path_factory):
 @pytest.fixture(scope='module')
 def clean(simulated):
     """Replay the undamaged bag."""
-    result = replay(simulated, settings())
-    assert len(result.estimates) == 1000 - LAG_SAMPLES and not result.problems
+    result = replay(simulated, settings(), keep_estimates=True)
+    assert len(result.estimates) == result.count == 1000 - LAG_SAMPLES and not result.problems
     return result
 
 
@@ -186,7 +186,7 @@ def test_a_cut_mcap_is_salvaged_up_to_its_last_whole_chunk(simulated, clean, tmp
     assert summary['rms']['q1_deg'] < 0.2
     # Every estimate but those of the last instants matches the undamaged replay.
     result = replay(damaged, settings())
-    n = len(result.estimates) - 2
+    n = result.count - 2
     np.testing.assert_array_equal(result.series.state[:n], clean.series.state[:n])
     with bag.BagReader(out) as reader:
         assert reader.message_count('tethered_ukf/tether') == summary['estimates']

@@ -50,7 +50,8 @@ def flight(tmp_path_factory):
                     ticks.setdefault(log_ns, []).append((topic, msgtype, data))
         truth = {int(r.stamp_ns): r for r in reader.read('/sim/truth/tether')
                  if r.stamp_ns < stop}
-    return {'ticks': sorted(ticks.items()), 'replay': replay(path, EstimatorSettings.load()),
+    return {'ticks': sorted(ticks.items()),
+            'replay': replay(path, EstimatorSettings.load(), keep_estimates=True),
             'truth': truth}
 
 

@@ -7,6 +7,7 @@ values (``noise.random_std=false``), since the paper's "random up to sigma" draw
 filter tuned at sigma conservative.
 """
 
+import dataclasses
 import json
 from pathlib import Path
 import re
@@ -18,8 +19,10 @@ import pytest
 from tethered_ukf import bag
 from tethered_ukf.cli import main as cli_main
 from tethered_ukf.estimator import EstimatorSettings
-from tethered_ukf.evaluation import nees, nees_band, nis_by_sensor, rms_errors, RMS_KEYS
+from tethered_ukf.evaluation import (EstimateSeries, nees, nees_band, nis_by_sensor,
+                                     rms_errors, RMS_KEYS, series_from_outputs)
 from tethered_ukf.replay import replay
+from tethered_ukf.report import score
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ROOT / 'bags' / 'experiment1_seed1'
@@ -42,13 +45,14 @@ def settings(mode, **overrides):
 
 @pytest.fixture(scope='module')
 def shipped():
-    return {mode: replay(SHIPPED, settings(mode)) for mode in ('known', 'unknown')}
+    return {mode: replay(SHIPPED, settings(mode), keep_estimates=True)
+            for mode in ('known', 'unknown')}
 
 
 @pytest.mark.parametrize('mode', ['known', 'unknown'])
 def test_shipped_bag_gives_the_documented_table(shipped, mode):
     result = shipped[mode]
-    assert len(result.estimates) == 5000 - LAG_SAMPLES and result.counts.get('resets', 0) == 0
+    assert result.count == 5000 - LAG_SAMPLES and result.counts.get('resets', 0) == 0
     rms = rms_errors(result.series, result.truth)
     for key in RMS_KEYS:
         assert rms[key] == pytest.approx(DOCUMENTED[mode][key], rel=1e-3), key
@@ -103,12 +107,48 @@ def written(tmp_path_factory):
 def test_replay_is_deterministic(shipped, written):
     """Two replays of one bag (one also writing its estimates) agree bit for bit."""
     a, (_, b) = shipped['known'], written
-    np.testing.assert_array_equal(a.series.state, b.series.state)
-    np.testing.assert_array_equal(a.series.covariance, b.series.covariance)
-    np.testing.assert_array_equal(a.series.stamp_s, b.series.stamp_s)
+    assert b.estimates is None and b.series.covariance is None
+    for name in ('stamp_s', 'state', 'variance', 'nis', 'fused', 'nees_values'):
+        np.testing.assert_array_equal(getattr(a.series, name), getattr(b.series, name))
 
 
-def test_output_bag_holds_the_estimates(written):
+@pytest.mark.parametrize('mode', ['known', 'unknown'])
+def test_streamed_scores_are_those_of_the_full_covariances(shipped, mode):
+    """The replay's NEES, taken estimate by estimate, is the whole-run one of its Estimates."""
+    result = shipped[mode]
+    full = EstimateSeries.from_estimates(result.estimates)
+    assert full.covariance.shape == (5000 - LAG_SAMPLES, 19, 19)
+    assert result.series.covariance is None
+    stamps, streamed = nees(result.series, result.truth)
+    full_stamps, values = nees(full, result.truth)
+    np.testing.assert_array_equal(stamps, full_stamps)
+    assert len(values) == result.count and 1.0 < values.mean() < 30.0
+    np.testing.assert_allclose(streamed, values, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(result.series.variance,
+                                  np.diagonal(full.covariance, axis1=1, axis2=2))
+    streamed_score = score(result)
+    full_score = score(dataclasses.replace(result, series=full))
+    for key in ('rms', 'estimates', 'step_time_ms', 'data_s'):
+        assert streamed_score[key] == pytest.approx(full_score[key], rel=1e-12), key
+    nees_mean = full_score['nees']['mean']
+    assert streamed_score['nees']['mean'] == pytest.approx(nees_mean, rel=1e-12)
+    assert streamed_score['nis'].keys() == full_score['nis'].keys() == {
+        'encoders', 'altimeter', 'magnetometer'}
+    for sensor, stats in full_score['nis'].items():
+        assert streamed_score['nis'][sensor] == pytest.approx(stats, rel=1e-12), sensor
+
+
+def test_a_series_without_covariances_refuses_another_truths_nees(shipped):
+    known, unknown = shipped['known'], shipped['unknown']
+    with pytest.raises(ValueError, match='hold no covariances'):
+        nees(known.series, unknown.truth)
+    recorded = series_from_outputs(known.series.stamp_s, known.series.state[:, :3],
+                                   known.series.state[:, 6:10])
+    with pytest.raises(ValueError, match='hold no covariances'):
+        nees(recorded, known.truth)
+
+
+def test_output_bag_holds_the_estimates(shipped, written):
     out, result = written
     with bag.BagReader(out) as reader:
         assert reader.topics == {'/tethered_ukf/odom': bag.ODOMETRY,
@@ -118,7 +158,9 @@ def test_output_bag_holds_the_estimates(written):
             assert reader.message_count(topic) == 5000 - LAG_SAMPLES
         tether = reader.read('/tethered_ukf/tether')
         odom = reader.read('/tethered_ukf/odom')
-    e = result.estimates[1234]
+    assert result.count == 5000 - LAG_SAMPLES
+    # The written run is the shipped fixture's, bit for bit (test_replay_is_deterministic).
+    e = shipped['known'].estimates[1234]
     assert tether[1234].stamp_ns == round(e.stamp_s * 1e9)
     np.testing.assert_allclose(tether[1234].position, e.tether)
     np.testing.assert_allclose(tether[1234].effort, e.tether_std)
@@ -174,7 +216,7 @@ def test_sqlite3_bags_replay_too(short_scenario, tmp_path):
                      '2', '--out', str(out), '--storage', 'sqlite3', '--quiet']) == 0
     assert any(p.suffix == '.db3' for p in out.iterdir())
     result = replay(out, settings('known'))
-    assert len(result.estimates) == 500 - LAG_SAMPLES
+    assert result.count == 500 - LAG_SAMPLES
     rms = rms_errors(result.series, result.truth)
     assert rms['q1_deg'] < 0.2 and rms['q3_m'] < 0.1
 

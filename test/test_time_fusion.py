@@ -160,11 +160,12 @@ def test_samples_delivered_40_ms_late_are_fused_as_if_on_time(bags, noisy):
     assert not late.rejected and not noisy.rejected
     assert late.accepted == noisy.accepted
     assert late.accepted['altimeter'] == late.accepted['magnetometer'] == 80
-    assert len(late.estimates) == len(noisy.estimates) > 700
+    assert late.count == noisy.count > 700
     np.testing.assert_array_equal(late.series.stamp_s, noisy.series.stamp_s)
     np.testing.assert_allclose(late.series.state, noisy.series.state, rtol=0, atol=1e-12)
-    fused = [e for e in late.estimates if 'altimeter' in e.sensors]
-    assert len(fused) == len([e for e in noisy.estimates if 'altimeter' in e.sensors]) > 70
+    fused = late.series.fused_rows('altimeter')
+    np.testing.assert_array_equal(fused, noisy.series.fused_rows('altimeter'))
+    assert fused.sum() > 70
 
 
 def test_samples_delivered_80_ms_late_are_rejected_as_late(bags, capsys):
@@ -175,7 +176,7 @@ def test_samples_delivered_80_ms_late_are_rejected_as_late(bags, capsys):
     # so none is fused, and without them the filter never initialises.
     assert result.rejected == {('altimeter', 'late'): count, ('magnetometer', 'late'): count}
     assert 'altimeter' not in result.accepted and 'magnetometer' not in result.accepted
-    assert result.estimates == []
+    assert result.count == 0 and result.series is None
     # The command line refuses the run and says why.
     assert cli_main(['replay', str(path), '--platform', 'known', '--json']) == 2
     err = capsys.readouterr().err
@@ -193,7 +194,7 @@ def test_a_sensor_late_beyond_the_lag_mid_run_is_never_fused(bags, noisy, tmp_pa
         return log_ns + 80_000_000 if topic == alt and log_ns >= switch else log_ns
 
     path = copy_bag(bags['noisy'], tmp_path / 'late_altimeter', delay)
-    result = replay(path, settings())
+    result = replay(path, settings(), keep_estimates=True)
     late = sum(1 for s, _ in stamps_and_log_times(path, 'altimeter') if s >= switch)
     assert late == 50
     assert result.rejected == {('altimeter', 'late'): late}
@@ -218,9 +219,9 @@ def test_a_lost_encoder_stream_blocks_no_other_sensor(bags, noisy, tmp_path):
         return None if topic == enc and log_ns > cut else log_ns
 
     path = copy_bag(bags['noisy'], tmp_path / 'no_encoders', drop)
-    result = replay(path, settings())
+    result = replay(path, settings(), keep_estimates=True)
     assert not result.rejected and not result.counts.get('resets')
-    assert len(result.estimates) == len(noisy.estimates)
+    assert len(result.estimates) == result.count == noisy.count
     assert np.all(np.isfinite(result.series.state))
     after = [e for e in result.estimates if e.fusion_stamp_s > cut * 1e-9]
     assert len(after) > 550

@@ -16,8 +16,8 @@ is the band that the average NEES of a consistent filter lies in.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 import math
 
 import numpy as np
@@ -27,9 +27,9 @@ from . import model
 from . import quaternion as quat
 from .estimator import Estimate, MEASUREMENT_ROWS
 
-__all__ = ['EstimateSeries', 'NEES_DIM', 'PAPER_TABLE_II', 'RMS_KEYS', 'TruthSeries',
-           'nees', 'nees_band', 'nis_by_sensor', 'pair_by_stamp', 'rms_errors',
-           'series_from_outputs']
+__all__ = ['EstimateSeries', 'NEES_DIM', 'PAPER_TABLE_II', 'RMS_KEYS', 'SENSORS',
+           'SeriesRecorder', 'TruthSeries', 'nees', 'nees_band', 'nis_by_sensor',
+           'pair_by_stamp', 'rms_errors', 'series_from_outputs']
 
 #: The paper's Table II (experiment 1), RMS errors.
 PAPER_TABLE_II: dict[str, dict[str, float]] = {
@@ -40,6 +40,8 @@ PAPER_TABLE_II: dict[str, dict[str, float]] = {
 }
 RMS_KEYS = ('q1_deg', 'q2_deg', 'q3_m', 'roll_deg', 'pitch_deg', 'yaw_deg')
 NEES_DIM = 18
+#: The fused sensors, in the column order of :attr:`EstimateSeries.nis` and ``fused``.
+SENSORS = tuple(MEASUREMENT_ROWS)
 
 
 @dataclass
@@ -55,34 +57,175 @@ class TruthSeries:
 
 @dataclass
 class EstimateSeries:
-    """The estimates of a run as arrays, one row per estimate."""
+    """
+    The estimates of a run as arrays, one row per estimate.
+
+    A replay builds it one estimate at a time (:class:`SeriesRecorder`) and keeps no
+    covariance matrices, only their diagonals: it takes each estimate's NEES against the
+    run's truth as the estimate is made. :meth:`from_estimates` keeps the full covariances.
+
+    Attributes
+    ----------
+    stamp_s
+        (N,) stamps, s.
+    state
+        (N, 19) states ``[q1, q2, q3, v, q, ba, bg, bm]``.
+    variance
+        (N, 19) the diagonals of the covariances (NaN where unknown).
+    euler_rad
+        (N, 3) roll, pitch, yaw (eqs. 54-56).
+    step_time_s
+        (N,) wall time of each tick, s (NaN where unknown).
+    fused
+        (N, 3) bool: column k is whether ``SENSORS[k]`` was fused in this tick.
+    nis
+        (N, 3) NIS per sensor of :data:`SENSORS`, NaN where that sensor was not fused.
+    covariance
+        (N, 19, 19) covariances, or None (a replay's series keeps none).
+    nees_values
+        (N,) NEES (18 dof) of each estimate against ``nees_truth``, NaN where the truth has
+        no sample at its stamp; None when not taken.
+    nees_truth
+        The truth the NEES was taken against (the replay's), or None.
+
+    """
 
     stamp_s: np.ndarray
-    state: np.ndarray              # (N, 19)
-    covariance: np.ndarray         # (N, 19, 19)
-    euler_rad: np.ndarray          # (N, 3)
-    step_time_s: np.ndarray        # (N,)
-    sensors: list[tuple[str, ...]]
-    nis: list[Mapping[str, float]]
+    state: np.ndarray
+    variance: np.ndarray
+    euler_rad: np.ndarray
+    step_time_s: np.ndarray
+    fused: np.ndarray
+    nis: np.ndarray
+    covariance: np.ndarray | None = field(default=None, repr=False)
+    nees_values: np.ndarray | None = field(default=None, repr=False)
+    nees_truth: TruthSeries | None = field(default=None, repr=False, compare=False)
+
+    def __len__(self) -> int:
+        """Return the number of estimates."""
+        return len(self.stamp_s)
 
     @classmethod
     def from_estimates(cls, estimates: Sequence[Estimate]) -> EstimateSeries:
-        """Stack a run's estimates."""
+        """Stack a run's estimates, full covariances included."""
         if not estimates:
             raise ValueError('no estimates')
+        covariance = np.array([e.covariance for e in estimates])
+        nis = np.array([[e.nis.get(s, np.nan) for s in SENSORS] for e in estimates],
+                       dtype=float).reshape(-1, len(SENSORS))
+        fused = np.array([[s in e.sensors for s in SENSORS] for e in estimates],
+                         dtype=bool).reshape(-1, len(SENSORS))
         return cls(stamp_s=np.array([e.stamp_s for e in estimates]),
                    state=np.array([e.state for e in estimates]),
-                   covariance=np.array([e.covariance for e in estimates]),
+                   variance=np.diagonal(covariance, axis1=1, axis2=2).copy(),
                    euler_rad=np.array([e.euler_rad for e in estimates]),
                    step_time_s=np.array([e.step_time_s for e in estimates]),
-                   sensors=[e.sensors for e in estimates],
-                   nis=[e.nis for e in estimates])
+                   fused=fused, nis=nis, covariance=covariance)
 
     def select(self, rows: np.ndarray) -> EstimateSeries:
-        """Return the estimates at ``rows`` (an index array)."""
-        return EstimateSeries(self.stamp_s[rows], self.state[rows], self.covariance[rows],
-                              self.euler_rad[rows], self.step_time_s[rows],
-                              [self.sensors[i] for i in rows], [self.nis[i] for i in rows])
+        """Return the estimates at ``rows`` (an index or boolean array)."""
+        def pick(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[rows]
+
+        return EstimateSeries(self.stamp_s[rows], self.state[rows], self.variance[rows],
+                              self.euler_rad[rows], self.step_time_s[rows], self.fused[rows],
+                              self.nis[rows], pick(self.covariance), pick(self.nees_values),
+                              self.nees_truth)
+
+    def fused_rows(self, sensor: str) -> np.ndarray:
+        """Return the (N,) bool mask of the estimates whose tick fused ``sensor``."""
+        return self.fused[:, SENSORS.index(sensor)]
+
+
+class SeriesRecorder:
+    """
+    Build an :class:`EstimateSeries` one estimate at a time, without keeping covariances.
+
+    Each estimate leaves one row of small arrays (about 400 bytes: state, covariance
+    diagonal, Euler angles, step time, NIS), in buffers sized up front; its NEES against
+    the truth is taken from its full covariance in blocks of ``block`` estimates, and the
+    covariances are then dropped. Memory therefore grows by those rows alone, not by the
+    19x19 covariances or the (N, 18, 19) intermediates of a whole-run NEES.
+
+    Parameters
+    ----------
+    truth
+        The run's truth, or None (no NEES).
+    capacity
+        Rows to reserve: an upper bound of the estimates (one per IMU sample); the
+        buffers grow if it is exceeded. Pages never written take no memory.
+    block
+        Estimates per NEES evaluation.
+
+    """
+
+    def __init__(self, truth: TruthSeries | None = None, capacity: int = 1024,
+                 block: int = 256) -> None:
+        self.truth = truth
+        self._index = _StampIndex(truth.stamp_s) if truth is not None else None
+        self._block = max(int(block), 1)
+        self._n = 0
+        self._columns = self._empty(max(int(capacity), 1))
+        self._pending_rows: list[int] = []
+        self._pending_covariance = np.empty((self._block, model.NX, model.NX))
+
+    @staticmethod
+    def _empty(rows: int) -> dict[str, np.ndarray]:
+        k = len(SENSORS)
+        return {'stamp_s': np.empty(rows), 'state': np.empty((rows, model.NX)),
+                'variance': np.empty((rows, model.NX)), 'euler_rad': np.empty((rows, 3)),
+                'step_time_s': np.empty(rows), 'fused': np.empty((rows, k), dtype=bool),
+                'nis': np.empty((rows, k)), 'nees_values': np.empty(rows)}
+
+    def __len__(self) -> int:
+        """Return the number of estimates recorded."""
+        return self._n
+
+    def add(self, estimate: Estimate) -> None:
+        """Record one estimate (its NEES is taken at the latest when its block is full)."""
+        n = self._n
+        c = self._columns
+        if n == len(c['stamp_s']):
+            grown = self._empty(2 * n)
+            for name, a in c.items():
+                grown[name][:n] = a
+            c = self._columns = grown
+        c['stamp_s'][n] = estimate.stamp_s
+        c['state'][n] = estimate.state
+        c['variance'][n] = np.diagonal(estimate.covariance)
+        c['euler_rad'][n] = estimate.euler_rad
+        c['step_time_s'][n] = estimate.step_time_s
+        c['fused'][n] = [s in estimate.sensors for s in SENSORS]
+        c['nis'][n] = [estimate.nis.get(s, np.nan) for s in SENSORS]
+        c['nees_values'][n] = np.nan
+        self._n = n + 1
+        if self._index is not None:
+            self._pending_covariance[len(self._pending_rows)] = estimate.covariance
+            self._pending_rows.append(n)
+            if len(self._pending_rows) == self._block:
+                self._flush()
+
+    def _flush(self) -> None:
+        """Take the NEES of the pending estimates that have a truth sample at their stamp."""
+        rows = np.array(self._pending_rows, dtype=int)
+        self._pending_rows = []
+        if not len(rows) or self._index is None or self.truth is None:
+            return
+        c = self._columns
+        i, j = self._index.pair(c['stamp_s'][rows])
+        if len(i):
+            c['nees_values'][rows[i]] = _nees_rows(
+                c['state'][rows[i]], self._pending_covariance[i], self.truth, j)
+
+    def series(self) -> EstimateSeries | None:
+        """Return the series recorded so far, or None if there is no estimate."""
+        self._flush()
+        if not self._n:
+            return None
+        c = {name: a[:self._n] for name, a in self._columns.items()}
+        nees_values = c.pop('nees_values') if self.truth is not None else None
+        c.pop('nees_values', None)
+        return EstimateSeries(**c, nees_values=nees_values, nees_truth=self.truth)
 
 
 def series_from_outputs(stamp_s: np.ndarray, tether: np.ndarray, quaternion: np.ndarray,
@@ -92,8 +235,9 @@ def series_from_outputs(stamp_s: np.ndarray, tether: np.ndarray, quaternion: np.
 
     A live run's estimates come back as messages (``tethered_ukf/tether`` and
     ``tethered_ukf/odom``), not :class:`~tethered_ukf.estimator.Estimate` objects; this
-    fills what :func:`rms_errors` and the figures read. The rest (biases, covariances, step
-    times) is NaN, so NEES and timing cannot be taken from it.
+    fills what :func:`rms_errors` and the figures read. The rest (biases, variances, step
+    times, NIS) is NaN and there are no covariances, so NEES and timing cannot be taken
+    from it.
 
     Parameters
     ----------
@@ -120,23 +264,37 @@ def series_from_outputs(stamp_s: np.ndarray, tether: np.ndarray, quaternion: np.
     state[:, model.Q] = q
     if velocity_enu_m_s is not None:
         state[:, model.V] = np.asarray(velocity_enu_m_s, dtype=float).reshape(n, 3)
-    return EstimateSeries(stamp_s=stamp_s, state=state,
-                          covariance=np.full((n, model.NX, model.NX), np.nan),
+    k = len(SENSORS)
+    return EstimateSeries(stamp_s=stamp_s, state=state, variance=np.full((n, model.NX), np.nan),
                           euler_rad=quat.euler_from_quaternion(q.T).T.reshape(n, 3),
-                          step_time_s=np.full(n, np.nan), sensors=[()] * n, nis=[{}] * n)
+                          step_time_s=np.full(n, np.nan), fused=np.zeros((n, k), dtype=bool),
+                          nis=np.full((n, k), np.nan))
+
+
+class _StampIndex:
+    """Truth stamps sorted once, to pair estimates with them a block at a time."""
+
+    def __init__(self, truth_stamps: np.ndarray) -> None:
+        self.order = np.argsort(truth_stamps)
+        self.sorted = truth_stamps[self.order]
+
+    def pair(self, est_stamps: np.ndarray,
+             tolerance_s: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(i_est, i_truth)``: each estimate with the nearest truth stamp, if close."""
+        sorted_truth = self.sorted
+        pos = np.clip(np.searchsorted(sorted_truth, est_stamps), 1,
+                      max(len(sorted_truth) - 1, 1))
+        left, right = sorted_truth[pos - 1], sorted_truth[np.minimum(pos, len(sorted_truth) - 1)]
+        nearest = np.where(np.abs(est_stamps - left) <= np.abs(est_stamps - right), pos - 1, pos)
+        nearest = np.minimum(nearest, len(sorted_truth) - 1)
+        ok = np.abs(sorted_truth[nearest] - est_stamps) <= tolerance_s
+        return np.flatnonzero(ok), self.order[nearest[ok]]
 
 
 def pair_by_stamp(est_stamps: np.ndarray, truth_stamps: np.ndarray,
                   tolerance_s: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """Return index arrays ``(i_est, i_truth)`` of estimate and truth rows sharing a stamp."""
-    order = np.argsort(truth_stamps)
-    sorted_truth = truth_stamps[order]
-    pos = np.clip(np.searchsorted(sorted_truth, est_stamps), 1, max(len(sorted_truth) - 1, 1))
-    left, right = sorted_truth[pos - 1], sorted_truth[np.minimum(pos, len(sorted_truth) - 1)]
-    nearest = np.where(np.abs(est_stamps - left) <= np.abs(est_stamps - right), pos - 1, pos)
-    nearest = np.minimum(nearest, len(sorted_truth) - 1)
-    ok = np.abs(sorted_truth[nearest] - est_stamps) <= tolerance_s
-    return np.flatnonzero(ok), order[nearest[ok]]
+    return _StampIndex(truth_stamps).pair(est_stamps, tolerance_s)
 
 
 def _wrap(angle_rad: np.ndarray) -> np.ndarray:
@@ -165,11 +323,32 @@ def _xi(q: np.ndarray) -> np.ndarray:
 
 
 def nees(est: EstimateSeries, truth: TruthSeries) -> tuple[np.ndarray, np.ndarray]:
-    """Return ``(stamps, nees)`` of the paired estimates (18 degrees of freedom each)."""
+    """
+    Return ``(stamps, nees)`` of the estimates paired with the truth (18 dof each).
+
+    From the full covariances when the series has them; a replay's series has none, and
+    gives the NEES it took against its own truth as the estimates were made.
+
+    Raises
+    ------
+    ValueError
+        The series has no covariances, and its NEES was not taken against this truth.
+
+    """
     i, j = pair_by_stamp(est.stamp_s, truth.stamp_s)
-    x, P = est.state[i], est.covariance[i]
+    if est.covariance is not None:
+        return est.stamp_s[i], _nees_rows(est.state[i], est.covariance[i], truth, j)
+    if est.nees_values is None or est.nees_truth is not truth:
+        raise ValueError('these estimates hold no covariances, and their NEES was not taken '
+                         'against this truth (replay(..., keep_estimates=True) keeps them)')
+    return est.stamp_s[i], est.nees_values[i]
+
+
+def _nees_rows(x: np.ndarray, P: np.ndarray, truth: TruthSeries,
+               j: np.ndarray) -> np.ndarray:
+    """NEES of states ``x`` (n, 19) with covariances ``P`` (n, 19, 19) at truth rows ``j``."""
     q_est = x[:, model.Q]
-    n = len(i)
+    n = len(j)
     e = np.empty((n, NEES_DIM))
     e[:, 0:3] = truth.tether[j] - x[:, model.P]
     e[:, 3:6] = quat.to_rotation_vector(
@@ -183,7 +362,7 @@ def nees(est: EstimateSeries, truth: TruthSeries) -> tuple[np.ndarray, np.ndarra
     R = quat.rotation_matrix(q_est.T)                    # (n, 3, 3)
     J[:, 3:6, 6:10] = 2.0 * R @ _xi(q_est).transpose(0, 2, 1)
     Pe = J @ P @ J.transpose(0, 2, 1)
-    return est.stamp_s[i], np.einsum('ni,ni->n', e, np.linalg.solve(Pe, e[..., None])[..., 0])
+    return np.einsum('ni,ni->n', e, np.linalg.solve(Pe, e[..., None])[..., 0])
 
 
 def nees_band(runs: int, dim: int = NEES_DIM, confidence: float = 0.95) -> tuple[float, float]:
@@ -195,8 +374,8 @@ def nees_band(runs: int, dim: int = NEES_DIM, confidence: float = 0.95) -> tuple
 def nis_by_sensor(est: EstimateSeries) -> dict[str, dict[str, float]]:
     """Average NIS per sensor and its degrees of freedom (magnetometer: 2, its tangent plane)."""
     out = {}
-    for sensor, k in MEASUREMENT_ROWS.items():
-        values = [n[sensor] for n in est.nis if sensor in n]
-        if values:
+    for column, (sensor, k) in enumerate(MEASUREMENT_ROWS.items()):
+        values = est.nis[est.fused[:, column], column]
+        if len(values):
             out[sensor] = {'mean': float(np.mean(values)), 'dof': k, 'count': len(values)}
     return out

@@ -94,7 +94,7 @@ def _tet_figure(results: Mapping[str, ReplayResult]) -> plt.Figure:
         s = result.series
         t = s.stamp_s - s.stamp_s[0]
         ms = s.step_time_s * 1e3
-        full = np.array(['magnetometer' in x or 'altimeter' in x for x in s.sensors])
+        full = s.fused_rows('magnetometer') | s.fused_rows('altimeter')
         ax.plot(t[~full], ms[~full], '.', markersize=1.5, color=_STYLE[mode]['color'],
                 label=f'{mode}: 100 Hz steps, mean {ms[~full].mean():.2f} ms')
         ax.plot(t[full], ms[full], 'x', markersize=3, color='k' if mode == 'known' else '0.4',

@@ -7,6 +7,12 @@ order (the order in which they arrived when recorded), by the same rule as the l
 putting the other samples in stamp order. The estimates can be written to an MCAP bag
 (``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``), and when the bag
 holds the simulator's truth they are scored against it (:mod:`tethered_ukf.evaluation`).
+
+Memory does not follow the bag's length but for a few hundred bytes per estimate: the
+estimates are written as they are made, and the result keeps only the arrays the scores
+and figures read (:class:`tethered_ukf.evaluation.SeriesRecorder`, which takes the NEES
+from each covariance as the estimate is made), unless ``keep_estimates`` asks for the
+:class:`~tethered_ukf.estimator.Estimate` objects too (about 6 kB each).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from . import quaternion as quat
 from .conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS, INPUT_TYPES,
                           OUTPUT_TYPES, sample_from_record)
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
-from .evaluation import EstimateSeries, TruthSeries
+from .evaluation import EstimateSeries, SeriesRecorder, TruthSeries
 from .output_dirs import WRITER_KEY
 from .scheduling import feed
 
@@ -46,9 +52,15 @@ _BIAS_NAMES = tuple(f'{kind}_bias_{axis}' for kind in ('accel', 'gyro', 'mag')
 
 @dataclass
 class ReplayResult:
-    """What a replay produced."""
+    """
+    What a replay produced.
 
-    estimates: list[Estimate]
+    ``series`` holds the estimates as arrays (None when there is none); ``estimates`` the
+    :class:`~tethered_ukf.estimator.Estimate` objects themselves only when the replay was
+    asked to keep them (``keep_estimates=True``), else None.
+    """
+
+    estimates: list[Estimate] | None
     truth: TruthSeries | None
     accepted: Mapping[str, int]
     rejected: Mapping[tuple[str, str], int]
@@ -65,6 +77,11 @@ class ReplayResult:
     def __post_init__(self) -> None:
         if self.estimates and self.series is None:
             self.series = EstimateSeries.from_estimates(self.estimates)
+
+    @property
+    def count(self) -> int:
+        """Return the number of estimates."""
+        return len(self.series) if self.series is not None else 0
 
     @property
     def speed(self) -> float:
@@ -102,7 +119,8 @@ def read_truth(reader: bag.BagReader) -> TruthSeries | None:
 
 def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
            out: str | os.PathLike | None = None, copy_inputs: bool = False,
-           progress: Callable[[float], Any] | None = None) -> ReplayResult:
+           progress: Callable[[float], Any] | None = None,
+           keep_estimates: bool = False) -> ReplayResult:
     """
     Replay one bag through a new estimator.
 
@@ -118,11 +136,15 @@ def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
         Also copy the input topics into ``out``.
     progress
         Called with the fraction of the bag done, now and then.
+    keep_estimates
+        Also keep every :class:`~tethered_ukf.estimator.Estimate` in
+        ``ReplayResult.estimates`` (about 6 kB each, 2 GB an hour: for short runs).
 
     Returns
     -------
     ReplayResult
-        The estimates, the truth if the bag has it, and the estimator's counters.
+        The estimates as arrays, the truth if the bag has it, and the estimator's
+        counters.
 
     Raises
     ------
@@ -134,12 +156,12 @@ def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
     """
     # Small matrices: BLAS threads only add overhead and tail latency (2.3x slower here).
     with threadpool_limits(limits=1):
-        return _replay(path, settings, out, copy_inputs, progress)
+        return _replay(path, settings, out, copy_inputs, progress, keep_estimates)
 
 
 def _replay(path: str | os.PathLike, settings: EstimatorSettings,
             out: str | os.PathLike | None, copy_inputs: bool,
-            progress: Callable[[float], Any] | None) -> ReplayResult:
+            progress: Callable[[float], Any] | None, keep_estimates: bool) -> ReplayResult:
     topics = input_topics(settings)
     mode = settings.platform_motion
     joint_names = settings.parameters['encoder_joint_names']
@@ -156,7 +178,9 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
         truth = read_truth(reader)
         start_ns, span_ns = reader.start_ns, max(reader.end_ns - reader.start_ns, 1)
         est = Estimator(settings)
-        estimates: list[Estimate] = []
+        # One estimate per IMU sample at most: room reserved for them all.
+        recorder = SeriesRecorder(truth, capacity=reader.message_count(topics['imu']))
+        estimates: list[Estimate] | None = [] if keep_estimates else None
         events: list[Event] = []
         outputs = output_topics(settings)
         started = time.perf_counter()
@@ -180,7 +204,9 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                 e = feed(est, sensor, sample)
                 events.extend(est.pop_events())
                 if e is not None:
-                    estimates.append(e)
+                    recorder.add(e)
+                    if estimates is not None:
+                        estimates.append(e)
                     if writer is not None:
                         for key, msg in estimate_messages(e, frames).items():
                             writer.write(outputs[key], e.stamp_ns, msg)
@@ -190,11 +216,12 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                 for topic, log_ns, _, raw in reader.raw_messages(wanted):
                     writer.write(topic, log_ns, raw)
         wall = time.perf_counter() - started
-    data_s = estimates[-1].stamp_s - estimates[0].stamp_s if len(estimates) > 1 else 0.0
+    series = recorder.series()
+    data_s = series.stamp_s[-1] - series.stamp_s[0] if series is not None else 0.0
     return ReplayResult(estimates=estimates, truth=truth, accepted=dict(est.accepted),
                         rejected=dict(est.rejected), counts=dict(est.counts), events=events,
-                        platform_motion=mode, wall_s=wall, data_s=data_s,
-                        output=Path(out) if out is not None else None,
+                        platform_motion=mode, wall_s=wall, data_s=float(data_s),
+                        output=Path(out) if out is not None else None, series=series,
                         problems=reader.problems)
 
 

@@ -42,7 +42,7 @@ def score(result: ReplayResult) -> dict[str, Any]:
     """
     series = result.series
     out: dict[str, Any] = {
-        'estimates': len(result.estimates),
+        'estimates': result.count,
         'platform_motion': result.platform_motion,
         'data_s': round(result.data_s, 3),
         'wall_s': round(result.wall_s, 3),

@@ -87,7 +87,7 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
 
     from ..cli import main as cli_main
     from ..estimator import EstimatorSettings
-    from ..evaluation import nees, rms_errors
+    from ..evaluation import nees, rms_errors, SENSORS
     from ..replay import replay
 
     with tempfile.TemporaryDirectory(prefix='tethered_ukf_eval_') as tmp, \
@@ -110,7 +110,8 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                 raise RuntimeError(f'seed {seed}: the replay produced no scored estimates')
             _, values = nees(result.series, result.truth)
             out[mode] = {'rms': rms_errors(result.series, result.truth), 'nees': values,
-                         'nis': list(result.series.nis),
+                         'nis': {s: result.series.nis[result.series.fused_rows(s), k]
+                                 for k, s in enumerate(SENSORS)},
                          'speed': result.speed, 'resets': result.counts.get('resets', 0),
                          'step_ms': float(result.series.step_time_s.mean() * 1e3)}
             results[mode] = result
@@ -181,11 +182,10 @@ def run(args: argparse.Namespace) -> int:
         n = min(len(r[mode]['nees']) for r in runs)
         nees_avg = np.mean([r[mode]['nees'][:n] for r in runs], axis=0)
         lo, hi = nees_band(len(runs))
-        nis: dict[str, list[float]] = {}
-        for r in runs:
-            for step in r[mode]['nis']:
-                for sensor, value in step.items():
-                    nis.setdefault(sensor, []).append(value)
+        # Every fused step's NIS, seed after seed, per sensor (the sensors that were fused).
+        nis = {s: np.concatenate([r[mode]['nis'][s] for r in runs])
+               for s in runs[0][mode]['nis']}
+        nis = {s: v for s, v in nis.items() if len(v)}
         summary['modes'][mode] = {
             # per_seed: each seed's RMS, in the order of summary['seeds'].
             'rms': {k: {'mean': float(table[:, i].mean()), 'std': float(table[:, i].std()),

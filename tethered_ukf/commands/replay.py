@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
                             progress=lambda f: bar.update(round(100 * f) - bar.n))
     except BagError as exc:
         raise CommandError(str(exc)) from None
-    if not result.estimates:
+    if not result.count:
         raise CommandError(f'{args.bag}: the estimator never started (counts: '
                            f'{dict(result.counts)}, rejected: {dict(result.rejected)})')
     summary = score(result)
