@@ -191,6 +191,33 @@ def test_mcap_ros2_reads_the_same_data_independently(simulated):
                                   joints['position'][:, 0])
 
 
+def test_arrays_stacked_in_chunks_equal_one_stack(simulated, tmp_path, monkeypatch):
+    """``arrays`` stacks a few thousand records at a time; the chunks join seamlessly."""
+    with bag.BagReader(simulated) as reader:
+        whole = {topic: reader.arrays(topic) for topic in RATES}
+        monkeypatch.setattr(bag.reader, '_ARRAYS_CHUNK', 7)
+        for topic, expected in whole.items():
+            chunked = reader.arrays(topic)
+            assert len(chunked) == len(expected) == 6 * RATES[topic], topic
+            np.testing.assert_array_equal(chunked.stamp_ns, expected.stamp_ns)
+            np.testing.assert_array_equal(chunked.log_time_ns, expected.log_time_ns)
+            assert chunked.fields.keys() == expected.fields.keys()
+            for name, values in expected.fields.items():
+                np.testing.assert_array_equal(chunked[name], values, err_msg=name)
+            assert (chunked.names, chunked.frame_id) == (expected.names, expected.frame_id)
+    # A joint renamed in a later chunk is refused with its index in the topic.
+    path = tmp_path / 'renamed'
+    with bag.BagWriter(path, [('/joints', bag.JOINT_STATE)]) as writer:
+        for i in range(12):
+            names = ['a', 'b'] if i != 9 else ['a', 'c']
+            writer.write('joints', EPOCH_NS + i, bag.joint_state_message(
+                EPOCH_NS + i, 'base_link', names, [1.0, 2.0]))
+    with bag.BagReader(path) as reader:
+        with pytest.raises(bag.BagError, match=r"message 9 has entries \('a', 'c'\), the "
+                                               r"first had \('a', 'b'\)"):
+            reader.arrays('joints')
+
+
 def test_records_come_in_log_time_order(simulated):
     with bag.BagReader(simulated) as reader:
         times = [t for _, t, _ in reader.records(['imu/data', 'altimeter', 'magnetic_field'])]

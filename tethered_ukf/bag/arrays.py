@@ -53,7 +53,14 @@ class TopicArrays:
         return self.stamp_ns * 1e-9
 
 
-def _stack(topic: str, msgtype: str, log_times: list[int], records: list[Any]) -> TopicArrays:
+def _stack(topic: str, msgtype: str, log_times: list[int], records: list[Any],
+           first_index: int = 0, joint_names: tuple[str, ...] | None = None) -> TopicArrays:
+    """
+    Stack records of one topic; ``first_index``, ``joint_names``: those of an earlier chunk.
+
+    A JointState topic must name the same joints in every message (``joint_names``, when
+    given, are the first message's, from the first chunk).
+    """
     stamps = np.array([r.stamp_ns for r in records], dtype=np.int64)
     logs = np.array(log_times, dtype=np.int64)
     frame = getattr(records[0], 'frame_id', '') if records else ''
@@ -69,13 +76,15 @@ def _stack(topic: str, msgtype: str, log_times: list[int], records: list[Any]) -
                   'linear_acceleration_m_s2': rows('linear_acceleration_m_s2', 3),
                   'orientation_wxyz': orient}
     elif msgtype == JOINT_STATE:
-        names = records[0].names if records else ()
+        names = joint_names if joint_names is not None else (
+            records[0].names if records else ())
         k = len(names)
         position = np.full((len(records), k), np.nan)
         velocity = np.full((len(records), k), np.nan)
         for i, r in enumerate(records):
             if r.names != names:
-                raise BagError(f'{topic}: message {i} has entries {r.names}, the first had '
+                raise BagError(f'{topic}: message {first_index + i} has entries {r.names}, '
+                               'the first had '
                                f'{names}; stack by name with records() instead')
             if r.position.size:     # empty (legal in a JointState) stays NaN
                 position[i] = r.position
@@ -99,3 +108,15 @@ def _stack(topic: str, msgtype: str, log_times: list[int], records: list[Any]) -
     else:
         fields = {}
     return TopicArrays(topic, msgtype, stamps, logs, fields, names, frame)
+
+
+def _concatenate(chunks: list[TopicArrays]) -> TopicArrays:
+    """Join chunks of one topic stacked by :func:`_stack`, in order (at least one)."""
+    if len(chunks) == 1:
+        return chunks[0]
+    first = chunks[0]
+    return TopicArrays(first.topic, first.msgtype,
+                       np.concatenate([c.stamp_ns for c in chunks]),
+                       np.concatenate([c.log_time_ns for c in chunks]),
+                       {k: np.concatenate([c.fields[k] for c in chunks]) for k in first.fields},
+                       first.names, first.frame_id)

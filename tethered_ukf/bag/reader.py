@@ -20,13 +20,16 @@ from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection, Qos
 import yaml
 
-from .arrays import _stack, TopicArrays
+from .arrays import _concatenate, _stack, TopicArrays
 from .errors import BagError, RecordError
 from .messages import topic_name, TYPESTORE
 from .records import _CONVERTERS, Record, record_from_cdr
 from .salvage import SalvagedMcap
 
 __all__ = ['BagReader', 'ReadProblems']
+
+#: Records per chunk of :meth:`BagReader.arrays`.
+_ARRAYS_CHUNK = 4096
 
 
 @dataclass
@@ -397,8 +400,25 @@ class BagReader:
         """
         self.require({topic: msgtype} if msgtype else [topic])
         name = topic_name(topic)
-        logs, records = [], []
+        kind = self.topics[name]
+        # Stacked a chunk at a time: every record of the topic at once (an Odometry record
+        # holds two 6x6 covariances, over 1 kB) would take hundreds of MB for an hour's bag.
+        chunks: list[TopicArrays] = []
+        logs: list[int] = []
+        records: list[Record] = []
+
+        def stack() -> None:
+            done = sum(len(c) for c in chunks)
+            chunks.append(_stack(name, kind, logs, records, done,
+                                 chunks[0].names if chunks else None))
+            logs.clear()
+            records.clear()
+
         for _, log_time, record in self.records([name]):
             logs.append(log_time)
             records.append(record)
-        return _stack(name, self.topics[name], logs, records)
+            if len(records) == _ARRAYS_CHUNK:
+                stack()
+        if records or not chunks:
+            stack()
+        return _concatenate(chunks)
