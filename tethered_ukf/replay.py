@@ -48,6 +48,7 @@ TRUTH_TOPICS = {'tether': '/sim/truth/tether', 'odom': '/sim/truth/odom',
                 'biases': '/sim/truth/biases'}
 _BIAS_NAMES = tuple(f'{kind}_bias_{axis}' for kind in ('accel', 'gyro', 'mag')
                     for axis in 'xyz')
+_TETHER_NAMES = ('tether_q1', 'tether_q2', 'tether_q3')
 
 
 @dataclass
@@ -96,25 +97,52 @@ def input_topics(settings: EstimatorSettings) -> dict[str, str]:
 
 
 def read_truth(reader: bag.BagReader) -> TruthSeries | None:
-    """Read the simulator's truth topics, or None when the bag has none."""
+    """
+    Read the simulator's truth topics, or None when the bag has none.
+
+    Only the columns the scores use are kept, read message by message into arrays sized
+    from the bag's counts, so an hour's truth takes about 35 MB, not the many times that
+    of its messages' records.
+    """
     if not all(t in reader.topics for t in TRUTH_TOPICS.values()):
         return None
-    tether = reader.arrays(TRUTH_TOPICS['tether'], bag.JOINT_STATE)
-    odom = reader.arrays(TRUTH_TOPICS['odom'], bag.ODOMETRY)
-    biases = reader.read(TRUTH_TOPICS['biases'], bag.JOINT_STATE)
-    if not len(tether) or not biases:
+    tether_ns, tether = _truth_rows(reader, TRUTH_TOPICS['tether'], bag.JOINT_STATE, 3,
+                                    lambda r: r.positions(_TETHER_NAMES))
+    odom_ns, odom = _truth_rows(reader, TRUTH_TOPICS['odom'], bag.ODOMETRY, 7, lambda r: (
+        *r.orientation_wxyz, *r.linear_velocity_m_s))
+    # The constant drawn errors: the first message holds them all.
+    first = next(iter(reader.records({TRUTH_TOPICS['biases']: bag.JOINT_STATE})), None)
+    if not len(tether_ns) or first is None:
         return None
-    names = list(tether.names)
-    columns = [names.index(n) for n in ('tether_q1', 'tether_q2', 'tether_q3')]
-    odom_at = {int(s): i for i, s in enumerate(odom.stamp_ns)}
-    rows = [i for i, s in enumerate(tether.stamp_ns) if int(s) in odom_at]
-    o = np.array([odom_at[int(tether.stamp_ns[i])] for i in rows], dtype=int)
-    q = odom['orientation_wxyz'][o]
-    velocity_enu = quat.rotate(q.T, odom['linear_velocity_m_s'][o].T).T
-    bias = biases[0].positions(_BIAS_NAMES)
-    return TruthSeries(stamp_s=tether.stamp_s[rows], tether=tether['position'][rows][:, columns],
-                       quaternion=q, velocity_enu_m_s=velocity_enu,
-                       biases=np.tile(bias, (len(rows), 1)))
+    # Each tether sample with the odometry of its stamp (the last one, if repeated).
+    order = np.argsort(odom_ns, kind='stable')
+    pos = np.searchsorted(odom_ns[order], tether_ns, side='right') - 1
+    paired = (pos >= 0) & (odom_ns[order][np.maximum(pos, 0)] == tether_ns)
+    rows = np.flatnonzero(paired)
+    o = order[pos[paired]]
+    q = odom[o, :4]
+    velocity_enu = quat.rotate(q.T, odom[o, 4:].T).T
+    bias = first[2].positions(_BIAS_NAMES)
+    # The biases are constant: one row, broadcast (read-only) over the stamps.
+    return TruthSeries(stamp_s=(tether_ns * 1e-9)[rows], tether=tether[rows], quaternion=q,
+                       velocity_enu_m_s=velocity_enu,
+                       biases=np.broadcast_to(bias, (len(rows), len(bias))))
+
+
+def _truth_rows(reader: bag.BagReader, topic: str, msgtype: str, width: int,
+                row: Callable[[Any], Any]) -> tuple[np.ndarray, np.ndarray]:
+    """Header stamps (int ns) and ``row(record)`` of every message of a topic."""
+    capacity = max(reader.message_count(topic), 1)
+    stamps, values = np.empty(capacity, dtype=np.int64), np.empty((capacity, width))
+    n = 0
+    for _, _, record in reader.records({topic: msgtype}):
+        if n == len(stamps):        # more messages than the bag's count said
+            stamps = np.concatenate((stamps, np.empty_like(stamps)))
+            values = np.concatenate((values, np.empty_like(values)))
+        stamps[n] = record.stamp_ns
+        values[n] = row(record)
+        n += 1
+    return stamps[:n], values[:n]
 
 
 def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
