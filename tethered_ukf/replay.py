@@ -116,8 +116,9 @@ def read_truth(reader: bag.BagReader) -> TruthSeries | None:
         return None
     # Each tether sample with the odometry of its stamp (the last one, if repeated).
     order = np.argsort(odom_ns, kind='stable')
-    pos = np.searchsorted(odom_ns[order], tether_ns, side='right') - 1
-    paired = (pos >= 0) & (odom_ns[order][np.maximum(pos, 0)] == tether_ns)
+    sorted_ns = odom_ns[order]
+    pos = np.searchsorted(sorted_ns, tether_ns, side='right') - 1
+    paired = (pos >= 0) & (sorted_ns[np.maximum(pos, 0)] == tether_ns)
     rows = np.flatnonzero(paired)
     o = order[pos[paired]]
     q = odom[o, :4]
