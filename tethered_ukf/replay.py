@@ -7,6 +7,12 @@ order (the order in which they arrived when recorded), by the same rule as the l
 putting the other samples in stamp order. The estimates can be written to an MCAP bag
 (``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``), and when the bag
 holds the simulator's truth they are scored against it (:mod:`tethered_ukf.evaluation`).
+
+Memory does not follow the bag's length but for a few hundred bytes per estimate: the
+estimates are written as they are made, and the result keeps only the arrays the scores
+and figures read (:class:`tethered_ukf.evaluation.SeriesRecorder`, which takes the NEES
+from each covariance as the estimate is made), unless ``keep_estimates`` asks for the
+:class:`~tethered_ukf.estimator.Estimate` objects too (about 6 kB each).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from . import quaternion as quat
 from .conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS, INPUT_TYPES,
                           OUTPUT_TYPES, sample_from_record)
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
-from .evaluation import EstimateSeries, TruthSeries
+from .evaluation import EstimateSeries, SeriesRecorder, TruthSeries
 from .output_dirs import WRITER_KEY
 from .scheduling import feed
 
@@ -42,13 +48,20 @@ TRUTH_TOPICS = {'tether': '/sim/truth/tether', 'odom': '/sim/truth/odom',
                 'biases': '/sim/truth/biases'}
 _BIAS_NAMES = tuple(f'{kind}_bias_{axis}' for kind in ('accel', 'gyro', 'mag')
                     for axis in 'xyz')
+_TETHER_NAMES = ('tether_q1', 'tether_q2', 'tether_q3')
 
 
 @dataclass
 class ReplayResult:
-    """What a replay produced."""
+    """
+    What a replay produced.
 
-    estimates: list[Estimate]
+    ``series`` holds the estimates as arrays (None when there is none); ``estimates`` the
+    :class:`~tethered_ukf.estimator.Estimate` objects themselves only when the replay was
+    asked to keep them (``keep_estimates=True``), else None.
+    """
+
+    estimates: list[Estimate] | None
     truth: TruthSeries | None
     accepted: Mapping[str, int]
     rejected: Mapping[tuple[str, str], int]
@@ -67,6 +80,11 @@ class ReplayResult:
             self.series = EstimateSeries.from_estimates(self.estimates)
 
     @property
+    def count(self) -> int:
+        """Return the number of estimates."""
+        return len(self.series) if self.series is not None else 0
+
+    @property
     def speed(self) -> float:
         """Return the data seconds replayed per wall-clock second."""
         return self.data_s / self.wall_s if self.wall_s > 0 else math.inf
@@ -79,30 +97,59 @@ def input_topics(settings: EstimatorSettings) -> dict[str, str]:
 
 
 def read_truth(reader: bag.BagReader) -> TruthSeries | None:
-    """Read the simulator's truth topics, or None when the bag has none."""
+    """
+    Read the simulator's truth topics, or None when the bag has none.
+
+    Only the columns the scores use are kept, read message by message into arrays sized
+    from the bag's counts, so an hour's truth takes about 35 MB, not the many times that
+    of its messages' records.
+    """
     if not all(t in reader.topics for t in TRUTH_TOPICS.values()):
         return None
-    tether = reader.arrays(TRUTH_TOPICS['tether'], bag.JOINT_STATE)
-    odom = reader.arrays(TRUTH_TOPICS['odom'], bag.ODOMETRY)
-    biases = reader.read(TRUTH_TOPICS['biases'], bag.JOINT_STATE)
-    if not len(tether) or not biases:
+    tether_ns, tether = _truth_rows(reader, TRUTH_TOPICS['tether'], bag.JOINT_STATE, 3,
+                                    lambda r: r.positions(_TETHER_NAMES))
+    odom_ns, odom = _truth_rows(reader, TRUTH_TOPICS['odom'], bag.ODOMETRY, 7, lambda r: (
+        *r.orientation_wxyz, *r.linear_velocity_m_s))
+    # The constant drawn errors: the first message holds them all.
+    first = next(iter(reader.records({TRUTH_TOPICS['biases']: bag.JOINT_STATE})), None)
+    if not len(tether_ns) or first is None:
         return None
-    names = list(tether.names)
-    columns = [names.index(n) for n in ('tether_q1', 'tether_q2', 'tether_q3')]
-    odom_at = {int(s): i for i, s in enumerate(odom.stamp_ns)}
-    rows = [i for i, s in enumerate(tether.stamp_ns) if int(s) in odom_at]
-    o = np.array([odom_at[int(tether.stamp_ns[i])] for i in rows], dtype=int)
-    q = odom['orientation_wxyz'][o]
-    velocity_enu = quat.rotate(q.T, odom['linear_velocity_m_s'][o].T).T
-    bias = biases[0].positions(_BIAS_NAMES)
-    return TruthSeries(stamp_s=tether.stamp_s[rows], tether=tether['position'][rows][:, columns],
-                       quaternion=q, velocity_enu_m_s=velocity_enu,
-                       biases=np.tile(bias, (len(rows), 1)))
+    # Each tether sample with the odometry of its stamp (the last one, if repeated).
+    order = np.argsort(odom_ns, kind='stable')
+    sorted_ns = odom_ns[order]
+    pos = np.searchsorted(sorted_ns, tether_ns, side='right') - 1
+    paired = (pos >= 0) & (sorted_ns[np.maximum(pos, 0)] == tether_ns)
+    rows = np.flatnonzero(paired)
+    o = order[pos[paired]]
+    q = odom[o, :4]
+    velocity_enu = quat.rotate(q.T, odom[o, 4:].T).T
+    bias = first[2].positions(_BIAS_NAMES)
+    # The biases are constant: one row, broadcast (read-only) over the stamps.
+    return TruthSeries(stamp_s=(tether_ns * 1e-9)[rows], tether=tether[rows], quaternion=q,
+                       velocity_enu_m_s=velocity_enu,
+                       biases=np.broadcast_to(bias, (len(rows), len(bias))))
+
+
+def _truth_rows(reader: bag.BagReader, topic: str, msgtype: str, width: int,
+                row: Callable[[Any], Any]) -> tuple[np.ndarray, np.ndarray]:
+    """Header stamps (int ns) and ``row(record)`` of every message of a topic."""
+    capacity = max(reader.message_count(topic), 1)
+    stamps, values = np.empty(capacity, dtype=np.int64), np.empty((capacity, width))
+    n = 0
+    for _, _, record in reader.records({topic: msgtype}):
+        if n == len(stamps):        # more messages than the bag's count said
+            stamps = np.concatenate((stamps, np.empty_like(stamps)))
+            values = np.concatenate((values, np.empty_like(values)))
+        stamps[n] = record.stamp_ns
+        values[n] = row(record)
+        n += 1
+    return stamps[:n], values[:n]
 
 
 def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
            out: str | os.PathLike | None = None, copy_inputs: bool = False,
-           progress: Callable[[float], Any] | None = None) -> ReplayResult:
+           progress: Callable[[float], Any] | None = None,
+           keep_estimates: bool = False) -> ReplayResult:
     """
     Replay one bag through a new estimator.
 
@@ -118,11 +165,15 @@ def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
         Also copy the input topics into ``out``.
     progress
         Called with the fraction of the bag done, now and then.
+    keep_estimates
+        Also keep every :class:`~tethered_ukf.estimator.Estimate` in
+        ``ReplayResult.estimates`` (about 6 kB each, 2 GB an hour: for short runs).
 
     Returns
     -------
     ReplayResult
-        The estimates, the truth if the bag has it, and the estimator's counters.
+        The estimates as arrays, the truth if the bag has it, and the estimator's
+        counters.
 
     Raises
     ------
@@ -134,12 +185,12 @@ def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
     """
     # Small matrices: BLAS threads only add overhead and tail latency (2.3x slower here).
     with threadpool_limits(limits=1):
-        return _replay(path, settings, out, copy_inputs, progress)
+        return _replay(path, settings, out, copy_inputs, progress, keep_estimates)
 
 
 def _replay(path: str | os.PathLike, settings: EstimatorSettings,
             out: str | os.PathLike | None, copy_inputs: bool,
-            progress: Callable[[float], Any] | None) -> ReplayResult:
+            progress: Callable[[float], Any] | None, keep_estimates: bool) -> ReplayResult:
     topics = input_topics(settings)
     mode = settings.platform_motion
     joint_names = settings.parameters['encoder_joint_names']
@@ -156,7 +207,9 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
         truth = read_truth(reader)
         start_ns, span_ns = reader.start_ns, max(reader.end_ns - reader.start_ns, 1)
         est = Estimator(settings)
-        estimates: list[Estimate] = []
+        # One estimate per IMU sample at most: room reserved for them all.
+        recorder = SeriesRecorder(truth, capacity=reader.message_count(topics['imu']))
+        estimates: list[Estimate] | None = [] if keep_estimates else None
         events: list[Event] = []
         outputs = output_topics(settings)
         started = time.perf_counter()
@@ -180,7 +233,9 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                 e = feed(est, sensor, sample)
                 events.extend(est.pop_events())
                 if e is not None:
-                    estimates.append(e)
+                    recorder.add(e)
+                    if estimates is not None:
+                        estimates.append(e)
                     if writer is not None:
                         for key, msg in estimate_messages(e, frames).items():
                             writer.write(outputs[key], e.stamp_ns, msg)
@@ -190,11 +245,12 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                 for topic, log_ns, _, raw in reader.raw_messages(wanted):
                     writer.write(topic, log_ns, raw)
         wall = time.perf_counter() - started
-    data_s = estimates[-1].stamp_s - estimates[0].stamp_s if len(estimates) > 1 else 0.0
+    series = recorder.series()
+    data_s = series.stamp_s[-1] - series.stamp_s[0] if series is not None else 0.0
     return ReplayResult(estimates=estimates, truth=truth, accepted=dict(est.accepted),
                         rejected=dict(est.rejected), counts=dict(est.counts), events=events,
-                        platform_motion=mode, wall_s=wall, data_s=data_s,
-                        output=Path(out) if out is not None else None,
+                        platform_motion=mode, wall_s=wall, data_s=float(data_s),
+                        output=Path(out) if out is not None else None, series=series,
                         problems=reader.problems)
 
 
