@@ -284,13 +284,14 @@ def test_bad_sensor_messages_are_counted_and_the_node_keeps_estimating(live, fli
         t, 'm', [0.0, 0.0, 0.0])))
     before = len(live.received['tether'])
     live.play(ticks)
-    assert live.spin_until(lambda: len(live.received['tether']) >= before + 100, 60.0)
-    for key in (('imu', 'non-finite'), ('imu', 'unreadable message'),
+    # The NaN IMU sample is held (the previous values at its stamp): one estimate more.
+    assert live.spin_until(lambda: len(live.received['tether']) >= before + 101, 60.0)
+    for key in (('imu', 'non-finite (held)'), ('imu', 'unreadable message'),
                 ('encoders', 'missing joint names'), ('altimeter', 'out of range'),
                 ('magnetometer', 'out of range')):
         assert est.rejected[key] == 1, (key, dict(est.rejected))
-    assert est.counts.get('resets', 0) == 0
-    assert len(live.received['tether']) == before + 100
+    assert est.counts.get('resets', 0) == 0 and est.counts['imu_samples_held'] == 1
+    assert len(live.received['tether']) == before + 101
     count = len(live.received['diagnostics'])
     assert live.spin_until(lambda: any(
         'rejected' in s.message for m in live.received['diagnostics'][count:]

@@ -98,7 +98,7 @@ def replay_run(bag_dir: str, fault: Any, config: str | None, work_dir: str) -> d
             stamp = TYPESTORE.deserialize_cdr(data, msgtype).header.stamp
             t0_s = (int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)) / 1e9
     try:
-        result = replay(path, settings)
+        result = replay(path, settings, keep_estimates=True)   # 50 s runs: 30 MB
     finally:
         if fault is not None:
             shutil.rmtree(path, ignore_errors=True)
