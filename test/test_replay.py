@@ -182,6 +182,10 @@ def test_cli_json_summary():
     assert summary['rms']['q3_m'] == pytest.approx(DOCUMENTED['unknown']['q3_m'], rel=1e-3)
     assert summary['output'] is None
     assert summary['speed'] > 1.0
+    # The integrity monitor: WARN over the first initialising_s (3 s) only, never ERROR.
+    health = summary['health']
+    assert health['warn'] == pytest.approx(295 / (5000 - LAG_SAMPLES), abs=1e-4)
+    assert health['error'] == 0.0 and health['reasons'] == {'initialising': 295}
 
 
 def write_bag(path, topics):

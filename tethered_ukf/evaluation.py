@@ -16,9 +16,11 @@ is the band that the average NEES of a consistent filter lies in.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 import math
+import re
 
 import numpy as np
 from scipy.stats import chi2
@@ -26,6 +28,7 @@ from scipy.stats import chi2
 from . import model
 from . import quaternion as quat
 from .estimator import Estimate, MEASUREMENT_ROWS
+from .integrity import LEVELS
 
 __all__ = ['EstimateSeries', 'NEES_DIM', 'PAPER_TABLE_II', 'RMS_KEYS', 'SENSORS',
            'SeriesRecorder', 'TruthSeries', 'nees', 'nees_band', 'nis_by_sensor',
@@ -87,6 +90,11 @@ class EstimateSeries:
         no sample at its stamp; None when not taken.
     nees_truth
         The truth the NEES was taken against (the replay's), or None.
+    health
+        (N,) int8 index into :data:`tethered_ukf.integrity.LEVELS` (0 ok, 1 warn,
+        2 error), or None where unknown.
+    health_reasons
+        How many estimates gave each reason (numbers in it replaced by ``#``).
 
     """
 
@@ -100,6 +108,8 @@ class EstimateSeries:
     covariance: np.ndarray | None = field(default=None, repr=False)
     nees_values: np.ndarray | None = field(default=None, repr=False)
     nees_truth: TruthSeries | None = field(default=None, repr=False, compare=False)
+    health: np.ndarray | None = field(default=None, repr=False)
+    health_reasons: Mapping[str, int] = field(default_factory=dict, repr=False)
 
     def __len__(self) -> int:
         """Return the number of estimates."""
@@ -120,7 +130,9 @@ class EstimateSeries:
                    variance=np.diagonal(covariance, axis1=1, axis2=2).copy(),
                    euler_rad=np.array([e.euler_rad for e in estimates]),
                    step_time_s=np.array([e.step_time_s for e in estimates]),
-                   fused=fused, nis=nis, covariance=covariance)
+                   fused=fused, nis=nis, covariance=covariance,
+                   health=np.array([LEVELS.index(e.health) for e in estimates], dtype=np.int8),
+                   health_reasons=health_reason_counts(estimates))
 
     def select(self, rows: np.ndarray) -> EstimateSeries:
         """Return the estimates at ``rows`` (an index or boolean array)."""
@@ -130,11 +142,21 @@ class EstimateSeries:
         return EstimateSeries(self.stamp_s[rows], self.state[rows], self.variance[rows],
                               self.euler_rad[rows], self.step_time_s[rows], self.fused[rows],
                               self.nis[rows], pick(self.covariance), pick(self.nees_values),
-                              self.nees_truth)
+                              self.nees_truth, pick(self.health), self.health_reasons)
 
     def fused_rows(self, sensor: str) -> np.ndarray:
         """Return the (N,) bool mask of the estimates whose tick fused ``sensor``."""
         return self.fused[:, SENSORS.index(sensor)]
+
+
+def _reason_key(reason: str) -> str:
+    """Return a health reason without its numbers, so that one cause counts once."""
+    return re.sub(r'\d+(\.\d+)?', '#', reason)
+
+
+def health_reason_counts(estimates: Sequence[Estimate]) -> dict[str, int]:
+    """Count the estimates that gave each health reason (numbers replaced by ``#``)."""
+    return dict(Counter(_reason_key(r) for e in estimates for r in e.health_reasons))
 
 
 class SeriesRecorder:
@@ -168,6 +190,7 @@ class SeriesRecorder:
         self._columns = self._empty(max(int(capacity), 1))
         self._pending_rows: list[int] = []
         self._pending_covariance = np.empty((self._block, model.NX, model.NX))
+        self._reasons: Counter[str] = Counter()
 
     @staticmethod
     def _empty(rows: int) -> dict[str, np.ndarray]:
@@ -175,7 +198,8 @@ class SeriesRecorder:
         return {'stamp_s': np.empty(rows), 'state': np.empty((rows, model.NX)),
                 'variance': np.empty((rows, model.NX)), 'euler_rad': np.empty((rows, 3)),
                 'step_time_s': np.empty(rows), 'fused': np.empty((rows, k), dtype=bool),
-                'nis': np.empty((rows, k)), 'nees_values': np.empty(rows)}
+                'nis': np.empty((rows, k)), 'nees_values': np.empty(rows),
+                'health': np.empty(rows, dtype=np.int8)}
 
     def __len__(self) -> int:
         """Return the number of estimates recorded."""
@@ -198,6 +222,9 @@ class SeriesRecorder:
         c['fused'][n] = [s in estimate.sensors for s in SENSORS]
         c['nis'][n] = [estimate.nis.get(s, np.nan) for s in SENSORS]
         c['nees_values'][n] = np.nan
+        c['health'][n] = LEVELS.index(estimate.health)
+        for reason in estimate.health_reasons:
+            self._reasons[_reason_key(reason)] += 1
         self._n = n + 1
         if self._index is not None:
             self._pending_covariance[len(self._pending_rows)] = estimate.covariance
@@ -225,7 +252,8 @@ class SeriesRecorder:
         c = {name: a[:self._n] for name, a in self._columns.items()}
         nees_values = c.pop('nees_values') if self.truth is not None else None
         c.pop('nees_values', None)
-        return EstimateSeries(**c, nees_values=nees_values, nees_truth=self.truth)
+        return EstimateSeries(**c, nees_values=nees_values, nees_truth=self.truth,
+                              health_reasons=dict(self._reasons))
 
 
 def series_from_outputs(stamp_s: np.ndarray, tether: np.ndarray, quaternion: np.ndarray,

@@ -104,7 +104,8 @@ class IntegrityMonitor:
             if values:
                 mean = sum(v for _, v in values) / len(values)
                 text = (f'{sensor} NIS {mean:.1f} per degree of freedom over '
-                        f'{self.window_s:g} s: the measurements disagree with the estimate')
+                        f'{self.window_s:g} s: the measurements disagree with the estimate '
+                        '(its noise setting is too small, or the data is bad)')
                 if mean > self.nis_error:
                     errors.append(text)
                 elif mean > self.nis_warn:

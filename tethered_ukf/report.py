@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .evaluation import nees, nees_band, nis_by_sensor, PAPER_TABLE_II, rms_errors, RMS_KEYS
+from .integrity import LEVELS
 from .replay import ReplayResult
 
 __all__ = ['COLUMN_LABELS', 'NEES_LEGEND', 'TABLE_LEGEND', 'format_table', 'plural', 'score']
@@ -36,7 +37,8 @@ def score(result: ReplayResult) -> dict[str, Any]:
     -------
     dict
         JSON-ready: ``estimates``, ``platform_motion``, ``speed``, ``step_time_ms``,
-        ``nis`` (per sensor), ``rejected``, ``resets`` and, when the bag had truth,
+        ``nis`` (per sensor), ``rejected``, ``resets``, ``health`` (the fraction of
+        estimates at each level and the estimates per reason) and, when the bag had truth,
         ``rms`` (keys of Table II) and ``nees`` (``mean``, ``band95`` for one run).
 
     """
@@ -57,6 +59,12 @@ def score(result: ReplayResult) -> dict[str, Any]:
     out['step_time_ms'] = {'mean': float(ms.mean()), 'p99': float(np.percentile(ms, 99)),
                            'max': float(ms.max())}
     out['nis'] = nis_by_sensor(series)
+    if series.health is not None:
+        # The integrity monitor's verdicts (the node's /diagnostics reports the same).
+        fractions = np.bincount(series.health, minlength=len(LEVELS)) / len(series.health)
+        out['health'] = {level: round(float(f), 4) for level, f in zip(LEVELS, fractions)}
+        out['health']['reasons'] = dict(sorted(series.health_reasons.items(),
+                                               key=lambda kv: -kv[1])[:10])
     if result.truth is not None:
         out['rms'] = rms_errors(series, result.truth)
         _, values = nees(series, result.truth)

@@ -102,6 +102,12 @@ def run(args: argparse.Namespace) -> int:
         print(NEES_LEGEND)
     print('NIS: ' + ', '.join(f'{k} {v["mean"]:.2f} ({v["dof"]} dof)'
                               for k, v in summary['nis'].items()))
+    health = summary.get('health')
+    if health:
+        print('health: ' + ', '.join(f'{level.upper()} {100 * health[level]:.1f} %'
+                                     for level in ('ok', 'warn', 'error')))
+        for reason, count in health['reasons'].items():
+            print(f'  {count} estimates: {reason}')
     if summary['rejected']:
         print('rejected samples: ' + ', '.join(f'{k} x{v}' for k, v in
                                                summary['rejected'].items()))
