@@ -226,7 +226,14 @@ def main(args: list[str] | None = None) -> int:
         status = 0
     finally:
         # Stop the spinning thread before anything is destroyed under it.
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except RuntimeError:
+            # rclpy's SIGINT handler shuts the context down in a thread of its own: on a
+            # busy machine it can do so between try_shutdown's check and its shutdown
+            # (RCLError "rcl_shutdown already called"). Shut down is shut down.
+            if rclpy.ok():
+                raise
         if spinner is not None:
             spinner.join(timeout=5.0)
         executor.shutdown(timeout_sec=1.0)
