@@ -659,7 +659,8 @@ class Estimator:
             size = MEASUREMENT_ROWS[part.sensor]
             value = mp.nis(y, slice(row, row + size))
             row += size
-            stamp = next(s.stamp_s for n, s in batch.samples if n == part.sensor)
+            sample = next(s for n, s in batch.samples if n == part.sensor)
+            stamp = sample.stamp_s
             gate = gates[part.sensor]
             fused = not (gate > 0.0 and value > gate)
             self.integrity.predicted(part.sensor, stamp, value / size, fused)
@@ -670,8 +671,7 @@ class Estimator:
             else:
                 self.rejected[(part.sensor, 'innovation gate')] += 1
                 self._gated_since.setdefault(part.sensor, stamp)
-                self._gated_sample[part.sensor] = next(s for n, s in batch.samples
-                                                       if n == part.sensor)
+                self._gated_sample[part.sensor] = sample
         if len(kept) == len(parts):
             return mp, parts
         if not kept:
