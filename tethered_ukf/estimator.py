@@ -264,6 +264,8 @@ class Event:
 _ACCEL_LIMIT_M_S2 = 16.0 * _G0
 _GYRO_LIMIT_RAD_S = 2000.0 * _DEG
 _FIELD_LIMITS_T = (5e-6, 5e-4)
+#: A platform faster than this (a ship, a truck: tens of m/s) is a corrupt message.
+_PLATFORM_SPEED_LIMIT_M_S = 1000.0
 #: A sub-step shorter than this cannot be predicted over (samples of one instant).
 _MIN_STEP_S = 1e-6
 
@@ -461,7 +463,10 @@ class Estimator:
             return 'wrong shape'
         if not self._finite(a, w):
             return 'non-finite'
-        if np.linalg.norm(a) > _ACCEL_LIMIT_M_S2 or np.linalg.norm(w) > _GYRO_LIMIT_RAD_S:
+        # A component beyond the limit is out of range before its norm could overflow.
+        if (np.abs(a).max() > _ACCEL_LIMIT_M_S2 or np.abs(w).max() > _GYRO_LIMIT_RAD_S
+                or np.linalg.norm(a) > _ACCEL_LIMIT_M_S2
+                or np.linalg.norm(w) > _GYRO_LIMIT_RAD_S):
             return 'out of range'
         return None
 
@@ -478,7 +483,8 @@ class Estimator:
             return 'wrong shape'
         if not self._finite(b):
             return 'non-finite'
-        if not _FIELD_LIMITS_T[0] <= np.linalg.norm(b) <= _FIELD_LIMITS_T[1]:
+        if (np.abs(b).max() > _FIELD_LIMITS_T[1]
+                or not _FIELD_LIMITS_T[0] <= np.linalg.norm(b) <= _FIELD_LIMITS_T[1]):
             return 'out of range'
         return None
 
@@ -496,8 +502,10 @@ class Estimator:
             return 'wrong shape'
         if not self._finite(v, q):
             return 'non-finite'
-        if np.linalg.norm(q) < 0.5 or np.linalg.norm(q) > 1.5:
+        if np.abs(q).max() > 1.5 or not 0.5 <= np.linalg.norm(q) <= 1.5:
             return 'not a unit quaternion'
+        if np.abs(v).max() > _PLATFORM_SPEED_LIMIT_M_S:
+            return 'out of range'
         return None
 
     # -- platform motion ------------------------------------------------------------------
