@@ -89,28 +89,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'stuck encoder 24.5 s, during a platform move)')
 
 
+def simulate_seed(scenario: str, seed: int, ideal: bool, sim_set: list[str],
+                  duration_s: float | None, out: str) -> str:
+    """Simulate one seed into the bag directory ``out`` (``tethered-ukf simulate``)."""
+    from ..cli import main as cli_main
+
+    args = ['simulate', '--scenario', scenario, '--seed', str(seed), '--out', out, '--quiet']
+    args += ['--ideal-sensors'] if ideal else []
+    for item in sim_set:
+        args += ['--set', item]
+    if duration_s is not None:
+        args += ['--duration', repr(duration_s)]
+    if cli_main(args) != 0:
+        raise RuntimeError(f'simulate failed for seed {seed}')
+    return out
+
+
 def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                   sim_set: list[str], plots: str | None,
                   duration_s: float | None = None) -> dict[str, Any]:
     """Simulate one seed and replay it in both platform modes; return the scores."""
     from threadpoolctl import threadpool_limits
 
-    from ..cli import main as cli_main
     from ..estimator import EstimatorSettings
     from ..evaluation import nees, rms_errors, SENSORS
     from ..replay import replay
 
     with tempfile.TemporaryDirectory(prefix='tethered_ukf_eval_') as tmp, \
             threadpool_limits(limits=1):
-        bag_dir = Path(tmp) / f'seed{seed}'
-        args = ['simulate', '--scenario', scenario, '--seed', str(seed), '--out',
-                str(bag_dir), '--quiet'] + (['--ideal-sensors'] if ideal else [])
-        for item in sim_set:
-            args += ['--set', item]
-        if duration_s is not None:
-            args += ['--duration', repr(duration_s)]
-        if cli_main(args) != 0:
-            raise RuntimeError(f'simulate failed for seed {seed}')
+        bag_dir = Path(simulate_seed(scenario, seed, ideal, sim_set, duration_s,
+                                     str(Path(tmp) / f'seed{seed}')))
         out: dict[str, Any] = {'seed': seed}
         results = {}
         for mode in MODES:

@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from .evaluate import simulate_seed
 from ..cli import CommandError
 
 #: The suite's targets.
@@ -54,22 +55,6 @@ _UNITS = {'q1': 'deg', 'q2': 'deg', 'q3': 'm', 'roll': 'deg', 'pitch': 'deg', 'y
 def _settings(config: str | None):
     from ..estimator import EstimatorSettings
     return EstimatorSettings.load(config)
-
-
-def simulate_seed(scenario: str, seed: int, ideal: bool, sim_set: list[str],
-                  duration_s: float | None, out: str) -> str:
-    """Simulate one seed into the bag directory ``out`` (``tethered-ukf simulate``)."""
-    from ..cli import main as cli_main
-
-    args = ['simulate', '--scenario', scenario, '--seed', str(seed), '--out', out, '--quiet']
-    args += ['--ideal-sensors'] if ideal else []
-    for item in sim_set:
-        args += ['--set', item]
-    if duration_s is not None:
-        args += ['--duration', repr(duration_s)]
-    if cli_main(args) != 0:
-        raise RuntimeError(f'simulate failed for seed {seed}')
-    return out
 
 
 def replay_run(bag_dir: str, fault: Any, config: str | None, work_dir: str) -> dict[str, Any]:
