@@ -17,7 +17,7 @@ One step (:meth:`SquareRootUKF.step`)::
     Sy   = qr([sqrt(Wc_1) (Y_1:2L - y-)])                           (21)
     Sy   = cholupdate(Sy, Y_0 - y-, Wc_0)                           (22)
     Pxy  = sum Wc_i (X_i - x-)(Y_i - y-)^T                          (23)
-    K    = (Pxy / Sy^T) / Sy                                        (24)
+    K    = (Pxy / Sy^T) / Sy          (never formed, see below)     (24)
     x    = x- + K (y - y-)                                          (25)
     S    = cholupdate(S-, K Sy, -1)                                 (26, 27)
 
@@ -46,8 +46,16 @@ mathematically always possible, whatever ``alpha``; :class:`DowndateError` then 
 numerical loss of definiteness (or a ``beta`` below ``alpha^2`` with a curved model).
 
 Numerical notes: LAPACK's QR may return negative diagonal entries; :func:`qr_lower` flips
-the sign of those columns, which leaves ``S S^T`` unchanged. A downdate that would lose
-positive definiteness raises :class:`DowndateError`; it is never skipped.
+the sign of those columns, which leaves ``S S^T`` unchanged. With ``Wc_0 >= 0`` eqs. 17-18
+(and 21-22) are one QR of all ``2L + 1`` weighted columns, the same factor as the QR and
+its rank-1 update. A downdate (eq. 27, or eq. 18 with ``Wc_0 < 0``) is one factorisation,
+``S S^T - U U^T = S (I - W W^T) S^T`` with ``W = S^-1 U``, the new factor
+``S chol(I - W W^T)``, rather than one hyperbolic rotation per column; a downdate that
+would lose positive definiteness (the Cholesky fails) raises :class:`DowndateError`; it is
+never skipped. ``K`` of eq. 24 is never formed: eqs. 25-26 need only ``K Sy`` and
+``K (y - y-)``, both from one forward substitution with ``Sy``. LAPACK (``dgeqrf``,
+``dtrtrs``, ``dpotrf``) is called directly: scipy.linalg's checking wrappers cost more
+than the work on these sizes.
 """
 
 from __future__ import annotations
@@ -58,7 +66,7 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.linalg import qr, solve_triangular
+from scipy.linalg import lapack
 
 __all__ = ['DowndateError', 'MeasurementPrediction', 'Prediction', 'SquareRootUKF', 'cholupdate',
            'qr_lower', 'sigma_weights']
@@ -71,20 +79,79 @@ class DowndateError(np.linalg.LinAlgError):
     """A Cholesky downdate that would make the factor lose positive definiteness."""
 
 
+# LAPACK called directly (scipy.linalg's wrappers check and copy; they cost more than the
+# work on these 19x81 matrices).
+_dgeqrf = lapack.dgeqrf
+_dtrtrs = lapack.dtrtrs
+_dpotrf = lapack.dpotrf
+
+
+def _solve_lower(L: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Return ``L^-1 b`` for a lower-triangular, non-singular ``L``."""
+    x, info = _dtrtrs(L, b, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f'singular triangular factor (row {info - 1})')
+    return x
+
+
+def _tril_mask(n: int) -> np.ndarray:
+    mask = _TRIL_MASKS.get(n)
+    if mask is None:
+        mask = _TRIL_MASKS[n] = np.tri(n)
+    return mask
+
+
+# Lower-triangular masks by size: multiplying by one zeroes the strict upper triangle.
+_TRIL_MASKS: dict[int, np.ndarray] = {}
+# Workspace of dgeqrf: n * block size (LAPACK's optimum for these small panels).
+_QR_BLOCK = 64
+
+
 def qr_lower(A: np.ndarray) -> np.ndarray:
     """
     Return the paper's ``qr{A}``: the lower-triangular ``S`` with ``S S^T = A A^T``.
 
     ``A`` is ``(n, k)`` with ``k >= n``. The result is the transpose of the ``R`` of the QR
-    factorisation of ``A^T``, with its diagonal made non-negative.
+    factorisation of ``A^T``, with its diagonal made non-negative. ``A`` may be
+    overwritten (it is when C-contiguous: ``A^T`` is then LAPACK's column-major input).
     """
-    R = qr(A.T, mode='r', overwrite_a=True, check_finite=False)[0]
     n = A.shape[0]
-    S = R[:n, :n].T.copy()
-    negative = np.diagonal(S) < 0.0
-    if negative.any():
-        S[:, negative] *= -1.0
-    return S
+    # LAPACK directly: scipy.linalg.qr costs 3x the factorisation on these sizes
+    qr, _, _, info = _dgeqrf(A.T, lwork=_QR_BLOCK * n, overwrite_a=True)
+    if info != 0:
+        raise ValueError(f'qr_lower: LAPACK dgeqrf failed (info {info})')
+    R = qr[:n, :n]
+    # S = R^T with the reflectors (below R's diagonal) zeroed and each column's sign made
+    # that of a non-negative diagonal, which leaves S S^T unchanged
+    signs = np.where(np.diagonal(R) < 0.0, -1.0, 1.0)
+    return R.T * (_tril_mask(n) * signs)
+
+
+def _downdate(L: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """
+    Return the lower factor of ``L L^T - U U^T`` (``L`` lower, non-negative diagonal).
+
+    One factorisation instead of ``k`` sequential hyperbolic rotations:
+    ``L L^T - U U^T = L (I - W W^T) L^T`` with ``W = L^-1 U``, so the new factor is
+    ``L chol(I - W W^T)``; the downdate is impossible exactly when ``I - W W^T`` is not
+    positive definite (the Cholesky fails).
+    """
+    n = L.shape[0]
+    W, info = _dtrtrs(L, U, lower=1)
+    if info != 0:
+        raise DowndateError(f'cholupdate: the factor is singular at row {info - 1}: S S^T + w '
+                            'U U^T is not positive definite')
+    M = np.eye(n)
+    M -= W @ W.T
+    C, info = _dpotrf(M, lower=1, clean=1, overwrite_a=1)
+    if info != 0:
+        row = info - 1
+        raise DowndateError(
+            f'cholupdate: the downdate would make the factor lose positive definiteness at '
+            f'row {row} (pivot {M[row, row]:.6g} of I - W W^T, W = S^-1 sqrt(-w) U): '
+            'S S^T + w U U^T is not positive definite')
+    # a product of lower-triangular factors with positive diagonals: lower, same signs
+    return L @ C
 
 
 def cholupdate(S: np.ndarray, U: np.ndarray, w: float) -> np.ndarray:
@@ -96,8 +163,8 @@ def cholupdate(S: np.ndarray, U: np.ndarray, w: float) -> np.ndarray:
     S
         ``(n, n)`` lower-triangular factor.
     U
-        ``(n,)`` vector or ``(n, k)`` matrix whose columns are applied one after another
-        (the paper's ``cholupdate{S, U, +-nu}``).
+        ``(n,)`` vector or ``(n, k)`` matrix of ``k`` columns (the paper's
+        ``cholupdate{S, U, +-nu}``, all columns applied at once).
     w
         Weight of the update; a negative ``w`` is a downdate with ``sqrt(|w|) u``.
 
@@ -132,31 +199,7 @@ def cholupdate(S: np.ndarray, U: np.ndarray, w: float) -> np.ndarray:
     if w > 0.0:
         # An update can never fail; one QR of [S, sqrt(w) U] does all columns at once.
         return qr_lower(np.hstack((L, scale * cols)))
-    for j in range(cols.shape[1]):
-        x = cols[:, j] * scale
-        for k in range(n):
-            xk = x[k]
-            if xk == 0.0:
-                continue
-            lkk = L[k, k]
-            r2 = (lkk - xk) * (lkk + xk)
-            if not r2 > 0.0:
-                raise DowndateError(
-                    f'cholupdate: downdate of column {j} would make the factor lose positive '
-                    f'definiteness at row {k} (diagonal {lkk:.6g}, downdate component '
-                    f'{xk:.6g}): S S^T + w U U^T is not positive definite')
-            # The stable "mixed" form of the hyperbolic rotation that zeroes x[k].
-            r = math.sqrt(r2)
-            c = r / lkk
-            s = xk / lkk
-            L[k, k] = r
-            if k + 1 < n:
-                below = L[k + 1:, k]
-                below -= s * x[k + 1:]
-                below /= c
-                x[k + 1:] *= c
-                x[k + 1:] -= s * below
-    return L
+    return _downdate(L, scale * cols)
 
 
 def sigma_weights(L: int, alpha: float, beta: float, kappa: float
@@ -235,10 +278,11 @@ class MeasurementPrediction:
         e = np.asarray(y, dtype=float) - self.y
         Sy = self.Sy
         if rows is not None:
-            P = (Sy @ Sy.T)[rows, rows]
+            # the block's covariance is that of its rows of Sy: (Sy Sy^T)[r, r] = Sy_r Sy_r^T
+            Sy_rows = Sy[rows]
             e = e[rows]
-            return float(e @ np.linalg.solve(P, e))
-        z = solve_triangular(Sy, e, lower=True, check_finite=False)
+            return float(e @ np.linalg.solve(Sy_rows @ Sy_rows.T, e))
+        z = _solve_lower(Sy, e)
         return float(z @ z)
 
 
@@ -291,6 +335,10 @@ class SquareRootUKF:
         self.gamma, self.Wm, self.Wc = sigma_weights(self.L, self.alpha, self.beta, self.kappa)
         self._x = x0
         self.innovation: np.ndarray | None = None
+        self._white: np.ndarray | None = None
+        self._white_of: np.ndarray | None = None
+        # sqrt(|Wc_i|): the column weights of the square-root factors (eqs. 17, 18)
+        self._sqrt_wc = np.sqrt(np.abs(self.Wc))
         self.Sy: np.ndarray | None = None
         self.y_predicted: np.ndarray | None = None
         # The augmented sigma-point matrix: the noise blocks are constant between changes
@@ -423,7 +471,7 @@ class SquareRootUKF:
             raise ValueError('f returned non-finite values')
         x_pred = X @ self.Wm
         dX = X - x_pred[:, None]
-        S_pred = cholupdate(qr_lower(math.sqrt(self.Wc[1]) * dX[:, 1:]), dX[:, 0], self.Wc[0])
+        S_pred = self._weighted_factor(dX)
         return Prediction(prior=chi[:nx].copy(), points=X, deviations=dX, x=x_pred, S=S_pred,
                           noise=chi[nx + nv:].copy())
 
@@ -431,6 +479,18 @@ class SquareRootUKF:
         """Adopt a time update alone (no measurement this step)."""
         self._x, self._S = prediction.x, prediction.S
         self.innovation = self.Sy = self.y_predicted = None
+
+    def _weighted_factor(self, D: np.ndarray) -> np.ndarray:
+        """
+        Return the lower factor of ``sum_i Wc_i D_i D_i^T`` (eqs. 17-18, 21-22).
+
+        With ``Wc_0 >= 0`` eq. 18's rank-1 update of eq. 17's QR is the same factor as one
+        QR of all ``2L + 1`` weighted columns, which is what is done; a negative ``Wc_0``
+        (small alpha) is the downdate of eq. 18 after the QR of columns 1..2L.
+        """
+        if self.Wc[0] >= 0.0:
+            return qr_lower(D * self._sqrt_wc)
+        return _downdate(qr_lower(D[:, 1:] * self._sqrt_wc[1:]), D[:, :1] * self._sqrt_wc[0])
 
     def predict_measurement(self, prediction: Prediction, h: MeasurementFn,
                             u: Any = None) -> MeasurementPrediction:
@@ -451,8 +511,8 @@ class SquareRootUKF:
         Wm, Wc = self.Wm, self.Wc
         y_pred = Y @ Wm
         dY = Y - y_pred[:, None]
-        Sy = cholupdate(qr_lower(math.sqrt(Wc[1]) * dY[:, 1:]), dY[:, 0], Wc[0])
-        Pxy = (prediction.deviations * Wc) @ dY.T
+        Sy = self._weighted_factor(dY)
+        Pxy = ((dY * Wc) @ prediction.deviations.T).T
         return MeasurementPrediction(prediction=prediction, y=y_pred, Sy=Sy, Pxy=Pxy)
 
     def update(self, mp: MeasurementPrediction, y: np.ndarray) -> None:
@@ -471,18 +531,29 @@ class SquareRootUKF:
         if y.shape != mp.y.shape:
             raise ValueError(f'y has shape {y.shape}, expected {mp.y.shape}')
         Sy, pred = mp.Sy, mp.prediction
-        # K Sy Sy^T = Pxy, by a forward then a backward substitution (eq. 24).
-        Z = solve_triangular(Sy, mp.Pxy.T, lower=True, check_finite=False)
-        K = solve_triangular(Sy.T, Z, lower=False, check_finite=False).T
         innovation = y - mp.y
-        S_new = cholupdate(pred.S, K @ Sy, -1.0)
-        self._x = pred.x + K @ innovation
+        ny = innovation.shape[0]
+        # K is never formed: with K = Pxy Sy^-T Sy^-1 (eq. 24), eq. 26's U = K Sy is
+        # (Sy^-1 Pxy^T)^T and eq. 25's K (y - y-) is U (Sy^-1 (y - y-)); one forward
+        # substitution gives both, and the second is the whitened innovation of the NIS.
+        rhs = np.empty((ny, self.nx + 1), order='F')
+        rhs[:, :-1] = mp.Pxy.T
+        rhs[:, -1] = innovation
+        Z = _solve_lower(Sy, rhs)
+        U = Z[:, :-1].T
+        white = Z[:, -1]
+        S_new = _downdate(pred.S, U)                                     # eqs. 26, 27
+        self._x = pred.x + U @ white
         self._S = S_new
         self.innovation, self.Sy, self.y_predicted = innovation, Sy, mp.y
+        # Sy^-1 innovation, kept for nis() (recomputed if innovation is replaced)
+        self._white, self._white_of = white, innovation
 
     def nis(self) -> float | None:
         """Normalised innovation squared of the last measurement update, or None."""
         if self.innovation is None or self.Sy is None:
             return None
-        e = solve_triangular(self.Sy, self.innovation, lower=True, check_finite=False)
-        return float(e @ e)
+        if self._white is None or self._white_of is not self.innovation:
+            self._white = _solve_lower(self.Sy, self.innovation)
+            self._white_of = self.innovation
+        return float(self._white @ self._white)
