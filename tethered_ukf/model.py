@@ -47,6 +47,7 @@ should renormalise its mean quaternion after each update.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import math
 from typing import Any
 
 import numpy as np
@@ -549,6 +550,96 @@ def magnetometer_direction(q: np.ndarray, bias_T: np.ndarray, earth_field_enu_T:
     return out[:, 0] if single else out
 
 
+def _rotation_rows(q: np.ndarray) -> np.ndarray:
+    """Return ``R(q / |q|)`` as a (3, 3, m) array (eq. 39), refusing a zero column."""
+    n2 = np.einsum('ij,ij->j', q, q)
+    if not n2.min() > 0.0:
+        raise ValueError('a sigma point has a zero attitude quaternion')
+    # eq. 39 is quadratic in q: on the direction q / |q| it is I + 2 A (q q^T) / |q|^2,
+    # one small matmul on the outer products
+    r = quat.EQ39_QUADRATIC @ (q[:, np.newaxis] * q[np.newaxis]).reshape(16, -1)
+    r *= 2.0 / n2
+    r[0::4] += 1.0
+    return r.reshape(3, 3, -1)
+
+
+# Row orders of a cross product a x b = a[_C1] * b[_C2] - a[_C2] * b[_C1], on (3, m) arrays.
+_C1 = np.array([1, 2, 0])
+_C2 = np.array([2, 0, 1])
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # a x b per column of (3, m) arrays: take() with index arrays is 7x faster than np.cross
+    return a.take(_C1, 0) * b.take(_C2, 0) - a.take(_C2, 0) * b.take(_C1, 0)
+
+
+def _propagate(X: np.ndarray, noise: np.ndarray, pu: ProcessInput,
+               prm: ModelParameters) -> np.ndarray:
+    """
+    Return ``f`` on (19, m) states and (15, m) or (15, 1) noise (eqs. 33-46).
+
+    The same equations as the pure functions above, written straight on blocks of rows
+    of the sigma points (the filter's inner loop: no validation, few array operations,
+    since on 81 columns each numpy call costs more than its arithmetic).
+    """
+    dt = pu.dt_s
+    sqrt_dt = math.sqrt(dt)
+    r = _rotation_rows(X[Q])                                                     # eq. 39
+    # eqs. 41-42 at once: the accelerometer and gyro rows are adjacent in the input, the
+    # biases (BA, BG) in X and the noises (NA, NG) in V
+    imu = np.concatenate((pu.accel_m_s2, pu.gyro_rad_s))
+    aw = imu[:, np.newaxis] - X[BA.start:BG.stop]
+    aw -= noise[NA.start:NG.stop] * (1.0 / sqrt_dt)
+    a_t, w_t = aw[:3], aw[3:]
+    # the raw difference: the bias cancels, and the noise of the previous sample is not
+    # in this step's noise vector
+    w_dot = (pu.angular_accel_rad_s2 if pu.angular_accel_rad_s2 is not None
+             else (pu.gyro_rad_s - pu.gyro_prev_rad_s) / dt)
+    r_imu = prm.imu_from_com_m
+    # eq. 40, Δa = ω̇ × r + ω (ω·r) - r |ω|², where ω̇ × r is one vector for every column
+    w_sq = np.einsum('ij,ij->j', w_t, w_t)
+    specific = a_t - w_t * (r_imu @ w_t)
+    specific += r_imu[:, np.newaxis] * w_sq
+    specific -= _cross_rows(w_dot, r_imu)[:, np.newaxis]
+    v_dot = np.einsum('ijm,jm->im', r, specific)                                 # eq. 34
+    v_dot[2] -= prm.gravity_m_s2
+    v_rel_body = np.einsum('jim,jm->im', r,
+                           X[V] - pu.platform_velocity_enu_m_s[:, np.newaxis])
+
+    # eq. 46 (see tether_rates): w = Rᵀ (v - vS) - ω × (d e3 + q3 c3_H), then three dot
+    # products with the orthogonal columns of the tether's Jacobian
+    sin12, cos12 = np.sin(X[0:2]), np.cos(X[0:2])
+    s1, s2 = sin12
+    c1, c2 = cos12
+    q3 = X[2]
+    s1c2 = s1 * c2
+    c1c2 = c1 * c2
+    c3 = np.array((s2, -s1c2, c1c2))
+    arm = q3 * c3
+    arm[2] += prm.com_above_joint_m
+    w = v_rel_body - _cross_rows(w_t, arm)
+    w0, w1, w2 = w
+    inv_q3 = 1.0 / q3
+    out = np.empty_like(X)
+    dt_q3 = dt * inv_q3                                                          # eq. 44
+    out[0] = X[0] - (c1 * w1 + s1 * w2) * (dt_q3 / c2)
+    out[1] = X[1] + (c2 * w0 + s2 * (s1 * w1 - c1 * w2)) * dt_q3
+    out[2] = q3 + np.einsum('ij,ij->j', c3, w) * dt
+    out[V] = X[V] + v_dot * dt
+    # eq. 35, q ⊗ exp(½ [0, ω dt]) with |ω dt| = a: the vector part is ω dt sin(a/2) / a,
+    # which floating point gives to an ulp for any a > 0 (sin of a tiny angle is exact);
+    # at a = 0 the floor makes it 0 · 0 = 0, the limit
+    angle = np.sqrt(w_sq) * dt
+    half = 0.5 * angle
+    dq = np.empty((4, X.shape[1]))
+    dq[0] = np.cos(half)
+    dq[1:] = w_t * (np.sin(half) * dt / np.maximum(angle, 1e-300))
+    out[Q] = quat.multiply(X[Q], dq)
+    # eqs. 36-38: the three bias walks are adjacent rows of X and of the noise
+    out[BA.start:BM.stop] = X[BA.start:BM.stop] + noise[NBA.start:NBM.stop] * sqrt_dt
+    return out
+
+
 class TetheredHelicopterModel:
     """
     The SR-UKF's process model ``f`` (eqs. 33-46) and observation model ``h`` (47-53).
@@ -587,13 +678,6 @@ class TetheredHelicopterModel:
                              f'got {noise.shape}')
         return noise
 
-    @staticmethod
-    def _direction(q: np.ndarray) -> np.ndarray:
-        n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        if not n.min() > 0.0:
-            raise ValueError('a sigma point has a zero attitude quaternion')
-        return q / n
-
     def f(self, X: np.ndarray, process_noise: np.ndarray | None,
           u: StepInput | ProcessInput) -> np.ndarray:
         """
@@ -617,32 +701,7 @@ class TetheredHelicopterModel:
         pu = getattr(u, 'process', u)
         X, single = self._state(X)
         noise = self._noise(process_noise, NV, X.shape[1], 'process_noise')
-        prm = self.params
-        dt = pu.dt_s
-        inv_sqrt_dt = 1.0 / np.sqrt(dt)
-        sqrt_dt = np.sqrt(dt)
-
-        p, v, q = X[P], X[V], X[Q]
-        r = quat.rotation_matrix(self._direction(q))                            # eq. 39
-        a_t = pu.accel_m_s2[:, np.newaxis] - X[BA] - noise[NA] * inv_sqrt_dt     # eq. 41
-        w_t = pu.gyro_rad_s[:, np.newaxis] - X[BG] - noise[NG] * inv_sqrt_dt     # eq. 42
-        # the raw difference: the bias cancels, and the noise of the previous sample is not
-        # in this step's noise vector
-        w_dot = (pu.angular_accel_rad_s2 if pu.angular_accel_rad_s2 is not None
-                 else (pu.gyro_rad_s - pu.gyro_prev_rad_s) / dt)
-        delta_a = imu_lever_arm_acceleration(w_t, w_dot, prm.imu_from_com_m)     # eq. 40
-        v_dot = _apply(r, a_t - delta_a)                                         # eq. 34
-        v_dot[2] -= prm.gravity_m_s2
-        v_rel_body = _apply_transpose(r, v - pu.platform_velocity_enu_m_s[:, np.newaxis])
-        p_dot = _tether_rates_body(p, v_rel_body, w_t, prm.com_above_joint_m)    # eq. 46
-
-        out = np.empty_like(X)
-        out[P] = p + p_dot * dt                                                  # eq. 44
-        out[V] = v + v_dot * dt
-        out[Q] = quat.integrate(q, w_t, dt)                                      # eq. 35
-        out[BA] = X[BA] + noise[NBA] * sqrt_dt                                   # eq. 36
-        out[BG] = X[BG] + noise[NBG] * sqrt_dt                                   # eq. 37
-        out[BM] = X[BM] + noise[NBM] * sqrt_dt                                   # eq. 38
+        out = _propagate(X, noise, pu, self.params)
         return out[:, 0] if single else out
 
     def h(self, X: np.ndarray, measurement_noise: np.ndarray | None,
@@ -679,13 +738,19 @@ class TetheredHelicopterModel:
             y[1] = X[1] + noise[N_Q2]                                            # eq. 48
             row = 2
         if mu.altimeter or mu.magnetometer:
-            r = quat.rotation_matrix(self._direction(X[Q]))
+            # R(q / |q|) as (3, 3, m): the equations of altimeter_range and
+            # magnetometer_direction written on it directly (the filter's inner loop)
+            r = _rotation_rows(X[Q])
         if mu.altimeter:
-            y[row] = (_altimeter_range_r(X[P], r, _platform_normal(mu.platform_quat),
-                                         self.params.altimeter_from_joint_m)
-                      + noise[N_ALT])                                            # eq. 50
+            s3 = _platform_normal(mu.platform_quat)
+            r_h = X[2] * tether_direction_body(X[0], X[1])
+            r_h += self.params.altimeter_from_joint_m[:, np.newaxis]
+            pa = np.einsum('ijm,jm->im', r, r_h)                                 # eq. 49
+            y[row] = (s3 @ pa) / s3[2] + noise[N_ALT]                            # eq. 50
             row += 1
         if mu.magnetometer:
-            y[row:row + 3] = _magnetometer_direction_r(
-                r, X[BM], self.params.earth_field_enu_T, noise[N_MAG])           # eq. 52
+            b = np.einsum('jim,j->im', r, self.params.earth_field_enu_T)        # eq. 51
+            b += X[BM]
+            b += noise[N_MAG]
+            y[row:row + 3] = b / np.sqrt(np.einsum('ij,ij->j', b, b))           # eq. 52
         return y[:, 0] if single else y

@@ -74,6 +74,8 @@ def _eq39_table() -> np.ndarray:
 
 
 _EQ39_QUADRATIC = _eq39_table()
+#: The table of eq. 39 for the model's inner loop (:mod:`tethered_ukf.model`).
+EQ39_QUADRATIC = _EQ39_QUADRATIC
 
 # below this rotation angle (rad) sin(a/2)/a uses its Taylor series 1/2 - a²/48, whose
 # truncation error a⁴/3840 is below 1e-19 there
