@@ -6,7 +6,8 @@ The optimised filter gives the same estimates as the code before the optimisatio
 start of experiment 1's moves) as the estimator computed them before its numpy path was
 rewritten (commit 5999688: Cholesky downdate by Python hyperbolic rotations, ``scipy.linalg``
 QR and solves, the output transform unchanged). Regenerate it only for a deliberate change
-of the estimates: ``python test/test_equality.py --write``.
+of the estimates: ``python test/test_equality.py --write`` (the file here was written so
+by the code of commit 5999688, from ``git archive 5999688``).
 """
 
 from pathlib import Path
@@ -26,6 +27,9 @@ DURATION_S = 15.0
 #: The state of every 5th estimate is kept, the covariances of every 50th (a small file).
 STATE_EVERY = 5
 COVARIANCE_EVERY = 50
+#: The published quantities derived from the state, kept with it.
+PUBLISHED = ('position_enu_m', 'quaternion', 'euler_rad', 'velocity_body_m_s',
+             'angular_rate_body_rad_s')
 
 
 def run_estimator(duration_s: float = DURATION_S) -> dict[str, np.ndarray]:
@@ -36,6 +40,7 @@ def run_estimator(duration_s: float = DURATION_S) -> dict[str, np.ndarray]:
     joint_names = settings.parameters['encoder_joint_names']
     est = Estimator(settings)
     stamps, states, covariances, pose, twist = [], [], [], [], []
+    published = {k: [] for k in PUBLISHED}
     count = 0
     with bag.BagReader(BAG) as reader:
         # the replay's choice of inputs (tethered_ukf/replay.py)
@@ -56,10 +61,12 @@ def run_estimator(duration_s: float = DURATION_S) -> dict[str, np.ndarray]:
             if count % STATE_EVERY == 0:
                 stamps.append(e.stamp_s)
                 states.append(e.state)
+                for k in PUBLISHED:
+                    published[k].append(getattr(e, k))
             count += 1
     return {'stamp_s': np.array(stamps), 'state': np.array(states),
             'covariance': np.array(covariances), 'pose_covariance': np.array(pose),
-            'twist_covariance': np.array(twist)}
+            'twist_covariance': np.array(twist), **{k: np.array(v) for k, v in published.items()}}
 
 
 def test_estimates_equal_the_reference_to_1e_10():
@@ -67,7 +74,7 @@ def test_estimates_equal_the_reference_to_1e_10():
     new = run_estimator()
     np.testing.assert_array_equal(new['stamp_s'], ref['stamp_s'])
     assert len(ref['stamp_s']) * STATE_EVERY > 1400
-    for key in ('state', 'covariance', 'pose_covariance', 'twist_covariance'):
+    for key in ('state', 'covariance', 'pose_covariance', 'twist_covariance') + PUBLISHED:
         # relative to each quantity's scale: the magnetometer bias is ~1e-6 T, q3 ~10 m
         scale = np.maximum(np.abs(ref[key]).max(axis=0), 1e-300)
         err = np.abs(new[key] - ref[key]) / scale
