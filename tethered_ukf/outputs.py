@@ -152,13 +152,26 @@ def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample
     """
     nx = model.NX
     g = math.sqrt(nx)
-    X = np.hstack((x_horizon[:, None], x_horizon[:, None] + g * S, x_horizon[:, None] - g * S))
+    # The 2 nx + 1 posterior points and, as one more column, the published state: the
+    # same vectorised transform gives the published position and body velocity.
+    X = np.empty((nx, 2 * nx + 2))
+    X[:, :2 * nx + 1] = x_horizon[:, None]
+    X[:, 1:nx + 1] += g * S
+    X[:, nx + 1:2 * nx + 1] -= g * S
+    X[:, -1] = x
     q_points = quat.normalise(X[model.Q])
-    position = model.position_from_anchor(X[model.P], q_points, com_above_joint_m)
-    rotation = quat.to_rotation_vector(quat.multiply(q_points,
+    r = quat.rotation_matrix(q_points)                      # (m, 3, 3)
+    arm = X[model.P.stop - 1] * model.tether_direction_body(X[0], X[1])
+    arm[2] += com_above_joint_m
+    position_points = np.einsum('mij,jm->im', r, arm)     # eq. 2 with the d lever
+    v_body_points = np.einsum('mji,jm->im', r, X[model.V])
+    rotation = quat.to_rotation_vector(quat.multiply(q_points[:, :-1],
                                                      quat.conjugate(x_horizon[model.Q])))
-    v_body_points = quat.rotate_inverse(q_points, X[model.V])
-    Z = np.vstack((position, rotation, v_body_points, -X[model.BG]))
+    Z = np.empty((12, 2 * nx + 1))
+    Z[0:3] = position_points[:, :-1]
+    Z[3:6] = rotation
+    Z[6:9] = v_body_points[:, :-1]
+    Z[9:12] = -X[model.BG, :-1]
     z_mean = Z @ _OUTPUT_WM
     z_mean[3:6] = 0.0                     # the rotation is measured from the mean
     dZ = Z - z_mean[:, None]
@@ -166,17 +179,16 @@ def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample
     twist_cov = C[6:, 6:].copy()
     twist_cov[3:, 3:] += np.eye(3) * gyro_noise_rms_rad_s ** 2
     P = S @ S.T
-    q = quat.normalise(x[model.Q])
+    q = q_points[:, -1].copy()
     return Estimate(
         stamp_s=imu.stamp_s,
         stamp_ns=imu.stamp_ns if imu.stamp_ns is not None else round(imu.stamp_s * 1e9),
         state=x.copy(), covariance=P,
         tether=x[model.P].copy(), tether_std=np.sqrt(np.diag(P)[model.P]),
-        position_enu_m=model.position_from_anchor(x[model.P, None], q[:, None],
-                                                  com_above_joint_m)[:, 0],
+        position_enu_m=position_points[:, -1].copy(),
         quaternion=q, euler_rad=quat.euler_from_quaternion(q),
         pose_covariance=C[:6, :6], velocity_enu_m_s=x[model.V].copy(),
-        velocity_body_m_s=quat.rotate_inverse(q, x[model.V]),
+        velocity_body_m_s=v_body_points[:, -1].copy(),
         angular_rate_body_rad_s=np.asarray(imu.gyro_rad_s) - x[model.BG],
         twist_covariance=twist_cov, accel_bias_m_s2=x[model.BA].copy(),
         gyro_bias_rad_s=x[model.BG].copy(), mag_bias_T=x[model.BM].copy(), **fields)
