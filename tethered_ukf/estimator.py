@@ -574,10 +574,12 @@ class Estimator:
         """One noise-free process step of the mean (the output predictor's)."""
         # the platform motion of the horizon's last step, without the mode bookkeeping
         v_platform, q_platform, _ = self._platform_inputs(bool(self._platform_known))
-        u = model.ProcessInput(accel_m_s2=imu.accel_m_s2, gyro_rad_s=imu.gyro_rad_s,
-                               gyro_prev_rad_s=previous.gyro_rad_s,
-                               dt_s=imu.stamp_s - previous.stamp_s,
-                               platform_velocity_enu_m_s=v_platform, platform_quat=q_platform)
+        # the samples were validated on arrival: no second validation on the hot path
+        u = model.ProcessInput.trusted(accel_m_s2=imu.accel_m_s2, gyro_rad_s=imu.gyro_rad_s,
+                                       gyro_prev_rad_s=previous.gyro_rad_s,
+                                       dt_s=imu.stamp_s - previous.stamp_s,
+                                       platform_velocity_enu_m_s=v_platform,
+                                       platform_quat=q_platform)
         out = self._model.f(x, None, u)
         out[model.Q] = quat.normalise(out[model.Q])
         return out
@@ -615,7 +617,7 @@ class Estimator:
                     for sensor, _ in batch.samples:
                         self.rejected[(sensor, 'superseded (same instant)')] += 1
                     continue
-                process = model.ProcessInput(
+                process = model.ProcessInput.trusted(
                     accel_m_s2=imu.accel_m_s2, gyro_rad_s=imu.gyro_rad_s,
                     gyro_prev_rad_s=previous.gyro_rad_s, dt_s=batch.end_s - start,
                     platform_velocity_enu_m_s=v_platform, platform_quat=q_platform,

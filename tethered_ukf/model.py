@@ -215,6 +215,29 @@ class ProcessInput:
                                                  'platform_velocity_enu_m_s')
         self.platform_quat = _unit_quaternion(self.platform_quat, 'platform_quat')
 
+    @classmethod
+    def trusted(cls, accel_m_s2: np.ndarray, gyro_rad_s: np.ndarray,
+                gyro_prev_rad_s: np.ndarray, dt_s: float,
+                platform_velocity_enu_m_s: np.ndarray, platform_quat: np.ndarray,
+                angular_accel_rad_s2: np.ndarray | None = None) -> ProcessInput:
+        """
+        Build one from values the caller has already validated, without checking them.
+
+        For the estimator's inner loop, whose samples were checked when they arrived
+        (finite, shaped, a unit platform quaternion, a positive step): validating the same
+        vectors again on every step cost as much as the process model itself.
+        """
+        u = cls.__new__(cls)
+        u.accel_m_s2 = np.asarray(accel_m_s2, dtype=float)
+        u.gyro_rad_s = np.asarray(gyro_rad_s, dtype=float)
+        u.gyro_prev_rad_s = np.asarray(gyro_prev_rad_s, dtype=float)
+        u.dt_s = float(dt_s)
+        u.platform_velocity_enu_m_s = np.asarray(platform_velocity_enu_m_s, dtype=float)
+        u.platform_quat = np.asarray(platform_quat, dtype=float)
+        u.angular_accel_rad_s2 = (None if angular_accel_rad_s2 is None
+                                  else np.asarray(angular_accel_rad_s2, dtype=float))
+        return u
+
 
 @dataclass
 class MeasurementInput:

@@ -22,7 +22,6 @@ exactly as the rotation vector of ``q_i q^-1`` (fixed ENU axes).
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 import math
@@ -214,8 +213,9 @@ class OutputPredictor:
 
     def clear(self) -> None:
         """Forget the chain (after a reset)."""
-        self._stamps: deque[float] = deque()
-        self._states: deque[np.ndarray] = deque()
+        self._stamps: list[float] = []
+        # (19, n): the chain's states as columns, oldest first (a few columns: the lag)
+        self._chain = np.empty((model.NX, 0))
         self._last_imu: ImuSample | None = None
 
     def follow(self, x_horizon: np.ndarray, horizon_imu: ImuSample,
@@ -234,29 +234,34 @@ class OutputPredictor:
 
         """
         t_h = horizon_imu.stamp_s
-        while self._stamps and self._stamps[0] < t_h:
-            self._stamps.popleft()
-            self._states.popleft()
-        if not self._stamps or self._stamps[0] != t_h:
+        stamps = self._stamps
+        old = 0
+        while old < len(stamps) and stamps[old] < t_h:
+            old += 1
+        if old:
+            del stamps[:old]
+            self._chain = self._chain[:, old:]
+        if not stamps or stamps[0] != t_h:
             # No chain through the horizon (start, reset): build it from the horizon.
-            self._stamps = deque([t_h])
-            self._states = deque([x_horizon.copy()])
+            self._stamps = stamps = [t_h]
+            self._chain = x_horizon[:, None].copy()
             self._last_imu = horizon_imu
         else:
             self._correct(x_horizon)
         for imu in pending:
-            if imu.stamp_s > self._stamps[-1]:
-                self._states.append(self._propagate(self._states[-1], self._last_imu, imu))
-                self._stamps.append(imu.stamp_s)
+            if imu.stamp_s > stamps[-1]:
+                x = self._propagate(self._chain[:, -1], self._last_imu, imu)
+                self._chain = np.column_stack((self._chain, x))
+                stamps.append(imu.stamp_s)
                 self._last_imu = imu
-        return self._states[-1]
+        return self._chain[:, -1].copy()
 
     def _correct(self, x_horizon: np.ndarray) -> None:
         """Shift the chain by the horizon's correction at its first stamp."""
-        chain = np.array(self._states).T                       # (19, n)
+        chain = self._chain.copy()                             # (19, n)
         error = x_horizon - chain[:, 0]
         rotation = quat.multiply(x_horizon[model.Q], quat.conjugate(chain[model.Q, 0]))
         chain += error[:, None]
         chain[model.Q] = quat.normalise(quat.multiply(rotation[:, None], chain[model.Q]
                                                       - error[model.Q, None]))
-        self._states = deque(chain.T.copy())
+        self._chain = chain
