@@ -27,11 +27,17 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
+import math
 
 __all__ = ['Health', 'IntegrityMonitor', 'LEVELS']
 
 #: The levels, least severe first.
 LEVELS = ('ok', 'warn', 'error')
+
+
+#: NIS per degree of freedom beyond which the running window sum is recomputed when the
+#: value leaves the window (it would leave rounding of its own size behind).
+_RUNNING_SUM_LIMIT = 1e6
 
 
 @dataclass(frozen=True)
@@ -68,6 +74,9 @@ class IntegrityMonitor:
     def clear(self) -> None:
         """Forget everything (a reset)."""
         self._nis: dict[str, deque[tuple[float, float]]] = {s: deque() for s in self.stale_s}
+        # the running sum of each window's NIS: health() runs every tick, and summing a
+        # window of 500 encoder values there cost more than the filter step's solves
+        self._nis_sum: dict[str, float] = dict.fromkeys(self.stale_s, 0.0)
         self._gated: dict[str, deque[float]] = {s: deque() for s in self.stale_s}
         self._fused_s: dict[str, float] = {}
         self._held: dict[str, float] = {}
@@ -81,6 +90,7 @@ class IntegrityMonitor:
                   fused: bool) -> None:
         """Record one measurement's normalised innovation and whether it was fused."""
         self._nis[sensor].append((stamp_s, nis_per_dof))
+        self._nis_sum[sensor] += nis_per_dof
         if fused:
             self._fused_s[sensor] = stamp_s
         else:
@@ -96,13 +106,24 @@ class IntegrityMonitor:
         errors: list[str] = []
         warnings: list[str] = []
         for sensor, values in self._nis.items():
+            total = self._nis_sum[sensor]
+            exact = True
             while values and values[0][0] < limit:
-                values.popleft()
+                gone = values.popleft()[1]
+                total -= gone
+                # a huge (or non-finite) value leaving would take the sum's precision with
+                # it: then the sum is taken again from the window
+                exact = exact and abs(gone) < _RUNNING_SUM_LIMIT
+            if not exact:
+                total = math.fsum(v for _, v in values)
+            elif not values:
+                total = 0.0              # no rounding carried from one window to the next
+            self._nis_sum[sensor] = total
             gated = self._gated[sensor]
             while gated and gated[0] < limit:
                 gated.popleft()
             if values:
-                mean = sum(v for _, v in values) / len(values)
+                mean = total / len(values)
                 text = (f'{sensor} NIS {mean:.1f} per degree of freedom over '
                         f'{self.window_s:g} s: the measurements disagree with the estimate '
                         '(its noise setting is too small, or the data is bad)')
