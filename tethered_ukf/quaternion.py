@@ -163,8 +163,8 @@ def normalise(q: np.ndarray) -> np.ndarray:
 
     """
     q = _check(q, 4, 'q')
-    n = np.sqrt(np.sum(q * q, axis=0))
-    if not np.all(np.isfinite(n) & (n > 0.0)):
+    n = np.sqrt(np.einsum('i...,i...->...', q, q))
+    if not (np.isfinite(n) & (n > 0.0)).all():
         raise ValueError('cannot normalise a zero or non-finite quaternion')
     return q / n
 

@@ -467,7 +467,7 @@ class SquareRootUKF:
         X = np.asarray(f(chi[:nx], chi[nx:nx + nv], u), dtype=float)
         if X.shape != (nx, chi.shape[1]):
             raise ValueError(f'f returned shape {X.shape}, expected {(nx, chi.shape[1])}')
-        if not np.all(np.isfinite(X)):
+        if not np.isfinite(X).all():
             raise ValueError('f returned non-finite values')
         x_pred = X @ self.Wm
         dX = X - x_pred[:, None]
@@ -506,7 +506,7 @@ class SquareRootUKF:
         columns = prediction.points.shape[1]
         if Y.ndim != 2 or Y.shape[1] != columns:
             raise ValueError(f'h returned shape {Y.shape}, expected (ny, {columns})')
-        if not np.all(np.isfinite(Y)):
+        if not np.isfinite(Y).all():
             raise ValueError('h returned non-finite values')
         Wm, Wc = self.Wm, self.Wc
         y_pred = Y @ Wm
