@@ -4,13 +4,53 @@ import json
 import subprocess
 import sys
 
+import pytest
+
+KEYS = ('tick_enc_us', 'tick_full_us', 'step_enc_us', 'step_full_us', 'filterpy_step_us',
+        'ratio_vs_filterpy', 'ratio_vs_paper_100hz', 'ratio_vs_paper_10hz',
+        'replay_realtime_factor', 'montecarlo_20_s')
+
+
+def bench(*words, hide_filterpy=False):
+    # filterpy hidden as a missing package is: its import raises ImportError
+    code = ('import sys; ' + ("sys.modules['filterpy'] = None; " if hide_filterpy else '')
+            + 'from tethered_ukf.cli import main; sys.exit(main(sys.argv[1:]))')
+    done = subprocess.run([sys.executable, '-c', code, 'bench', *words], capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
 
 def test_bench_reports_every_figure():
-    done = subprocess.run([sys.executable, '-m', 'tethered_ukf', 'bench', '--repeats', '30',
-                           '--json'], capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    report = json.loads(done.stdout)
+    report = json.loads(bench('--repeats', '30', '--filterpy-repeats', '5', '--json'))
     assert report['paper_ms'] == {'step_100hz': 3.5, 'step_10hz': 4.2}
-    assert set(report['results']) == {'step_100hz', 'step_10hz', 'estimator_tick'}
+    assert set(KEYS) <= set(report)
     for figures in report['results'].values():
         assert 0.0 < figures['median_ms'] <= figures['p99_ms'] <= figures['max_ms']
+    for key in ('tick_enc_us', 'tick_full_us', 'step_enc_us', 'step_full_us'):
+        assert 0.0 < report[key]['median'] <= report[key]['p99']
+    # the figures are the results' in another unit
+    assert report['tick_enc_us']['median'] == pytest.approx(
+        report['results']['tick_100hz']['median_ms'] * 1e3)
+    assert report['ratio_vs_paper_10hz'] == pytest.approx(
+        4.2 / report['results']['tick_10hz']['median_ms'])
+    # the shipped bag: 50 s of data replayed, one estimate per IMU sample
+    assert report['replay']['data_s'] == pytest.approx(50.0, abs=0.1)
+    assert report['replay']['estimates'] > 4900
+    assert report['replay_realtime_factor'] > 0.0
+    assert report['montecarlo_20_s'] is None           # only with --montecarlo
+    try:
+        import filterpy  # noqa: F401
+    except ImportError:
+        assert report['filterpy_step_us'] is None and 'not installed' in report['filterpy']
+    else:
+        assert report['filterpy_step_us']['median'] > 0.0 and report['ratio_vs_filterpy'] > 0
+
+
+def test_bench_says_when_filterpy_is_missing():
+    text = bench('--repeats', '20', '--no-replay', hide_filterpy=True)
+    assert 'filterpy is not installed: no comparison' in text
+    assert 'Estimator.tick, all sensors' in text
+    report = json.loads(bench('--repeats', '20', '--no-replay', '--json', hide_filterpy=True))
+    assert report['filterpy_step_us'] is None and report['ratio_vs_filterpy'] is None
+    assert report['replay_realtime_factor'] is None
