@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+from pathlib import Path
 import sys
 
 #: command -> (module, one-line help)
@@ -34,9 +35,28 @@ class CommandError(Exception):
     """A user error: printed as one line, exit status 2, no traceback."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def chosen_command(words: list[str]) -> str | None:
+    """Return the command named by the command line ``words``, or None (no or unknown)."""
+    for word in words:
+        if not word.startswith('-'):
+            return word if word in COMMANDS else None
+    return None
+
+
+def _module_exists(module_name: str) -> bool:
+    # without importing it (or its package: tethered_ukf.sim's imports scipy)
+    path = Path(__file__).resolve().parent.joinpath(*module_name.split('.')[1:])
+    return path.with_suffix('.py').is_file() or (path / '__init__.py').is_file()
+
+
+def build_parser(command: str | None = None, every_command: bool = False
+                 ) -> argparse.ArgumentParser:
     """
     Return the parser with one sub-parser per available command.
+
+    Only the module of ``command`` (all of them with ``every_command``) is imported and
+    adds its options: the others are listed by their one-line help alone, so that
+    ``tethered-ukf --help`` and a usage error import no numpy, scipy or rosbags.
 
     Abbreviated options are refused (``--plot`` is not taken for ``--plots``): a typo must
     be an error, not a different option.
@@ -47,23 +67,28 @@ def build_parser() -> argparse.ArgumentParser:
                     'for a tethered unmanned helicopter.')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
     for name, (module_name, help_text) in COMMANDS.items():
+        if not (every_command or name == command):
+            if _module_exists(module_name):
+                sub.add_parser(name, help=help_text, description=help_text,
+                               allow_abbrev=False)
+            continue
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
             if exc.name != module_name:
                 raise
             continue
-        command = sub.add_parser(name, help=help_text, description=help_text,
+        parser_ = sub.add_parser(name, help=help_text, description=help_text,
                                  allow_abbrev=False)
-        module.add_arguments(command)
-        command.set_defaults(run=module.run, parser=command)
+        module.add_arguments(parser_)
+        parser_.set_defaults(run=module.run, parser=parser_)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``tethered-ukf``."""
-    parser = build_parser()
     words = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(chosen_command(words))
     args, unknown = parser.parse_known_args(words)
     if unknown:
         # argparse leaves a sub-command's unknown options to the top-level parser, which

@@ -7,16 +7,10 @@ import json
 from pathlib import Path
 import sys
 
-from threadpoolctl import threadpool_limits
-from tqdm import tqdm
-
-from ..bag import BagError
 from ..cli import CommandError
-from ..config import ConfigError
-from ..estimator import EstimatorSettings
-from ..output_dirs import default_output, OutputError, prepare_output
-from ..replay import replay
-from ..report import format_table, NEES_LEGEND, score
+
+# The estimator, scipy and rosbags are imported in run(): ``replay --help`` and usage
+# errors need none of them.
 
 
 #: What the exit status means, for ``--help`` (the README says the same).
@@ -51,6 +45,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay the bag and print the summary."""
+    if not args.bag.exists():
+        # the reader's message, before a second of imports
+        raise CommandError(f'no bag at {args.bag}')
+    from threadpoolctl import threadpool_limits
+    from tqdm import tqdm
+
+    from ..bag import BagError
+    from ..config import ConfigError
+    from ..estimator import EstimatorSettings
+    from ..output_dirs import default_output, OutputError, prepare_output
+    from ..replay import replay
+    from ..report import format_table, NEES_LEGEND, score
+
     overrides = {'platform_motion': args.platform} if args.platform else None
     try:
         settings = EstimatorSettings.load(args.config, overrides)
@@ -58,8 +65,6 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     out = None
     if not args.no_out:
-        if not args.bag.exists():
-            raise CommandError(f'no bag at {args.bag}')
         try:
             out = prepare_output(args.out or default_output(args.bag, '_estimates'),
                                  force=args.force, command='replay', inputs=[args.bag])
