@@ -52,3 +52,26 @@ def test_trusted_process_input_propagates_like_the_validated_one(columns):
                                values['platform_velocity_enu_m_s'],
                                settings.model.com_above_joint_m)
     np.testing.assert_allclose(checked[model.P], X[model.P] + 0.01 * p_dot, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_f_mean_is_f_without_noise_in_floats(seed):
+    settings = EstimatorSettings.load()
+    tethered = model.TetheredHelicopterModel(settings.model)
+    rng = np.random.default_rng(seed)
+    x = np.concatenate(([0.3, -0.2, 12.0], rng.standard_normal(3),
+                        1.1 * rng.standard_normal(4),      # not a unit quaternion
+                        0.05 * rng.standard_normal(6), 1e-6 * rng.standard_normal(3)))
+    gyro = 0.5 * rng.standard_normal(3)
+    u = model.ProcessInput(accel_m_s2=[0.2, 0.1, 9.7] + rng.standard_normal(3),
+                           gyro_rad_s=gyro, gyro_prev_rad_s=gyro - 0.01,
+                           dt_s=0.004 + 0.01 * rng.random(),
+                           platform_velocity_enu_m_s=rng.standard_normal(3),
+                           angular_accel_rad_s2=None if seed % 2 else rng.standard_normal(3))
+    expected = tethered.f(x, None, u)
+    got = tethered.f_mean(x, u)
+    assert got.shape == (model.NX,)
+    np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-15)
+    # at rest with no rate: the exact zero-angle limit, the attitude unchanged
+    u.gyro_rad_s[:] = x[model.BG]
+    assert np.array_equal(tethered.f_mean(x, u)[model.Q], x[model.Q])

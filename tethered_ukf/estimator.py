@@ -580,7 +580,7 @@ class Estimator:
                                        dt_s=imu.stamp_s - previous.stamp_s,
                                        platform_velocity_enu_m_s=v_platform,
                                        platform_quat=q_platform)
-        out = self._model.f(x, None, u)
+        out = self._model.f_mean(x, u)
         out[model.Q] = quat.normalise(out[model.Q])
         return out
 

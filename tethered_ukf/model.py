@@ -727,6 +727,85 @@ class TetheredHelicopterModel:
         out = _propagate(X, noise, pu, self.params)
         return out[:, 0] if single else out
 
+    def f_mean(self, x: np.ndarray, u: StepInput | ProcessInput) -> np.ndarray:
+        """
+        Propagate one state over one step without noise: ``f(x, None, u)`` in floats.
+
+        The output predictor's step (once per published estimate): the equations of
+        :func:`_propagate` written on Python floats, since numpy's per-call cost on one
+        column is five times the arithmetic. Agrees with :meth:`f` to rounding.
+
+        Parameters
+        ----------
+        x
+            (19,) state at step k-1.
+        u
+            :class:`StepInput` or :class:`ProcessInput`.
+
+        Returns
+        -------
+        (19,) state at step k.
+
+        """
+        pu = getattr(u, 'process', u)
+        prm = self.params
+        (p1, p2, p3, v0, v1, v2, qw, qx, qy, qz, ba0, ba1, ba2, bg0, bg1, bg2, bm0, bm1,
+         bm2) = (float(c) for c in x)
+        dt = pu.dt_s
+        n2 = qw * qw + qx * qx + qy * qy + qz * qz
+        if not n2 > 0.0:
+            raise ValueError('a sigma point has a zero attitude quaternion')
+        k = 2.0 / n2                                                             # eq. 39
+        r00, r01, r02 = 1.0 - k * (qy * qy + qz * qz), k * (qx * qy - qw * qz), \
+            k * (qx * qz + qw * qy)
+        r10, r11, r12 = k * (qx * qy + qw * qz), 1.0 - k * (qx * qx + qz * qz), \
+            k * (qy * qz - qw * qx)
+        r20, r21, r22 = k * (qx * qz - qw * qy), k * (qy * qz + qw * qx), \
+            1.0 - k * (qx * qx + qy * qy)
+        acc, gyro = pu.accel_m_s2, pu.gyro_rad_s
+        a0, a1, a2 = float(acc[0]) - ba0, float(acc[1]) - ba1, float(acc[2]) - ba2  # eq. 41
+        w0, w1, w2 = float(gyro[0]) - bg0, float(gyro[1]) - bg1, float(gyro[2]) - bg2  # 42
+        wd = (pu.angular_accel_rad_s2 if pu.angular_accel_rad_s2 is not None
+              else (pu.gyro_rad_s - pu.gyro_prev_rad_s) / dt)
+        d0, d1, d2 = float(wd[0]), float(wd[1]), float(wd[2])
+        rx, ry, rz = (float(c) for c in prm.imu_from_com_m)
+        # eq. 40: specific force at HO, ã - ω̇ × r - ω (ω·r) + r |ω|²
+        w_dot_r = w0 * rx + w1 * ry + w2 * rz
+        w_sq = w0 * w0 + w1 * w1 + w2 * w2
+        s0 = a0 - w0 * w_dot_r + rx * w_sq - (d1 * rz - d2 * ry)
+        s1 = a1 - w1 * w_dot_r + ry * w_sq - (d2 * rx - d0 * rz)
+        s2 = a2 - w2 * w_dot_r + rz * w_sq - (d0 * ry - d1 * rx)
+        vd0 = r00 * s0 + r01 * s1 + r02 * s2                                     # eq. 34
+        vd1 = r10 * s0 + r11 * s1 + r12 * s2
+        vd2 = r20 * s0 + r21 * s1 + r22 * s2 - prm.gravity_m_s2
+        vp = pu.platform_velocity_enu_m_s
+        e0, e1, e2 = v0 - float(vp[0]), v1 - float(vp[1]), v2 - float(vp[2])
+        b0 = r00 * e0 + r10 * e1 + r20 * e2                                      # Rᵀ (v - vS)
+        b1 = r01 * e0 + r11 * e1 + r21 * e2
+        b2 = r02 * e0 + r12 * e1 + r22 * e2
+        sn1, cs1, sn2, cs2 = math.sin(p1), math.cos(p1), math.sin(p2), math.cos(p2)
+        c0, c1, c2 = sn2, -sn1 * cs2, cs1 * cs2                                  # eq. 46
+        m0, m1, m2 = p3 * c0, p3 * c1, p3 * c2 + prm.com_above_joint_m
+        t0 = b0 - (w1 * m2 - w2 * m1)
+        t1 = b1 - (w2 * m0 - w0 * m2)
+        t2 = b2 - (w0 * m1 - w1 * m0)
+        dt_q3 = dt / p3
+        angle = math.sqrt(w_sq) * dt                                             # eq. 35
+        half = 0.5 * angle
+        dw = math.cos(half)
+        scale = math.sin(half) * dt / max(angle, 1e-300)
+        dx, dy, dz = w0 * scale, w1 * scale, w2 * scale
+        return np.array((
+            p1 - (cs1 * t1 + sn1 * t2) * (dt_q3 / cs2),                          # eq. 44
+            p2 + (cs2 * t0 + sn2 * (sn1 * t1 - cs1 * t2)) * dt_q3,
+            p3 + (c0 * t0 + c1 * t1 + c2 * t2) * dt,
+            v0 + vd0 * dt, v1 + vd1 * dt, v2 + vd2 * dt,
+            qw * dw - qx * dx - qy * dy - qz * dz,
+            qw * dx + qx * dw + qy * dz - qz * dy,
+            qw * dy - qx * dz + qy * dw + qz * dx,
+            qw * dz + qx * dy - qy * dx + qz * dw,
+            ba0, ba1, ba2, bg0, bg1, bg2, bm0, bm1, bm2))                        # 36-38
+
     def h(self, X: np.ndarray, measurement_noise: np.ndarray | None,
           u: StepInput | MeasurementInput) -> np.ndarray:
         """
