@@ -75,3 +75,19 @@ def test_f_mean_is_f_without_noise_in_floats(seed):
     # at rest with no rate: the exact zero-angle limit, the attitude unchanged
     u.gyro_rad_s[:] = x[model.BG]
     assert np.array_equal(tethered.f_mean(x, u)[model.Q], x[model.Q])
+
+
+def test_block_nis_is_the_quadratic_form_of_the_block_covariance():
+    from tethered_ukf.srukf import MeasurementPrediction
+    rng = np.random.default_rng(11)
+    Sy = np.tril(rng.standard_normal((6, 6))) + 3.0 * np.eye(6)
+    mp = MeasurementPrediction(prediction=None, y=rng.standard_normal(6), Sy=Sy,
+                               Pxy=np.zeros((19, 6)))
+    y = rng.standard_normal(6)
+    P = Sy @ Sy.T
+    for rows in (slice(0, 2), slice(2, 3), slice(3, 6)):
+        e = (y - mp.y)[rows]
+        expected = e @ np.linalg.inv(P[rows, rows]) @ e
+        assert mp.nis(y, rows) == pytest.approx(expected, rel=1e-12)
+    z = np.linalg.solve(Sy, y - mp.y)
+    assert mp.nis(y) == pytest.approx(z @ z, rel=1e-12)

@@ -278,10 +278,17 @@ class MeasurementPrediction:
         e = np.asarray(y, dtype=float) - self.y
         Sy = self.Sy
         if rows is not None:
-            # the block's covariance is that of its rows of Sy: (Sy Sy^T)[r, r] = Sy_r Sy_r^T
+            # the block's covariance is that of its rows of Sy: (Sy Sy^T)[r, r] = Sy_r Sy_r^T,
+            # whitened by its Cholesky factor (LAPACK directly: np.linalg.solve's machinery
+            # costs 5x the work on these 1-3 rows)
             Sy_rows = Sy[rows]
             e = e[rows]
-            return float(e @ np.linalg.solve(Sy_rows @ Sy_rows.T, e))
+            C, info = _dpotrf(Sy_rows @ Sy_rows.T, lower=1, clean=1)
+            if info != 0:
+                # not positive definite: the general solve, and its error if singular
+                return float(e @ np.linalg.solve(Sy_rows @ Sy_rows.T, e))
+            z = _solve_lower(C, e)
+            return float(z @ z)
         z = _solve_lower(Sy, e)
         return float(z @ z)
 
