@@ -91,3 +91,19 @@ def test_block_nis_is_the_quadratic_form_of_the_block_covariance():
         assert mp.nis(y, rows) == pytest.approx(expected, rel=1e-12)
     z = np.linalg.solve(Sy, y - mp.y)
     assert mp.nis(y) == pytest.approx(z @ z, rel=1e-12)
+
+
+@pytest.mark.parametrize('field', [[2e-5, -1e-5, 4e-5], [3e-5, 0.0, 0.0], [0.0, -2e-5, 0.0],
+                                   [1e-5, 1e-5, 1e-5], [-4e-5, 3e-5, -1e-6]])
+def test_tangent_basis_in_floats_is_the_cross_product_basis(field):
+    from tethered_ukf.fusion import tangent_basis
+    f = np.array(field)
+    m = f / np.linalg.norm(f)
+    helper = np.zeros(3)
+    helper[np.argmin(np.abs(m))] = 1.0
+    e1 = np.cross(m, helper)
+    e1 /= np.linalg.norm(e1)
+    B = tangent_basis(f)
+    np.testing.assert_allclose(B, np.vstack((e1, np.cross(m, e1))), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(B @ B.T, np.eye(2), atol=1e-15)
+    np.testing.assert_allclose(B @ m, 0.0, atol=1e-15)

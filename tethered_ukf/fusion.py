@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -53,12 +54,18 @@ MEASUREMENT_ROWS = {'encoders': 2, 'altimeter': 1, 'magnetometer': 2}
 
 def tangent_basis(field: np.ndarray) -> np.ndarray:
     """(2, 3) orthonormal basis of the plane orthogonal to ``field``."""
-    m = np.asarray(field, dtype=float) / np.linalg.norm(field)
-    helper = np.zeros(3)
-    helper[np.argmin(np.abs(m))] = 1.0
-    e1 = np.cross(m, helper)
-    e1 /= np.linalg.norm(e1)
-    return np.vstack((e1, np.cross(m, e1)))
+    # in floats: once per magnetometer sample, where np.cross costs 15 us a call
+    f0, f1, f2 = (float(c) for c in field)
+    n = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    m0, m1, m2 = f0 / n, f1 / n, f2 / n
+    # e1 = m x e_k with e_k the axis of m's smallest component (first of equals)
+    a = (abs(m0), abs(m1), abs(m2))
+    k = a.index(min(a))
+    e = ((0.0, m2, -m1), (-m2, 0.0, m0), (m1, -m0, 0.0))[k]
+    ne = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    e0, e1, e2 = e[0] / ne, e[1] / ne, e[2] / ne
+    return np.array(((e0, e1, e2),
+                     (m1 * e2 - m2 * e1, m2 * e0 - m0 * e2, m0 * e1 - m1 * e0)))
 
 
 @dataclass(frozen=True)
@@ -101,20 +108,25 @@ class MeasurementPart:
 
 def measurement_parts(batch: Batch, start_s: float,
                       platform_quat: np.ndarray) -> list[MeasurementPart]:
-    """Return each sample's rows, in :data:`AIDING_SENSORS` order, with its time fraction."""
+    """
+    Return each sample's rows, in :data:`AIDING_SENSORS` order, with its time fraction.
+
+    ``platform_quat`` must be a unit quaternion (the estimator's, normalised on arrival):
+    it is not validated again on every step.
+    """
     span = batch.end_s - start_s
     parts = {}
     for sensor, s in batch.samples:
         fraction = min(max((s.stamp_s - start_s) / span, 0.0), 1.0)
         if isinstance(s, EncoderSample):
-            part = MeasurementPart(sensor, fraction, model.MeasurementInput(
+            part = MeasurementPart(sensor, fraction, model.MeasurementInput.trusted(
                 encoders=True, platform_quat=platform_quat), np.array([s.q1_rad, s.q2_rad]))
         elif isinstance(s, AltimeterSample):
-            part = MeasurementPart(sensor, fraction, model.MeasurementInput(
+            part = MeasurementPart(sensor, fraction, model.MeasurementInput.trusted(
                 encoders=False, altimeter=True, platform_quat=platform_quat),
                 np.array([s.range_m]))
         elif isinstance(s, MagnetometerSample):
-            part = MeasurementPart(sensor, fraction, model.MeasurementInput(
+            part = MeasurementPart(sensor, fraction, model.MeasurementInput.trusted(
                 encoders=False, magnetometer=True, platform_quat=platform_quat),
                 np.zeros(2), tangent_basis(s.field_T))
         else:

@@ -124,13 +124,12 @@ class IntegrityMonitor:
                 gated.popleft()
             if values:
                 mean = total / len(values)
-                text = (f'{sensor} NIS {mean:.1f} per degree of freedom over '
-                        f'{self.window_s:g} s: the measurements disagree with the estimate '
-                        '(its noise setting is too small, or the data is bad)')
-                if mean > self.nis_error:
-                    errors.append(text)
-                elif mean > self.nis_warn:
-                    warnings.append(text)
+                if mean > self.nis_warn:
+                    # the text only when it is reported (this runs every tick)
+                    text = (f'{sensor} NIS {mean:.1f} per degree of freedom over '
+                            f'{self.window_s:g} s: the measurements disagree with the '
+                            'estimate (its noise setting is too small, or the data is bad)')
+                    (errors if mean > self.nis_error else warnings).append(text)
             if gated:
                 warnings.append(f'{sensor}: {len(gated)} rejected by the innovation gate')
             since = self._fused_s.get(sensor, self._started_s)

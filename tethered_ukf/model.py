@@ -269,6 +269,17 @@ class MeasurementInput:
         self.encoders = bool(self.encoders)
         self.platform_quat = _unit_quaternion(self.platform_quat, 'platform_quat')
 
+    @classmethod
+    def trusted(cls, altimeter: bool = False, magnetometer: bool = False,
+                platform_quat: np.ndarray | None = None,
+                encoders: bool = True) -> MeasurementInput:
+        """Build one from a unit ``platform_quat`` the caller has checked (no validation)."""
+        u = cls.__new__(cls)
+        u.altimeter, u.magnetometer, u.encoders = altimeter, magnetometer, encoders
+        u.platform_quat = (quat.IDENTITY.copy() if platform_quat is None
+                           else np.asarray(platform_quat, dtype=float))
+        return u
+
     @property
     def size(self) -> int:
         """Return the number of rows ``h`` returns: 0 to 6 (eq. 53)."""
