@@ -22,7 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                'run the estimator over a rosbag2 bag and write its estimates'),
     'evaluate': ('tethered_ukf.commands.evaluate',
                  "Monte Carlo over seeds against the paper's Table II"),
-    'bench': ('tethered_ukf.bench', 'time the filter step and print the figures'),
+    'bench': ('tethered_ukf.bench', "time the filter step and tick, filterpy's UKF on the "
+              'same model and the replay; print the figures'),
     'demo': ('tethered_ukf.commands.demo',
              'run sim_node, estimator_node and the recorder live on experiment 1, then score '
              'the estimates against the paper'),
