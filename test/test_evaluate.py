@@ -77,9 +77,28 @@ def test_one_seed_table_speaks_of_one_seed_and_explains_its_marks(capsys):
     (['--sim-set', 'feedback=truth'], 'feedback is a scenario parameter; use a scenario file'),
     (['--sim-set', 'tether.tension=3'], "--sim-set: unknown parameter 'tether.tension'"),
     (['--scenario', 'nope'], "no scenario 'nope'"),
+    (['--sim-config', '/no/such/sim.yaml'], 'cannot read parameter file /no/such/sim.yaml'),
 ])
 def test_bad_inputs_are_refused_before_any_seed_runs(capsys, args, message):
     assert main(['evaluate', '--seeds', '3', '--jobs', '1', *args]) == 2
     err = capsys.readouterr().err
     # No progress bar (0/3 seeds) was drawn: nothing ran.
     assert message in err and 'a seed failed' not in err and '0/3' not in err
+
+
+def test_sim_config_reaches_every_seeds_simulation(tmp_path):
+    """``--sim-config`` is the simulator's file: the shipped realistic timing is simulated."""
+    from pathlib import Path
+
+    from tethered_ukf.bag import BagReader
+    from tethered_ukf.commands.evaluate import simulate_seed
+
+    config = Path(__file__).resolve().parents[1] / 'config' / 'sim_realistic_timing.yaml'
+    bag = simulate_seed('experiment1', 3, True, [], 1.0, str(tmp_path / 'bag'), str(config))
+    with BagReader(bag) as reader:
+        imu = np.array([r.stamp_s for r in reader.read('/imu/data')])
+        enc = np.array([r.stamp_s for r in reader.read('/tether/joint_states')])
+    # Encoders 2 ms after the IMU grid, +-0.5 ms jitter (config/sim_realistic_timing.yaml).
+    phase = (enc - imu[0]) % 0.01
+    assert 0.0015 - 1e-9 <= phase.min() and phase.max() <= 0.0025 + 1e-9
+    assert abs(phase.mean() - 0.002) < 2e-4

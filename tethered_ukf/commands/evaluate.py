@@ -74,6 +74,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--config', type=Path, help='estimator parameter file')
     parser.add_argument('--ideal-sensors', action='store_true',
                         help='simulate noise-free, bias-free sensors')
+    parser.add_argument('--sim-config', type=Path, metavar='FILE',
+                        help='simulator parameter file, passed to simulate --config (for '
+                             'example config/sim_realistic_timing.yaml)')
     parser.add_argument('--sim-set', action='append', default=[], metavar='NAME=VALUE',
                         help='simulator parameter override, passed to simulate --set')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
@@ -90,11 +93,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def simulate_seed(scenario: str, seed: int, ideal: bool, sim_set: list[str],
-                  duration_s: float | None, out: str) -> str:
+                  duration_s: float | None, out: str, sim_config: str | None = None) -> str:
     """Simulate one seed into the bag directory ``out`` (``tethered-ukf simulate``)."""
     from ..cli import main as cli_main
 
     args = ['simulate', '--scenario', scenario, '--seed', str(seed), '--out', out, '--quiet']
+    args += ['--config', sim_config] if sim_config else []
     args += ['--ideal-sensors'] if ideal else []
     for item in sim_set:
         args += ['--set', item]
@@ -107,7 +111,8 @@ def simulate_seed(scenario: str, seed: int, ideal: bool, sim_set: list[str],
 
 def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                   sim_set: list[str], plots: str | None,
-                  duration_s: float | None = None) -> dict[str, Any]:
+                  duration_s: float | None = None,
+                  sim_config: str | None = None) -> dict[str, Any]:
     """Simulate one seed and replay it in both platform modes; return the scores."""
     from threadpoolctl import threadpool_limits
 
@@ -118,7 +123,7 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
     with tempfile.TemporaryDirectory(prefix='tethered_ukf_eval_') as tmp, \
             threadpool_limits(limits=1):
         bag_dir = Path(simulate_seed(scenario, seed, ideal, sim_set, duration_s,
-                                     str(Path(tmp) / f'seed{seed}')))
+                                     str(Path(tmp) / f'seed{seed}'), sim_config))
         out: dict[str, Any] = {'seed': seed}
         results = {}
         for mode in MODES:
@@ -148,7 +153,7 @@ def _check_inputs(args: argparse.Namespace) -> dict[str, Any]:
     overrides = parse_overrides(args.sim_set, '--sim-set', {'duration_s': '--duration'})
     duration = {} if args.duration is None else {'duration_s': args.duration}
     try:
-        load_sim_parameters(None, overrides, '--sim-set')
+        load_sim_parameters(args.sim_config, overrides, '--sim-set')
         scenario = load_scenario_parameters(args.scenario, duration, '--duration')
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
@@ -182,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
         from .faults import run_faults
         return run_faults(args, seeds, float(scenario['duration_s']))
     config = str(args.config) if args.config else None
+    sim_config = str(args.sim_config) if args.sim_config else None
     runs: list[dict[str, Any]] = []
     # The bar goes to stderr even with --json (stdout holds only the JSON): a run takes
     # minutes and must not look hung.
@@ -191,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
         futures = [pool.submit(evaluate_seed, args.scenario, seed, config, args.ideal_sensors,
                                args.sim_set,
                                str(args.plots) if args.plots and i == 0 else None,
-                               args.duration)
+                               args.duration, sim_config)
                    for i, seed in enumerate(seeds)]
         for future in as_completed(futures):
             try:
@@ -201,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(1)
     runs.sort(key=lambda r: r['seed'])
     summary: dict[str, Any] = {'scenario': args.scenario, 'seeds': seeds,
-                               'duration_s': args.duration,
+                               'duration_s': args.duration, 'sim_config': sim_config,
                                'ideal_sensors': args.ideal_sensors, 'modes': {}}
     for mode in MODES:
         table = np.array([[r[mode]['rms'][k] for k in RMS_KEYS] for r in runs])

@@ -293,7 +293,8 @@ def run_faults(args: argparse.Namespace, seeds: list[int], duration_s: float) ->
             ProcessPoolExecutor(max_workers=args.jobs) as pool, \
             tqdm(total=total, unit='run', desc='faults', file=sys.stderr, leave=False) as bar:
         tasks = {pool.submit(simulate_seed, args.scenario, seed, args.ideal_sensors,
-                             args.sim_set, args.duration, str(Path(tmp) / f'seed{seed}')):
+                             args.sim_set, args.duration, str(Path(tmp) / f'seed{seed}'),
+                             str(args.sim_config) if args.sim_config else None):
                  (seed, 'simulate') for seed in seeds}
         pending = set(tasks)
         while pending:
