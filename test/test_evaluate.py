@@ -78,6 +78,9 @@ def test_one_seed_table_speaks_of_one_seed_and_explains_its_marks(capsys):
     (['--sim-set', 'tether.tension=3'], "--sim-set: unknown parameter 'tether.tension'"),
     (['--scenario', 'nope'], "no scenario 'nope'"),
     (['--sim-config', '/no/such/sim.yaml'], 'cannot read parameter file /no/such/sim.yaml'),
+    (['--set', 'timing.fusion_lag_s=0'], "--set: parameter 'timing.fusion_lag_s' = 0 is out"),
+    (['--set', 'noise.encoders_rms=1'], "--set: unknown parameter 'noise.encoders_rms'"),
+    (['--set', 'timing.fusion_lag_s'], '--set expects NAME=VALUE'),
 ])
 def test_bad_inputs_are_refused_before_any_seed_runs(capsys, args, message):
     assert main(['evaluate', '--seeds', '3', '--jobs', '1', *args]) == 2

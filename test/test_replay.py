@@ -188,6 +188,17 @@ def test_cli_json_summary():
     assert health['error'] == 0.0 and health['reasons'] == {'initialising': 295}
 
 
+def test_cli_set_overrides_an_estimator_parameter():
+    # A 0.2 s horizon: 20 IMU samples stay in it at the end of the bag, not 5.
+    done = run_cli('replay', SHIPPED, '--set', 'timing.fusion_lag_s=0.2', '--json', '--no-out')
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)['estimates'] == 5000 - 20
+    done = run_cli('replay', SHIPPED, '--set', 'timing.fusion_lag=0.2', '--no-out')
+    assert done.returncode == 2
+    assert ("--set/--platform: unknown parameter 'timing.fusion_lag' (did you mean "
+            "'timing.fusion_lag_s'?)") in done.stderr
+
+
 def write_bag(path, topics):
     """Write a bag with one IMU message on each topic: enough to exercise the checks."""
     with bag.BagWriter(path, [(t, bag.IMU) for t in topics]) as writer:

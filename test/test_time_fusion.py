@@ -11,6 +11,7 @@ run the tether length settles from its initial error (whole-run q3 RMS 8.6 mm on
 gives 4 mm over the whole run), so a whole-run bound of 5 mm cannot be met on a short run.
 """
 
+import json
 import math
 
 import numpy as np
@@ -183,6 +184,12 @@ def test_samples_delivered_80_ms_late_are_rejected_as_late(bags, capsys):
     assert 'the estimator never started' in err
     assert f"('altimeter', 'late'): {count}" in err
     assert f"('magnetometer', 'late'): {count}" in err
+    assert ('altimeter and magnetometer samples were dropped as late (delivered more than '
+            'timing.fusion_lag_s = 0.05 s after their stamps): raise it') in err
+    # Raised past the delay, the same bag replays.
+    assert cli_main(['replay', str(path), '--platform', 'known', '--no-out', '--json',
+                     '--set', 'timing.fusion_lag_s=0.1']) == 0
+    assert json.loads(capsys.readouterr().out)['rejected'] == {}
 
 
 def test_a_sensor_late_beyond_the_lag_mid_run_is_never_fused(bags, noisy, tmp_path):

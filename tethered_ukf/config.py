@@ -162,6 +162,42 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return flat
 
 
+def parse_assignments(items: Iterable[str], option: str = '--set') -> dict[str, Any]:
+    """
+    Parse command-line ``NAME=VALUE`` items, each value a YAML scalar or list.
+
+    Parameters
+    ----------
+    items
+        The option's values.
+    option
+        The option's name, for the messages.
+
+    Returns
+    -------
+    dict
+        Name -> value, in order; the names are checked against a schema later
+        (:func:`load_parameters`).
+
+    Raises
+    ------
+    ConfigError
+        A malformed item or a value that is not YAML.
+
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition('=')
+        name = name.strip()
+        if not sep or not name:
+            raise ConfigError(f'{option} expects NAME=VALUE, got {item!r}')
+        try:
+            out[name] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f'{option} {name}: {text!r} is not a YAML value ({exc})') from exc
+    return out
+
+
 def config_dir() -> Path:
     """
     Directory holding the package's YAML files.
@@ -409,8 +445,9 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     # Timing (README "Timing"): the delayed fusion horizon and the sensors' stamps.
     _p('timing.fusion_lag_s', 0.05,
        'The filter fuses on a horizon this far behind the newest IMU sample: samples '
-       'arriving up to this late are fused at their stamps, older ones are dropped as late',
-       's', low=0.0, high=2.0, read_only=True),
+       'arriving up to this late are fused at their stamps, older ones are dropped as late '
+       '(more than 0: a sample stamped at an IMU instant arrives after that IMU sample)',
+       's', low=0.001, high=2.0, read_only=True),
     *(_p(f'timing.{sensor}_stamp_offset_s', 0.0,
          f'Added to every {sensor} stamp before fusion (negative for a driver that stamps '
          'on reception, by its latency)', 's', low=-1.0, high=1.0, read_only=True)

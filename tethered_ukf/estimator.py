@@ -245,10 +245,11 @@ class EstimatorSettings:
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None,
-             overrides: Mapping[str, Any] | None = None) -> EstimatorSettings:
-        """Read a parameter file (None: the built-in defaults) and convert it."""
+             overrides: Mapping[str, Any] | None = None,
+             overrides_where: str | None = None) -> EstimatorSettings:
+        """Read a parameter file (None: the built-in defaults), apply overrides, convert."""
         return cls.from_parameters(load_parameters(ESTIMATOR_PARAMS, path, 'estimator_node',
-                                                   overrides))
+                                                   overrides, overrides_where))
 
 
 @dataclass(frozen=True)

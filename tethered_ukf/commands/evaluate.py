@@ -72,6 +72,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--duration', type=float, default=None, metavar='S',
                         help="simulated time per seed, s (default: the scenario's)")
     parser.add_argument('--config', type=Path, help='estimator parameter file')
+    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                        help='estimator parameter override, after --config (repeatable)')
     parser.add_argument('--ideal-sensors', action='store_true',
                         help='simulate noise-free, bias-free sensors')
     parser.add_argument('--sim-config', type=Path, metavar='FILE',
@@ -112,7 +114,8 @@ def simulate_seed(scenario: str, seed: int, ideal: bool, sim_set: list[str],
 def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                   sim_set: list[str], plots: str | None,
                   duration_s: float | None = None,
-                  sim_config: str | None = None) -> dict[str, Any]:
+                  sim_config: str | None = None,
+                  overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Simulate one seed and replay it in both platform modes; return the scores."""
     from threadpoolctl import threadpool_limits
 
@@ -127,7 +130,8 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
         out: dict[str, Any] = {'seed': seed}
         results = {}
         for mode in MODES:
-            settings = EstimatorSettings.load(config, {'platform_motion': mode})
+            settings = EstimatorSettings.load(config, {**(overrides or {}),
+                                                       'platform_motion': mode})
             result = replay(bag_dir, settings)
             if result.truth is None or result.series is None:
                 raise RuntimeError(f'seed {seed}: the replay produced no scored estimates')
@@ -146,13 +150,16 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
 
 def _check_inputs(args: argparse.Namespace) -> dict[str, Any]:
     """Refuse, before any seed runs, what every seed's simulation would refuse."""
-    from ..config import ConfigError
+    from ..config import ConfigError, parse_assignments
+    from ..estimator import EstimatorSettings
     from ..sim.command import parse_overrides
     from ..sim.parameters import load_scenario_parameters, load_sim_parameters
 
     overrides = parse_overrides(args.sim_set, '--sim-set', {'duration_s': '--duration'})
     duration = {} if args.duration is None else {'duration_s': args.duration}
     try:
+        args.estimator_overrides = parse_assignments(args.set)
+        EstimatorSettings.load(args.config, args.estimator_overrides, '--set')
         load_sim_parameters(args.sim_config, overrides, '--sim-set')
         scenario = load_scenario_parameters(args.scenario, duration, '--duration')
     except ConfigError as exc:
@@ -197,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
         futures = [pool.submit(evaluate_seed, args.scenario, seed, config, args.ideal_sensors,
                                args.sim_set,
                                str(args.plots) if args.plots and i == 0 else None,
-                               args.duration, sim_config)
+                               args.duration, sim_config, args.estimator_overrides)
                    for i, seed in enumerate(seeds)]
         for future in as_completed(futures):
             try:
@@ -208,6 +215,7 @@ def run(args: argparse.Namespace) -> int:
     runs.sort(key=lambda r: r['seed'])
     summary: dict[str, Any] = {'scenario': args.scenario, 'seeds': seeds,
                                'duration_s': args.duration, 'sim_config': sim_config,
+                               'estimator_overrides': args.estimator_overrides,
                                'ideal_sensors': args.ideal_sensors, 'modes': {}}
     for mode in MODES:
         table = np.array([[r[mode]['rms'][k] for k in RMS_KEYS] for r in runs])

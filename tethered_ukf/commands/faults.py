@@ -52,12 +52,13 @@ TARGETS = {'recovery_s': 5.0, 'recovery_factor': 2.0, 'sustain_s': 1.0,
 _UNITS = {'q1': 'deg', 'q2': 'deg', 'q3': 'm', 'roll': 'deg', 'pitch': 'deg', 'yaw': 'deg'}
 
 
-def _settings(config: str | None):
+def _settings(config: str | None, overrides: dict[str, Any] | None = None):
     from ..estimator import EstimatorSettings
-    return EstimatorSettings.load(config)
+    return EstimatorSettings.load(config, overrides)
 
 
-def replay_run(bag_dir: str, fault: Any, config: str | None, work_dir: str) -> dict[str, Any]:
+def replay_run(bag_dir: str, fault: Any, config: str | None, work_dir: str,
+               overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """
     Replay ``bag_dir`` clean (``fault`` None) or with ``fault`` injected; return its series.
 
@@ -68,7 +69,7 @@ def replay_run(bag_dir: str, fault: Any, config: str | None, work_dir: str) -> d
     from ..replay import input_topics, replay
     from ..sim.faults import inject
 
-    settings = _settings(config)
+    settings = _settings(config, overrides)
     topics = input_topics(settings)
     path = Path(bag_dir)
     injection = None
@@ -308,14 +309,16 @@ def run_faults(args: argparse.Namespace, seeds: list[int], duration_s: float) ->
                 bar.update(1)
                 if what == 'simulate':
                     for fault in [None] + faults:
-                        f = pool.submit(replay_run, value, fault, config, tmp)
+                        f = pool.submit(replay_run, value, fault, config, tmp,
+                                        args.estimator_overrides)
                         tasks[f] = (seed, None if fault is None else fault.name)
                         pending.add(f)
                 else:
                     results[(seed, what)] = value
     summary: dict[str, Any] = {
         'scenario': args.scenario, 'seeds': seeds, 'duration_s': duration_s,
-        'platform_motion': _settings(config).platform_motion, 'targets': TARGETS,
+        'platform_motion': _settings(config, args.estimator_overrides).platform_motion,
+        'targets': TARGETS,
         'clean': [dict(seed=seed, **_clean_summary(results[(seed, None)])) for seed in seeds],
         'faults': []}
     for fault in faults:

@@ -12,7 +12,7 @@ from tqdm import tqdm
 
 from ..bag import BagError
 from ..cli import CommandError
-from ..config import ConfigError
+from ..config import ConfigError, parse_assignments
 from ..estimator import EstimatorSettings
 from ..output_dirs import default_output, OutputError, prepare_output
 from ..replay import replay
@@ -35,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='platform motion (default: the configuration, auto)')
     parser.add_argument('--config', type=Path,
                         help='estimator parameter file (default: built-in defaults)')
+    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                        help='estimator parameter override, after --config (repeatable; e.g. '
+                             '--set timing.fusion_lag_s=0.1)')
     parser.add_argument('--out', type=Path,
                         help='output bag directory (default: BAG_estimates beside the bag '
                              'directory, never inside it)')
@@ -51,9 +54,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay the bag and print the summary."""
-    overrides = {'platform_motion': args.platform} if args.platform else None
     try:
-        settings = EstimatorSettings.load(args.config, overrides)
+        overrides = parse_assignments(args.set)
+        if args.platform:
+            overrides['platform_motion'] = args.platform
+        settings = EstimatorSettings.load(args.config, overrides, '--set/--platform')
     except (ConfigError, ValueError) as exc:
         raise CommandError(str(exc)) from None
     out = None
@@ -73,8 +78,12 @@ def run(args: argparse.Namespace) -> int:
     except BagError as exc:
         raise CommandError(str(exc)) from None
     if not result.count:
+        late = sorted(sensor for (sensor, reason) in result.rejected if reason == 'late')
+        hint = (f'; {" and ".join(late)} samples were dropped as late (delivered more than '
+                f'timing.fusion_lag_s = {settings.fusion_lag_s:g} s after their stamps): raise '
+                'it to the largest delivery delay (--set timing.fusion_lag_s=S)' if late else '')
         raise CommandError(f'{args.bag}: the estimator never started (counts: '
-                           f'{dict(result.counts)}, rejected: {dict(result.rejected)})')
+                           f'{dict(result.counts)}, rejected: {dict(result.rejected)}){hint}')
     summary = score(result)
     summary['bag'] = str(args.bag)
     summary['bag_problems'] = result.problems.as_dict()

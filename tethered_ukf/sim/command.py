@@ -91,18 +91,16 @@ def parse_overrides(items: list[str], option: str = '--set',
         A malformed item, or a scenario parameter (it is not a simulator parameter).
 
     """
-    import yaml
-
+    from tethered_ukf.config import ConfigError, parse_assignments
     from tethered_ukf.sim.parameters import SCENARIO_PARAMS, SIM_PARAMS
 
     simulator = {s.name for s in SIM_PARAMS}
     scenario = {s.name for s in SCENARIO_PARAMS}
-    out = {}
-    for item in items:
-        name, sep, text = item.partition('=')
-        name = name.strip()
-        if not sep or not name:
-            raise CommandError(f'{option} expects NAME=VALUE, got {item!r}')
+    try:
+        out = parse_assignments(items, option)
+    except ConfigError as exc:
+        raise CommandError(str(exc)) from None
+    for name in out:
         if name in scenario and name not in simulator:
             # The overrides reach config/sim.yaml's parameters only, never the scenario's.
             other = scenario_options.get(name)
@@ -110,10 +108,6 @@ def parse_overrides(items: list[str], option: str = '--set',
                                + (f'{other} or ' if other else '') + 'a scenario file '
                                '(--scenario FILE, e.g. an edited copy of '
                                f'{default_config_path("experiment1.yaml")})')
-        try:
-            out[name] = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise CommandError(f'{option} {name}: {text!r} is not a YAML value ({exc})') from exc
     return out
 
 
