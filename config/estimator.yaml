@@ -64,6 +64,8 @@
       max_angular_accel_rad_s2: 300.0
       max_accel_step_m_s2: 30.0
       implausible_confirm: 5       # this many agreeing implausible samples are real
+      held_gyro_std_rad_s: 0.01    # noise of a held (stand-in) sample, per sample
+      held_accel_std_m_s2: 0.1
     limits:                        # largest bias estimates, each axis
       accel_bias_m_s2: 0.5
       gyro_bias_deg_s: 5.0
@@ -75,6 +77,10 @@
       encoders_stale_s: 0.5        # WARN when not fused for this long
       altimeter_stale_s: 1.0
       magnetometer_stale_s: 1.0
+    stuck:                         # a value repeated bit for bit this long is refused
+      encoders_s: 0.25             # (a frozen driver or counter); 0: no check
+      altimeter_s: 0.0             # a radar altimeter at hover repeats its centimetre
+      magnetometer_s: 1.0
     initial:                       # initial standard deviations (diagonal covariance)
       tether_angle_deg: 2.0
       tether_length_m: 0.5

@@ -11,7 +11,7 @@ from tethered_ukf.config import default_config_path
 from tethered_ukf.conversions import sample_from_record
 from tethered_ukf.estimator import Estimator, EstimatorSettings
 from tethered_ukf.integrity import IntegrityMonitor
-from tethered_ukf.plausibility import ImuPlausibility
+from tethered_ukf.plausibility import ImuPlausibility, StuckSensor
 from tethered_ukf.replay import input_topics, read_truth
 from tethered_ukf.samples import ImuSample
 from tethered_ukf.scheduling import feed
@@ -250,3 +250,85 @@ def test_after_an_imu_outage_the_filter_restarts_with_its_biases(flight):
     window, clean_window = between(t, 11.0, 15.0), between(t_clean, 11.0, 15.0)
     rms = np.sqrt(np.mean(error[window] ** 2, axis=0))
     assert np.all(rms <= 2.0 * np.sqrt(np.mean(clean[clean_window] ** 2, axis=0)))
+
+
+def test_a_stuck_encoder_is_refused_and_reported_not_followed(flight):
+    # Encoders repeating their value over the platform move at 5-7 s. Fused, they held the
+    # estimate 3 deg from the truth at 50 sigma, reported OK (the fault suite's stuck
+    # encoder); refused after stuck.encoders_s (0.25 s) they are a dropout.
+    clean = run(flight)[3]
+    held = {}
+
+    def change(sensor, s):
+        if sensor == 'encoders' and T0 + 4.5 <= s.stamp_s < T0 + 8.0:
+            first = held.setdefault('value', s)
+            return replace(s, q1_rad=first.q1_rad, q2_rad=first.q2_rad)
+        return s
+
+    est, estimates, t, error = run(flight, change)
+    assert est.rejected[('encoders', 'stuck')] == 325     # 350 held, less the first 0.25 s
+    # Refused, they leave the tether angles to the model for 3.25 s of a 2 m platform
+    # move: q2 drifts by up to 6 deg, with its sigma growing to 1.6 deg, reported WARN.
+    assert error[between(t, 4.5, 8.1), :2].max() < 6.5
+    reasons = [r for e, m in zip(estimates, between(t, 4.9, 8.0)) if m for r in e.health_reasons]
+    assert levels(estimates, between(t, 4.9, 8.0)) == {'warn'}
+    assert any(r.startswith('encoders stuck: the same value for 0.25 s or more') for r in reasons)
+    # From 1 s after the encoders move again: the tether angles within 2x the clean run's
+    # error (1.8x); q3 (2.1x, 0.029 m) and the yaw, young at 8 s of flight, keep part of
+    # what they drifted (the fault suite's stuck encoder, at 24.5 s, recovers in 0.1 s).
+    after = between(t, 9.1, 15.0)
+    rms = np.sqrt(np.mean(error[after] ** 2, axis=0))
+    assert np.all(rms[:2] <= 2.0 * np.sqrt(np.mean(clean[after, :2] ** 2, axis=0)))
+    assert rms[2] < 0.04 and error[after, 3].max() < 1.5
+    # Without the check the same data is fused and followed, then fought: q1 diverges.
+    error_off = run(flight, change, **{'stuck.encoders_s': 0.0})[3]
+    assert error_off[between(t, 8.0, 15.0), 0].max() > 20.0
+
+
+def test_stuck_sensor_check_judges_only_a_sensor_that_was_changing():
+    check = StuckSensor(0.25)
+    # 50 noisy samples (each differs), then one value repeated
+    assert all(check.stuck_for_s(k * 0.01, [k * 1e-3, 0.2]) is None for k in range(50))
+    value = [0.049, 0.2]
+    # the value of the sample at 0.49 s, repeated up to 0.73 s: believable
+    assert [check.stuck_for_s(0.49 + k * 0.01, value) for k in range(1, 25)] == [None] * 24
+    assert check.stuck_for_s(0.74, value) == pytest.approx(0.25)   # 0.25 s: stuck
+    assert check.stuck_for_s(0.75, [0.049, 0.2 + 1e-15]) is None     # it moved: fused again
+    # A sensor that repeats values (quantised, at rest, noise-free) is never judged stuck.
+    quantised = StuckSensor(0.25)
+    values = [[round(0.3 * math.sin(k / 7.0), 1)] for k in range(2000)]
+    assert all(quantised.stuck_for_s(k * 0.01, v) is None for k, v in enumerate(values))
+    constant = StuckSensor(0.25)
+    assert all(constant.stuck_for_s(k * 0.01, [1.0]) is None for k in range(1000))
+    off = StuckSensor(0.0)
+    assert all(off.stuck_for_s(k * 0.01, [k]) is None for k in range(50))
+    assert all(off.stuck_for_s(1.0 + k * 0.01, [1.0]) is None for k in range(1000))
+
+
+def test_a_nan_burst_is_bridged_with_the_noise_of_unmeasured_samples(flight):
+    # 50 NaN IMU samples (0.5 s) at 8 s: held (the last plausible values stand in), with
+    # imu.held_*_std as their noise, so the covariance covers what the hold misses.
+    clean = run(flight)[3]
+
+    def change(sensor, s):
+        if sensor == 'imu' and T0 + 8.0 <= s.stamp_s < T0 + 8.5 - 1e-6:
+            return replace(s, gyro_rad_s=np.full(3, np.nan))
+        return s
+
+    sigma = {}
+    for name, std in (('held', {}), ('as measured', {'imu.held_gyro_std_rad_s': 1e-6,
+                                                     'imu.held_accel_std_m_s2': 1e-6})):
+        est, estimates, t, error = run(flight, change, **std)
+        assert est.counts['imu_samples_held'] == 50 and est.counts.get('resets', 0) == 0
+        assert est.rejected[('imu', 'non-finite (held)')] == 50
+        assert levels(estimates, between(t, 8.1, 8.5)) == {'warn'}
+        # the attitude's sigma (rad) at the end of the hold
+        end = np.flatnonzero(t >= 8.5)[0]
+        sigma[name] = np.sqrt(np.diag(estimates[end].pose_covariance)[3:])
+        if name == 'held':
+            after = between(t, 10.5, 15.0)
+            rms = np.sqrt(np.mean(error[after] ** 2, axis=0))
+            assert np.all(rms <= 1.5 * np.sqrt(np.mean(clean[after] ** 2, axis=0)))
+    # 0.01 rad/s per held sample over 50 samples adds 0.04 deg in quadrature to 0.43 deg:
+    # small (the hold is a small error in a hover), but the hold is never more certain.
+    assert np.all(sigma['held'] > sigma['as measured'] * 1.002)

@@ -506,6 +506,12 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _p('imu.implausible_confirm', 5,
        'Consecutive implausible IMU samples that agree with each other are a real change: '
        'accepted from then on', low=1, high=1000),
+    _p('imu.held_gyro_std_rad_s', 0.01,
+       'Noise of a held gyro sample (one standing in for an implausible or non-finite '
+       'sample): what the rate may have changed unseen, per sample', 'rad/s', low=1e-6,
+       high=100.0),
+    _p('imu.held_accel_std_m_s2', 0.1,
+       'Noise of a held accelerometer sample, per sample', 'm/s^2', low=1e-6, high=1000.0),
     _p('limits.accel_bias_m_s2', 0.5, 'Largest accelerometer bias estimate (each axis)',
        'm/s^2', low=1e-4, high=50.0),
     _p('limits.gyro_bias_deg_s', 5.0, 'Largest gyroscope bias estimate (each axis)', 'deg/s',
@@ -525,6 +531,11 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
          f'WARN while no {sensor} measurement was fused for this long', 's', low=0.01,
          high=600.0)
       for sensor, stale in (('encoders', 0.5), ('altimeter', 1.0), ('magnetometer', 1.0))),
+    *(_p(f'stuck.{sensor}_s', stuck,
+         f'A {sensor} value repeated bit for bit for this long is a stuck sensor: refused '
+         'until it changes (counted, WARN); 0 turns the check off', 's', low=0.0,
+         high=600.0)
+      for sensor, stuck in (('encoders', 0.25), ('altimeter', 0.0), ('magnetometer', 1.0))),
     _p('initial.tether_angle_deg', 2.0, 'Initial sigma of q1, q2', 'deg', low=1e-3, high=90.0),
     _p('initial.tether_length_m', 0.5, 'Initial sigma of q3', 'm', low=1e-4, high=100.0),
     _p('initial.velocity_m_s', 0.5, 'Initial sigma of each velocity component', 'm/s',

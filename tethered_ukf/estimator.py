@@ -73,7 +73,7 @@ from .initialisation import attitude_from_gravity_and_field, tether_length_from_
 from .integrity import IntegrityMonitor
 from .magnetic import earth_field_enu
 from .outputs import describe, Estimate, OutputPredictor
-from .plausibility import ImuPlausibility
+from .plausibility import ImuPlausibility, StuckSensor
 from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSample,
                       PlatformSample, Sample)
 from .srukf import SquareRootUKF
@@ -98,10 +98,15 @@ class FaultSettings:
         Sensor -> chi^2 gate of its NIS (0: off) and lock-out time before a reset, s.
     max_angular_accel_rad_s2, max_accel_step_m_s2, implausible_confirm
         IMU plausibility (:mod:`tethered_ukf.plausibility`).
+    held_gyro_std_rad_s, held_accel_std_m_s2
+        Per-sample noise of a held IMU sample (one that stands in for an unusable one).
     bias_limits
         (9,) largest accelerometer (m/s^2), gyroscope (rad/s), magnetometer (T) biases.
     window_s, nis_warn, nis_error, stale_s
         The integrity monitor (:mod:`tethered_ukf.integrity`).
+    stuck_s
+        Sensor -> how long a bit-identical value is believable, s (0: not checked;
+        :class:`tethered_ukf.plausibility.StuckSensor`).
 
     """
 
@@ -111,6 +116,8 @@ class FaultSettings:
     max_angular_accel_rad_s2: float = 300.0
     max_accel_step_m_s2: float = 30.0
     implausible_confirm: int = 5
+    held_gyro_std_rad_s: float = 0.01
+    held_accel_std_m_s2: float = 0.1
     bias_limits: np.ndarray = field(default_factory=lambda: np.concatenate((
         np.full(3, 0.5), np.full(3, 5.0 * _DEG), np.full(3, 20e-6))))
     window_s: float = 1.0
@@ -118,6 +125,8 @@ class FaultSettings:
     nis_error: float = 10.0
     stale_s: Mapping[str, float] = field(default_factory=lambda: {
         'encoders': 0.5, 'altimeter': 1.0, 'magnetometer': 1.0})
+    stuck_s: Mapping[str, float] = field(default_factory=lambda: {
+        'encoders': 0.25, 'altimeter': 0.0, 'magnetometer': 1.0})
 
     @classmethod
     def from_parameters(cls, v: Mapping[str, Any]) -> FaultSettings:
@@ -128,12 +137,15 @@ class FaultSettings:
             max_angular_accel_rad_s2=v['imu.max_angular_accel_rad_s2'],
             max_accel_step_m_s2=v['imu.max_accel_step_m_s2'],
             implausible_confirm=v['imu.implausible_confirm'],
+            held_gyro_std_rad_s=v['imu.held_gyro_std_rad_s'],
+            held_accel_std_m_s2=v['imu.held_accel_std_m_s2'],
             bias_limits=np.concatenate((np.full(3, v['limits.accel_bias_m_s2']),
                                         np.full(3, v['limits.gyro_bias_deg_s'] * _DEG),
                                         np.full(3, v['limits.mag_bias_ut'] * 1e-6))),
             window_s=v['integrity.window_s'], nis_warn=v['integrity.nis_warn'],
             nis_error=v['integrity.nis_error'],
-            stale_s={s: v[f'integrity.{s}_stale_s'] for s in _AIDING})
+            stale_s={s: v[f'integrity.{s}_stale_s'] for s in _AIDING},
+            stuck_s={s: v[f'stuck.{s}_s'] for s in _AIDING})
 
 
 @dataclass(frozen=True)
@@ -313,6 +325,8 @@ class Estimator:
         self._imu_check = ImuPlausibility(f.max_angular_accel_rad_s2, f.max_accel_step_m_s2,
                                           f.implausible_confirm)
         self.integrity = IntegrityMonitor(f.window_s, f.nis_warn, f.nis_error, f.stale_s)
+        # Across resets (a stuck sensor must not initialise the filter), not time jumps.
+        self._stuck = {sensor: StuckSensor(f.stuck_s[sensor]) for sensor in _AIDING}
         self.reset('start')
 
     # -- configuration ------------------------------------------------------------------
@@ -327,6 +341,14 @@ class Estimator:
         s = self.settings
         return np.diag(s.process_noise_std if platform_known
                        else s.process_noise_std_unknown_platform)
+
+    def _held_process_noise(self, dt_s: float) -> np.ndarray:
+        """Sv for a held IMU sample: its values were not measured (per-sample std)."""
+        f, std = self.settings.faults, np.diag(self._process_noise(self._sv_known)).copy()
+        # density = per-sample std * sqrt(dt) (tethered_ukf.model's noise convention)
+        std[model.NA] = np.maximum(std[model.NA], f.held_accel_std_m_s2 * math.sqrt(dt_s))
+        std[model.NG] = np.maximum(std[model.NG], f.held_gyro_std_rad_s * math.sqrt(dt_s))
+        return np.diag(std)
 
     def _use_process_noise(self, platform_known: bool) -> None:
         """Switch Sv when the platform motion becomes known or unknown."""
@@ -446,6 +468,8 @@ class Estimator:
         self._recent = {}
         self._platform_sample = None
         self._imu_check.reset()
+        for check in self._stuck.values():
+            check.reset()
         self._last_output_imu = None
         # An outage or a new time base says nothing against the sensor biases: carry them
         # (and their covariance) into the next initialisation, whose tilt and yaw they
@@ -589,7 +613,7 @@ class Estimator:
         for sensor, sample in interval.measurements:
             if sensor == 'platform':
                 self._platform_sample = sample
-            else:
+            elif not self._is_stuck(sensor, sample):
                 aiding.append((sensor, sample))
         imu = interval.imu
         for sensor, sample in aiding:
@@ -610,6 +634,8 @@ class Estimator:
         if len(steps) > 1:
             self.counts['split_steps'] += len(steps) - 1
         ukf = self._ukf
+        if imu.held:
+            ukf.Sv = self._held_process_noise(dt)
         try:
             for batch in steps:
                 if batch.end_s - start < _MIN_STEP_S:
@@ -643,12 +669,30 @@ class Estimator:
             self.counts['filter_failures'] += 1
             self.reset(f'filter failure: {exc}')
             return None
+        if imu.held:
+            ukf.Sv = self._process_noise(self._sv_known)
         self.counts['steps'] += 1
         self._filter_imu = imu
         for sensor, since in list(self._gated_since.items()):
             if imu.stamp_s - since > self.settings.faults.reset_after_s[sensor]:
                 self._reset_observed(sensor, imu)
         return nis, innovation
+
+    def _is_stuck(self, sensor: str, sample: Sample) -> bool:
+        """Judge a released sample in stamp order; a stuck one is counted and reported."""
+        if sensor == 'encoders':
+            value = (sample.q1_rad, sample.q2_rad)
+        elif sensor == 'magnetometer':
+            value = sample.field_T
+        else:
+            value = (sample.range_m,)
+        check = self._stuck[sensor]
+        if check.stuck_for_s(sample.stamp_s, value) is None:
+            return False
+        self.rejected[(sensor, 'stuck')] += 1
+        self.integrity.hold(f'{sensor} stuck: the same value for {check.stuck_s:g} s or more, '
+                            'refused until it changes', sample.stamp_s)
+        return True
 
     def _gate(self, prediction: Any, parts: list, batch: fusion.Batch, imu: ImuSample,
               nis: dict[str, float]) -> tuple[Any, list]:

@@ -1,5 +1,5 @@
 """
-IMU plausibility: a sample that implies a physically impossible change is held, not integrated.
+Plausibility of raw samples: impossible IMU changes are held, stuck aiding sensors refused.
 
 A gyro sample that differs from the last plausible one by more than
 ``imu.max_angular_accel_rad_s2`` times the time between them, or an accelerometer sample
@@ -7,22 +7,38 @@ that differs by more than ``imu.max_accel_step_m_s2``, cannot come from the vehi
 bit flip, a bus glitch, a saturating spike. Integrated, one +10 rad/s gyro sample turns
 the attitude by 5.7 degrees in 10 ms, and the filter then spends tens of seconds
 explaining it with the biases. Such a sample is replaced by the last plausible one (a
-zero-order hold at the new stamp), counted and reported. When
+zero-order hold at the new stamp), counted and reported, and the filter integrates it
+with the larger noise of a value that was not measured (``imu.held_gyro_std_rad_s``,
+``imu.held_accel_std_m_s2`` per sample), so its covariance grows with the hold and the
+aiding sensors pull the state back afterwards (instead of the biases). When
 ``imu.implausible_confirm`` consecutive samples are all implausible against the last
 plausible one but agree with each other, the change is real (a hard landing, a mounting
 shock) and they are accepted from then on. A sample with non-finite values is held the
 same way for up to ``max_imu_gap_s`` (a burst of NaNs is no outage to reset for).
+
+A stuck aiding sensor (a frozen driver republishing its last reading, an encoder whose
+counter stopped, a cable fault latching the bus value) repeats its value exactly, sample
+after sample, while its noise alone would change it every sample. The filter cannot tell
+it from the truth by its innovations: it follows it (three degrees of tether angle in a
+5 s platform move, reported OK). :class:`StuckSensor` refuses a sensor's samples once
+its value has been bit-identical for ``stuck.<sensor>_s``; the first sample that differs
+is fused again. A quantised sensor at rest repeats its value too, and so does a noise-free
+simulated one: only a sensor whose value changed from sample to sample before the run is
+judged (a quantised sensor that sticks is not detected). The time is a parameter per
+sensor, 0 turns the check off (the altimeter's default: a radar altimeter at hover reads
+the same centimetre for seconds).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import replace
 
 import numpy as np
 
 from .samples import ImuSample
 
-__all__ = ['ImuPlausibility']
+__all__ = ['ImuPlausibility', 'StuckSensor']
 
 
 class ImuPlausibility:
@@ -69,7 +85,7 @@ class ImuPlausibility:
         last = self._last
         if last is None or not 0.0 < sample.stamp_s - last.stamp_s <= max_age_s:
             return None
-        return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns)
+        return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns, held=True)
 
     def check(self, sample: ImuSample) -> tuple[ImuSample, bool]:
         """
@@ -91,4 +107,61 @@ class ImuPlausibility:
             suspects.clear()
             self._last = sample
             return sample, True
-        return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns), False
+        return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns,
+                       held=True), False
+
+
+class StuckSensor:
+    """
+    Refuse a sensor's samples while its value has not changed for too long.
+
+    Only a sensor that changes its value from sample to sample (its noise does) can be
+    judged stuck by repeating one: a quantised sensor at rest, or a noise-free simulated
+    one, repeats its value legitimately. So a run of identical values is stuck only when,
+    over the :data:`HISTORY` samples before the run, at least :data:`NOISY_FRACTION` of
+    the samples differed from their predecessor.
+
+    Parameters
+    ----------
+    stuck_s
+        How long a bit-identical value is believable, s; 0 turns the check off.
+
+    """
+
+    #: Samples before a run of identical values that say whether the sensor is noisy.
+    HISTORY = 50
+    #: Fraction of them that must have changed value (a noisy, unquantised sensor).
+    NOISY_FRACTION = 0.9
+
+    def __init__(self, stuck_s: float) -> None:
+        self.stuck_s = float(stuck_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (a new time base)."""
+        self._value: np.ndarray | None = None
+        self._since_s = 0.0
+        self._run = 0
+        self._changed: deque[bool] = deque(maxlen=self.HISTORY)
+        self._noisy = False
+
+    def stuck_for_s(self, stamp_s: float, value: np.ndarray) -> float | None:
+        """
+        Judge the next sample, in stamp order: how long it has been stuck, or None.
+
+        Returns None for a believable sample, else the time its value has not changed, s.
+        """
+        value = np.asarray(value, dtype=float)
+        if self._value is None or not np.array_equal(value, self._value):
+            self._changed.extend([False] * min(self._run, self.HISTORY))
+            self._changed.append(self._value is not None)
+            self._value, self._since_s, self._run = value, stamp_s, 0
+            return None
+        if self._run == 0:        # a run starts: was the sensor changing before it?
+            self._noisy = (len(self._changed) == self.HISTORY
+                           and sum(self._changed) >= self.NOISY_FRACTION * self.HISTORY)
+        self._run += 1
+        held_s = stamp_s - self._since_s
+        if self.stuck_s > 0.0 and self._noisy and held_s >= self.stuck_s:
+            return held_s
+        return None

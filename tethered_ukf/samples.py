@@ -23,13 +23,15 @@ class ImuSample:
 
     ``stamp_ns`` is the message's exact integer stamp when there is one: the estimates
     propagated to this sample carry it, since float seconds of a Unix time are only good
-    to a quarter of a microsecond.
+    to a quarter of a microsecond. ``held`` marks a stand-in for a sample that could not
+    be used (:mod:`tethered_ukf.plausibility`): the last plausible values at its stamp.
     """
 
     stamp_s: float
     accel_m_s2: np.ndarray
     gyro_rad_s: np.ndarray
     stamp_ns: int | None = None
+    held: bool = False
 
 
 @dataclass(frozen=True)
