@@ -162,6 +162,42 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return flat
 
 
+def parse_assignments(items: Iterable[str], option: str = '--set') -> dict[str, Any]:
+    """
+    Parse command-line ``NAME=VALUE`` items, each value a YAML scalar or list.
+
+    Parameters
+    ----------
+    items
+        The option's values.
+    option
+        The option's name, for the messages.
+
+    Returns
+    -------
+    dict
+        Name -> value, in order; the names are checked against a schema later
+        (:func:`load_parameters`).
+
+    Raises
+    ------
+    ConfigError
+        A malformed item or a value that is not YAML.
+
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition('=')
+        name = name.strip()
+        if not sep or not name:
+            raise ConfigError(f'{option} expects NAME=VALUE, got {item!r}')
+        try:
+            out[name] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f'{option} {name}: {text!r} is not a YAML value ({exc})') from exc
+    return out
+
+
 def config_dir() -> Path:
     """
     Directory holding the package's YAML files.
@@ -409,8 +445,9 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     # Timing (README "Timing"): the delayed fusion horizon and the sensors' stamps.
     _p('timing.fusion_lag_s', 0.05,
        'The filter fuses on a horizon this far behind the newest IMU sample: samples '
-       'arriving up to this late are fused at their stamps, older ones are dropped as late',
-       's', low=0.0, high=2.0, read_only=True),
+       'arriving up to this late are fused at their stamps, older ones are dropped as late '
+       '(more than 0: a sample stamped at an IMU instant arrives after that IMU sample)',
+       's', low=0.001, high=2.0, read_only=True),
     *(_p(f'timing.{sensor}_stamp_offset_s', 0.0,
          f'Added to every {sensor} stamp before fusion (negative for a driver that stamps '
          'on reception, by its latency)', 's', low=-1.0, high=1.0, read_only=True)
@@ -469,6 +506,12 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _p('imu.implausible_confirm', 5,
        'Consecutive implausible IMU samples that agree with each other are a real change: '
        'accepted from then on', low=1, high=1000),
+    _p('imu.held_gyro_std_rad_s', 0.01,
+       'Noise of a held gyro sample (one standing in for an implausible or non-finite '
+       'sample): what the rate may have changed unseen, per sample', 'rad/s', low=1e-6,
+       high=100.0),
+    _p('imu.held_accel_std_m_s2', 0.1,
+       'Noise of a held accelerometer sample, per sample', 'm/s^2', low=1e-6, high=1000.0),
     _p('limits.accel_bias_m_s2', 0.5, 'Largest accelerometer bias estimate (each axis)',
        'm/s^2', low=1e-4, high=50.0),
     _p('limits.gyro_bias_deg_s', 5.0, 'Largest gyroscope bias estimate (each axis)', 'deg/s',
@@ -488,6 +531,11 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
          f'WARN while no {sensor} measurement was fused for this long', 's', low=0.01,
          high=600.0)
       for sensor, stale in (('encoders', 0.5), ('altimeter', 1.0), ('magnetometer', 1.0))),
+    *(_p(f'stuck.{sensor}_s', stuck,
+         f'A {sensor} value repeated bit for bit for this long is a stuck sensor: refused '
+         'until it changes (counted, WARN); 0 turns the check off', 's', low=0.0,
+         high=600.0)
+      for sensor, stuck in (('encoders', 0.25), ('altimeter', 0.0), ('magnetometer', 1.0))),
     _p('initial.tether_angle_deg', 2.0, 'Initial sigma of q1, q2', 'deg', low=1e-3, high=90.0),
     _p('initial.tether_length_m', 0.5, 'Initial sigma of q3', 'm', low=1e-4, high=100.0),
     _p('initial.velocity_m_s', 0.5, 'Initial sigma of each velocity component', 'm/s',

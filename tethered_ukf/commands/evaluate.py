@@ -72,8 +72,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--duration', type=float, default=None, metavar='S',
                         help="simulated time per seed, s (default: the scenario's)")
     parser.add_argument('--config', type=Path, help='estimator parameter file')
+    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                        help='estimator parameter override, after --config (repeatable)')
     parser.add_argument('--ideal-sensors', action='store_true',
                         help='simulate noise-free, bias-free sensors')
+    parser.add_argument('--sim-config', type=Path, metavar='FILE',
+                        help='simulator parameter file, passed to simulate --config (for '
+                             'example config/sim_realistic_timing.yaml)')
     parser.add_argument('--sim-set', action='append', default=[], metavar='NAME=VALUE',
                         help='simulator parameter override, passed to simulate --set')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
@@ -90,11 +95,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def simulate_seed(scenario: str, seed: int, ideal: bool, sim_set: list[str],
-                  duration_s: float | None, out: str) -> str:
+                  duration_s: float | None, out: str, sim_config: str | None = None) -> str:
     """Simulate one seed into the bag directory ``out`` (``tethered-ukf simulate``)."""
     from ..cli import main as cli_main
 
     args = ['simulate', '--scenario', scenario, '--seed', str(seed), '--out', out, '--quiet']
+    args += ['--config', sim_config] if sim_config else []
     args += ['--ideal-sensors'] if ideal else []
     for item in sim_set:
         args += ['--set', item]
@@ -107,7 +113,9 @@ def simulate_seed(scenario: str, seed: int, ideal: bool, sim_set: list[str],
 
 def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                   sim_set: list[str], plots: str | None,
-                  duration_s: float | None = None) -> dict[str, Any]:
+                  duration_s: float | None = None,
+                  sim_config: str | None = None,
+                  overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Simulate one seed and replay it in both platform modes; return the scores."""
     from threadpoolctl import threadpool_limits
 
@@ -118,11 +126,12 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
     with tempfile.TemporaryDirectory(prefix='tethered_ukf_eval_') as tmp, \
             threadpool_limits(limits=1):
         bag_dir = Path(simulate_seed(scenario, seed, ideal, sim_set, duration_s,
-                                     str(Path(tmp) / f'seed{seed}')))
+                                     str(Path(tmp) / f'seed{seed}'), sim_config))
         out: dict[str, Any] = {'seed': seed}
         results = {}
         for mode in MODES:
-            settings = EstimatorSettings.load(config, {'platform_motion': mode})
+            settings = EstimatorSettings.load(config, {**(overrides or {}),
+                                                       'platform_motion': mode})
             result = replay(bag_dir, settings)
             if result.truth is None or result.series is None:
                 raise RuntimeError(f'seed {seed}: the replay produced no scored estimates')
@@ -141,14 +150,17 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
 
 def _check_inputs(args: argparse.Namespace) -> dict[str, Any]:
     """Refuse, before any seed runs, what every seed's simulation would refuse."""
-    from ..config import ConfigError
+    from ..config import ConfigError, parse_assignments
+    from ..estimator import EstimatorSettings
     from ..sim.command import parse_overrides
     from ..sim.parameters import load_scenario_parameters, load_sim_parameters
 
     overrides = parse_overrides(args.sim_set, '--sim-set', {'duration_s': '--duration'})
     duration = {} if args.duration is None else {'duration_s': args.duration}
     try:
-        load_sim_parameters(None, overrides, '--sim-set')
+        args.estimator_overrides = parse_assignments(args.set)
+        EstimatorSettings.load(args.config, args.estimator_overrides, '--set')
+        load_sim_parameters(args.sim_config, overrides, '--sim-set')
         scenario = load_scenario_parameters(args.scenario, duration, '--duration')
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
@@ -182,6 +194,7 @@ def run(args: argparse.Namespace) -> int:
         from .faults import run_faults
         return run_faults(args, seeds, float(scenario['duration_s']))
     config = str(args.config) if args.config else None
+    sim_config = str(args.sim_config) if args.sim_config else None
     runs: list[dict[str, Any]] = []
     # The bar goes to stderr even with --json (stdout holds only the JSON): a run takes
     # minutes and must not look hung.
@@ -191,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
         futures = [pool.submit(evaluate_seed, args.scenario, seed, config, args.ideal_sensors,
                                args.sim_set,
                                str(args.plots) if args.plots and i == 0 else None,
-                               args.duration)
+                               args.duration, sim_config, args.estimator_overrides)
                    for i, seed in enumerate(seeds)]
         for future in as_completed(futures):
             try:
@@ -201,7 +214,8 @@ def run(args: argparse.Namespace) -> int:
             bar.update(1)
     runs.sort(key=lambda r: r['seed'])
     summary: dict[str, Any] = {'scenario': args.scenario, 'seeds': seeds,
-                               'duration_s': args.duration,
+                               'duration_s': args.duration, 'sim_config': sim_config,
+                               'estimator_overrides': args.estimator_overrides,
                                'ideal_sensors': args.ideal_sensors, 'modes': {}}
     for mode in MODES:
         table = np.array([[r[mode]['rms'][k] for k in RMS_KEYS] for r in runs])
