@@ -30,7 +30,7 @@ from . import quaternion as quat
 from .estimator import Estimate, MEASUREMENT_ROWS
 from .integrity import LEVELS
 
-__all__ = ['EstimateSeries', 'NEES_DIM', 'PAPER_TABLE_II', 'RMS_KEYS', 'SENSORS',
+__all__ = ['EstimateSeries', 'NEES_DIM', 'PAPER_TABLE_II', 'PAPER_TABLE_III', 'RMS_KEYS', 'SENSORS',
            'SeriesRecorder', 'TruthSeries', 'nees', 'nees_band', 'nis_by_sensor',
            'pair_by_stamp', 'rms_errors', 'series_from_outputs']
 
@@ -40,6 +40,12 @@ PAPER_TABLE_II: dict[str, dict[str, float]] = {
               'roll_deg': 0.1246, 'pitch_deg': 0.2361, 'yaw_deg': 0.7654},
     'unknown': {'q1_deg': 0.8519, 'q2_deg': 0.7468, 'q3_m': 0.4466,
                 'roll_deg': 0.7094, 'pitch_deg': 1.7708, 'yaw_deg': 4.2032},
+}
+#: The paper's Table III (experiment 2: the tether kept vertical on the estimate's
+#: feedback, platform motion unknown), RMS errors.
+PAPER_TABLE_III: dict[str, dict[str, float]] = {
+    'unknown': {'q1_deg': 0.6570, 'q2_deg': 0.6296, 'q3_m': 0.3392,
+                'roll_deg': 0.8535, 'pitch_deg': 0.9829, 'yaw_deg': 7.6253},
 }
 RMS_KEYS = ('q1_deg', 'q2_deg', 'q3_m', 'roll_deg', 'pitch_deg', 'yaw_deg')
 NEES_DIM = 18

@@ -86,7 +86,9 @@ def _cell(value: Any) -> str:
     return f'{value:.4f}'
 
 
-def format_table(rows: Sequence[tuple[str, str, Mapping[str, Any]]]) -> str:
+def format_table(rows: Sequence[tuple[str, str, Mapping[str, Any]]],
+                 paper_table: Mapping[str, Mapping[str, float]] = PAPER_TABLE_II,
+                 table_name: str = 'Table II') -> str:
     """
     Format RMS rows beside the paper's Table II row of the same platform mode.
 
@@ -96,6 +98,9 @@ def format_table(rows: Sequence[tuple[str, str, Mapping[str, Any]]]) -> str:
         ``(label, mode, rms)``: ``mode`` is ``known`` or ``unknown``; ``rms`` maps the keys
         of Table II to numbers, or to ``{'mean', 'std', 'per_seed'}`` for Monte Carlo
         results (``± std`` is shown only over two seeds or more).
+    paper_table, table_name
+        The paper's table to compare with, by mode, and its name (experiment 2:
+        :data:`~tethered_ukf.evaluation.PAPER_TABLE_III`, ``'Table III'``).
 
     Returns
     -------
@@ -108,7 +113,7 @@ def format_table(rows: Sequence[tuple[str, str, Mapping[str, Any]]]) -> str:
     head = f'{"":28}' + ''.join(f'{COLUMN_LABELS[k]:>{width}}' for k in RMS_KEYS)
     lines = [head]
     for label, mode, rms in rows:
-        paper = PAPER_TABLE_II.get(mode)
+        paper = paper_table.get(mode)
         cells = []
         for k in RMS_KEYS:
             value = rms[k]
@@ -117,7 +122,7 @@ def format_table(rows: Sequence[tuple[str, str, Mapping[str, Any]]]) -> str:
             cells.append(f'{_cell(value) + mark:>{width}}')
         lines.append(f'{label:28}' + ''.join(cells))
         if paper is not None:
-            lines.append(f'{"  paper, Table II (" + mode + ")":28}'
+            lines.append(f'{"  paper, " + table_name + " (" + mode + ")":28}'
                          + ''.join(f'{paper[k]:>{width - 1}.4f} ' for k in RMS_KEYS))
-    lines.append(TABLE_LEGEND)
+    lines.append(TABLE_LEGEND.replace('Table II', table_name))
     return '\n'.join(lines)

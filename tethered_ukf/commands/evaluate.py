@@ -11,6 +11,12 @@ and the per-sensor NIS. ``--json`` prints the same as one JSON object, with each
 RMS errors beside the means. The progress bar goes to stderr, with ``--json`` too.
 
 ``--faults`` runs the fault-injection suite instead (:mod:`tethered_ukf.commands.faults`).
+
+A scenario that closes the loop on the estimate (experiment 2, ``feedback: estimate``),
+or any ``--feedback``, runs the closed loop instead (:mod:`tethered_ukf.closed_loop`):
+simulator, estimator (platform motion unknown) and tether controller in one process, no
+bag, once flying on the estimate and once on the truth (``--feedback both``, the default),
+scored against the paper's Table III in the same layout, plus the tether's verticality.
 """
 
 from __future__ import annotations
@@ -29,6 +35,8 @@ import numpy as np
 from ..cli import CommandError
 
 MODES = ('known', 'unknown')
+#: ``--feedback`` choices of the closed loop, and the runs each makes.
+FEEDBACK_RUNS = {'estimate': ('estimate',), 'truth': ('truth',), 'both': ('estimate', 'truth')}
 
 
 def parse_seeds(text: list[str]) -> list[int]:
@@ -79,6 +87,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.add_argument('--plots', type=Path,
                         help='write Figs. 3, 4, 7 of the first seed to this directory')
+    parser.add_argument('--feedback', choices=tuple(FEEDBACK_RUNS), default=None,
+                        help='close the loop (a tether_vertical scenario, experiment 2): '
+                             'the controller flies on the estimate, the truth, or both, '
+                             'one run each (default for experiment2: both)')
     parser.add_argument('--faults', action='store_true',
                         help='run the fault-injection suite: one clean run and one run per '
                              'fault of tethered_ukf/sim/faults.py per seed')
@@ -105,6 +117,71 @@ def simulate_seed(scenario: str, seed: int, ideal: bool, sim_set: list[str],
     return out
 
 
+def seed_scores(result: Any) -> dict[str, Any]:
+    """
+    Score one seed's estimates against its truth: what :func:`run` averages over seeds.
+
+    Parameters
+    ----------
+    result
+        A :class:`~tethered_ukf.replay.ReplayResult` with truth and estimates.
+
+    Returns
+    -------
+    dict
+        ``rms`` (Table II keys), ``nees`` (per paired estimate), ``nis`` (per sensor, every
+        fused step), ``speed``, ``resets`` and ``step_ms`` (mean tick time).
+
+    """
+    from ..evaluation import nees, rms_errors, SENSORS
+
+    series, truth = result.series, result.truth
+    _, values = nees(series, truth)
+    return {'rms': rms_errors(series, truth), 'nees': values,
+            'nis': {s: series.nis[series.fused_rows(s), k] for k, s in enumerate(SENSORS)},
+            'speed': result.speed, 'resets': result.counts.get('resets', 0),
+            'step_ms': float(series.step_time_s.mean() * 1e3)}
+
+
+def closed_loop_seed(scenario: str, seed: int, config: str | None, ideal: bool,
+                     sim_set: list[str], duration_s: float | None,
+                     feedbacks: tuple[str, ...], plots: str | None = None) -> dict[str, Any]:
+    """
+    Fly one seed closed loop on each feedback; return the scores (platform motion unknown).
+
+    Returns
+    -------
+    dict
+        ``seed`` and, per feedback, ``{'unknown': seed_scores(...) plus 'verticality',
+        'held_steps' and 'feedback_age_s' (the largest)}``.
+
+    """
+    from threadpoolctl import threadpool_limits
+
+    from ..closed_loop import run_closed_loop
+    from ..estimator import EstimatorSettings
+    from ..sim.command import parse_overrides
+    from ..sim.parameters import load_scenario_parameters, load_sim_parameters
+    from ..sim.scenario import Scenario
+
+    params = load_sim_parameters(None, parse_overrides(sim_set, '--sim-set'), '--sim-set')
+    overrides = {} if duration_s is None else {'duration_s': duration_s}
+    scenario_obj = Scenario.from_parameters(load_scenario_parameters(scenario, overrides))
+    settings = EstimatorSettings.load(config, {'platform_motion': 'unknown'})
+    out: dict[str, Any] = {'seed': seed}
+    with threadpool_limits(limits=1):
+        for feedback in feedbacks:
+            r = run_closed_loop(params, scenario_obj, settings, seed=seed, feedback=feedback,
+                                ideal_sensors=True if ideal else None)
+            scores = seed_scores(r.as_replay_result())
+            scores['verticality'] = r.verticality
+            scores['held_steps'] = int(r.counts.get('held_steps', 0))
+            ages = r.feedback_age_s
+            scores['feedback_age_s'] = float(ages.max()) if len(ages) else None
+            out[feedback] = {'unknown': scores}
+    return out
+
+
 def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                   sim_set: list[str], plots: str | None,
                   duration_s: float | None = None) -> dict[str, Any]:
@@ -112,7 +189,6 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
     from threadpoolctl import threadpool_limits
 
     from ..estimator import EstimatorSettings
-    from ..evaluation import nees, rms_errors, SENSORS
     from ..replay import replay
 
     with tempfile.TemporaryDirectory(prefix='tethered_ukf_eval_') as tmp, \
@@ -126,12 +202,7 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
             result = replay(bag_dir, settings)
             if result.truth is None or result.series is None:
                 raise RuntimeError(f'seed {seed}: the replay produced no scored estimates')
-            _, values = nees(result.series, result.truth)
-            out[mode] = {'rms': rms_errors(result.series, result.truth), 'nees': values,
-                         'nis': {s: result.series.nis[result.series.fused_rows(s), k]
-                                 for k, s in enumerate(SENSORS)},
-                         'speed': result.speed, 'resets': result.counts.get('resets', 0),
-                         'step_ms': float(result.series.step_time_s.mean() * 1e3)}
+            out[mode] = seed_scores(result)
             results[mode] = result
         if plots:
             from ..plots import experiment_figures
@@ -145,26 +216,119 @@ def _check_inputs(args: argparse.Namespace) -> dict[str, Any]:
     from ..sim.command import parse_overrides
     from ..sim.parameters import load_scenario_parameters, load_sim_parameters
 
-    overrides = parse_overrides(args.sim_set, '--sim-set', {'duration_s': '--duration'})
+    overrides = parse_overrides(args.sim_set, '--sim-set', {'duration_s': '--duration',
+                                                            'feedback': '--feedback'})
     duration = {} if args.duration is None else {'duration_s': args.duration}
     try:
         load_sim_parameters(None, overrides, '--sim-set')
         scenario = load_scenario_parameters(args.scenario, duration, '--duration')
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
-    if scenario['feedback'] == 'estimate':
-        raise CommandError(f'scenario {scenario["name"]!r} closes the loop on the estimate '
-                           '(feedback: estimate), which needs the estimator in the loop; '
-                           'evaluate simulates on truth feedback: pass --scenario FILE, a copy '
-                           f'of {scenario["path"]} with feedback: truth')
+    closed = scenario['feedback'] == 'estimate' or args.feedback is not None
+    if closed and scenario['reference'] != 'tether_vertical':
+        raise CommandError(f'--feedback closes the loop with the tether controller, which '
+                           f'keeps the tether vertical; scenario {scenario["name"]!r} has '
+                           f'reference {scenario["reference"]!r} (use experiment2, or a '
+                           'scenario with reference: tether_vertical)')
+    if closed and args.faults:
+        raise CommandError('--faults runs the open-loop fault suite; it does not take '
+                           '--feedback or a closed-loop scenario (feedback: estimate)')
     return scenario
+
+
+def _mode_summary(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
+    """Average one mode's seed scores (:func:`seed_scores`): RMS, NEES, NIS, resets, speed."""
+    from ..evaluation import nees_band, RMS_KEYS
+
+    table = np.array([[r['rms'][k] for k in RMS_KEYS] for r in per_seed])
+    n = min(len(r['nees']) for r in per_seed)
+    nees_avg = np.mean([r['nees'][:n] for r in per_seed], axis=0)
+    lo, hi = nees_band(len(per_seed))
+    # Every fused step's NIS, seed after seed, per sensor (the sensors that were fused).
+    nis = {s: np.concatenate([r['nis'][s] for r in per_seed]) for s in per_seed[0]['nis']}
+    nis = {s: v for s, v in nis.items() if len(v)}
+    return {
+        # per_seed: each seed's RMS, in the order of summary['seeds'].
+        'rms': {k: {'mean': float(table[:, i].mean()), 'std': float(table[:, i].std()),
+                    'per_seed': [float(v) for v in table[:, i]]}
+                for i, k in enumerate(RMS_KEYS)},
+        'nees': {'mean': float(nees_avg.mean()), 'band95': [lo, hi],
+                 'fraction_in_band': float(np.mean((nees_avg >= lo) & (nees_avg <= hi))),
+                 'per_seed_mean': [float(np.mean(r['nees'])) for r in per_seed]},
+        'nis': {s: float(np.mean(v)) for s, v in nis.items()},
+        'resets': int(sum(r['resets'] for r in per_seed)),
+        'replay_speed': float(np.mean([r['speed'] for r in per_seed])),
+        'step_ms': float(np.mean([r['step_ms'] for r in per_seed])),
+    }
+
+
+def _verticality_summary(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
+    """Gather the seeds' tether verticality (:func:`tethered_ukf.closed_loop.verticality`)."""
+    v = [r['verticality'] for r in per_seed]
+    rms = np.array([x['rms_inclination_deg'] for x in v])
+    worst = np.array([x['max_inclination_deg'] for x in v])
+    moves = v[0]['move_times_s']
+    settle = [[x['settle_s'][k] for x in v] for k in range(len(moves))]
+    return {
+        'threshold_deg': v[0]['threshold_deg'],
+        'rms_inclination_deg': {'mean': float(rms.mean()), 'std': float(rms.std()),
+                                'per_seed': rms.tolist()},
+        'max_inclination_deg': {'max': float(worst.max()), 'mean': float(worst.mean()),
+                                'per_seed': worst.tolist()},
+        'move_times_s': moves,
+        # Per move: the slowest seed (None when a seed never got back under the threshold).
+        'settle_s': {'worst': [None if None in k else max(k) for k in settle],
+                     'mean': [None if None in k else float(np.mean(k)) for k in settle],
+                     'per_seed': settle},
+        'rms_length_error_m': float(np.mean([x['rms_length_error_m'] for x in v])),
+        'max_length_error_m': float(max(x['max_length_error_m'] for x in v)),
+        'stable_seeds': int(sum(bool(x['stable']) for x in v)),
+        'held_steps': int(sum(r['held_steps'] for r in per_seed)),
+        'max_feedback_age_s': max((r['feedback_age_s'] for r in per_seed
+                                   if r['feedback_age_s'] is not None), default=None),
+    }
+
+
+def _monte_carlo(args: argparse.Namespace, seeds: list[int], worker: Any,
+                 extra: tuple[Any, ...], **keywords: Any) -> list[dict[str, Any]]:
+    """Run ``worker(scenario, seed, *extra, plots=..., **keywords)`` per seed, in processes."""
+    from tqdm import tqdm
+
+    runs: list[dict[str, Any]] = []
+    # The bar goes to stderr even with --json (stdout holds only the JSON): a run takes
+    # minutes and must not look hung.
+    with ProcessPoolExecutor(max_workers=min(args.jobs, len(seeds))) as pool, \
+            tqdm(total=len(seeds), unit='seed', desc='evaluate', file=sys.stderr,
+                 disable=False, leave=False) as bar:
+        futures = [pool.submit(worker, args.scenario, seed, *extra,
+                               plots=str(args.plots) if args.plots and i == 0 else None,
+                               **keywords)
+                   for i, seed in enumerate(seeds)]
+        for future in as_completed(futures):
+            try:
+                runs.append(future.result())
+            except Exception as exc:  # noqa: B902  report any worker failure, by seed
+                raise CommandError(f'a seed failed: {exc}') from exc
+            bar.update(1)
+    runs.sort(key=lambda r: r['seed'])
+    return runs
+
+
+def _nees_line(label: str, s: dict[str, Any], seeds: int, what: str) -> str:
+    from ..report import plural
+
+    n = s['nees']
+    return (f'{label:8} NEES (18 dof, averaged over {plural(seeds, "run")}): '
+            f'mean {n["mean"]:.2f}, '
+            f'95 % band [{n["band95"][0]:.2f}, {n["band95"][1]:.2f}], '
+            f'{100 * n["fraction_in_band"]:.0f} % of instants in band; NIS '
+            + ', '.join(f'{k} {v:.2f}' for k, v in s['nis'].items())
+            + f'; resets {s["resets"]}; {what} {s["replay_speed"]:.1f}x real time')
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the Monte Carlo and print the table."""
-    from tqdm import tqdm
-
-    from ..evaluation import nees_band, PAPER_TABLE_II, RMS_KEYS
+    from ..evaluation import PAPER_TABLE_II
     from ..report import format_table, NEES_LEGEND, plural
 
     try:
@@ -181,50 +345,16 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError('--plots is not available with --faults')
         from .faults import run_faults
         return run_faults(args, seeds, float(scenario['duration_s']))
+    if scenario['feedback'] == 'estimate' or args.feedback is not None:
+        return _run_closed_loop(args, seeds)
     config = str(args.config) if args.config else None
-    runs: list[dict[str, Any]] = []
-    # The bar goes to stderr even with --json (stdout holds only the JSON): a run takes
-    # minutes and must not look hung.
-    with ProcessPoolExecutor(max_workers=min(args.jobs, len(seeds))) as pool, \
-            tqdm(total=len(seeds), unit='seed', desc='evaluate', file=sys.stderr,
-                 disable=False, leave=False) as bar:
-        futures = [pool.submit(evaluate_seed, args.scenario, seed, config, args.ideal_sensors,
-                               args.sim_set,
-                               str(args.plots) if args.plots and i == 0 else None,
-                               args.duration)
-                   for i, seed in enumerate(seeds)]
-        for future in as_completed(futures):
-            try:
-                runs.append(future.result())
-            except Exception as exc:  # noqa: B902  report any worker failure, by seed
-                raise CommandError(f'a seed failed: {exc}') from exc
-            bar.update(1)
-    runs.sort(key=lambda r: r['seed'])
+    runs = _monte_carlo(args, seeds, evaluate_seed, (config, args.ideal_sensors, args.sim_set),
+                        duration_s=args.duration)
     summary: dict[str, Any] = {'scenario': args.scenario, 'seeds': seeds,
                                'duration_s': args.duration,
                                'ideal_sensors': args.ideal_sensors, 'modes': {}}
     for mode in MODES:
-        table = np.array([[r[mode]['rms'][k] for k in RMS_KEYS] for r in runs])
-        n = min(len(r[mode]['nees']) for r in runs)
-        nees_avg = np.mean([r[mode]['nees'][:n] for r in runs], axis=0)
-        lo, hi = nees_band(len(runs))
-        # Every fused step's NIS, seed after seed, per sensor (the sensors that were fused).
-        nis = {s: np.concatenate([r[mode]['nis'][s] for r in runs])
-               for s in runs[0][mode]['nis']}
-        nis = {s: v for s, v in nis.items() if len(v)}
-        summary['modes'][mode] = {
-            # per_seed: each seed's RMS, in the order of summary['seeds'].
-            'rms': {k: {'mean': float(table[:, i].mean()), 'std': float(table[:, i].std()),
-                        'per_seed': [float(v) for v in table[:, i]]}
-                    for i, k in enumerate(RMS_KEYS)},
-            'nees': {'mean': float(nees_avg.mean()), 'band95': [lo, hi],
-                     'fraction_in_band': float(np.mean((nees_avg >= lo) & (nees_avg <= hi))),
-                     'per_seed_mean': [float(np.mean(r[mode]['nees'])) for r in runs]},
-            'nis': {s: float(np.mean(v)) for s, v in nis.items()},
-            'resets': int(sum(r[mode]['resets'] for r in runs)),
-            'replay_speed': float(np.mean([r[mode]['speed'] for r in runs])),
-            'step_ms': float(np.mean([r[mode]['step_ms'] for r in runs])),
-        }
+        summary['modes'][mode] = _mode_summary([r[mode] for r in runs])
     summary['paper'] = PAPER_TABLE_II
     if args.plots:
         summary['plots'] = runs[0].get('plots', [])
@@ -239,15 +369,66 @@ def run(args: argparse.Namespace) -> int:
     print(format_table([(f'platform motion {m}', m, summary['modes'][m]['rms'])
                         for m in MODES]))
     for mode in MODES:
-        s = summary['modes'][mode]
-        n = s['nees']
-        print(f'{mode:8} NEES (18 dof, averaged over {plural(len(seeds), "run")}): '
-              f'mean {n["mean"]:.2f}, '
-              f'95 % band [{n["band95"][0]:.2f}, {n["band95"][1]:.2f}], '
-              f'{100 * n["fraction_in_band"]:.0f} % of instants in band; NIS '
-              + ', '.join(f'{k} {v:.2f}' for k, v in s['nis'].items())
-              + f'; resets {s["resets"]}; replay {s["replay_speed"]:.1f}x real time')
+        print(_nees_line(mode, summary['modes'][mode], len(seeds), 'replay'))
     print(NEES_LEGEND)
+    for p in summary.get('plots', []):
+        print(f'figure: {p}')
+    return 0
+
+
+def _run_closed_loop(args: argparse.Namespace, seeds: list[int]) -> int:
+    """Experiment 2: the closed loop per seed and feedback, against Table III."""
+    from ..evaluation import PAPER_TABLE_III
+    from ..report import format_table, NEES_LEGEND, plural
+
+    feedbacks = FEEDBACK_RUNS[args.feedback or 'both']
+    if args.plots:
+        raise CommandError('--plots is not available for the closed loop yet')
+    config = str(args.config) if args.config else None
+    runs = _monte_carlo(args, seeds, closed_loop_seed,
+                        (config, args.ideal_sensors, args.sim_set, args.duration, feedbacks))
+    blocks = {}
+    for feedback in feedbacks:
+        per_seed = [r[feedback]['unknown'] for r in runs]
+        block = _mode_summary(per_seed)
+        block['verticality'] = _verticality_summary(per_seed)
+        blocks[feedback] = block
+    # The layout of experiment 1, mode unknown: the first feedback's run (the estimate's
+    # unless only truth was asked for); the truth feedback's beside it.
+    summary: dict[str, Any] = {'scenario': args.scenario, 'seeds': seeds,
+                               'duration_s': args.duration,
+                               'ideal_sensors': args.ideal_sensors, 'feedback': feedbacks[0],
+                               'modes': {'unknown': blocks[feedbacks[0]]}}
+    if len(feedbacks) > 1:
+        summary['truth_feedback'] = {'modes': {'unknown': blocks['truth']}}
+    summary['paper'] = PAPER_TABLE_III
+    if args.plots:
+        summary['plots'] = runs[0].get('plots', [])
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    span = f'seed {seeds[0]}' if len(seeds) == 1 else f'seeds {seeds[0]}..{seeds[-1]}'
+    what = ('the RMS errors' if len(seeds) == 1
+            else 'mean ± standard deviation over the seeds of the RMS errors')
+    print(f'{args.scenario}: {plural(len(seeds), "seed")} ({span}), closed loop, platform '
+          f'motion unknown{", ideal sensors" if args.ideal_sensors else ""}; {what}')
+    print(format_table([(f'{f} feedback', 'unknown', blocks[f]['rms']) for f in feedbacks],
+                       PAPER_TABLE_III, 'Table III'))
+    for f in feedbacks:
+        print(_nees_line(f, blocks[f], len(seeds), 'closed loop'))
+    print(NEES_LEGEND)
+    for f in feedbacks:
+        v = blocks[f]['verticality']
+        settle = ', '.join(
+            f'{t:g} s: ' + ('not back' if w is None else f'{w:.2f} s')
+            for t, w in zip(v['move_times_s'], v['settle_s']['worst']))
+        print(f'{f:8} tether inclination from the vertical: RMS '
+              f'{v["rms_inclination_deg"]["mean"]:.3f} deg (mean over seeds), worst '
+              f'{v["max_inclination_deg"]["max"]:.2f} deg; back under '
+              f'{v["threshold_deg"]:g} deg after the move at (slowest seed) {settle}; '
+              f'length error RMS {v["rms_length_error_m"]:.3f} m, worst '
+              f'{v["max_length_error_m"]:.3f} m; stable in {v["stable_seeds"]}/{len(seeds)} '
+              'seeds')
     for p in summary.get('plots', []):
         print(f'figure: {p}')
     return 0

@@ -11,7 +11,8 @@ tether's moment about HO cancelled by feed-forward. The thrust is the wanted for
 projected on the current ``h3``.
 
 The controller sees a :class:`ControllerInput`; with truth feedback the simulator fills it
-from the true state, and a later closed loop can fill it from the filter's estimate.
+from the true state, and the closed loop of experiment 2 (:mod:`tethered_ukf.closed_loop`)
+fills it, and the position reference, from the filter's estimate.
 """
 
 from __future__ import annotations
@@ -74,7 +75,10 @@ class ControllerInput:
     origin, or the anchor PS when the reference is relative to it), world ENU axes;
     ``velocity_m_s`` the inertial velocity of HO, world ENU; ``quaternion`` the attitude
     ``[w, x, y, z]`` body to world; ``rates_rad_s`` the body angular velocity;
-    ``tether_direction`` the unit vector from PS to PH in world axes (None: unknown).
+    ``tether_direction`` the unit vector from PS to PH in world axes (None: unknown);
+    ``position_reference_m`` the wanted ``position_m`` when the feedback sets it (a
+    closed loop's controller, :mod:`tethered_ukf.tether_control`; None: the simulator's
+    own reference).
     """
 
     position_m: np.ndarray
@@ -82,6 +86,7 @@ class ControllerInput:
     quaternion: np.ndarray
     rates_rad_s: np.ndarray
     tether_direction: np.ndarray | None = None
+    position_reference_m: np.ndarray | None = None
 
 
 class HoverController:

@@ -154,6 +154,7 @@ class Simulation:
     feedback
         ``feedback(t_s, state) -> ControllerInput`` replaces the truth feedback (the
         closed loop with an estimator); needed when the scenario asks for estimate feedback.
+        An input with ``position_reference_m`` also sets the position reference.
 
     Raises
     ------
@@ -332,8 +333,10 @@ class Simulation:
                 for s in range(sub):
                     t = step / rate
                     if control and step % every_ctrl == 0:
-                        thrust, torque = controller.update(feedback(t, x), reference,
-                                                           yaw_reference(t))
+                        fed = feedback(t, x)
+                        wanted = (reference if fed.position_reference_m is None
+                                  else fed.position_reference_m)
+                        thrust, torque = controller.update(fed, wanted, yaw_reference(t))
                         cmd = dyn.saturate(thrust, torque)
                     x_next, derivative = dyn.step(t, x, cmd, dt)
                     if s == 0:
