@@ -1,8 +1,12 @@
 # Experiment 2 of the paper (DESIGN §7): the same platform moves, the helicopter keeping
 # the tether vertical, with the filter's estimate (platform motion unknown) as feedback.
-# The estimator-in-the-loop run comes with the closed-loop issue; until then
+# The closed loop (simulator, estimator with the platform motion unknown, and the tether
+# controller of tethered_ukf/tether_control.py in one process, tethered_ukf/closed_loop.py):
+#   tethered-ukf evaluate --scenario experiment2 --seeds 20 --jobs 2 [--feedback both]
+# scores it against the paper's Table III, on the estimate's and the truth's feedback,
+# with the tether's verticality (README "Results: the paper's experiment 2"). A bag of the
+# flight on truth feedback (the simulator's own hover controller, no estimator):
 #   tethered-ukf simulate --scenario experiment2 --feedback truth --out DIR
-# runs it on truth feedback.
 # Schema, units and ranges: tethered_ukf/sim/parameters.py (SCENARIO_PARAMS).
 scenario:
   ros__parameters:

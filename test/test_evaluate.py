@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from tethered_ukf.cli import main
 from tethered_ukf.commands.evaluate import parse_seeds
-from tethered_ukf.evaluation import nees_band, PAPER_TABLE_II, RMS_KEYS
+from tethered_ukf.evaluation import nees_band, PAPER_TABLE_II, PAPER_TABLE_III, RMS_KEYS
 from tethered_ukf.report import NEES_LEGEND, TABLE_LEGEND
 
 
@@ -71,10 +71,14 @@ def test_one_seed_table_speaks_of_one_seed_and_explains_its_marks(capsys):
 
 
 @pytest.mark.parametrize('args, message', [
-    (['--scenario', 'experiment2'], 'evaluate simulates on truth feedback: pass --scenario '
-                                    'FILE, a copy of'),
+    (['--feedback', 'truth'], "scenario 'experiment1' has reference 'hold_position' (use "
+                              'experiment2'),
+    (['--scenario', 'experiment2', '--faults'], '--faults runs the open-loop fault suite'),
+    (['--scenario', 'experiment2', '--plots', '/tmp/x'], '--plots is not available for the '
+                                                         'closed loop'),
     (['--sim-set', 'duration_s=3'], 'duration_s is a scenario parameter; use --duration or'),
-    (['--sim-set', 'feedback=truth'], 'feedback is a scenario parameter; use a scenario file'),
+    (['--sim-set', 'feedback=truth'], 'feedback is a scenario parameter; use --feedback or a '
+                                      'scenario file'),
     (['--sim-set', 'tether.tension=3'], "--sim-set: unknown parameter 'tether.tension'"),
     (['--scenario', 'nope'], "no scenario 'nope'"),
 ])
@@ -83,3 +87,28 @@ def test_bad_inputs_are_refused_before_any_seed_runs(capsys, args, message):
     err = capsys.readouterr().err
     # No progress bar (0/3 seeds) was drawn: nothing ran.
     assert message in err and 'a seed failed' not in err and '0/3' not in err
+
+
+def test_experiment2_closed_loop_json_and_table(capsys):
+    # Both feedbacks, two seeds, 2 s (no platform move yet): the layout of experiment 1's
+    # JSON, mode unknown, with the tether's verticality beside it.
+    assert main(['evaluate', '--scenario', 'experiment2', '--seeds', '2', '--jobs', '1',
+                 '--duration', '2', '--json']) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary['paper'] == PAPER_TABLE_III and summary['feedback'] == 'estimate'
+    assert summary['seeds'] == [1, 2] and summary['duration_s'] == 2.0
+    for block in (summary['modes']['unknown'], summary['truth_feedback']['modes']['unknown']):
+        assert set(block['rms']) == set(RMS_KEYS)
+        assert len(block['rms']['q1_deg']['per_seed']) == 2
+        assert block['nees']['band95'] == pytest.approx(list(nees_band(2)))
+        v = block['verticality']
+        assert v['stable_seeds'] == 2 and v['move_times_s'] == [] and v['threshold_deg'] == 1.0
+        assert len(v['rms_inclination_deg']['per_seed']) == 2
+        assert 0.0 <= v['max_inclination_deg']['max'] < 3.0
+    estimate = summary['modes']['unknown']['verticality']
+    truth = summary['truth_feedback']['modes']['unknown']['verticality']
+    # The truth hovers with the tether exactly vertical; the estimate's attitude error is
+    # flown as an inclination (tenths of a degree to about 2 deg in the first seconds).
+    assert truth['max_inclination_deg']['max'] < 0.05 < estimate['max_inclination_deg']['max']
+    assert estimate['max_feedback_age_s'] == pytest.approx(0.01)
+    assert truth['max_feedback_age_s'] is None

@@ -30,8 +30,8 @@ from . import quaternion as quat
 from .estimator import Estimate, MEASUREMENT_ROWS
 from .integrity import LEVELS
 
-__all__ = ['EstimateSeries', 'NEES_DIM', 'PAPER_TABLE_II', 'PAPER_TABLE_III', 'RMS_KEYS', 'SENSORS',
-           'SeriesRecorder', 'TruthSeries', 'nees', 'nees_band', 'nis_by_sensor',
+__all__ = ['EstimateSeries', 'NEES_DIM', 'PAPER_TABLE_II', 'PAPER_TABLE_III', 'RMS_KEYS',
+           'SENSORS', 'SeriesRecorder', 'TruthSeries', 'nees', 'nees_band', 'nis_by_sensor',
            'pair_by_stamp', 'rms_errors', 'series_from_outputs']
 
 #: The paper's Table II (experiment 1), RMS errors.
