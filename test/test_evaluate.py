@@ -74,8 +74,6 @@ def test_one_seed_table_speaks_of_one_seed_and_explains_its_marks(capsys):
     (['--feedback', 'truth'], "scenario 'experiment1' has reference 'hold_position' (use "
                               'experiment2'),
     (['--scenario', 'experiment2', '--faults'], '--faults runs the open-loop fault suite'),
-    (['--scenario', 'experiment2', '--plots', '/tmp/x'], '--plots is not available for the '
-                                                         'closed loop'),
     (['--sim-set', 'duration_s=3'], 'duration_s is a scenario parameter; use --duration or'),
     (['--sim-set', 'feedback=truth'], 'feedback is a scenario parameter; use --feedback or a '
                                       'scenario file'),
@@ -89,11 +87,11 @@ def test_bad_inputs_are_refused_before_any_seed_runs(capsys, args, message):
     assert message in err and 'a seed failed' not in err and '0/3' not in err
 
 
-def test_experiment2_closed_loop_json_and_table(capsys):
+def test_experiment2_closed_loop_json_and_figures(capsys, tmp_path):
     # Both feedbacks, two seeds, 2 s (no platform move yet): the layout of experiment 1's
     # JSON, mode unknown, with the tether's verticality beside it.
     assert main(['evaluate', '--scenario', 'experiment2', '--seeds', '2', '--jobs', '1',
-                 '--duration', '2', '--json']) == 0
+                 '--duration', '2', '--json', '--plots', str(tmp_path)]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary['paper'] == PAPER_TABLE_III and summary['feedback'] == 'estimate'
     assert summary['seeds'] == [1, 2] and summary['duration_s'] == 2.0
@@ -112,3 +110,7 @@ def test_experiment2_closed_loop_json_and_table(capsys):
     assert truth['max_inclination_deg']['max'] < 0.05 < estimate['max_inclination_deg']['max']
     assert estimate['max_feedback_age_s'] == pytest.approx(0.01)
     assert truth['max_feedback_age_s'] is None
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ['fig5_tether.png', 'fig6_attitude.png', 'fig_tether_inclination.png']
+    assert summary['plots'] == [str(tmp_path / n) for n in names[:2]] + [
+        str(tmp_path / names[2])]

@@ -86,7 +86,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='simulator parameter override, passed to simulate --set')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.add_argument('--plots', type=Path,
-                        help='write Figs. 3, 4, 7 of the first seed to this directory')
+                        help='write Figs. 3, 4, 7 (experiment 2: Figs. 5, 6 and the tether '
+                             'inclination) of the first seed to this directory')
     parser.add_argument('--feedback', choices=tuple(FEEDBACK_RUNS), default=None,
                         help='close the loop (a tether_vertical scenario, experiment 2): '
                              'the controller flies on the estimate, the truth, or both, '
@@ -153,7 +154,8 @@ def closed_loop_seed(scenario: str, seed: int, config: str | None, ideal: bool,
     -------
     dict
         ``seed`` and, per feedback, ``{'unknown': seed_scores(...) plus 'verticality',
-        'held_steps' and 'feedback_age_s' (the largest)}``.
+        'held_steps' and 'feedback_age_s' (the largest)}``; ``plots``, the figures of
+        :func:`tethered_ukf.closed_loop_plots.closed_loop_figures` written to ``plots``.
 
     """
     from threadpoolctl import threadpool_limits
@@ -169,6 +171,7 @@ def closed_loop_seed(scenario: str, seed: int, config: str | None, ideal: bool,
     scenario_obj = Scenario.from_parameters(load_scenario_parameters(scenario, overrides))
     settings = EstimatorSettings.load(config, {'platform_motion': 'unknown'})
     out: dict[str, Any] = {'seed': seed}
+    results = {}
     with threadpool_limits(limits=1):
         for feedback in feedbacks:
             r = run_closed_loop(params, scenario_obj, settings, seed=seed, feedback=feedback,
@@ -179,6 +182,10 @@ def closed_loop_seed(scenario: str, seed: int, config: str | None, ideal: bool,
             ages = r.feedback_age_s
             scores['feedback_age_s'] = float(ages.max()) if len(ages) else None
             out[feedback] = {'unknown': scores}
+            results[feedback] = r
+    if plots:
+        from ..closed_loop_plots import closed_loop_figures
+        out['plots'] = [str(p) for p in closed_loop_figures(results, plots)]
     return out
 
 
@@ -382,8 +389,6 @@ def _run_closed_loop(args: argparse.Namespace, seeds: list[int]) -> int:
     from ..report import format_table, NEES_LEGEND, plural
 
     feedbacks = FEEDBACK_RUNS[args.feedback or 'both']
-    if args.plots:
-        raise CommandError('--plots is not available for the closed loop yet')
     config = str(args.config) if args.config else None
     runs = _monte_carlo(args, seeds, closed_loop_seed,
                         (config, args.ideal_sensors, args.sim_set, args.duration, feedbacks))
