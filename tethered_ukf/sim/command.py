@@ -228,7 +228,9 @@ def run(args: argparse.Namespace) -> int:
             # The simulator's own message cannot know this command's option.
             raise CommandError(f'scenario {scenario.name!r} closes the loop on the estimate '
                                '(feedback: estimate), which needs the estimator in the loop; '
-                               'run it on truth feedback: add --feedback truth')
+                               'run it on truth feedback: add --feedback truth (tethered-ukf '
+                               'evaluate --scenario SCENARIO flies it closed loop, without a '
+                               'bag)')
         sim = Simulation(params, scenario, seed=args.seed,
                          ideal_sensors=True if args.ideal_sensors else None)
     except (ConfigError, SimulationError) as exc:
