@@ -4,11 +4,14 @@ import math
 
 import numpy as np
 import pytest
+from tethered_ukf import bag
 from tethered_ukf.closed_loop import run_closed_loop, verticality
+from tethered_ukf.conversions import estimate_messages
 from tethered_ukf.estimator import EstimatorSettings
 from tethered_ukf.evaluation import PAPER_TABLE_III, rms_errors
 from tethered_ukf.sim.parameters import load_scenario_parameters, load_sim_parameters
 from tethered_ukf.sim.scenario import Scenario
+from tethered_ukf.tether_control import TetherController, TetherState
 
 # The first 9 s of experiment 2: 5 s of hover (the yaw reference steps to 10 deg at 5 s)
 # and the platform's first move, 2 m east in 2 s from 5 s, and 2 s to settle after it.
@@ -104,12 +107,34 @@ def test_estimate_and_truth_feedback_fly_different_runs_of_the_same_seed(runs):
     assert not np.allclose(e.truth.tether, t.truth.tether)
 
 
-def test_a_run_is_deterministic_per_seed():
-    a, b = fly('estimate', 3, 1.0), fly('estimate', 3, 1.0)
+def test_a_run_is_deterministic_per_seed_and_its_estimates_serve_a_client():
+    a = run_closed_loop(load_sim_parameters(), scenario(1.0),
+                        EstimatorSettings.load(None, {'platform_motion': 'unknown'}), seed=3,
+                        keep_estimates=True)
+    b = fly('estimate', 3, 1.0)
+    assert b.estimates is None and len(a.estimates) == len(a.series)
     assert len(a.series) > 90 and np.array_equal(a.series.state, b.series.state)
     assert np.array_equal(a.truth.tether, b.truth.tether)
     c = fly('estimate', 4, 1.0)
     assert not np.array_equal(a.truth.tether, c.truth.tether)
+    # The estimator's topics (tethered_ukf/odom, tethered_ukf/tether) carry all the
+    # controller flies on: through the messages it gets the estimate's own state.
+    ctrl = TetherController(10.0)
+    for e in a.estimates[::25]:
+        messages = estimate_messages(e)
+        received = TetherState.from_records(bag.record_from_message(messages['odom']),
+                                            bag.record_from_message(messages['tether']))
+        direct = TetherState.from_estimate(e)
+        for field in ('q1_rad', 'q2_rad', 'q3_m', 'quaternion', 'velocity_enu_m_s',
+                      'rates_body_rad_s'):
+            assert getattr(received, field) == pytest.approx(getattr(direct, field),
+                                                             rel=1e-12, abs=1e-12), field
+        assert ctrl.controller_input(received).position_m == pytest.approx(
+            ctrl.controller_input(direct).position_m, abs=1e-12)
+    odom = bag.record_from_message(estimate_messages(a.estimates[0])['odom'])
+    tether = bag.record_from_message(estimate_messages(a.estimates[1])['tether'])
+    with pytest.raises(ValueError, match='are not one estimate'):
+        TetherState.from_records(odom, tether)
 
 
 def test_scenarios_the_controller_cannot_fly_are_refused():

@@ -157,6 +157,8 @@ class ClosedLoopResult:
         steps that held the trim command for want of an estimate.
     wall_s, data_s
         Wall time of the run and the data time it covered, s.
+    estimates
+        The :class:`~tethered_ukf.estimator.Estimate` objects, when kept.
 
     """
 
@@ -174,6 +176,7 @@ class ClosedLoopResult:
     events: list[Event] = field(default_factory=list)
     wall_s: float = 0.0
     data_s: float = 0.0
+    estimates: list[Estimate] | None = field(default=None, repr=False)
 
     @property
     def speed(self) -> float:
@@ -213,8 +216,8 @@ class _Truth:
 
 def run_closed_loop(sim_params: Mapping[str, Any], scenario: Scenario,
                     settings: EstimatorSettings, *, seed: int | None = None,
-                    feedback: str = 'estimate',
-                    ideal_sensors: bool | None = None) -> ClosedLoopResult:
+                    feedback: str = 'estimate', ideal_sensors: bool | None = None,
+                    keep_estimates: bool = False) -> ClosedLoopResult:
     """
     Fly a tether-vertical scenario on the estimate (or the truth), the estimator in the loop.
 
@@ -231,6 +234,8 @@ def run_closed_loop(sim_params: Mapping[str, Any], scenario: Scenario,
         Override the simulator parameters' ``seed`` and ``ideal_sensors``.
     feedback
         ``estimate`` or ``truth`` (see the module notes).
+    keep_estimates
+        Also keep the :class:`~tethered_ukf.estimator.Estimate` objects (several kB each).
 
     Returns
     -------
@@ -252,7 +257,10 @@ def run_closed_loop(sim_params: Mapping[str, Any], scenario: Scenario,
                          'the tether controller holds the tether vertical (reference: '
                          'tether_vertical)')
     with threadpool_limits(limits=1):       # small matrices: BLAS threads only cost
-        return _run(sim_params, scenario, settings, seed, feedback, ideal_sensors)
+        result = _run(sim_params, scenario, settings, seed, feedback, ideal_sensors)
+    if not keep_estimates:
+        result.estimates = None
+    return result
 
 
 def _run(sim_params: Mapping[str, Any], scenario: Scenario, settings: EstimatorSettings,
@@ -337,4 +345,4 @@ def _run(sim_params: Mapping[str, Any], scenario: Scenario, settings: EstimatorS
         inclination_rad=a['inclination'], length_m=a['tether'][:, 2], verticality=judged,
         feedback_age_s=np.array(ages), accepted=dict(est.accepted),
         rejected=dict(est.rejected), counts=all_counts, events=events, wall_s=wall,
-        data_s=float(series.stamp_s[-1] - series.stamp_s[0]))
+        data_s=float(series.stamp_s[-1] - series.stamp_s[0]), estimates=estimates)

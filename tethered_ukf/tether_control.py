@@ -31,6 +31,7 @@ torque) until an estimate arrives (:meth:`TetherController.hold_input`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
@@ -38,6 +39,8 @@ import numpy as np
 
 from . import model
 from . import quaternion as quat
+from .bag import JointStateRecord, OdometryRecord
+from .conversions import TETHER_NAMES
 from .outputs import Estimate
 from .sim.controller import ControllerInput
 
@@ -120,6 +123,40 @@ class TetherState:
         return cls(q1, q2, q3, np.asarray(estimate.quaternion, dtype=float),
                    np.asarray(estimate.velocity_enu_m_s, dtype=float),
                    np.asarray(estimate.angular_rate_body_rad_s, dtype=float))
+
+
+    @classmethod
+    def from_records(cls, odom: OdometryRecord, tether: JointStateRecord,
+                     names: Sequence[str] = TETHER_NAMES) -> TetherState:
+        """
+        Take the state from the estimator's topics, as a client of them receives it.
+
+        Parameters
+        ----------
+        odom
+            ``tethered_ukf/odom`` (nav_msgs/Odometry): the attitude, and the twist in
+            ``base_link`` (REP-105): body velocity and bias-corrected body rates.
+        tether
+            ``tethered_ukf/tether`` (sensor_msgs/JointState): q1, q2 (rad), q3 (m).
+        names
+            The JointState entries of q1, q2, q3.
+
+        Raises
+        ------
+        ValueError
+            The two messages describe different instants (their stamps differ).
+        tethered_ukf.bag.RecordError
+            The JointState lacks an entry.
+
+        """
+        if odom.stamp_ns != tether.stamp_ns:
+            raise ValueError(f'odometry stamped {odom.stamp_ns} ns and tether stamped '
+                             f'{tether.stamp_ns} ns are not one estimate')
+        q1, q2, q3 = (float(v) for v in tether.positions(names))
+        q = quat.normalise(np.asarray(odom.orientation_wxyz, dtype=float))
+        return cls(q1, q2, q3, q, quat.rotate(q, np.asarray(odom.linear_velocity_m_s,
+                                                            dtype=float)),
+                   np.asarray(odom.angular_velocity_rad_s, dtype=float))
 
 
 class TetherController:
