@@ -124,7 +124,6 @@ class TetherState:
                    np.asarray(estimate.velocity_enu_m_s, dtype=float),
                    np.asarray(estimate.angular_rate_body_rad_s, dtype=float))
 
-
     @classmethod
     def from_records(cls, odom: OdometryRecord, tether: JointStateRecord,
                      names: Sequence[str] = TETHER_NAMES) -> TetherState:
