@@ -143,7 +143,24 @@ def test_sim_node_estimator_node_and_recorder_track_the_truth_at_100_hz(tmp_path
     assert busy[0]['message'] == 'initialising' and busy[-2]['level'] == 0
 
 
-def test_bag_player_into_estimator_node_equals_the_offline_replay(tmp_path, processes):
+@pytest.fixture(scope='module')
+def realistic_timing(tmp_path_factory):
+    """16 s of experiment 1 with config/sim_realistic_timing.yaml: own stamps, late."""
+    path = tmp_path_factory.mktemp('realistic') / 'bag'
+    done = subprocess.run([sys.executable, '-m', 'tethered_ukf', 'simulate', '--scenario',
+                           'experiment1', '--seed', '4', '--duration', '16', '--config',
+                           str(default_config_path('sim_realistic_timing.yaml')), '--out',
+                           str(path), '--quiet'], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return path
+
+
+@pytest.mark.parametrize('which', ['shipped', 'realistic timing'])
+def test_bag_player_into_estimator_node_equals_the_offline_replay(
+        tmp_path, processes, which, request):
+    # The realistic-timing bag logs each sample at its delivery (magnetometer 30 ms,
+    # altimeter 40 ms after its stamp): the player publishes it that late.
+    source = SHIPPED if which == 'shipped' else request.getfixturevalue('realistic_timing')
     seconds = 15.0
     # A lag of 0.2 s of bag time (0.1 s of wall time at --rate 2): a loaded machine may
     # deliver a message tens of ms late, and within the lag lateness changes nothing.
@@ -156,10 +173,10 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(tmp_path, proc
     while not (tmp_path / 'live').exists() and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(1.0)
-    player = processes('bag_player', str(SHIPPED), '--clock', '--rate', '2', '--duration',
+    player = processes('bag_player', str(source), '--clock', '--rate', '2', '--duration',
                        str(seconds), '--topics', *INPUTS, '--wait-for', *INPUTS, '/clock',
                        '--delay', '1.0')
-    offline = replay(SHIPPED, EstimatorSettings.load(overrides={'timing.fusion_lag_s': lag}))
+    offline = replay(source, EstimatorSettings.load(overrides={'timing.fusion_lag_s': lag}))
     wait(player, 120.0)
     time.sleep(1.0)
     node_err = stop(node)
