@@ -126,6 +126,8 @@ def test_streamed_scores_are_those_of_the_full_covariances(shipped, mode):
     np.testing.assert_allclose(streamed, values, rtol=1e-12, atol=0)
     np.testing.assert_array_equal(result.series.variance,
                                   np.diagonal(full.covariance, axis1=1, axis2=2))
+    # The Euler sigmas (block by block while streaming) are those of the full covariances.
+    np.testing.assert_allclose(result.series.euler_std_rad, full.euler_std_rad, rtol=1e-12)
     streamed_score = score(result)
     full_score = score(dataclasses.replace(result, series=full))
     for key in ('rms', 'estimates', 'step_time_ms', 'data_s'):

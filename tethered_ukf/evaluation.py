@@ -95,6 +95,9 @@ class EstimateSeries:
         2 error), or None where unknown.
     health_reasons
         How many estimates gave each reason (numbers in it replaced by ``#``).
+    euler_std_rad
+        (N, 3) standard deviations of roll, pitch, yaw from each full quaternion
+        covariance (:func:`tethered_ukf.fault_scores.euler_sigma`), or None where unknown.
 
     """
 
@@ -110,6 +113,7 @@ class EstimateSeries:
     nees_truth: TruthSeries | None = field(default=None, repr=False, compare=False)
     health: np.ndarray | None = field(default=None, repr=False)
     health_reasons: Mapping[str, int] = field(default_factory=dict, repr=False)
+    euler_std_rad: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         """Return the number of estimates."""
@@ -132,7 +136,9 @@ class EstimateSeries:
                    step_time_s=np.array([e.step_time_s for e in estimates]),
                    fused=fused, nis=nis, covariance=covariance,
                    health=np.array([LEVELS.index(e.health) for e in estimates], dtype=np.int8),
-                   health_reasons=health_reason_counts(estimates))
+                   health_reasons=health_reason_counts(estimates),
+                   euler_std_rad=_euler_std(np.array([e.state[model.Q] for e in estimates]),
+                                            covariance[:, model.Q, model.Q]))
 
     def select(self, rows: np.ndarray) -> EstimateSeries:
         """Return the estimates at ``rows`` (an index or boolean array)."""
@@ -142,11 +148,18 @@ class EstimateSeries:
         return EstimateSeries(self.stamp_s[rows], self.state[rows], self.variance[rows],
                               self.euler_rad[rows], self.step_time_s[rows], self.fused[rows],
                               self.nis[rows], pick(self.covariance), pick(self.nees_values),
-                              self.nees_truth, pick(self.health), self.health_reasons)
+                              self.nees_truth, pick(self.health), self.health_reasons,
+                              pick(self.euler_std_rad))
 
     def fused_rows(self, sensor: str) -> np.ndarray:
         """Return the (N,) bool mask of the estimates whose tick fused ``sensor``."""
         return self.fused[:, SENSORS.index(sensor)]
+
+
+def _euler_std(q: np.ndarray, cov_q: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw standard deviations (N, 3), rad, of quaternions and covariances."""
+    from .fault_scores import euler_sigma    # it imports this module
+    return euler_sigma(q, cov_q)
 
 
 def _reason_key(reason: str) -> str:
@@ -190,6 +203,9 @@ class SeriesRecorder:
         self._columns = self._empty(max(int(capacity), 1))
         self._pending_rows: list[int] = []
         self._pending_covariance = np.empty((self._block, model.NX, model.NX))
+        # The quaternion covariances waiting for their Euler-angle sigmas (any truth or none).
+        self._euler_rows: list[int] = []
+        self._euler_cov = np.empty((self._block, 4, 4))
         self._reasons: Counter[str] = Counter()
 
     @staticmethod
@@ -199,7 +215,7 @@ class SeriesRecorder:
                 'variance': np.empty((rows, model.NX)), 'euler_rad': np.empty((rows, 3)),
                 'step_time_s': np.empty(rows), 'fused': np.empty((rows, k), dtype=bool),
                 'nis': np.empty((rows, k)), 'nees_values': np.empty(rows),
-                'health': np.empty(rows, dtype=np.int8)}
+                'health': np.empty(rows, dtype=np.int8), 'euler_std_rad': np.empty((rows, 3))}
 
     def __len__(self) -> int:
         """Return the number of estimates recorded."""
@@ -226,6 +242,10 @@ class SeriesRecorder:
         for reason in estimate.health_reasons:
             self._reasons[_reason_key(reason)] += 1
         self._n = n + 1
+        self._euler_cov[len(self._euler_rows)] = estimate.covariance[model.Q, model.Q]
+        self._euler_rows.append(n)
+        if len(self._euler_rows) == self._block:
+            self._flush_euler()
         if self._index is not None:
             self._pending_covariance[len(self._pending_rows)] = estimate.covariance
             self._pending_rows.append(n)
@@ -244,9 +264,19 @@ class SeriesRecorder:
             c['nees_values'][rows[i]] = _nees_rows(
                 c['state'][rows[i]], self._pending_covariance[i], self.truth, j)
 
+    def _flush_euler(self) -> None:
+        """Take the Euler-angle sigmas of the pending estimates."""
+        rows = np.array(self._euler_rows, dtype=int)
+        self._euler_rows = []
+        if len(rows):
+            c = self._columns
+            c['euler_std_rad'][rows] = _euler_std(c['state'][rows][:, model.Q],
+                                                  self._euler_cov[:len(rows)])
+
     def series(self) -> EstimateSeries | None:
         """Return the series recorded so far, or None if there is no estimate."""
         self._flush()
+        self._flush_euler()
         if not self._n:
             return None
         c = {name: a[:self._n] for name, a in self._columns.items()}

@@ -134,8 +134,10 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                          'step_ms': float(result.series.step_time_s.mean() * 1e3)}
             results[mode] = result
         if plots:
-            from ..plots import experiment_figures
-            out['plots'] = [str(p) for p in experiment_figures(results, plots)]
+            from ..plots import experiment_figures, scenario_markers
+            from ..sim.parameters import load_scenario_parameters
+            markers = scenario_markers(load_scenario_parameters(scenario))
+            out['plots'] = [str(p) for p in experiment_figures(results, plots, markers)]
     return out
 
 

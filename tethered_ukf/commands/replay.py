@@ -84,7 +84,9 @@ def run(args: argparse.Namespace) -> int:
     summary['output'] = str(out) if out else None
     if args.plots is not None:
         from ..plots import replay_figures
-        summary['plots'] = [str(p) for p in replay_figures(result, args.plots)]
+        f = settings.faults
+        summary['plots'] = [str(p) for p in replay_figures(result, args.plots, integrity={
+            'window_s': f.window_s, 'nis_warn': f.nis_warn, 'nis_error': f.nis_error})]
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
