@@ -153,10 +153,15 @@ def test_a_series_without_covariances_refuses_another_truths_nees(shipped):
 def test_output_bag_holds_the_estimates(shipped, written):
     out, result = written
     with bag.BagReader(out) as reader:
-        assert reader.topics == {'/tethered_ukf/odom': bag.ODOMETRY,
-                                 '/tethered_ukf/pose': bag.POSE_STAMPED,
-                                 '/tethered_ukf/tether': bag.JOINT_STATE}
-        for topic in reader.topics:
+        estimates = {'/tethered_ukf/odom': bag.ODOMETRY,
+                     '/tethered_ukf/pose': bag.POSE_STAMPED,
+                     '/tethered_ukf/tether': bag.JOINT_STATE}
+        # and what the node would say (test_replay_diagnostics checks those)
+        assert reader.topics == {**estimates,
+                                 '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+                                 '/tethered_ukf/nis': bag.JOINT_STATE,
+                                 '/tethered_ukf/innovation': bag.JOINT_STATE}
+        for topic in estimates:
             assert reader.message_count(topic) == 5000 - LAG_SAMPLES
         tether = reader.read('/tethered_ukf/tether')
         odom = reader.read('/tethered_ukf/odom')

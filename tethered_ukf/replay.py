@@ -5,7 +5,8 @@ The bag's input messages are fed to :class:`tethered_ukf.estimator.Estimator` in
 order (the order in which they arrived when recorded), by the same rule as the live node
 (:func:`tethered_ukf.scheduling.feed`): one estimate per IMU sample, the fusion horizon
 putting the other samples in stamp order. The estimates can be written to an MCAP bag
-(``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``), and when the bag
+(``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``, with ``/diagnostics``
+and the NIS and innovations of :mod:`tethered_ukf.replay_diagnostics`), and when the bag
 holds the simulator's truth they are scored against it (:mod:`tethered_ukf.evaluation`).
 
 Memory does not follow the bag's length but for a few hundred bytes per estimate: the
@@ -36,6 +37,7 @@ from .conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS, INP
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
 from .evaluation import EstimateSeries, SeriesRecorder, TruthSeries
 from .output_dirs import WRITER_KEY
+from .replay_diagnostics import ReplayDiagnostics
 from .scheduling import feed
 
 __all__ = ['REQUIRED_INPUTS', 'ReplayResult', 'TRUTH_TOPICS', 'input_topics', 'output_topics',
@@ -214,9 +216,11 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
         outputs = output_topics(settings)
         started = time.perf_counter()
         with contextlib.ExitStack() as stack:
-            writer = None
+            writer = diagnostics = None
             if out is not None:
+                diagnostics = ReplayDiagnostics(settings, {by_topic[t]: t for t in wanted})
                 declared = [(t, OUTPUT_TYPES[k], 'reliable') for k, t in outputs.items()]
+                declared += diagnostics.declared()
                 if copy_inputs:
                     declared += [(t, m, 'sensor') for t, m in wanted.items()]
                 writer = stack.enter_context(bag.BagWriter(out, declared, custom_data={
@@ -239,8 +243,13 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                     if writer is not None:
                         for key, msg in estimate_messages(e, frames).items():
                             writer.write(outputs[key], e.stamp_ns, msg)
+                        for topic_out, stamp_ns, msg in diagnostics.estimate(e, est):
+                            writer.write(topic_out, stamp_ns, msg)
                 if progress is not None and n % 2000 == 0:
                     progress((log_ns - start_ns) / span_ns)
+            if writer is not None:
+                for topic_out, stamp_ns, msg in diagnostics.finish(est):
+                    writer.write(topic_out, stamp_ns, msg)
             if writer is not None and copy_inputs:
                 for topic, log_ns, _, raw in reader.raw_messages(wanted):
                     writer.write(topic, log_ns, raw)

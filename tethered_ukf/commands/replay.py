@@ -16,6 +16,7 @@ from ..config import ConfigError
 from ..estimator import EstimatorSettings
 from ..output_dirs import default_output, OutputError, prepare_output
 from ..replay import replay
+from ..replay_diagnostics import verdict
 from ..report import format_table, NEES_LEGEND, score
 
 
@@ -82,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
         print(f'tethered-ukf replay: warning: {args.bag}: {result.problems.summary()}',
               file=sys.stderr)
     summary['output'] = str(out) if out else None
+    # The node's WARN/ERROR rules over the whole run, in words.
+    summary['diagnostics'] = verdict(summary, settings.faults)
     if args.plots is not None:
         from ..plots import replay_figures
         f = settings.faults
@@ -113,6 +116,10 @@ def run(args: argparse.Namespace) -> int:
     if summary['rejected']:
         print('rejected samples: ' + ', '.join(f'{k} x{v}' for k, v in
                                                summary['rejected'].items()))
+    d = summary['diagnostics']
+    print(f'diagnostics (the node\'s /diagnostics rules over the run): {d["level"].upper()}')
+    for line in d['lines']:
+        print(f'  {"note" if line["level"] == "ok" else line["level"].upper()}: {line["text"]}')
     for line in summary['events']:
         print('event: ' + line)
     if out is not None:
