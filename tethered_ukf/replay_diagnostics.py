@@ -1,5 +1,5 @@
 """
-What a replay says about its run: the node's diagnostics and its innovations, in messages and words.
+What a replay says of its run: the node's diagnostics and the innovations, in messages and words.
 
 A replay's output bag carries, beside the estimates (README "Topics"):
 
