@@ -20,6 +20,12 @@
       pose: tethered_ukf/pose
       tether: tethered_ukf/tether
     encoder_joint_names: [tether_q1, tether_q2]
+    use_mag: true                  # false: no magnetometer (README "Sensor sets")
+    use_altimeter: true            # false: no altimeter
+    without_mag:
+      initial_yaw_deg: 0.0         # use_mag false: the heading at the start (ENU yaw)
+    without_altimeter:
+      initial_tether_length_m: 10.0  # use_altimeter false: q3 at the start
     platform_motion: auto          # known | unknown | auto
     rate_hz: 100.0
     platform_timeout_s: 0.5        # auto mode: odometry older than this = platform unknown

@@ -391,6 +391,20 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'sensor_msgs/JointState output (q1, q2, q3)', read_only=True),
     _p('encoder_joint_names', ['tether_q1', 'tether_q2'],
        'JointState names of the two tether joint angles q1, q2', length=2, read_only=True),
+    # Sensor switches, like imu_tools' use_mag (README "Sensor sets").
+    _p('use_mag', True,
+       'Fuse the magnetometer; false: heading from without_mag.initial_yaw_deg, then the '
+       'gyroscopes (and the platform moves) alone', read_only=True),
+    _p('use_altimeter', True,
+       'Fuse the altimeter; false: q3 from without_altimeter.initial_tether_length_m, then '
+       'the dynamics alone', read_only=True),
+    _p('without_mag.initial_yaw_deg', 0.0,
+       'With use_mag false: the heading the filter starts from (ENU yaw, 0 = body x east, '
+       'counter-clockwise positive), with the sigma initial.attitude_deg', 'deg',
+       low=-180.0, high=180.0, read_only=True),
+    _p('without_altimeter.initial_tether_length_m', 10.0,
+       'With use_altimeter false: the tether length q3 the filter starts from, with the '
+       'sigma initial.tether_length_m', 'm', low=0.1, high=1000.0, read_only=True),
     _p('platform_motion', 'auto',
        'Platform velocity/attitude: known (from platform odometry), unknown (zero and '
        'identity), or auto (known while platform odometry arrives)',

@@ -169,6 +169,11 @@ class EstimatorSettings:
         (:mod:`tethered_ukf.horizon`).
     initialising_s
         How long after an initialisation the estimates are flagged as initialising.
+    switched_off
+        The aiding sensors not to use (``use_mag``, ``use_altimeter`` false): their samples
+        are ignored, uncounted as rejections, and nothing waits for them or misses them.
+    initial_yaw_rad, initial_tether_length_m
+        Where the heading and q3 start without the magnetometer or the altimeter.
     parameters : Mapping
         The validated parameter values it was built from (dotted names).
 
@@ -192,6 +197,9 @@ class EstimatorSettings:
     max_stamp_lead_s: float = 5.0
     initialising_s: float = 3.0
     faults: FaultSettings = field(default_factory=lambda: FaultSettings())
+    switched_off: frozenset[str] = frozenset()
+    initial_yaw_rad: float = 0.0
+    initial_tether_length_m: float = 10.0
     parameters: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -241,6 +249,11 @@ class EstimatorSettings:
                                     ('encoders', 'magnetometer', 'altimeter', 'platform')},
                    max_stamp_lead_s=v['timing.max_stamp_lead_s'],
                    initialising_s=v['initialising_s'], faults=FaultSettings.from_parameters(v),
+                   switched_off=frozenset(name for name, used in (
+                       ('magnetometer', v['use_mag']), ('altimeter', v['use_altimeter']))
+                       if not used),
+                   initial_yaw_rad=v['without_mag.initial_yaw_deg'] * _DEG,
+                   initial_tether_length_m=v['without_altimeter.initial_tether_length_m'],
                    parameters=dict(values))
 
     @classmethod
@@ -311,7 +324,8 @@ class Estimator:
         f = settings.faults
         self._imu_check = ImuPlausibility(f.max_angular_accel_rad_s2, f.max_accel_step_m_s2,
                                           f.implausible_confirm)
-        self.integrity = IntegrityMonitor(f.window_s, f.nis_warn, f.nis_error, f.stale_s)
+        self.integrity = IntegrityMonitor(f.window_s, f.nis_warn, f.nis_error, {
+            s: t for s, t in f.stale_s.items() if s not in settings.switched_off})
         self.reset('start')
 
     # -- configuration ------------------------------------------------------------------
@@ -405,6 +419,9 @@ class Estimator:
                                         quat.normalise(np.asarray(sample.quat, dtype=float)))
         else:
             raise TypeError(f'not a sensor sample: {type(sample).__name__}')
+        if sensor in self.settings.switched_off:
+            self.counts[f'{sensor}_switched_off'] += 1
+            return False
         if reason is None and not math.isfinite(sample.stamp_s):
             reason = 'non-finite stamp'
         plausible = None
@@ -750,7 +767,8 @@ class Estimator:
 
     def _initialise(self, imu: ImuSample) -> None:
         first = self._recent
-        needed = ['encoders', 'magnetometer', 'altimeter']
+        needed = [x for x in ('encoders', 'magnetometer', 'altimeter')
+                  if x not in self.settings.switched_off]
         if self.settings.platform_motion == 'known' and self._platform_sample is None:
             self.counts['ticks_waiting_for_sensors'] += 1
             return
@@ -759,15 +777,17 @@ class Estimator:
             return
         prm = self.settings.model
         v_platform, q_platform, known = self._platform(imu.stamp_s)
-        enc, mag, alt = first['encoders'], first['magnetometer'], first['altimeter']
+        enc, mag, alt = first['encoders'], first.get('magnetometer'), first.get('altimeter')
         accel = np.mean(self._accel_window, axis=0) if self._accel_window else imu.accel_m_s2
         carried = self._carried_biases
         biases = carried[0] if carried is not None else np.zeros(9)
         try:
-            q = attitude_from_gravity_and_field(accel - biases[:3], mag.field_T - biases[6:],
-                                                prm.earth_field_enu_T)
-            q3 = tether_length_from_altimeter(alt.range_m, enc.q1_rad, enc.q2_rad, q,
-                                              q_platform, prm)
+            q = _start_attitude(accel - biases[:3], None if mag is None else
+                                mag.field_T - biases[6:], prm.earth_field_enu_T,
+                                self.settings.initial_yaw_rad)
+            q3 = self.settings.initial_tether_length_m if alt is None else \
+                tether_length_from_altimeter(alt.range_m, enc.q1_rad, enc.q2_rad, q,
+                                             q_platform, prm)
         except ValueError as exc:
             self.counts['initialisation_failures'] += 1
             self._event(imu.stamp_s, 'warn', f'cannot initialise yet: {exc}')
@@ -794,3 +814,22 @@ class Estimator:
                     f'initialised: q1 {math.degrees(enc.q1_rad):.2f} deg, q2 '
                     f'{math.degrees(enc.q2_rad):.2f} deg, q3 {q3:.2f} m, yaw '
                     f'{math.degrees(quat.euler_from_quaternion(q)[2]):.1f} deg')
+
+
+def _start_attitude(accel_m_s2: np.ndarray, field_T: np.ndarray | None,
+                    field_enu_T: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """Return the first attitude: TRIAD, or without a field, gravity's tilt and ``yaw_rad``."""
+    if field_T is not None:
+        return attitude_from_gravity_and_field(accel_m_s2, field_T, field_enu_T)
+    # Any body vector off gravity gives TRIAD's tilt; turns about the vertical (which leave
+    # the tilt exact) then set the yaw of eq. 56 (each leaves an error of second order in
+    # the tilt: a few turns make it exact).
+    a = np.asarray(accel_m_s2, dtype=float)
+    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
+    q = attitude_from_gravity_and_field(a, helper, helper)
+    for _ in range(4):
+        turn = 0.5 * ((yaw_rad - quat.euler_from_quaternion(q)[2] + math.pi) % (2 * math.pi)
+                      - math.pi)
+        q = quat.normalise(quat.multiply(np.array([math.cos(turn), 0.0, 0.0,
+                                                   math.sin(turn)]), q))
+    return q

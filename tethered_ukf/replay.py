@@ -43,7 +43,7 @@ from .scheduling import feed
 __all__ = ['REQUIRED_INPUTS', 'ReplayResult', 'TRUTH_TOPICS', 'input_topics', 'output_topics',
            'read_truth', 'replay']
 
-#: Inputs a bag must have; ``platform`` is needed only in ``known`` mode.
+#: Inputs a bag must have (but those switched off); ``platform`` only in ``known`` mode.
 REQUIRED_INPUTS = ('imu', 'encoders', 'magnetometer', 'altimeter')
 #: The simulator's truth topics (tethered_ukf.sim.topics).
 TRUTH_TOPICS = {'tether': '/sim/truth/tether', 'odom': '/sim/truth/odom',
@@ -198,7 +198,9 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
     joint_names = settings.parameters['encoder_joint_names']
     frames = Frames.from_parameters(settings.parameters)
     with bag.BagReader(path) as reader:
-        required = {topics[s]: INPUT_TYPES[s] for s in REQUIRED_INPUTS}
+        # a switched-off sensor (use_mag, use_altimeter false) is neither needed nor read
+        required = {topics[s]: INPUT_TYPES[s] for s in REQUIRED_INPUTS
+                    if s not in settings.switched_off}
         if mode == 'known':
             required[topics['platform']] = INPUT_TYPES['platform']
         reader.require(required)

@@ -174,6 +174,8 @@ class EstimatorNode(Node):
 
         self.inputs: dict[str, _Input] = {}
         for sensor, msgtype in INPUT_TYPES.items():
+            if sensor in self.settings.switched_off:     # use_mag, use_altimeter false
+                continue
             topic = self.values[INPUT_TOPIC_PARAMETERS[sensor]]
             subscription = self.create_subscription(
                 message_class(msgtype), topic,
@@ -388,7 +390,8 @@ class EstimatorNode(Node):
             reasons.append((_ERROR, 'node clock stopped: use_sim_time is set but /clock does '
                                     'not advance'))
         if not est.initialised:
-            needed = ['imu', 'encoders', 'magnetometer', 'altimeter'] + (
+            needed = [x for x in ('imu', 'encoders', 'magnetometer', 'altimeter')
+                      if x not in s.switched_off] + (
                 ['platform'] if s.platform_motion == 'known' else [])
             missing = [x for x in needed if est.latest_stamp(x) is None]
             reasons.append((_WARN, 'not initialised' + (
