@@ -98,9 +98,13 @@ def input_topics(settings: EstimatorSettings) -> dict[str, str]:
             for sensor, name in INPUT_TOPIC_PARAMETERS.items()}
 
 
-def read_truth(reader: bag.BagReader) -> TruthSeries | None:
+def read_truth(reader: bag.BagReader,
+               joint_names: tuple[str, str] = _TETHER_NAMES[:2]) -> TruthSeries | None:
     """
     Read the simulator's truth topics, or None when the bag has none.
+
+    The truth tether entries are the simulator's ``encoder_joint_names`` and
+    ``tether_q3``: ``joint_names`` are those of q1, q2.
 
     Only the columns the scores use are kept, read message by message into arrays sized
     from the bag's counts, so an hour's truth takes about 35 MB, not the many times that
@@ -109,7 +113,7 @@ def read_truth(reader: bag.BagReader) -> TruthSeries | None:
     if not all(t in reader.topics for t in TRUTH_TOPICS.values()):
         return None
     tether_ns, tether = _truth_rows(reader, TRUTH_TOPICS['tether'], bag.JOINT_STATE, 3,
-                                    lambda r: r.positions(_TETHER_NAMES))
+                                    lambda r: r.positions((*joint_names, _TETHER_NAMES[2])))
     odom_ns, odom = _truth_rows(reader, TRUTH_TOPICS['odom'], bag.ODOMETRY, 7, lambda r: (
         *r.orientation_wxyz, *r.linear_velocity_m_s))
     # The constant drawn errors: the first message holds them all.
@@ -208,7 +212,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
         if topics['platform'] in reader.topics and mode != 'unknown':
             wanted[topics['platform']] = INPUT_TYPES['platform']
         by_topic = {topics[s]: s for s in INPUT_TYPES}
-        truth = read_truth(reader)
+        truth = read_truth(reader, tuple(joint_names))
         start_ns, span_ns = reader.start_ns, max(reader.end_ns - reader.start_ns, 1)
         est = Estimator(settings)
         # One estimate per IMU sample at most: room reserved for them all.
