@@ -431,6 +431,23 @@ def test_parameter_files_load_and_bad_ones_are_refused_with_the_reason(tmp_path)
 
 
 @pytest.mark.ros
+def test_a_switched_off_sensor_is_neither_subscribed_nor_awaited():
+    context = rclpy.Context()
+    rclpy.init(context=context, args=['--ros-args', '--params-file',
+                                      str(default_config_path('estimator_no_mag.yaml'))])
+    try:
+        node = EstimatorNode(context=context)
+        assert set(node.inputs) == {'imu', 'encoders', 'altimeter', 'platform'}
+        statuses = node.diagnostics()
+        assert statuses[0].message.startswith(
+            'not initialised (waiting for imu, encoders, altimeter)')
+        assert not any('magnetic_field' in s.name for s in statuses)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+@pytest.mark.ros
 @pytest.mark.parametrize('args, message', [
     (['-p', 'noise.gyro_rms_deg_s:=-1.0'], "parameter 'noise.gyro_rms_deg_s'"),
     (['-p', 'rate_hz:=100'], 'decimal point'),
