@@ -47,7 +47,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'replay output and holds nothing else')
     parser.add_argument('--json', action='store_true',
                         help='print a machine-readable summary on stdout')
-    parser.add_argument('--plots', type=Path, help='write figures to this directory')
+    parser.add_argument('--plots', type=Path, metavar='DIR',
+                        help='write figures to this directory: the estimates with their '
+                             '±3σ bands, each sensor\'s NIS against its χ² bounds with the '
+                             'health and events, the step times, and with truth the errors '
+                             'inside ±3σ')
 
 
 def run(args: argparse.Namespace) -> int:
