@@ -439,8 +439,9 @@ def test_a_switched_off_sensor_is_neither_subscribed_nor_awaited():
         node = EstimatorNode(context=context)
         assert set(node.inputs) == {'imu', 'encoders', 'altimeter', 'platform'}
         statuses = node.diagnostics()
-        assert statuses[0].message.startswith(
-            'not initialised (waiting for imu, encoders, altimeter)')
+        message = statuses[0].message
+        assert message.endswith('not initialised (waiting for imu, encoders, altimeter)')
+        assert 'altimeter: no valid sample' in message and 'magnetometer' not in message
         assert not any('magnetic_field' in s.name for s in statuses)
         node.destroy_node()
     finally:

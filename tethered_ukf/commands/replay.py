@@ -49,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='print a machine-readable summary on stdout')
     parser.add_argument('--plots', type=Path, metavar='DIR',
                         help='write figures to this directory: the estimates with their '
-                             '±3σ bands, each sensor\'s NIS against its χ² bounds with the '
+                             '±3σ bands, the NIS of each sensor against its χ² bounds with the '
                              'health and events, the step times, and with truth the errors '
                              'inside ±3σ')
 
