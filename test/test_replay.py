@@ -126,6 +126,8 @@ def test_streamed_scores_are_those_of_the_full_covariances(shipped, mode):
     np.testing.assert_allclose(streamed, values, rtol=1e-12, atol=0)
     np.testing.assert_array_equal(result.series.variance,
                                   np.diagonal(full.covariance, axis1=1, axis2=2))
+    # The Euler sigmas (block by block while streaming) are those of the full covariances.
+    np.testing.assert_allclose(result.series.euler_std_rad, full.euler_std_rad, rtol=1e-12)
     streamed_score = score(result)
     full_score = score(dataclasses.replace(result, series=full))
     for key in ('rms', 'estimates', 'step_time_ms', 'data_s'):
@@ -151,10 +153,15 @@ def test_a_series_without_covariances_refuses_another_truths_nees(shipped):
 def test_output_bag_holds_the_estimates(shipped, written):
     out, result = written
     with bag.BagReader(out) as reader:
-        assert reader.topics == {'/tethered_ukf/odom': bag.ODOMETRY,
-                                 '/tethered_ukf/pose': bag.POSE_STAMPED,
-                                 '/tethered_ukf/tether': bag.JOINT_STATE}
-        for topic in reader.topics:
+        estimates = {'/tethered_ukf/odom': bag.ODOMETRY,
+                     '/tethered_ukf/pose': bag.POSE_STAMPED,
+                     '/tethered_ukf/tether': bag.JOINT_STATE}
+        # and what the node would say (test_replay_diagnostics checks those)
+        assert reader.topics == {**estimates,
+                                 '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+                                 '/tethered_ukf/nis': bag.JOINT_STATE,
+                                 '/tethered_ukf/innovation': bag.JOINT_STATE}
+        for topic in estimates:
             assert reader.message_count(topic) == 5000 - LAG_SAMPLES
         tether = reader.read('/tethered_ukf/tether')
         odom = reader.read('/tethered_ukf/odom')

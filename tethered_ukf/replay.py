@@ -5,7 +5,8 @@ The bag's input messages are fed to :class:`tethered_ukf.estimator.Estimator` in
 order (the order in which they arrived when recorded), by the same rule as the live node
 (:func:`tethered_ukf.scheduling.feed`): one estimate per IMU sample, the fusion horizon
 putting the other samples in stamp order. The estimates can be written to an MCAP bag
-(``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``), and when the bag
+(``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``, with ``/diagnostics``
+and the NIS and innovations of :mod:`tethered_ukf.replay_diagnostics`), and when the bag
 holds the simulator's truth they are scored against it (:mod:`tethered_ukf.evaluation`).
 
 Memory does not follow the bag's length but for a few hundred bytes per estimate: the
@@ -36,12 +37,13 @@ from .conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS, INP
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
 from .evaluation import EstimateSeries, SeriesRecorder, TruthSeries
 from .output_dirs import WRITER_KEY
+from .replay_diagnostics import ReplayDiagnostics
 from .scheduling import feed
 
 __all__ = ['REQUIRED_INPUTS', 'ReplayResult', 'TRUTH_TOPICS', 'input_topics', 'output_topics',
            'read_truth', 'replay']
 
-#: Inputs a bag must have; ``platform`` is needed only in ``known`` mode.
+#: Inputs a bag must have (but those switched off); ``platform`` only in ``known`` mode.
 REQUIRED_INPUTS = ('imu', 'encoders', 'magnetometer', 'altimeter')
 #: The simulator's truth topics (tethered_ukf.sim.topics).
 TRUTH_TOPICS = {'tether': '/sim/truth/tether', 'odom': '/sim/truth/odom',
@@ -96,9 +98,13 @@ def input_topics(settings: EstimatorSettings) -> dict[str, str]:
             for sensor, name in INPUT_TOPIC_PARAMETERS.items()}
 
 
-def read_truth(reader: bag.BagReader) -> TruthSeries | None:
+def read_truth(reader: bag.BagReader,
+               joint_names: tuple[str, str] = _TETHER_NAMES[:2]) -> TruthSeries | None:
     """
     Read the simulator's truth topics, or None when the bag has none.
+
+    The truth tether entries are the simulator's ``encoder_joint_names`` and
+    ``tether_q3``: ``joint_names`` are those of q1, q2.
 
     Only the columns the scores use are kept, read message by message into arrays sized
     from the bag's counts, so an hour's truth takes about 35 MB, not the many times that
@@ -107,7 +113,7 @@ def read_truth(reader: bag.BagReader) -> TruthSeries | None:
     if not all(t in reader.topics for t in TRUTH_TOPICS.values()):
         return None
     tether_ns, tether = _truth_rows(reader, TRUTH_TOPICS['tether'], bag.JOINT_STATE, 3,
-                                    lambda r: r.positions(_TETHER_NAMES))
+                                    lambda r: r.positions((*joint_names, _TETHER_NAMES[2])))
     odom_ns, odom = _truth_rows(reader, TRUTH_TOPICS['odom'], bag.ODOMETRY, 7, lambda r: (
         *r.orientation_wxyz, *r.linear_velocity_m_s))
     # The constant drawn errors: the first message holds them all.
@@ -196,7 +202,9 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
     joint_names = settings.parameters['encoder_joint_names']
     frames = Frames.from_parameters(settings.parameters)
     with bag.BagReader(path) as reader:
-        required = {topics[s]: INPUT_TYPES[s] for s in REQUIRED_INPUTS}
+        # a switched-off sensor (use_mag, use_altimeter false) is neither needed nor read
+        required = {topics[s]: INPUT_TYPES[s] for s in REQUIRED_INPUTS
+                    if s not in settings.switched_off}
         if mode == 'known':
             required[topics['platform']] = INPUT_TYPES['platform']
         reader.require(required)
@@ -204,7 +212,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
         if topics['platform'] in reader.topics and mode != 'unknown':
             wanted[topics['platform']] = INPUT_TYPES['platform']
         by_topic = {topics[s]: s for s in INPUT_TYPES}
-        truth = read_truth(reader)
+        truth = read_truth(reader, tuple(joint_names))
         start_ns, span_ns = reader.start_ns, max(reader.end_ns - reader.start_ns, 1)
         est = Estimator(settings)
         # One estimate per IMU sample at most: room reserved for them all.
@@ -214,9 +222,11 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
         outputs = output_topics(settings)
         started = time.perf_counter()
         with contextlib.ExitStack() as stack:
-            writer = None
+            writer = diagnostics = None
             if out is not None:
+                diagnostics = ReplayDiagnostics(settings, {by_topic[t]: t for t in wanted})
                 declared = [(t, OUTPUT_TYPES[k], 'reliable') for k, t in outputs.items()]
+                declared += diagnostics.declared()
                 if copy_inputs:
                     declared += [(t, m, 'sensor') for t, m in wanted.items()]
                 writer = stack.enter_context(bag.BagWriter(out, declared, custom_data={
@@ -239,8 +249,13 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                     if writer is not None:
                         for key, msg in estimate_messages(e, frames).items():
                             writer.write(outputs[key], e.stamp_ns, msg)
+                        for topic_out, stamp_ns, msg in diagnostics.estimate(e, est):
+                            writer.write(topic_out, stamp_ns, msg)
                 if progress is not None and n % 2000 == 0:
                     progress((log_ns - start_ns) / span_ns)
+            if writer is not None:
+                for topic_out, stamp_ns, msg in diagnostics.finish(est):
+                    writer.write(topic_out, stamp_ns, msg)
             if writer is not None and copy_inputs:
                 for topic, log_ns, _, raw in reader.raw_messages(wanted):
                     writer.write(topic, log_ns, raw)

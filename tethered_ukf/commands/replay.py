@@ -43,7 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'replay output and holds nothing else')
     parser.add_argument('--json', action='store_true',
                         help='print a machine-readable summary on stdout')
-    parser.add_argument('--plots', type=Path, help='write figures to this directory')
+    parser.add_argument('--plots', type=Path, metavar='DIR',
+                        help='write figures to this directory: the estimates with their '
+                             '±3σ bands, the NIS of each sensor against its χ² bounds with the '
+                             'health and events, the step times, and with truth the errors '
+                             'inside ±3σ')
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     from ..estimator import EstimatorSettings
     from ..output_dirs import default_output, OutputError, prepare_output
     from ..replay import replay
+    from ..replay_diagnostics import verdict
     from ..report import format_table, NEES_LEGEND, score
 
     try:
@@ -96,9 +101,13 @@ def run(args: argparse.Namespace) -> int:
         print(f'tethered-ukf replay: warning: {args.bag}: {result.problems.summary()}',
               file=sys.stderr)
     summary['output'] = str(out) if out else None
+    # The node's WARN/ERROR rules over the whole run, in words.
+    summary['diagnostics'] = verdict(summary, settings.faults)
     if args.plots is not None:
         from ..plots import replay_figures
-        summary['plots'] = [str(p) for p in replay_figures(result, args.plots)]
+        f = settings.faults
+        summary['plots'] = [str(p) for p in replay_figures(result, args.plots, integrity={
+            'window_s': f.window_s, 'nis_warn': f.nis_warn, 'nis_error': f.nis_error})]
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
@@ -125,6 +134,10 @@ def run(args: argparse.Namespace) -> int:
     if summary['rejected']:
         print('rejected samples: ' + ', '.join(f'{k} x{v}' for k, v in
                                                summary['rejected'].items()))
+    d = summary['diagnostics']
+    print(f'diagnostics (the node\'s /diagnostics rules over the run): {d["level"].upper()}')
+    for line in d['lines']:
+        print(f'  {"note" if line["level"] == "ok" else line["level"].upper()}: {line["text"]}')
     for line in summary['events']:
         print('event: ' + line)
     if out is not None:
