@@ -10,6 +10,17 @@ band of a run-average over that many runs (:func:`tethered_ukf.evaluation.nees_b
 and the per-sensor NIS. ``--json`` prints the same as one JSON object, with each seed's
 RMS errors beside the means. The progress bar goes to stderr, with ``--json`` too.
 
+``--bound`` also computes, from each seed's bag, the posterior Cramér-Rao bound of the
+platform-known problem (:mod:`tethered_ukf.bound`: filtering and RTS smoothing) and prints
+it with the efficiency, our RMS over the bound, per cell. Both are roots of mean squares
+over the run and the seeds: the bound ``sqrt(mean over seeds and steps of its
+variance)``, and for the efficiency our RMS as ``sqrt(mean over seeds of RMS²)`` (not the
+mean of the RMS the table shows). The JSON puts ``bound`` (``filtering``, ``smoothing``,
+and ``lagged``: the bound of an estimate published ``timing.fusion_lag_s`` after its last
+measurement, as ours is) and ``efficiency`` beside each mode's ``rms``; the unknown mode
+gets the same bound, that of knowing the platform motion: a lower bound for it too, not a
+tight one.
+
 ``--faults`` runs the fault-injection suite instead (:mod:`tethered_ukf.commands.faults`).
 """
 
@@ -79,6 +90,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.add_argument('--plots', type=Path,
                         help='write Figs. 3, 4, 7 of the first seed to this directory')
+    parser.add_argument('--bound', action='store_true',
+                        help='also compute the posterior Cramer-Rao bound (platform motion '
+                             'known) and the efficiency, RMS / bound, per cell')
     parser.add_argument('--faults', action='store_true',
                         help='run the fault-injection suite: one clean run and one run per '
                              'fault of tethered_ukf/sim/faults.py per seed')
@@ -107,8 +121,13 @@ def simulate_seed(scenario: str, seed: int, ideal: bool, sim_set: list[str],
 
 def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                   sim_set: list[str], plots: str | None,
-                  duration_s: float | None = None) -> dict[str, Any]:
-    """Simulate one seed and replay it in both platform modes; return the scores."""
+                  duration_s: float | None = None, bound: bool = False) -> dict[str, Any]:
+    """
+    Simulate one seed and replay it in both platform modes; return the scores.
+
+    With ``bound``, ``out['bound']`` holds the mean over the run of the bound's variances
+    (:meth:`tethered_ukf.bound.Bound.mean_square`).
+    """
     from threadpoolctl import threadpool_limits
 
     from ..estimator import EstimatorSettings
@@ -120,6 +139,14 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
         bag_dir = Path(simulate_seed(scenario, seed, ideal, sim_set, duration_s,
                                      str(Path(tmp) / f'seed{seed}')))
         out: dict[str, Any] = {'seed': seed}
+        if bound:
+            from ..bound import pcrb, trajectory_from_bag
+            from ..replay import input_topics
+
+            settings = EstimatorSettings.load(config)
+            lag_steps = round(settings.fusion_lag_s * settings.rate_hz)
+            out['bound'] = pcrb(trajectory_from_bag(bag_dir, input_topics(settings)),
+                                lag_steps).mean_square()
         results = {}
         for mode in MODES:
             settings = EstimatorSettings.load(config, {'platform_motion': mode})
@@ -175,6 +202,9 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError('--jobs must be at least 1')
     if not args.faults and (args.fault or args.fault_start is not None):
         raise CommandError('--fault and --fault-start need --faults')
+    if args.bound and (args.faults or args.ideal_sensors):
+        raise CommandError('--bound is not available with --faults or --ideal-sensors '
+                           '(noise-free sensors have no bound)')
     scenario = _check_inputs(args)
     if args.faults:
         if args.plots:
@@ -191,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
         futures = [pool.submit(evaluate_seed, args.scenario, seed, config, args.ideal_sensors,
                                args.sim_set,
                                str(args.plots) if args.plots and i == 0 else None,
-                               args.duration)
+                               args.duration, args.bound)
                    for i, seed in enumerate(seeds)]
         for future in as_completed(futures):
             try:
@@ -225,6 +255,8 @@ def run(args: argparse.Namespace) -> int:
             'replay_speed': float(np.mean([r[mode]['speed'] for r in runs])),
             'step_ms': float(np.mean([r[mode]['step_ms'] for r in runs])),
         }
+    if args.bound:
+        _add_bound(summary, runs)
     summary['paper'] = PAPER_TABLE_II
     if args.plots:
         summary['plots'] = runs[0].get('plots', [])
@@ -248,6 +280,43 @@ def run(args: argparse.Namespace) -> int:
               + ', '.join(f'{k} {v:.2f}' for k, v in s['nis'].items())
               + f'; resets {s["resets"]}; replay {s["replay_speed"]:.1f}x real time')
     print(NEES_LEGEND)
+    if args.bound:
+        print(_format_bound(summary))
     for p in summary.get('plots', []):
         print(f'figure: {p}')
     return 0
+
+
+def _add_bound(summary: dict[str, Any], runs: list[dict[str, Any]]) -> None:
+    """Put the bound over the seeds and each mode's efficiency beside its ``rms``."""
+    from ..bound import BOUND_KEYS
+
+    bound = {kind: {k: float(np.sqrt(np.mean([r['bound'][kind][k] for r in runs])))
+                    for k in BOUND_KEYS}
+             for kind in runs[0]['bound']}
+    for mode in MODES:
+        s = summary['modes'][mode]
+        s['bound'] = bound
+        # our RMS as the root of the mean square over the seeds, like the bound
+        s['efficiency'] = {k: float(np.sqrt(np.mean(np.square(s['rms'][k]['per_seed'])))
+                                    / bound['filtering'][k]) for k in BOUND_KEYS}
+
+
+def _format_bound(summary: dict[str, Any]) -> str:
+    """Format the bound and the efficiencies as a table."""
+    from ..bound import BOUND_KEYS
+    from ..report import COLUMN_LABELS
+
+    known = summary['modes']['known']
+    rows = [('filtering bound', known['bound']['filtering']),
+            ('smoothing bound (RTS)', known['bound']['smoothing'])]
+    if 'lagged' in known['bound']:
+        rows.append(('bound over the fusion lag', known['bound']['lagged']))
+    rows += [(f'{mode}: RMS / filtering bound', summary['modes'][mode]['efficiency'])
+             for mode in MODES]
+    lines = ['posterior Cramer-Rao bound, platform motion known (root mean square over the '
+             'run and the seeds; RMS as the root mean square over the seeds):',
+             f'{"":30}' + ''.join(f'{COLUMN_LABELS[k]:>12}' for k in BOUND_KEYS)]
+    lines += [f'{label:30}' + ''.join(f'{values[k]:>12.4f}' for k in BOUND_KEYS)
+              for label, values in rows]
+    return '\n'.join(lines)

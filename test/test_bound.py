@@ -1,0 +1,187 @@
+"""The posterior Cramér-Rao bound (tethered_ukf/bound.py) and ``evaluate --bound``."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tethered_ukf import bound
+from tethered_ukf import quaternion as quat
+
+
+def _linear_gaussian(steps: int = 60):
+    """Return a 3-state tracking problem: F, Q, H, R (time-varying H, 2 sensors)."""
+    rng = np.random.default_rng(7)
+    dt = 0.1
+    F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 0.98]])
+    G = np.array([[0.0], [0.0], [1.0]])
+    Q = 0.3 ** 2 * G @ G.T + 1e-6 * np.eye(3)
+    H_pos = np.array([[1.0, 0.0, 0.0]])
+    H_both = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    R_pos = np.array([[0.5 ** 2]])
+    R_both = np.array([[0.5 ** 2, 0.01], [0.01, 0.2 ** 2]])
+    Hs, Rs = [], []
+    for k in range(steps):
+        if k % 5 == 0:
+            Hs.append(H_both)
+            Rs.append(R_both)
+        elif k % 7 == 3:
+            Hs.append(None)      # no measurement this step
+            Rs.append(None)
+        else:
+            Hs.append(H_pos)
+            Rs.append(R_pos)
+    P0 = np.diag([1.0, 0.5, 0.2])
+    return F, Q, Hs, Rs, P0, rng
+
+
+def _whitened(H, R):
+    if H is None:
+        return None
+    L = np.linalg.cholesky(R)
+    return np.linalg.solve(L, H)
+
+
+def test_bound_of_a_linear_gaussian_problem_is_the_kalman_covariance_and_is_attained():
+    F, Q, Hs, Rs, P0, rng = _linear_gaussian()
+    steps = len(Hs)
+    Fs = np.repeat(F[np.newaxis], steps, axis=0)
+    Qs = np.repeat(Q[np.newaxis], steps, axis=0)
+    filtered, predicted = bound.riccati(P0, Fs, Qs, [_whitened(H, R) for H, R in zip(Hs, Rs)])
+    smoothed = bound.rts_smoother(filtered, predicted, Fs)
+
+    # The textbook Kalman filter (unwhitened R, standard update) gives the same covariances.
+    P = P0.copy()
+    for k in range(steps):
+        if k:
+            P = F @ P @ F.T + Q
+        np.testing.assert_allclose(predicted[k], P, rtol=1e-10, atol=1e-14)
+        if Hs[k] is not None:
+            S = Hs[k] @ P @ Hs[k].T + Rs[k]
+            K = P @ Hs[k].T @ np.linalg.inv(S)
+            P = P - K @ S @ K.T
+        np.testing.assert_allclose(filtered[k], P, rtol=1e-10, atol=1e-14)
+
+    # Monte Carlo: the Kalman filter's and the RTS smoother's mean squared errors are the
+    # two bounds (attained, since the problem is linear-Gaussian), within sampling error.
+    runs = 4000
+    x = rng.multivariate_normal(np.zeros(3), P0, runs).T            # (3, runs)
+    xs, ys = [], []
+    for k in range(steps):
+        if k:
+            x = F @ x + rng.multivariate_normal(np.zeros(3), Q, runs).T
+        xs.append(x)
+        ys.append(None if Hs[k] is None else
+                  Hs[k] @ x + rng.multivariate_normal(np.zeros(len(Rs[k])), Rs[k], runs).T)
+    m = np.zeros((3, runs))
+    P = P0.copy()
+    means, covs, preds, pred_covs = [], [], [], []
+    for k in range(steps):
+        if k:
+            m, P = F @ m, F @ P @ F.T + Q
+        preds.append(m)
+        pred_covs.append(P)
+        if Hs[k] is not None:
+            S = Hs[k] @ P @ Hs[k].T + Rs[k]
+            K = P @ Hs[k].T @ np.linalg.inv(S)
+            m = m + K @ (ys[k] - Hs[k] @ m)
+            P = P - K @ S @ K.T
+        means.append(m)
+        covs.append(P)
+    smooth = [None] * steps
+    smooth[-1] = means[-1]
+    for k in range(steps - 2, -1, -1):
+        C = covs[k] @ F.T @ np.linalg.inv(pred_covs[k + 1])
+        smooth[k] = means[k] + C @ (smooth[k + 1] - preds[k + 1])
+    mse_f = np.array([np.mean((means[k] - xs[k]) ** 2, axis=1) for k in range(steps)])
+    mse_s = np.array([np.mean((smooth[k] - xs[k]) ** 2, axis=1) for k in range(steps)])
+    # time-averaged, the relative sampling error of a mean square over 4000 runs is ~2 %
+    ratio_f = mse_f.mean(0) / np.einsum('kii->ki', filtered).mean(0)
+    ratio_s = mse_s.mean(0) / np.einsum('kii->ki', smoothed).mean(0)
+    np.testing.assert_allclose(ratio_f, 1.0, atol=0.06)
+    np.testing.assert_allclose(ratio_s, 1.0, atol=0.06)
+    # and the smoother is never worse than the filter, clearly better on average
+    d_s, d_f = np.einsum('kii->ki', smoothed), np.einsum('kii->ki', filtered)
+    assert np.all(d_s <= d_f + 1e-12)
+    assert np.all(d_s.mean(0) < 0.8 * d_f.mean(0))
+
+
+def test_retract_and_difference_are_inverse():
+    q = quat.quaternion_from_euler(0.1, -0.2, 2.0)
+    x = np.concatenate(([0.01, -0.02, 10.0], [0.1, 0.2, -0.1], q, np.arange(9) * 1e-3))
+    delta = np.random.default_rng(1).normal(0.0, 1e-2, (bound.ERROR_SIZE, 5))
+    np.testing.assert_allclose(bound.difference(bound.retract(x, delta), x), delta,
+                               atol=1e-12)
+
+
+@pytest.fixture(scope='module')
+def short_run(tmp_path_factory):
+    """Seed 4, 20 s of experiment 1: its bag, replay with the platform known, and bound."""
+    from tethered_ukf.commands.evaluate import simulate_seed
+    from tethered_ukf.estimator import EstimatorSettings
+    from tethered_ukf.evaluation import rms_errors
+    from tethered_ukf.replay import replay
+
+    out = tmp_path_factory.mktemp('bound') / 'seed4'
+    bag_dir = Path(simulate_seed('experiment1', 4, False, [], 20.0, str(out)))
+    result = replay(bag_dir, EstimatorSettings.load(None, {'platform_motion': 'known'}))
+    b = bound.pcrb(bound.trajectory_from_bag(bag_dir), lag_steps=5)
+    return bag_dir, rms_errors(result.series, result.truth), b
+
+
+def test_bound_of_a_short_run_is_below_the_filter_and_within_a_plausible_factor(short_run):
+    _, rms, b = short_run
+    root = bound.summarise([b])
+    for key in bound.BOUND_KEYS:
+        # no estimator beats the smoothing bound; the fusion lag costs a little
+        assert root['smoothing'][key] < root['filtering'][key] <= root['lagged'][key], key
+        # a working filter is within a small factor of the bound (README: 1.1-1.5 over
+        # 20 seeds). One seed's attitude error is set early by its one draw of the
+        # accelerometer and magnetometer biases, whose expectation the bound takes: this
+        # seed's roll is luckier than the average (0.72), so two-sided there.
+        low = 1.0 if key in ('q1_deg', 'q2_deg', 'q3_m') else 0.5
+        assert low * root['filtering'][key] < rms[key] < 2.5 * root['filtering'][key], (
+            key, rms[key], root['filtering'][key])
+    # the bound starts at the prior (the first samples) and tightens as data come in
+    first, last = np.sqrt(b.filtering[0]), np.sqrt(b.filtering[-1])
+    assert np.all(last < first)
+    # the initial tilt is the accelerometer bias over g, ~0.26 deg for the draw's std
+    assert 0.15 < first[3] < 0.4 and 0.15 < first[4] < 0.4
+
+
+def test_bound_refuses_a_bag_without_noise(tmp_path):
+    from tethered_ukf.commands.evaluate import simulate_seed
+
+    bag_dir = simulate_seed('experiment1', 1, True, [], 0.5, str(tmp_path / 'ideal'))
+    with pytest.raises(ValueError, match='ideal sensors have no noise'):
+        bound.trajectory_from_bag(bag_dir)
+
+
+def test_evaluate_bound_json_and_table(capsys):
+    import json
+
+    from tethered_ukf.cli import main
+
+    assert main(['evaluate', '--seeds', '1', '--jobs', '1', '--duration', '4', '--bound',
+                 '--json']) == 0
+    summary = json.loads(capsys.readouterr().out)
+    for mode in ('known', 'unknown'):
+        m = summary['modes'][mode]
+        assert set(m['bound']) == {'filtering', 'smoothing', 'lagged'}
+        for kind in m['bound'].values():
+            assert set(kind) == set(m['rms']) == set(bound.BOUND_KEYS)
+        for key in bound.BOUND_KEYS:
+            f, s = m['bound']['filtering'][key], m['bound']['smoothing'][key]
+            assert 0.0 < s < f
+            # one seed: the root mean square over the seeds is that seed's RMS
+            assert m['efficiency'][key] == pytest.approx(m['rms'][key]['mean'] / f, rel=1e-12)
+    assert main(['evaluate', '--seeds', '1', '--jobs', '1', '--duration', '4',
+                 '--bound']) == 0
+    out = capsys.readouterr().out
+    assert 'filtering bound' in out and 'known: RMS / filtering bound' in out
+
+
+def test_evaluate_bound_refuses_ideal_sensors(capsys):
+    from tethered_ukf.cli import main
+
+    assert main(['evaluate', '--seeds', '1', '--bound', '--ideal-sensors']) == 2
+    assert 'noise-free sensors have no bound' in capsys.readouterr().err
