@@ -174,10 +174,14 @@ def test_evaluate_bound_json_and_table(capsys):
             assert 0.0 < s < f
             # one seed: the root mean square over the seeds is that seed's RMS
             assert m['efficiency'][key] == pytest.approx(m['rms'][key]['mean'] / f, rel=1e-12)
+            # one seed: the paper's value is above all of our seeds or none
+            below = m['rms'][key]['mean'] < summary['paper'][mode][key]
+            assert m['paper_percentile'][key] == (100.0 if below else 0.0)
     assert main(['evaluate', '--seeds', '1', '--jobs', '1', '--duration', '4',
                  '--bound']) == 0
     out = capsys.readouterr().out
     assert 'filtering bound' in out and 'known: RMS / filtering bound' in out
+    assert "the paper's value is above this percent of our seeds" in out
 
 
 def test_evaluate_bound_refuses_ideal_sensors(capsys):

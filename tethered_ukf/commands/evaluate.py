@@ -254,6 +254,10 @@ def run(args: argparse.Namespace) -> int:
             'resets': int(sum(r[mode]['resets'] for r in runs)),
             'replay_speed': float(np.mean([r[mode]['speed'] for r in runs])),
             'step_ms': float(np.mean([r[mode]['step_ms'] for r in runs])),
+            # where the paper's one run falls among our seeds: the percent of our seeds
+            # with a smaller RMS (100: it is above every one)
+            'paper_percentile': {k: float(100.0 * np.mean(table[:, i] < PAPER_TABLE_II[mode][k]))
+                                 for i, k in enumerate(RMS_KEYS)},
         }
     if args.bound:
         _add_bound(summary, runs)
@@ -280,6 +284,10 @@ def run(args: argparse.Namespace) -> int:
               + ', '.join(f'{k} {v:.2f}' for k, v in s['nis'].items())
               + f'; resets {s["resets"]}; replay {s["replay_speed"]:.1f}x real time')
     print(NEES_LEGEND)
+    for mode in MODES:
+        pct = summary['modes'][mode]['paper_percentile']
+        print(f"{mode:8} the paper's value is above this percent of our seeds: "
+              + ', '.join(f'{k} {v:.0f} %' for k, v in pct.items()))
     if args.bound:
         print(_format_bound(summary))
     for p in summary.get('plots', []):
