@@ -105,6 +105,41 @@ def test_bound_of_a_linear_gaussian_problem_is_the_kalman_covariance_and_is_atta
     assert np.all(d_s.mean(0) < 0.8 * d_f.mean(0))
 
 
+def test_a_mistuned_kalman_filter_has_the_error_covariance_tuned_filter_says():
+    F, Q, Hs, Rs, P0, rng = _linear_gaussian()
+    Hs[0] = Rs[0] = None          # tuned_filter: step 0 is the initialisation
+    steps = len(Hs)
+    Fs = np.repeat(F[np.newaxis], steps, axis=0)
+    Qs = np.repeat(Q[np.newaxis], steps, axis=0)
+    exact = bound.riccati(P0, Fs, Qs, [_whitened(H, R) for H, R in zip(Hs, Rs)])[0]
+    same = bound.tuned_filter(P0, Fs, Qs, Qs, [None if H is None else (H, R, R)
+                                              for H, R in zip(Hs, Rs)], P0)
+    np.testing.assert_allclose(same, exact, rtol=1e-9, atol=1e-14)
+    # a filter that thinks its sensors 3x noisier and its process 4x quieter
+    Qa, P0a = Qs / 16.0, 4.0 * P0
+    rows = [None if H is None else (H, R, 9.0 * R) for H, R in zip(Hs, Rs)]
+    predicted = bound.tuned_filter(P0, Fs, Qs, Qa, rows, P0a)
+    assert np.all(np.einsum('kii->ki', predicted).mean(0)
+                  > 1.05 * np.einsum('kii->ki', exact).mean(0))
+    runs = 4000
+    x = rng.multivariate_normal(np.zeros(3), P0, runs).T
+    m, Pa = np.zeros((3, runs)), P0a.copy()
+    mse = []
+    for k in range(steps):
+        if k:
+            x = F @ x + rng.multivariate_normal(np.zeros(3), Q, runs).T
+            m, Pa = F @ m, F @ Pa @ F.T + Qa[k]
+            if rows[k] is not None:
+                H, R, Ra = rows[k]
+                y = H @ x + rng.multivariate_normal(np.zeros(len(R)), R, runs).T
+                K = Pa @ H.T @ np.linalg.inv(H @ Pa @ H.T + Ra)
+                m = m + K @ (y - H @ m)
+                Pa = (np.eye(3) - K @ H) @ Pa @ (np.eye(3) - K @ H).T + K @ Ra @ K.T
+        mse.append(np.mean((m - x) ** 2, axis=1))
+    ratio = np.mean(mse, axis=0) / np.einsum('kii->ki', predicted).mean(0)
+    np.testing.assert_allclose(ratio, 1.0, atol=0.06)
+
+
 def test_retract_and_difference_are_inverse():
     q = quat.quaternion_from_euler(0.1, -0.2, 2.0)
     x = np.concatenate(([0.01, -0.02, 10.0], [0.1, 0.2, -0.1], q, np.arange(9) * 1e-3))
@@ -167,6 +202,8 @@ def test_evaluate_bound_json_and_table(capsys):
     for mode in ('known', 'unknown'):
         m = summary['modes'][mode]
         assert set(m['bound']) == {'filtering', 'smoothing', 'lagged'}
+        if mode == 'known':
+            assert set(m['linearised_filter_rms']) == set(bound.BOUND_KEYS)
         for kind in m['bound'].values():
             assert set(kind) == set(m['rms']) == set(bound.BOUND_KEYS)
         for key in bound.BOUND_KEYS:

@@ -55,9 +55,9 @@ import numpy as np
 from . import model
 from . import quaternion as quat
 
-__all__ = ['BOUND_KEYS', 'ERROR_SIZE', 'Bound', 'Trajectory', 'bias_prior_std', 'difference',
-           'lagged_covariances', 'pcrb', 'retract', 'riccati', 'rts_smoother', 'summarise',
-           'trajectory_from_bag']
+__all__ = ['BOUND_KEYS', 'ERROR_SIZE', 'Bound', 'FilterTuning', 'Trajectory', 'bias_prior_std',
+           'difference', 'lagged_covariances', 'pcrb', 'retract', 'riccati', 'rts_smoother',
+           'summarise', 'trajectory_from_bag', 'tuned_filter']
 
 #: The error state's size and the published variables the bound is reported for (the keys
 #: of ``tethered-ukf evaluate``'s ``rms``).
@@ -127,17 +127,21 @@ class Bound:
     ``filtering`` and ``smoothing`` are (N, 6) in deg² (angles) and m² (q3), columns in
     the order of :data:`BOUND_KEYS`; ``lagged`` is the bound of an estimate at each step
     from the measurements up to ``lag_steps`` steps earlier and the IMU up to the step
-    (what the filter publishes over its fusion lag), or None.
+    (what the filter publishes over its fusion lag), or None; ``tuned`` is NOT a bound
+    but the mean squared error of the linearised Kalman filter that assumes a
+    :class:`FilterTuning` instead of the drawn noise (:func:`tuned_filter`), or None.
     """
 
     time_s: np.ndarray
     filtering: np.ndarray
     smoothing: np.ndarray
     lagged: np.ndarray | None = None
+    tuned: np.ndarray | None = None
 
     def mean_square(self) -> dict[str, dict[str, float]]:
         """Return the mean over the run of each variance, by bound kind and variable."""
-        kinds = ('filtering', 'smoothing') + (('lagged',) if self.lagged is not None else ())
+        kinds = ('filtering', 'smoothing') + tuple(
+            k for k in ('lagged', 'tuned') if getattr(self, k) is not None)
         return {kind: dict(zip(BOUND_KEYS, (float(v) for v in getattr(self, kind).mean(0))))
                 for kind in kinds}
 
@@ -193,15 +197,20 @@ def _process_jacobians(m: model.TetheredHelicopterModel, x: np.ndarray,
 
 
 def _whiten(H: np.ndarray, L: np.ndarray, std: np.ndarray) -> np.ndarray:
-    """Return ``W H`` with ``W`` whitening the noise ``L diag(std) n``; singular parts dropped."""
-    U, s, _ = np.linalg.svd(L * std, full_matrices=False)
-    keep = s > 1e-6 * s.max()
-    return (U[:, keep] / s[keep]).T @ H
+    """Return ``W H`` with ``W`` whitening the noise ``L diag(std) n`` (full row rank)."""
+    C = np.linalg.cholesky((L * std ** 2) @ L.T)
+    return np.linalg.solve(C, H)
 
 
 def _measurement_rows(m: model.TetheredHelicopterModel, x: np.ndarray,
-                      u: model.MeasurementInput, std: np.ndarray) -> np.ndarray:
-    """Return the whitened measurement Jacobian (k, 18) of the sensors in ``u`` at ``x``."""
+                      u: model.MeasurementInput,
+                      std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the measurement Jacobians of the sensors in ``u`` at ``x``, projected.
+
+    ``(H, L)``: (k, 18) in the error state and (k, 6) in the noise, both projected on the
+    k directions the noise ``L diag(std)`` reaches (the unit magnetometer vector has two).
+    """
     n, nn = ERROR_SIZE, model.NN
     X = np.hstack((x[:, np.newaxis], _state_columns(x),
                    np.repeat(x[:, np.newaxis], 2 * nn, axis=1)))
@@ -211,7 +220,9 @@ def _measurement_rows(m: model.TetheredHelicopterModel, x: np.ndarray,
     y = m.h(X, N, u)
     H = (y[:, 1:1 + n] - y[:, 1 + n:1 + 2 * n]) / (2.0 * _STEP)
     L = (y[:, 1 + 2 * n:1 + 2 * n + nn] - y[:, 1 + 2 * n + nn:]) / (2.0 * _MEAS_NOISE_STEP)
-    return _whiten(H, L, std)
+    U, s, _ = np.linalg.svd(L * std, full_matrices=False)
+    T = U[:, s > 1e-6 * s.max()].T
+    return T @ H, T @ L
 
 
 def _accelerometer_rows(x: np.ndarray, gravity_m_s2: float, std: np.ndarray) -> np.ndarray:
@@ -298,6 +309,76 @@ def rts_smoother(filtered: np.ndarray, predicted: np.ndarray, F: np.ndarray) -> 
     return smoothed
 
 
+@dataclass(frozen=True)
+class FilterTuning:
+    """
+    The noise a filter assumes (the estimator's ``noise.*`` and ``initial.*``), SI units.
+
+    Attributes
+    ----------
+    process_noise_std
+        (15,) in the model's density units (:mod:`tethered_ukf.model`).
+    measurement_noise_std
+        (6,) encoders (rad), altimeter (m), magnetometer (T).
+    initial_std
+        (18,) of the error state.
+
+    """
+
+    process_noise_std: np.ndarray
+    measurement_noise_std: np.ndarray
+    initial_std: np.ndarray
+
+    @classmethod
+    def from_settings(cls, settings: Any) -> FilterTuning:
+        """Take the tuning of :class:`tethered_ukf.estimator.EstimatorSettings` (known mode)."""
+        init = np.asarray(settings.initial_std, dtype=float)
+        # the quaternion block's std is half the attitude's (estimator notes)
+        error = np.concatenate((init[0:6], np.full(3, 2.0 * init[6]), init[10:19]))
+        return cls(np.asarray(settings.process_noise_std, dtype=float),
+                   np.asarray(settings.measurement_noise_std, dtype=float), error)
+
+
+def tuned_filter(P0: np.ndarray, F: np.ndarray, Q: np.ndarray, Q_assumed: np.ndarray,
+                 rows: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray] | None],
+                 P0_assumed: np.ndarray) -> np.ndarray:
+    """
+    Return the error covariance of a linear Kalman filter that assumes the wrong noise.
+
+    The gains come from the assumed covariances (``Q_assumed``, each row's ``R_assumed``,
+    ``P0_assumed``); the true error covariance is carried through the same gains with the
+    true ones (``Q``, ``R``, ``P0``). With the assumed equal to the true it is
+    :func:`riccati`'s filtering bound. Step 0 is the initialisation: no update.
+
+    Parameters
+    ----------
+    rows
+        Per step ``(H, R, R_assumed)`` or None.
+
+    Returns
+    -------
+    (N, n, n) covariances of the filter's error.
+
+    """
+    n = P0.shape[0]
+    eye = np.eye(n)
+    Pt, Pa = np.array(P0, dtype=float), np.array(P0_assumed, dtype=float)
+    out = np.empty((len(rows), n, n))
+    for k, r in enumerate(rows):
+        if k > 0:
+            Pt = F[k] @ Pt @ F[k].T + Q[k]
+            Pa = F[k] @ Pa @ F[k].T + Q_assumed[k]
+            if r is not None:
+                H, R, Ra = r
+                PHt = Pa @ H.T
+                K = np.linalg.solve(H @ PHt + Ra, PHt.T).T
+                A = eye - K @ H
+                Pa = A @ Pa @ A.T + K @ Ra @ K.T
+                Pt = A @ Pt @ A.T + K @ R @ K.T
+        out[k] = 0.5 * (Pt + Pt.T)
+    return out
+
+
 def _step_inputs(t: Trajectory, k: int) -> tuple[model.ProcessInput, model.MeasurementInput]:
     dt = float(t.time_s[k] - t.time_s[k - 1]) if k > 0 else 0.01
     pu = model.ProcessInput(accel_m_s2=t.accel_m_s2[k], gyro_rad_s=t.gyro_rad_s[k],
@@ -330,7 +411,7 @@ def lagged_covariances(filtered: np.ndarray, F: np.ndarray, Q: np.ndarray,
     return P
 
 
-def pcrb(t: Trajectory, lag_steps: int = 0) -> Bound:
+def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) -> Bound:
     """
     Compute the filtering and smoothing bounds of one run (see the module notes).
 
@@ -341,6 +422,9 @@ def pcrb(t: Trajectory, lag_steps: int = 0) -> Bound:
     lag_steps
         With > 0, also the bound over a fusion lag of this many IMU steps
         (:attr:`Bound.lagged`).
+    tuning
+        With one, also the mean squared error of the linearised filter of this tuning
+        (:attr:`Bound.tuned`, :func:`tuned_filter`).
 
     Returns
     -------
@@ -355,6 +439,8 @@ def pcrb(t: Trajectory, lag_steps: int = 0) -> Bound:
     F = np.zeros((steps, n, n))
     Q = np.zeros((steps, n, n))
     H: list[np.ndarray | None] = [None] * steps
+    rows: list[tuple[np.ndarray, np.ndarray] | None] = [None] * steps
+    Qa = np.zeros_like(Q) if tuning is not None else None
     for k in range(steps):
         pu, mu = _step_inputs(t, k)
         if k > 0:
@@ -363,8 +449,12 @@ def pcrb(t: Trajectory, lag_steps: int = 0) -> Bound:
             F[k], G = _process_jacobians(m, t.state[k - 1], pu)
             # the noise of one sample is std; the model's V is a density: std √dt
             Q[k] = (G * (noise_var * pu.dt_s)) @ G.T
+            if Qa is not None:
+                # the tuning's std is already that of the model's V (a density)
+                Qa[k] = (G * tuning.process_noise_std ** 2) @ G.T
         if mu.size:
-            H[k] = _measurement_rows(m, t.state[k], mu, t.measurement_std)
+            rows[k] = _measurement_rows(m, t.state[k], mu, t.measurement_std)
+            H[k] = _whiten(*rows[k], t.measurement_std)
     # The prior: biases from their draw, velocity known, tilt from the first accelerometer
     # sample; the first encoder, altimeter and magnetometer samples are H[0].
     info = np.zeros((n, n))
@@ -386,15 +476,21 @@ def pcrb(t: Trajectory, lag_steps: int = 0) -> Bound:
 
     lagged = (variances(lagged_covariances(filtered, F, Q, lag_steps)) if lag_steps > 0
               else None)
+    tuned = None
+    if tuning is not None and Qa is not None:
+        triples = [None if r is None else
+                   (r[0], (r[1] * t.measurement_std ** 2) @ r[1].T,
+                    (r[1] * tuning.measurement_noise_std ** 2) @ r[1].T) for r in rows]
+        tuned = variances(tuned_filter(P0, F, Q, Qa, triples, np.diag(tuning.initial_std ** 2)))
     return Bound(time_s=t.time_s, filtering=variances(filtered),
-                 smoothing=variances(smoothed), lagged=lagged)
+                 smoothing=variances(smoothed), lagged=lagged, tuned=tuned)
 
 
 def summarise(bounds: Sequence[Bound]) -> dict[str, dict[str, float]]:
     """Return the root of the mean over runs and steps of each variance (deg, m)."""
     out: dict[str, dict[str, float]] = {}
-    kinds = ('filtering', 'smoothing') + (
-        ('lagged',) if all(b.lagged is not None for b in bounds) else ())
+    kinds = ('filtering', 'smoothing') + tuple(
+        k for k in ('lagged', 'tuned') if all(getattr(b, k) is not None for b in bounds))
     for kind in kinds:
         ms = np.mean([getattr(b, kind).mean(axis=0) for b in bounds], axis=0)
         out[kind] = dict(zip(BOUND_KEYS, (float(v) for v in np.sqrt(ms))))

@@ -19,7 +19,10 @@ mean of the RMS the table shows). The JSON puts ``bound`` (``filtering``, ``smoo
 and ``lagged``: the bound of an estimate published ``timing.fusion_lag_s`` after its last
 measurement, as ours is) and ``efficiency`` beside each mode's ``rms``; the unknown mode
 gets the same bound, that of knowing the platform motion: a lower bound for it too, not a
-tight one.
+tight one. The known mode also gets ``linearised_filter_rms``: not a bound, but the RMS
+error that a linearised Kalman filter with the estimator's noise settings would have
+(:func:`tethered_ukf.bound.tuned_filter`), which separates what the tuning costs (it
+assumes sigma, the seed drew up to sigma) from what the SR-UKF itself costs.
 
 ``--faults`` runs the fault-injection suite instead (:mod:`tethered_ukf.commands.faults`).
 """
@@ -140,13 +143,13 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                                      str(Path(tmp) / f'seed{seed}')))
         out: dict[str, Any] = {'seed': seed}
         if bound:
-            from ..bound import pcrb, trajectory_from_bag
+            from ..bound import FilterTuning, pcrb, trajectory_from_bag
             from ..replay import input_topics
 
             settings = EstimatorSettings.load(config)
             lag_steps = round(settings.fusion_lag_s * settings.rate_hz)
             out['bound'] = pcrb(trajectory_from_bag(bag_dir, input_topics(settings)),
-                                lag_steps).mean_square()
+                                lag_steps, FilterTuning.from_settings(settings)).mean_square()
         results = {}
         for mode in MODES:
             settings = EstimatorSettings.load(config, {'platform_motion': mode})
@@ -299,9 +302,14 @@ def _add_bound(summary: dict[str, Any], runs: list[dict[str, Any]]) -> None:
     """Put the bound over the seeds and each mode's efficiency beside its ``rms``."""
     from ..bound import BOUND_KEYS
 
-    bound = {kind: {k: float(np.sqrt(np.mean([r['bound'][kind][k] for r in runs])))
-                    for k in BOUND_KEYS}
-             for kind in runs[0]['bound']}
+    root = {kind: {k: float(np.sqrt(np.mean([r['bound'][kind][k] for r in runs])))
+                   for k in BOUND_KEYS}
+            for kind in runs[0]['bound']}
+    # not a bound: what the linearised filter of our tuning would achieve (known mode)
+    tuned = root.pop('tuned', None)
+    bound = root
+    if tuned is not None:
+        summary['modes']['known']['linearised_filter_rms'] = tuned
     for mode in MODES:
         s = summary['modes'][mode]
         s['bound'] = bound
@@ -322,6 +330,10 @@ def _format_bound(summary: dict[str, Any]) -> str:
         rows.append(('bound over the fusion lag', known['bound']['lagged']))
     rows += [(f'{mode}: RMS / filtering bound', summary['modes'][mode]['efficiency'])
              for mode in MODES]
+    if 'linearised_filter_rms' in known:
+        rows.append(('linearised filter / bound', {
+            k: known['linearised_filter_rms'][k] / known['bound']['filtering'][k]
+            for k in BOUND_KEYS}))
     lines = ['posterior Cramer-Rao bound, platform motion known (root mean square over the '
              'run and the seeds; RMS as the root mean square over the seeds):',
              f'{"":30}' + ''.join(f'{COLUMN_LABELS[k]:>12}' for k in BOUND_KEYS)]
