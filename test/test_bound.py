@@ -112,8 +112,8 @@ def test_a_mistuned_kalman_filter_has_the_error_covariance_tuned_filter_says():
     Fs = np.repeat(F[np.newaxis], steps, axis=0)
     Qs = np.repeat(Q[np.newaxis], steps, axis=0)
     exact = bound.riccati(P0, Fs, Qs, [_whitened(H, R) for H, R in zip(Hs, Rs)])[0]
-    same = bound.tuned_filter(P0, Fs, Qs, Qs, [None if H is None else (H, R, R)
-                                              for H, R in zip(Hs, Rs)], P0)
+    rows = [None if H is None else (H, R, R) for H, R in zip(Hs, Rs)]
+    same = bound.tuned_filter(P0, Fs, Qs, Qs, rows, P0)
     np.testing.assert_allclose(same, exact, rtol=1e-9, atol=1e-14)
     # a filter that thinks its sensors 3x noisier and its process 4x quieter
     Qa, P0a = Qs / 16.0, 4.0 * P0

@@ -352,6 +352,12 @@ def tuned_filter(P0: np.ndarray, F: np.ndarray, Q: np.ndarray, Q_assumed: np.nda
 
     Parameters
     ----------
+    P0, P0_assumed
+        (n, n) true and assumed covariances of the initial error.
+    F
+        (N, n, n) transitions into each step (index 0 unused).
+    Q, Q_assumed
+        (N, n, n) true and assumed process-noise covariances.
     rows
         Per step ``(H, R, R_assumed)`` or None.
 
