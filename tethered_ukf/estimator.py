@@ -25,7 +25,8 @@ believes still, so the anchor's acceleration is an unmodelled input to it: the v
 process noise then also carries ``noise.platform_accel_density_m_s2_rthz`` (added in
 quadrature to the accelerometer's). This departs from the paper, which only zeroes vS;
 with it at 0 the filter is the paper's, and the platform moves of experiment 1 are then
-explained by tilting the attitude estimate (roll 4.7 deg on seed 1, see the README).
+explained by tilting the attitude estimate: on the current code it diverges (seed 1, no
+gates: roll RMS 8.9 deg, q3 5.1 m; README "Results").
 
 Unit quaternion. The model propagates each sigma point's quaternion by a rotation of the
 4-vector and reads only its direction (see :mod:`tethered_ukf.model`). After every step
