@@ -10,6 +10,20 @@ band of a run-average over that many runs (:func:`tethered_ukf.evaluation.nees_b
 and the per-sensor NIS. ``--json`` prints the same as one JSON object, with each seed's
 RMS errors beside the means. The progress bar goes to stderr, with ``--json`` too.
 
+``--bound`` also computes, from each seed's bag, the posterior Cramér-Rao bound of the
+platform-known problem (:mod:`tethered_ukf.bound`: filtering and RTS smoothing) and prints
+it with the efficiency, our RMS over the bound, per cell. Both are roots of mean squares
+over the run and the seeds: the bound ``sqrt(mean over seeds and steps of its
+variance)``, and for the efficiency our RMS as ``sqrt(mean over seeds of RMS²)`` (not the
+mean of the RMS the table shows). The JSON puts ``bound`` (``filtering``, ``smoothing``,
+and ``lagged``: the bound of an estimate published ``timing.fusion_lag_s`` after its last
+measurement, as ours is) and ``efficiency`` beside each mode's ``rms``; the unknown mode
+gets the same bound, that of knowing the platform motion: a lower bound for it too, not a
+tight one. The known mode also gets ``linearised_filter_rms``: not a bound, but the RMS
+error that a linearised Kalman filter with the estimator's noise settings would have
+(:func:`tethered_ukf.bound.tuned_filter`), which separates what the tuning costs (it
+assumes sigma, the seed drew up to sigma) from what the SR-UKF itself costs.
+
 ``--faults`` runs the fault-injection suite instead (:mod:`tethered_ukf.commands.faults`).
 
 A scenario that closes the loop on the estimate (experiment 2, ``feedback: estimate``),
@@ -97,6 +111,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='close the loop (a tether_vertical scenario, experiment 2): '
                              'the controller flies on the estimate, the truth, or both, '
                              'one run each (default for experiment2: both)')
+    parser.add_argument('--bound', action='store_true',
+                        help='also compute the posterior Cramer-Rao bound (platform motion '
+                             'known) and the efficiency, RMS / bound, per cell')
     parser.add_argument('--faults', action='store_true',
                         help='run the fault-injection suite: one clean run and one run per '
                              'fault of tethered_ukf/sim/faults.py per seed')
@@ -201,8 +218,14 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                   sim_set: list[str], plots: str | None,
                   duration_s: float | None = None,
                   sim_config: str | None = None,
-                  overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Simulate one seed and replay it in both platform modes; return the scores."""
+                  overrides: dict[str, Any] | None = None,
+                  bound: bool = False) -> dict[str, Any]:
+    """
+    Simulate one seed and replay it in both platform modes; return the scores.
+
+    With ``bound``, ``out['bound']`` holds the mean over the run of the bound's variances
+    (:meth:`tethered_ukf.bound.Bound.mean_square`).
+    """
     from threadpoolctl import threadpool_limits
 
     from ..estimator import EstimatorSettings
@@ -213,6 +236,14 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
         bag_dir = Path(simulate_seed(scenario, seed, ideal, sim_set, duration_s,
                                      str(Path(tmp) / f'seed{seed}'), sim_config))
         out: dict[str, Any] = {'seed': seed}
+        if bound:
+            from ..bound import FilterTuning, pcrb, trajectory_from_bag
+            from ..replay import input_topics
+
+            settings = EstimatorSettings.load(config)
+            lag_steps = round(settings.fusion_lag_s * settings.rate_hz)
+            out['bound'] = pcrb(trajectory_from_bag(bag_dir, input_topics(settings)),
+                                lag_steps, FilterTuning.from_settings(settings)).mean_square()
         results = {}
         for mode in MODES:
             settings = EstimatorSettings.load(config, {**(overrides or {}),
@@ -351,7 +382,7 @@ def _nees_line(label: str, s: dict[str, Any], seeds: int, what: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the Monte Carlo and print the table."""
-    from ..evaluation import PAPER_TABLE_II
+    from ..evaluation import PAPER_TABLE_II, RMS_KEYS
     from ..report import format_table, NEES_LEGEND, plural
 
     try:
@@ -362,6 +393,9 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError('--jobs must be at least 1')
     if not args.faults and (args.fault or args.fault_start is not None):
         raise CommandError('--fault and --fault-start need --faults')
+    if args.bound and (args.faults or args.ideal_sensors):
+        raise CommandError('--bound is not available with --faults or --ideal-sensors '
+                           '(noise-free sensors have no bound)')
     scenario = _check_inputs(args)
     if args.faults:
         if args.plots:
@@ -369,18 +403,29 @@ def run(args: argparse.Namespace) -> int:
         from .faults import run_faults
         return run_faults(args, seeds, float(scenario['duration_s']))
     if scenario['feedback'] == 'estimate' or args.feedback is not None:
+        if args.bound:
+            raise CommandError('--bound is not available for the closed loop (experiment 2): '
+                               'the bound is that of experiment 1, platform motion known')
         return _run_closed_loop(args, seeds)
     config = str(args.config) if args.config else None
     sim_config = str(args.sim_config) if args.sim_config else None
     runs = _monte_carlo(args, seeds, evaluate_seed, (config, args.ideal_sensors, args.sim_set),
                         duration_s=args.duration, sim_config=sim_config,
-                        overrides=args.estimator_overrides)
+                        overrides=args.estimator_overrides, bound=args.bound)
     summary: dict[str, Any] = {'scenario': args.scenario, 'seeds': seeds,
                                'duration_s': args.duration, 'sim_config': sim_config,
                                'estimator_overrides': args.estimator_overrides,
                                'ideal_sensors': args.ideal_sensors, 'modes': {}}
     for mode in MODES:
         summary['modes'][mode] = _mode_summary([r[mode] for r in runs])
+        table = np.array([[r[mode]['rms'][k] for k in RMS_KEYS] for r in runs])
+        # where the paper's one run falls among our seeds: the percent of our seeds with a
+        # smaller RMS (100: it is above every one)
+        summary['modes'][mode]['paper_percentile'] = {
+            k: float(100.0 * np.mean(table[:, i] < PAPER_TABLE_II[mode][k]))
+            for i, k in enumerate(RMS_KEYS)}
+    if args.bound:
+        _add_bound(summary, runs)
     summary['paper'] = PAPER_TABLE_II
     if args.plots:
         summary['plots'] = runs[0].get('plots', [])
@@ -397,6 +442,12 @@ def run(args: argparse.Namespace) -> int:
     for mode in MODES:
         print(_nees_line(mode, summary['modes'][mode], len(seeds), 'replay'))
     print(NEES_LEGEND)
+    for mode in MODES:
+        pct = summary['modes'][mode]['paper_percentile']
+        print(f"{mode:8} the paper's value is above this percent of our seeds: "
+              + ', '.join(f'{k} {v:.0f} %' for k, v in pct.items()))
+    if args.bound:
+        print(_format_bound(summary))
     for p in summary.get('plots', []):
         print(f'figure: {p}')
     return 0
@@ -458,3 +509,47 @@ def _run_closed_loop(args: argparse.Namespace, seeds: list[int]) -> int:
     for p in summary.get('plots', []):
         print(f'figure: {p}')
     return 0
+
+
+def _add_bound(summary: dict[str, Any], runs: list[dict[str, Any]]) -> None:
+    """Put the bound over the seeds and each mode's efficiency beside its ``rms``."""
+    from ..bound import BOUND_KEYS
+
+    root = {kind: {k: float(np.sqrt(np.mean([r['bound'][kind][k] for r in runs])))
+                   for k in BOUND_KEYS}
+            for kind in runs[0]['bound']}
+    # not a bound: what the linearised filter of our tuning would achieve (known mode)
+    tuned = root.pop('tuned', None)
+    bound = root
+    if tuned is not None:
+        summary['modes']['known']['linearised_filter_rms'] = tuned
+    for mode in MODES:
+        s = summary['modes'][mode]
+        s['bound'] = bound
+        # our RMS as the root of the mean square over the seeds, like the bound
+        s['efficiency'] = {k: float(np.sqrt(np.mean(np.square(s['rms'][k]['per_seed'])))
+                                    / bound['filtering'][k]) for k in BOUND_KEYS}
+
+
+def _format_bound(summary: dict[str, Any]) -> str:
+    """Format the bound and the efficiencies as a table."""
+    from ..bound import BOUND_KEYS
+    from ..report import COLUMN_LABELS
+
+    known = summary['modes']['known']
+    rows = [('filtering bound', known['bound']['filtering']),
+            ('smoothing bound (RTS)', known['bound']['smoothing'])]
+    if 'lagged' in known['bound']:
+        rows.append(('bound over the fusion lag', known['bound']['lagged']))
+    rows += [(f'{mode}: RMS / filtering bound', summary['modes'][mode]['efficiency'])
+             for mode in MODES]
+    if 'linearised_filter_rms' in known:
+        rows.append(('linearised filter / bound', {
+            k: known['linearised_filter_rms'][k] / known['bound']['filtering'][k]
+            for k in BOUND_KEYS}))
+    lines = ['posterior Cramer-Rao bound, platform motion known (root mean square over the '
+             'run and the seeds; RMS as the root mean square over the seeds):',
+             f'{"":30}' + ''.join(f'{COLUMN_LABELS[k]:>12}' for k in BOUND_KEYS)]
+    lines += [f'{label:30}' + ''.join(f'{values[k]:>12.4f}' for k in BOUND_KEYS)
+              for label, values in rows]
+    return '\n'.join(lines)
