@@ -441,11 +441,11 @@ def run(args: argparse.Namespace) -> int:
                         for m in MODES]))
     for mode in MODES:
         print(_nees_line(mode, summary['modes'][mode], len(seeds), 'replay'))
-    print(NEES_LEGEND)
-    for mode in MODES:
+    for mode in MODES if len(seeds) > 1 else ():
         pct = summary['modes'][mode]['paper_percentile']
         print(f"{mode:8} the paper's value is above this percent of our seeds: "
               + ', '.join(f'{k} {v:.0f} %' for k, v in pct.items()))
+    print(NEES_LEGEND)
     if args.bound:
         print(_format_bound(summary))
     for p in summary.get('plots', []):
