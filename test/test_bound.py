@@ -218,7 +218,8 @@ def test_evaluate_bound_json_and_table(capsys):
                  '--bound']) == 0
     out = capsys.readouterr().out
     assert 'filtering bound' in out and 'known: RMS / filtering bound' in out
-    assert "the paper's value is above this percent of our seeds" in out
+    # one seed has no distribution to place the paper's value in: the JSON only
+    assert "the paper's value is above this percent of our seeds" not in out
 
 
 def test_evaluate_bound_refuses_ideal_sensors(capsys):
