@@ -1,9 +1,12 @@
 # The paper's own filter (Sandino and Bejar): with the platform motion unknown, vS = 0 and
-# no added process noise for the anchor's unseen acceleration, and no innovation gates
-# (the paper has none; with the gates at their default 25 this filter's large innovations
-# during the platform moves are gated out and it diverges, q3 off by ~190 m).
-# Everything else is the default of config/estimator.yaml. The README's reproduction row:
-#   tethered-ukf replay BAG --platform unknown --config config/paper_filter.yaml --json
+# no added process noise for the anchor's unseen acceleration, no innovation gates and no
+# bias limits (the paper has neither). This filter explains the anchor's unseen
+# acceleration with the accelerometer bias: its bias estimates leave the default limits
+# (limits.accel_bias_m_s2 0.5) and its innovations exceed the default gates, and with either
+# protection on it diverges (q3 off by 5 m with the limits alone, 220 m with the gates
+# alone, on bags/experiment1_seed1), reported ERROR. Without both it gives the paper's
+# figures. Everything else is the default of config/estimator.yaml. The reproduction row:
+#   tethered-ukf evaluate --seeds 20 --jobs 2 --config config/paper_filter.yaml
 /**:
   ros__parameters:
     noise:
@@ -12,3 +15,7 @@
       encoders_nis_gate: 0.0
       altimeter_nis_gate: 0.0
       magnetometer_nis_gate: 0.0
+    limits:
+      accel_bias_m_s2: 50.0
+      gyro_bias_deg_s: 500.0
+      mag_bias_ut: 500.0
