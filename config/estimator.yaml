@@ -10,6 +10,15 @@
     frames:
       anchor: tether_anchor        # PS, ENU axes: parent frame of the pose
       base_link: base_link         # helicopter body, FLU, origin at the centre of mass
+      imu: imu_link                # the frame_id each input's messages should carry
+      magnetometer: magnetometer_link
+      altimeter: altimeter_link
+      encoders: base_link
+      check_frame_ids: true        # a mismatch is counted and warned about once
+    mounting:                      # sensor axes in base_link: roll, pitch, yaw [deg] of
+                                   # base_link -> frames.<sensor>, as tf2 / URDF give them
+      imu_rpy_deg: [0.0, 0.0, 0.0] # [180.0, 0.0, 0.0] for an FRD IMU
+      magnetometer_rpy_deg: [0.0, 0.0, 0.0]
     topics:
       imu: imu/data
       encoders: tether/joint_states

@@ -34,6 +34,10 @@
       magnetometer: magnetometer_link
       altimeter: altimeter_link
       encoders: base_link
+    mounting:                      # sensor axes in base_link (roll, pitch, yaw, deg; as
+                                   # config/estimator.yaml): [180.0, 0.0, 0.0] mounts FRD
+      imu_rpy_deg: [0.0, 0.0, 0.0]
+      magnetometer_rpy_deg: [0.0, 0.0, 0.0]
     topics:
       imu: imu/data
       encoders: tether/joint_states

@@ -32,6 +32,7 @@ __all__ = [
     'ParamSpec',
     'ESTIMATOR_PARAMS',
     'GEOMETRY_PARAMS',
+    'MOUNTING_PARAMS',
     'WMM_PARAMS',
     'config_dir',
     'default_config_path',
@@ -355,6 +356,15 @@ GEOMETRY_PARAMS: tuple[ParamSpec, ...] = (
        low=9.7, high=9.9, read_only=True),
 )
 
+#: How the IMU and the magnetometer are mounted: the rotation of their axes from base_link
+#: (:mod:`tethered_ukf.mounting`); shared with the simulator, which can mount them so.
+MOUNTING_PARAMS: tuple[ParamSpec, ...] = tuple(
+    _p(f'mounting.{sensor}_rpy_deg', [0.0, 0.0, 0.0],
+       f'{what} axes in base_link: roll, pitch, yaw of the transform base_link -> '
+       f'frames.{sensor} (fixed axes x, y, z, as tf2 and URDF; [180, 0, 0] for an FRD '
+       'sensor)', 'deg', low=-360.0, high=360.0, length=3, read_only=True)
+    for sensor, what in (('imu', 'IMU'), ('magnetometer', 'Magnetometer')))
+
 #: Where and when the World Magnetic Model gives B0 (paper eq. 51); shared with the simulator.
 WMM_PARAMS: tuple[ParamSpec, ...] = (
     _p('wmm.model', 'WMM2010', 'World Magnetic Model release',
@@ -377,6 +387,18 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'Frame of the tether anchor PS, ENU axes: the pose parent', read_only=True),
     _p('frames.base_link', 'base_link',
        'Helicopter body frame (FLU, origin at the centre of mass HO)', read_only=True),
+    _p('frames.imu', 'imu_link', 'Frame id the IMU messages carry (mounted by '
+       'mounting.imu_rpy_deg)', read_only=True),
+    _p('frames.magnetometer', 'magnetometer_link', 'Frame id the magnetometer messages '
+       'carry (mounted by mounting.magnetometer_rpy_deg)', read_only=True),
+    _p('frames.altimeter', 'altimeter_link', 'Frame id the altimeter messages carry',
+       read_only=True),
+    _p('frames.encoders', 'base_link', 'Frame id the tether encoder JointState carries',
+       read_only=True),
+    _p('frames.check_frame_ids', True,
+       "Compare each input message's frame_id with frames.<sensor>: a mismatch is counted "
+       'and warned about once per sensor (the sample is still used)', read_only=True),
+    *MOUNTING_PARAMS,
     _p('topics.imu', 'imu/data', 'sensor_msgs/Imu input, 100 Hz', read_only=True),
     _p('topics.encoders', 'tether/joint_states',
        'sensor_msgs/JointState input with the tether joint angles, 100 Hz', read_only=True),

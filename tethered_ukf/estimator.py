@@ -376,6 +376,10 @@ class Estimator:
     def _event(self, stamp_s: float, level: str, message: str) -> None:
         self._events.append(Event(stamp_s, level, message))
 
+    def note(self, stamp_s: float, level: str, message: str) -> None:
+        """Add an event of the caller's (``info``, ``warn``, ``error``): a finding outside."""
+        self._event(stamp_s, level, message)
+
     def reject(self, sensor: str, reason: str) -> None:
         """Count a rejected sample of ``sensor`` (callers that cannot convert a message)."""
         self.rejected[(sensor, reason)] += 1

@@ -32,9 +32,10 @@ from threadpoolctl import threadpool_limits
 from . import bag
 from . import quaternion as quat
 from .conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS, INPUT_TYPES,
-                          OUTPUT_TYPES, sample_from_record)
+                          OUTPUT_TYPES)
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
 from .evaluation import EstimateSeries, SeriesRecorder, TruthSeries
+from .mounting import SampleConverter
 from .output_dirs import WRITER_KEY
 from .scheduling import feed
 
@@ -193,7 +194,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
             progress: Callable[[float], Any] | None, keep_estimates: bool) -> ReplayResult:
     topics = input_topics(settings)
     mode = settings.platform_motion
-    joint_names = settings.parameters['encoder_joint_names']
+    converter = SampleConverter.from_parameters(settings.parameters)
     frames = Frames.from_parameters(settings.parameters)
     with bag.BagReader(path) as reader:
         required = {topics[s]: INPUT_TYPES[s] for s in REQUIRED_INPUTS}
@@ -226,7 +227,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
             for n, (topic, log_ns, record) in enumerate(reader.records(wanted)):
                 sensor = by_topic[topic]
                 try:
-                    sample = sample_from_record(sensor, record, joint_names)
+                    sample = converter.convert(est, sensor, record)
                 except bag.RecordError as exc:    # e.g. 'missing joint names'
                     est.reject(sensor, exc.reason)
                     continue

@@ -37,7 +37,8 @@ def score(result: ReplayResult) -> dict[str, Any]:
     -------
     dict
         JSON-ready: ``estimates``, ``platform_motion``, ``speed``, ``step_time_ms``,
-        ``nis`` (per sensor), ``rejected``, ``resets``, ``health`` (the fraction of
+        ``nis`` (per sensor), ``rejected``, ``resets``, ``frame_id_mismatches`` (per
+        sensor), ``health`` (the fraction of
         estimates at each level and the estimates per reason) and, when the bag had truth,
         ``rms`` (keys of Table II) and ``nees`` (``mean``, ``band95`` for one run).
 
@@ -51,6 +52,10 @@ def score(result: ReplayResult) -> dict[str, Any]:
         'speed': round(result.speed, 2),
         'rejected': {f'{s}: {r}': n for (s, r), n in sorted(result.rejected.items())},
         'resets': int(result.counts.get('resets', 0)),
+        # Input messages whose frame_id is not the configured frames.<sensor> (mounting).
+        'frame_id_mismatches': {k.split('.', 1)[1]: int(n) for k, n in
+                                sorted(result.counts.items())
+                                if k.startswith('frame_id_mismatch.')},
         'events': [f'{e.stamp_s:.2f} s {e.level}: {e.message}' for e in result.events],
     }
     if series is None:

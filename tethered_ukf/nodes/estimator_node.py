@@ -64,8 +64,9 @@ from std_srvs.srv import Trigger
 from tethered_ukf import bag
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, validate_value
 from tethered_ukf.conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS,
-                                      INPUT_TYPES, OUTPUT_TYPES, sample_from_record)
+                                      INPUT_TYPES, OUTPUT_TYPES)
 from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings, MEASUREMENT_ROWS
+from tethered_ukf.mounting import SampleConverter
 from tethered_ukf.nodes.common import (descriptor, message_class, node_arguments, node_parser,
                                        RELIABLE_QOS, run_program, sensor_qos, StopSignals)
 from tethered_ukf.scheduling import feed
@@ -168,7 +169,7 @@ class EstimatorNode(Node):
 
         self.est = Estimator(self.settings)
         self.frames = Frames.from_parameters(self.values)
-        self._joint_names = tuple(self.values['encoder_joint_names'])
+        self._converter = SampleConverter.from_parameters(self.values)
         self._period_s = 1.0 / self.settings.rate_hz
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
@@ -265,7 +266,7 @@ class EstimatorNode(Node):
             # The offline replay's deserialiser, and a quarter of rclpy's cost.
             record = bag.record_from_message(bag.TYPESTORE.deserialize_cdr(data, msgtype),
                                              msgtype)
-            sample = sample_from_record(sensor, record, self._joint_names)
+            sample = self._converter.convert(self.est, sensor, record)
         except bag.RecordError as exc:    # e.g. 'missing joint names'
             self.est.reject(sensor, exc.reason)
             return

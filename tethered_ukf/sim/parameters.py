@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from tethered_ukf.config import (ConfigError, default_config_path, GEOMETRY_PARAMS,
-                                 load_parameters, ParamSpec, WMM_PARAMS)
+                                 load_parameters, MOUNTING_PARAMS, ParamSpec, WMM_PARAMS)
 
 __all__ = [
     'SCENARIO_NODE',
@@ -134,10 +134,10 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
        read_only=True),
     _p('frames.base_link', 'base_link',
        'Helicopter body frame (FLU, origin at the centre of mass HO)', read_only=True),
-    _p('frames.imu', 'imu_link', 'IMU frame (axes of base_link, at the IMU)',
+    _p('frames.imu', 'imu_link', 'IMU frame, at the IMU, axes by mounting.imu_rpy_deg',
        read_only=True),
     _p('frames.magnetometer', 'magnetometer_link',
-       'Magnetometer frame (axes of base_link)', read_only=True),
+       'Magnetometer frame, axes by mounting.magnetometer_rpy_deg', read_only=True),
     _p('frames.altimeter', 'altimeter_link', 'Radar altimeter frame, at PA',
        read_only=True),
     _p('frames.encoders', 'base_link', 'Frame id of the tether encoder JointState',
@@ -192,6 +192,9 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
     # Geometry: the estimator's names and defaults; g may be 0 here for physics tests.
     *(replace(spec, low=0.0) if spec.name == 'geometry.gravity_m_s2' else spec
       for spec in GEOMETRY_PARAMS),
+    # Sensor mounting (off by default: the sensors' axes are base_link's). The IMU and the
+    # magnetometer then report their readings in their own axes, as a rotated sensor does.
+    *MOUNTING_PARAMS,
     # Tether.
     _p('tether.tension_n', 40.0,
        'TC: constant tension the winch keeps, pulling PH towards PS (0: no tether force)',

@@ -19,7 +19,7 @@ from its own random stream, so the draws do not depend on how the run is batched
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 from typing import Any
 
@@ -29,7 +29,7 @@ from tethered_ukf.sim.physics import rotation_matrix
 
 __all__ = ['NominalNoise', 'SensorErrors', 'SensorGeometry', 'accelerometer', 'altimeter',
            'altimeter_range', 'earth_field', 'encoders', 'gyroscope', 'magnetometer',
-           'specific_force']
+           'specific_force', 'to_sensor_axes']
 
 _G0 = 9.80665   # the g of the µg unit (standard gravity), whatever the simulated g
 
@@ -190,12 +190,20 @@ _NAMED = (
 
 @dataclass(frozen=True)
 class SensorGeometry:
-    """Where the sensors are, body frame (FLU), m, and the gravity the IMU feels."""
+    """
+    Where the sensors are, body frame (FLU), m, and the gravity the IMU feels.
+
+    ``imu_rotation`` and ``magnetometer_rotation`` (3, 3) take each sensor's axes to
+    base_link (``mounting.*_rpy_deg``, :func:`tethered_ukf.mounting.rotation_from_rpy_deg`);
+    the identity by default.
+    """
 
     imu_from_com_m: np.ndarray
     altimeter_from_joint_m: np.ndarray
     com_above_joint_m: float
     gravity_m_s2: float
+    imu_rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    magnetometer_rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
 
     @classmethod
     def from_parameters(cls, p: Mapping[str, Any]) -> SensorGeometry:
@@ -213,9 +221,38 @@ class SensorGeometry:
             The geometry.
 
         """
+        from tethered_ukf.mounting import rotation_from_rpy_deg
         return cls(np.array(p['geometry.imu_from_com_m']),
                    np.array(p['geometry.altimeter_from_joint_m']),
-                   p['geometry.com_above_joint_m'], p['geometry.gravity_m_s2'])
+                   p['geometry.com_above_joint_m'], p['geometry.gravity_m_s2'],
+                   rotation_from_rpy_deg(p['mounting.imu_rpy_deg']),
+                   rotation_from_rpy_deg(p['mounting.magnetometer_rpy_deg']))
+
+
+def to_sensor_axes(values: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """
+    Express base_link readings in a mounted sensor's own axes.
+
+    The errors (bias, noise) are drawn in base_link axes and added before this rotation,
+    so the truth biases stay those the filter estimates (its state is in base_link) and a
+    correctly configured mounting gives the filter the very samples of an unrotated run.
+
+    Parameters
+    ----------
+    values
+        ``(n, 3)`` readings in base_link axes.
+    rotation
+        ``(3, 3)`` sensor axes to base_link.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n, 3)`` ``R^T v`` per row (the input itself for the identity).
+
+    """
+    if np.array_equal(rotation, np.eye(3)):
+        return values
+    return values @ rotation
 
 
 def specific_force(quaternion: np.ndarray, acceleration_m_s2: np.ndarray,

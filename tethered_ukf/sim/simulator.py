@@ -425,13 +425,17 @@ class Simulation:
             force = sensors.specific_force(quat, at.rate[:, VEL], rates_body,
                                            at.rate[:, RATES], g.imu_from_com_m,
                                            g.gravity_m_s2)
-            return np.column_stack([sensors.gyroscope(rates_body, e, rngs['gyroscope']),
-                                    sensors.accelerometer(force, e, rngs['accelerometer'])])
+            gyro = sensors.gyroscope(rates_body, e, rngs['gyroscope'])
+            accel = sensors.accelerometer(force, e, rngs['accelerometer'])
+            return np.column_stack([sensors.to_sensor_axes(gyro, g.imu_rotation),
+                                    sensors.to_sensor_axes(accel, g.imu_rotation)])
         if stream == 'encoders':
             return sensors.encoders(at.tether.q1_rad, at.tether.q2_rad, e, rngs['encoders'],
                                     p['sensors.encoder_bits'])
         if stream == 'magnetometer':
-            return sensors.magnetometer(quat, self.earth_field_T, e, rngs['magnetometer'])
+            return sensors.to_sensor_axes(
+                sensors.magnetometer(quat, self.earth_field_T, e, rngs['magnetometer']),
+                g.magnetometer_rotation)
         if stream == 'altimeter':
             true_range = sensors.altimeter_range(at.tether.joint_m, quat,
                                                  at.platform.position_m,

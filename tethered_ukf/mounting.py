@@ -1,0 +1,219 @@
+"""
+Sensor mounting and frame ids: where a sensor's message becomes a ``base_link`` sample.
+
+The estimator works in ``base_link`` (FLU, REP-103). An IMU or a magnetometer mounted
+rotated (an FRD flight controller, a board turned by 90°) reports its vectors in its own
+axes; :class:`SampleConverter` rotates them into ``base_link`` by the mounting of
+``mounting.imu_rpy_deg`` and ``mounting.magnetometer_rpy_deg`` as each message is
+converted, and both the live node and the offline replay convert every input message
+through it, so the mounting is applied in this one place.
+
+Convention: the angles are those of the static transform ``base_link -> <sensor frame>``
+as ``tf2`` and URDF give it (``static_transform_publisher --roll R --pitch P --yaw Y``):
+fixed-axis roll about x, then pitch about y, then yaw about z, ``R = Rz(yaw) Ry(pitch)
+Rx(roll)``, and a vector in sensor axes is ``v_base = R v_sensor``. An FRD sensor is
+``[180, 0, 0]``. The IMU's lever arm stays ``geometry.imu_from_com_m`` (base_link axes).
+
+Frame ids: every input message's ``header.frame_id`` is compared with ``frames.<sensor>``
+(when ``frames.check_frame_ids`` is true). A mismatch does not reject the sample, since the
+configured mounting is what the estimator uses whatever the message says; it is counted
+(``Estimator.counts['frame_id_mismatch.<sensor>']``) and reported once per sensor as a
+warning event, so a wrong mounting or a misconfigured driver is seen.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+import math
+from typing import Any
+
+import numpy as np
+
+from .conversions import sample_from_record
+from .estimator import Estimator
+from .samples import ImuSample, MagnetometerSample, Sample
+
+__all__ = ['FRAME_SENSORS', 'MOUNTED_SENSORS', 'Mounting', 'SampleConverter',
+           'quaternion_from_rpy_deg', 'rotation_from_rpy_deg']
+
+#: Sensors whose vectors are rotated by a mounting (``mounting.<sensor>_rpy_deg``).
+MOUNTED_SENSORS = ('imu', 'magnetometer')
+#: Sensors whose message frame id is checked against ``frames.<sensor>``.
+FRAME_SENSORS = ('imu', 'encoders', 'magnetometer', 'altimeter')
+
+
+def rotation_from_rpy_deg(rpy_deg: Sequence[float]) -> np.ndarray:
+    """
+    Return the rotation matrix of a mounting's roll, pitch, yaw.
+
+    Parameters
+    ----------
+    rpy_deg
+        Roll, pitch, yaw in degrees, as ``tf2``'s ``setRPY`` (fixed axes x, y, z).
+
+    Returns
+    -------
+    numpy.ndarray
+        (3, 3) ``R = Rz(yaw) Ry(pitch) Rx(roll)``: sensor axes to base_link axes.
+
+    """
+    roll, pitch, yaw = (math.radians(float(a)) for a in rpy_deg)
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    rotation = rz @ ry @ rx
+    # cos(180 deg) is -1 exactly but sin(180 deg) is 1.2e-16: snap what rounding left so
+    # an axis swap is an exact permutation (an FRD IMU then gives bit-equal samples).
+    rotation[np.abs(rotation) < 1e-15] = 0.0
+    return rotation
+
+
+def quaternion_from_rpy_deg(rpy_deg: Sequence[float]) -> np.ndarray:
+    """
+    Return the unit quaternion ``[w, x, y, z]`` of :func:`rotation_from_rpy_deg`.
+
+    Parameters
+    ----------
+    rpy_deg
+        Roll, pitch, yaw in degrees (fixed axes x, y, z).
+
+    Returns
+    -------
+    numpy.ndarray
+        (4,) scalar first, ``w >= 0``: what a ``/tf_static`` transform carries.
+
+    """
+    roll, pitch, yaw = (0.5 * math.radians(float(a)) for a in rpy_deg)
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    # qz(yaw) ⊗ qy(pitch) ⊗ qx(roll)
+    q = np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                  cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+    return q if q[0] >= 0 else -q
+
+
+@dataclass(frozen=True)
+class Mounting:
+    """
+    The rotation of each mounted sensor's axes into base_link.
+
+    Attributes
+    ----------
+    rotations
+        Sensor (``imu``, ``magnetometer``) -> (3, 3) rotation, sensor axes to base_link.
+    rpy_deg
+        The same as roll, pitch, yaw in degrees (as configured).
+
+    """
+
+    rotations: Mapping[str, np.ndarray]
+    rpy_deg: Mapping[str, tuple[float, float, float]]
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> Mounting:
+        """Take ``mounting.<sensor>_rpy_deg`` of validated parameters."""
+        rpy = {s: tuple(float(a) for a in values[f'mounting.{s}_rpy_deg'])
+               for s in MOUNTED_SENSORS}
+        return cls({s: rotation_from_rpy_deg(a) for s, a in rpy.items()}, rpy)
+
+    def is_identity(self, sensor: str) -> bool:
+        """Whether ``sensor`` is mounted along base_link (its samples pass unchanged)."""
+        return bool(np.array_equal(self.rotations[sensor], np.eye(3)))
+
+    def apply(self, sample: Sample) -> Sample:
+        """
+        Rotate an IMU or magnetometer sample from its sensor axes into base_link.
+
+        Parameters
+        ----------
+        sample
+            A converted sample in its sensor's axes; other sensors pass unchanged.
+
+        Returns
+        -------
+        Sample
+            The sample in base_link axes (the same object when the mounting is the
+            identity). Non-finite values stay non-finite: the estimator rejects them.
+
+        """
+        if isinstance(sample, ImuSample) and not self.is_identity('imu'):
+            r = self.rotations['imu']
+            return replace(sample, accel_m_s2=r @ np.asarray(sample.accel_m_s2, dtype=float),
+                           gyro_rad_s=r @ np.asarray(sample.gyro_rad_s, dtype=float))
+        if isinstance(sample, MagnetometerSample) and not self.is_identity('magnetometer'):
+            r = self.rotations['magnetometer']
+            return replace(sample, field_T=r @ np.asarray(sample.field_T, dtype=float))
+        return sample
+
+
+class SampleConverter:
+    """
+    Input message records to base_link samples: conversion, mounting, frame-id check.
+
+    Parameters
+    ----------
+    mounting
+        The sensors' mounting.
+    frames
+        Sensor -> the frame id its messages should carry; a sensor missing here is not
+        checked.
+    joint_names
+        The JointState entries holding q1 and q2.
+
+    """
+
+    def __init__(self, mounting: Mounting, frames: Mapping[str, str],
+                 joint_names: Sequence[str] = ('tether_q1', 'tether_q2')) -> None:
+        self.mounting = mounting
+        self.frames = dict(frames)
+        self.joint_names = tuple(joint_names)
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> SampleConverter:
+        """Build from the estimator's validated parameters (``mounting.*``, ``frames.*``)."""
+        frames = ({s: values[f'frames.{s}'] for s in FRAME_SENSORS}
+                  if values['frames.check_frame_ids'] else {})
+        return cls(Mounting.from_parameters(values), frames, values['encoder_joint_names'])
+
+    def convert(self, estimator: Estimator, sensor: str, record: Any) -> Sample:
+        """
+        Convert one input record to the estimator's base_link sample.
+
+        Parameters
+        ----------
+        estimator
+            Counts a frame-id mismatch (``counts['frame_id_mismatch.<sensor>']``) and
+            gets a warning event for the first one of each sensor.
+        sensor
+            A key of :data:`tethered_ukf.conversions.INPUT_TYPES`.
+        record
+            The :mod:`tethered_ukf.bag` record of the message.
+
+        Returns
+        -------
+        Sample
+            The sample, rotated into base_link.
+
+        Raises
+        ------
+        tethered_ukf.bag.RecordError
+            As :func:`tethered_ukf.conversions.sample_from_record`.
+
+        """
+        sample = sample_from_record(sensor, record, self.joint_names)
+        expected = self.frames.get(sensor)
+        if expected is not None and record.frame_id != expected:
+            key = f'frame_id_mismatch.{sensor}'
+            if not estimator.counts[key]:
+                estimator.note(sample.stamp_s, 'warn',
+                               f'{sensor} messages carry frame_id {record.frame_id!r}, '
+                               f'configured frames.{sensor} is {expected!r}: check the '
+                               f'driver and the mounting (mounting.*); counted, not '
+                               'rejected, warned once')
+            estimator.counts[key] += 1
+        return self.mounting.apply(sample)
