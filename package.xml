@@ -25,6 +25,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>tf2_ros_py</exec_depend>
   <exec_depend>ros2launch</exec_depend>
 
   <!-- Python libraries: Debian/Ubuntu packages where rosdep has a key, pip otherwise.

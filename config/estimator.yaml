@@ -19,6 +19,8 @@
                                    # base_link -> frames.<sensor>, as tf2 / URDF give them
       imu_rpy_deg: [0.0, 0.0, 0.0] # [180.0, 0.0, 0.0] for an FRD IMU
       magnetometer_rpy_deg: [0.0, 0.0, 0.0]
+    publish_tf: true               # live TF (tf2_ros): anchor -> base_link, platform -> anchor
+    publish_sensor_tf: true        # static base_link -> sensor frames (false with a URDF)
     topics:
       imu: imu/data
       encoders: tether/joint_states
@@ -28,7 +30,10 @@
       odom: tethered_ukf/odom
       pose: tethered_ukf/pose
       tether: tethered_ukf/tether
-    encoder_joint_names: [tether_q1, tether_q2]
+      pose_with_covariance: tethered_ukf/pose_with_covariance
+      tether_std: tethered_ukf/tether_std
+    encoder_joint_names: [tether_q1, tether_q2]  # input and output names of q1, q2
+    tether_length_joint_name: tether_q3          # output name of q3
     platform_motion: auto          # known | unknown | auto
     rate_hz: 100.0
     platform_timeout_s: 0.5        # auto mode: odometry older than this = platform unknown

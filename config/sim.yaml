@@ -30,6 +30,7 @@
       platform: platform           # S, origin at the anchor PS
       anchor: tether_anchor        # PS, ENU axes: parent of the truth pose
       base_link: base_link         # helicopter body, FLU, origin at the centre of mass
+      truth_base_link: base_link_truth  # the truth's body frame in the bag's /tf
       imu: imu_link
       magnetometer: magnetometer_link
       altimeter: altimeter_link

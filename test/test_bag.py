@@ -135,7 +135,8 @@ def simulated(tmp_path_factory):
 
 def test_simulated_bag_counts_rates_and_stamps(simulated):
     with bag.BagReader(simulated) as reader:
-        assert reader.topics == TYPES
+        # the inputs and the truth, and /tf (test_tf.py reads it)
+        assert reader.topics == {**TYPES, '/tf': 'tf2_msgs/msg/TFMessage'}
         for topic, rate in RATES.items():
             arrays = reader.arrays(topic)
             assert len(arrays) == 6 * rate, topic
@@ -165,8 +166,12 @@ def test_mcap_ros2_reads_the_same_data_independently(simulated):
     for topic, schema, _, msg in read_ros2(simulated / 'steps.mcap'):
         ros.setdefault(topic, []).append(msg)
         schemas[topic] = schema
-    assert {t: len(v) for t, v in ros.items()} == {t: 6 * r for t, r in RATES.items()}
-    assert schemas == TYPES
+    # /tf: the platform chain and the truth body at each 100 Hz tick
+    assert {t: len(v) for t, v in ros.items()} == {
+        **{t: 6 * r for t, r in RATES.items()}, '/tf': 2 * 600}
+    assert schemas == {**TYPES, '/tf': 'tf2_msgs/msg/TFMessage'}
+    assert {t.child_frame_id for m in ros['/tf'] for t in m.transforms} == {
+        'platform', 'tether_anchor', 'base_link_truth'}
     with bag.BagReader(simulated) as reader:
         imu = reader.arrays('imu/data')
         alt = reader.arrays('altimeter')

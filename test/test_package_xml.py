@@ -38,6 +38,10 @@ RUNTIME_KEYS = {
     'diagnostic_msgs': 'diagnostic_msgs',
     'std_srvs': 'std_srvs',
     'rosgraph_msgs': 'rosgraph_msgs',
+    'tf2_msgs': 'tf2_msgs',
+    # estimator_node's TF broadcaster (imported lazily: not on PyPI); the Python tf2_ros
+    # module is the tf2_ros_py package
+    'tf2_ros': 'tf2_ros_py',
 }
 # The same for test/ (beyond the runtime ones): test_depend keys.
 TEST_KEYS = {

@@ -151,10 +151,15 @@ def test_a_series_without_covariances_refuses_another_truths_nees(shipped):
 def test_output_bag_holds_the_estimates(shipped, written):
     out, result = written
     with bag.BagReader(out) as reader:
-        assert reader.topics == {'/tethered_ukf/odom': bag.ODOMETRY,
-                                 '/tethered_ukf/pose': bag.POSE_STAMPED,
-                                 '/tethered_ukf/tether': bag.JOINT_STATE}
-        for topic in reader.topics:
+        outputs = {'/tethered_ukf/odom': bag.ODOMETRY,
+                   '/tethered_ukf/pose': bag.POSE_STAMPED,
+                   '/tethered_ukf/tether': bag.JOINT_STATE,
+                   '/tethered_ukf/pose_with_covariance': bag.POSE_WITH_COVARIANCE_STAMPED,
+                   '/tethered_ukf/tether_std': bag.VECTOR3_STAMPED}
+        # and TF: test_tf.py
+        assert reader.topics == {**outputs, '/tf': 'tf2_msgs/msg/TFMessage',
+                                 '/tf_static': 'tf2_msgs/msg/TFMessage'}
+        for topic in outputs:
             assert reader.message_count(topic) == 5000 - LAG_SAMPLES
         tether = reader.read('/tethered_ukf/tether')
         odom = reader.read('/tethered_ukf/odom')

@@ -399,6 +399,15 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        "Compare each input message's frame_id with frames.<sensor>: a mismatch is counted "
        'and warned about once per sensor (the sample is still used)', read_only=True),
     *MOUNTING_PARAMS,
+    _p('publish_tf', True,
+       'Broadcast TF live (when tf2_ros is installed): frames.anchor -> frames.base_link '
+       "at every estimate, the platform odometry's child frame -> frames.anchor at every "
+       'platform message; the replay always writes them into its output bag',
+       read_only=True),
+    _p('publish_sensor_tf', True,
+       'Also give the static transforms frames.base_link -> the sensor frames from the '
+       'mounting and the geometry (turn off when a URDF / robot_state_publisher gives them)',
+       read_only=True),
     _p('topics.imu', 'imu/data', 'sensor_msgs/Imu input, 100 Hz', read_only=True),
     _p('topics.encoders', 'tether/joint_states',
        'sensor_msgs/JointState input with the tether joint angles, 100 Hz', read_only=True),
@@ -410,9 +419,20 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _p('topics.odom', 'tethered_ukf/odom', 'nav_msgs/Odometry output', read_only=True),
     _p('topics.pose', 'tethered_ukf/pose', 'geometry_msgs/PoseStamped output', read_only=True),
     _p('topics.tether', 'tethered_ukf/tether',
-       'sensor_msgs/JointState output (q1, q2, q3)', read_only=True),
+       'sensor_msgs/JointState output: q1, q2 (rad), q3 (m) in position (named '
+       'encoder_joint_names and tether_length_joint_name)', read_only=True),
+    _p('topics.pose_with_covariance', 'tethered_ukf/pose_with_covariance',
+       'geometry_msgs/PoseWithCovarianceStamped output (the odometry pose and its '
+       'covariance)', read_only=True),
+    _p('topics.tether_std', 'tethered_ukf/tether_std',
+       'geometry_msgs/Vector3Stamped output: x, y, z the standard deviations of q1, q2 '
+       '(rad) and q3 (m)', read_only=True),
     _p('encoder_joint_names', ['tether_q1', 'tether_q2'],
-       'JointState names of the two tether joint angles q1, q2', length=2, read_only=True),
+       'JointState names of the two tether joint angles q1, q2 (input and output)',
+       length=2, read_only=True),
+    _p('tether_length_joint_name', 'tether_q3',
+       'JointState name of the tether length q3 in the tethered_ukf/tether output',
+       read_only=True),
     _p('platform_motion', 'auto',
        'Platform velocity/attitude: known (from platform odometry), unknown (zero and '
        'identity), or auto (known while platform odometry arrives)',

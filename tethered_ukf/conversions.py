@@ -9,8 +9,20 @@ which a bag stores and which rclpy publishes as serialised CDR bytes.
 
 Conventions: ``platform/odom`` follows REP-105, its twist in the child frame (the
 platform's own axes); the platform velocity vS of eq. 46 is that twist rotated to ENU by
-the platform attitude qS. ``tethered_ukf/tether`` is a JointState with entries ``q1``,
-``q2`` (rad) and ``q3`` (m) in ``position`` and their standard deviations in ``effort``.
+the platform attitude qS.
+
+Outputs: ``tethered_ukf/odom`` (nav_msgs/Odometry: pose of ``base_link`` in
+``tether_anchor`` with its covariance; the twist is in ``base_link`` axes as REP-105 asks,
+but it is the inertial velocity of HO, relative to the world, not to the moving
+anchor frame: REP-105's parent-relative twist would need the platform velocity, unknown in
+``unknown`` mode), ``tethered_ukf/pose`` (PoseStamped), ``tethered_ukf/pose_with_covariance``
+(PoseWithCovarianceStamped, the same pose and covariance as the odometry),
+``tethered_ukf/tether`` (JointState, names ``encoder_joint_names`` plus
+``tether_length_joint_name``: by default ``tether_q1``, ``tether_q2`` (rad), ``tether_q3``
+(m), the names of the encoder input and of the simulator's truth; ``effort`` still holds
+their standard deviations for the controllers of 0.1.0, deprecated) and
+``tethered_ukf/tether_std`` (geometry_msgs/Vector3Stamped: x, y, z the standard deviations
+of q1, q2 in rad and q3 in m).
 """
 
 from __future__ import annotations
@@ -23,12 +35,13 @@ import numpy as np
 
 from . import bag
 from . import quaternion as quat
+from .bag.tf import Transform
 from .estimator import Estimate
 from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSample,
                       PlatformSample, Sample)
 
 __all__ = ['INPUT_TOPIC_PARAMETERS', 'INPUT_TYPES', 'OUTPUT_TYPES', 'TETHER_NAMES', 'Frames',
-           'estimate_messages', 'sample_from_record']
+           'estimate_messages', 'estimate_transforms', 'sample_from_record']
 
 #: Estimator input -> its message type.
 INPUT_TYPES: dict[str, str] = {
@@ -51,8 +64,12 @@ OUTPUT_TYPES: dict[str, str] = {
     'odom': bag.ODOMETRY,
     'pose': bag.POSE_STAMPED,
     'tether': bag.JOINT_STATE,
+    'pose_with_covariance': bag.POSE_WITH_COVARIANCE_STAMPED,
+    'tether_std': bag.VECTOR3_STAMPED,
 }
-TETHER_NAMES = ('q1', 'q2', 'q3')
+#: The default joint names of ``tethered_ukf/tether`` (those of the inputs and the truth;
+#: 0.1.0 published ``q1``, ``q2``, ``q3``).
+TETHER_NAMES = ('tether_q1', 'tether_q2', 'tether_q3')
 
 
 def sample_from_record(sensor: str, record: Any,
@@ -103,26 +120,35 @@ def sample_from_record(sensor: str, record: Any,
 
 @dataclass(frozen=True)
 class Frames:
-    """Frame ids of the outputs."""
+    """Frame ids of the outputs, and the joint names of ``tethered_ukf/tether``."""
 
     anchor: str = 'tether_anchor'
     base_link: str = 'base_link'
+    tether_names: tuple[str, str, str] = TETHER_NAMES
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> Frames:
-        """Take ``frames.anchor`` and ``frames.base_link`` of the estimator parameters."""
-        return cls(values['frames.anchor'], values['frames.base_link'])
+        """
+        Take them from the estimator parameters.
+
+        ``frames.anchor``, ``frames.base_link``, ``encoder_joint_names`` and
+        ``tether_length_joint_name``.
+        """
+        names = (*values['encoder_joint_names'], values['tether_length_joint_name'])
+        return cls(values['frames.anchor'], values['frames.base_link'], names)
 
 
 def estimate_messages(estimate: Estimate, frames: Frames = Frames()) -> dict[str, Any]:
     """
-    Build the three output messages of one estimate, stamped with its data time.
+    Build the output messages of one estimate, stamped with its data time.
 
     Returns
     -------
     dict
         ``{'odom': nav_msgs/Odometry, 'pose': geometry_msgs/PoseStamped,
-        'tether': sensor_msgs/JointState}`` as rosbags messages.
+        'tether': sensor_msgs/JointState, 'pose_with_covariance':
+        geometry_msgs/PoseWithCovarianceStamped, 'tether_std': geometry_msgs/Vector3Stamped}``
+        as rosbags messages (keys of :data:`OUTPUT_TYPES`).
 
     """
     stamp_ns = estimate.stamp_ns
@@ -132,6 +158,23 @@ def estimate_messages(estimate: Estimate, frames: Frames = Frames()) -> dict[str
         pose_covariance=estimate.pose_covariance, twist_covariance=estimate.twist_covariance)
     pose = bag.pose_stamped_message(stamp_ns, frames.anchor, estimate.position_enu_m,
                                     estimate.quaternion)
-    tether = bag.joint_state_message(stamp_ns, frames.base_link, TETHER_NAMES,
+    tether = bag.joint_state_message(stamp_ns, frames.base_link, frames.tether_names,
                                      estimate.tether, effort=estimate.tether_std)
-    return {'odom': odom, 'pose': pose, 'tether': tether}
+    pose_cov = bag.pose_with_covariance_stamped_message(
+        stamp_ns, frames.anchor, estimate.position_enu_m, estimate.quaternion,
+        estimate.pose_covariance)
+    tether_std = bag.vector3_stamped_message(stamp_ns, frames.base_link, estimate.tether_std)
+    return {'odom': odom, 'pose': pose, 'tether': tether, 'pose_with_covariance': pose_cov,
+            'tether_std': tether_std}
+
+
+def estimate_transforms(estimate: Estimate, frames: Frames = Frames()) -> list[Transform]:
+    """
+    Return the TF of one estimate: ``anchor -> base_link``, stamped with its data time.
+
+    The translation is the estimated position of HO from the anchor PS (ENU axes), the
+    rotation the estimated attitude: the pose of ``tethered_ukf/odom``.
+    """
+    return [Transform(estimate.stamp_ns, frames.anchor, frames.base_link,
+                      np.asarray(estimate.position_enu_m, dtype=float),
+                      np.asarray(estimate.quaternion, dtype=float))]

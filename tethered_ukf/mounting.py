@@ -30,12 +30,13 @@ from typing import Any
 
 import numpy as np
 
+from .bag.tf import Transform
 from .conversions import sample_from_record
 from .estimator import Estimator
 from .samples import ImuSample, MagnetometerSample, Sample
 
 __all__ = ['FRAME_SENSORS', 'MOUNTED_SENSORS', 'Mounting', 'SampleConverter',
-           'quaternion_from_rpy_deg', 'rotation_from_rpy_deg']
+           'quaternion_from_rpy_deg', 'rotation_from_rpy_deg', 'sensor_transforms']
 
 #: Sensors whose vectors are rotated by a mounting (``mounting.<sensor>_rpy_deg``).
 MOUNTED_SENSORS = ('imu', 'magnetometer')
@@ -95,6 +96,44 @@ def quaternion_from_rpy_deg(rpy_deg: Sequence[float]) -> np.ndarray:
     q = np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
                   cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
     return q if q[0] >= 0 else -q
+
+
+def sensor_transforms(values: Mapping[str, Any], stamp_ns: int) -> list[Transform]:
+    """
+    Return the static transforms of the sensor frames from base_link (``/tf_static``).
+
+    Parameters
+    ----------
+    values
+        Validated estimator or simulator parameters: ``frames.base_link``,
+        ``frames.imu``, ``frames.magnetometer``, ``frames.altimeter``, ``mounting.*`` and
+        ``geometry.*`` (the two schemas share these names).
+    stamp_ns
+        Their stamp.
+
+    Returns
+    -------
+    list of Transform
+        ``base_link -> imu`` (at ``geometry.imu_from_com_m``, axes by
+        ``mounting.imu_rpy_deg``), ``base_link -> magnetometer`` (axes by its mounting;
+        at the origin: its position does not matter in a uniform field and no parameter
+        gives it), ``base_link -> altimeter`` (at PA, ``geometry.altimeter_from_joint_m``
+        from the tether joint ``geometry.com_above_joint_m`` below HO, its x axis, the
+        beam of a sensor_msgs/Range, down along -h3).
+
+    """
+    base = values['frames.base_link']
+    altimeter_m = (np.asarray(values['geometry.altimeter_from_joint_m'], dtype=float)
+                   - [0.0, 0.0, values['geometry.com_above_joint_m']])
+    return [
+        Transform(stamp_ns, base, values['frames.imu'],
+                  np.asarray(values['geometry.imu_from_com_m'], dtype=float),
+                  quaternion_from_rpy_deg(values['mounting.imu_rpy_deg'])),
+        Transform(stamp_ns, base, values['frames.magnetometer'], np.zeros(3),
+                  quaternion_from_rpy_deg(values['mounting.magnetometer_rpy_deg'])),
+        Transform(stamp_ns, base, values['frames.altimeter'], altimeter_m,
+                  quaternion_from_rpy_deg([0.0, 90.0, 0.0])),
+    ]
 
 
 @dataclass(frozen=True)

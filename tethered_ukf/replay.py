@@ -5,7 +5,8 @@ The bag's input messages are fed to :class:`tethered_ukf.estimator.Estimator` in
 order (the order in which they arrived when recorded), by the same rule as the live node
 (:func:`tethered_ukf.scheduling.feed`): one estimate per IMU sample, the fusion horizon
 putting the other samples in stamp order. The estimates can be written to an MCAP bag
-(``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``), and when the bag
+(``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``, with ``/tf`` and
+``/tf_static``: :mod:`tethered_ukf.bag.tf`), and when the bag
 holds the simulator's truth they are scored against it (:mod:`tethered_ukf.evaluation`).
 
 Memory does not follow the bag's length but for a few hundred bytes per estimate: the
@@ -31,11 +32,12 @@ from threadpoolctl import threadpool_limits
 
 from . import bag
 from . import quaternion as quat
-from .conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS, INPUT_TYPES,
-                          OUTPUT_TYPES)
+from .bag.tf import odometry_transforms, TfWriter
+from .conversions import (estimate_messages, estimate_transforms, Frames,
+                          INPUT_TOPIC_PARAMETERS, INPUT_TYPES, OUTPUT_TYPES)
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
 from .evaluation import EstimateSeries, SeriesRecorder, TruthSeries
-from .mounting import SampleConverter
+from .mounting import SampleConverter, sensor_transforms
 from .output_dirs import WRITER_KEY
 from .scheduling import feed
 
@@ -215,15 +217,19 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
         outputs = output_topics(settings)
         started = time.perf_counter()
         with contextlib.ExitStack() as stack:
-            writer = None
+            writer = tf = None
             if out is not None:
                 declared = [(t, OUTPUT_TYPES[k], 'reliable') for k, t in outputs.items()]
+                declared += TfWriter.topics()
                 if copy_inputs:
                     declared += [(t, m, 'sensor') for t, m in wanted.items()]
                 writer = stack.enter_context(bag.BagWriter(out, declared, custom_data={
                     WRITER_KEY: 'replay',
                     'tethered_ukf.source_bag': str(reader.path),
                     'tethered_ukf.platform_motion': mode}))
+                tf = TfWriter(writer)
+                if settings.parameters['publish_sensor_tf']:
+                    tf.write_static(sensor_transforms(settings.parameters, start_ns), start_ns)
             for n, (topic, log_ns, record) in enumerate(reader.records(wanted)):
                 sensor = by_topic[topic]
                 try:
@@ -233,6 +239,8 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                     continue
                 e = feed(est, sensor, sample)
                 events.extend(est.pop_events())
+                if tf is not None and sensor == 'platform':
+                    tf.write(odometry_transforms(record, frames.anchor), log_ns)
                 if e is not None:
                     recorder.add(e)
                     if estimates is not None:
@@ -240,6 +248,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                     if writer is not None:
                         for key, msg in estimate_messages(e, frames).items():
                             writer.write(outputs[key], e.stamp_ns, msg)
+                        tf.write(estimate_transforms(e, frames))
                 if progress is not None and n % 2000 == 0:
                     progress((log_ns - start_ns) / span_ns)
             if writer is not None and copy_inputs:

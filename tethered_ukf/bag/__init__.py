@@ -33,8 +33,10 @@ from .arrays import TopicArrays
 from .errors import BagError, RecordError
 from .messages import (CLOCK, clock_message, IMU, imu_message, JOINT_STATE,
                        joint_state_message, MAGNETIC_FIELD, magnetic_field_message, ODOMETRY,
-                       odometry_message, POSE_STAMPED, pose_stamped_message, RANGE,
-                       range_message, serialize, topic_name, TYPESTORE)
+                       odometry_message, POSE_STAMPED, pose_stamped_message,
+                       POSE_WITH_COVARIANCE_STAMPED, pose_with_covariance_stamped_message,
+                       RANGE, range_message, serialize, topic_name, TYPESTORE,
+                       VECTOR3_STAMPED, vector3_stamped_message)
 from .reader import BagReader, ReadProblems
 from .records import (ClockRecord, ImuRecord, JointStateRecord, MagneticFieldRecord,
                       OdometryRecord, PoseRecord, RangeRecord, Record, record_from_cdr,
@@ -43,10 +45,12 @@ from .writer import BagWriter, QOS_PROFILES
 
 __all__ = [
     'CLOCK', 'IMU', 'JOINT_STATE', 'MAGNETIC_FIELD', 'ODOMETRY', 'POSE_STAMPED',
-    'QOS_PROFILES', 'RANGE', 'SUPPORTED_TYPES', 'TYPESTORE', 'BagError', 'BagReader',
+    'POSE_WITH_COVARIANCE_STAMPED', 'QOS_PROFILES', 'RANGE', 'VECTOR3_STAMPED',
+    'SUPPORTED_TYPES', 'TYPESTORE', 'BagError', 'BagReader',
     'BagWriter', 'ClockRecord', 'ImuRecord', 'ReadProblems', 'RecordError',
     'JointStateRecord', 'MagneticFieldRecord', 'OdometryRecord', 'PoseRecord', 'RangeRecord',
     'Record', 'TopicArrays', 'clock_message', 'imu_message', 'joint_state_message',
-    'magnetic_field_message', 'odometry_message', 'pose_stamped_message', 'range_message',
-    'record_from_cdr', 'record_from_message', 'serialize', 'topic_name',
+    'magnetic_field_message', 'odometry_message', 'pose_stamped_message',
+    'pose_with_covariance_stamped_message', 'range_message', 'record_from_cdr',
+    'record_from_message', 'serialize', 'topic_name', 'vector3_stamped_message',
 ]

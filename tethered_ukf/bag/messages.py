@@ -14,10 +14,11 @@ import numpy as np
 from rosbags.typesys import get_typestore, Stores
 
 __all__ = [
-    'CLOCK', 'IMU', 'JOINT_STATE', 'MAGNETIC_FIELD', 'ODOMETRY', 'POSE_STAMPED', 'RANGE',
-    'TYPESTORE', 'clock_message', 'imu_message', 'joint_state_message',
-    'magnetic_field_message', 'odometry_message', 'pose_stamped_message', 'range_message',
-    'serialize', 'topic_name',
+    'CLOCK', 'IMU', 'JOINT_STATE', 'MAGNETIC_FIELD', 'ODOMETRY', 'POSE_STAMPED',
+    'POSE_WITH_COVARIANCE_STAMPED', 'RANGE', 'TYPESTORE', 'VECTOR3_STAMPED', 'clock_message',
+    'imu_message', 'joint_state_message', 'magnetic_field_message', 'odometry_message',
+    'pose_stamped_message', 'pose_with_covariance_stamped_message', 'range_message',
+    'serialize', 'topic_name', 'vector3_stamped_message',
 ]
 
 #: The ROS 2 Jazzy message definitions of ``rosbags``.
@@ -29,6 +30,8 @@ MAGNETIC_FIELD = 'sensor_msgs/msg/MagneticField'
 RANGE = 'sensor_msgs/msg/Range'
 ODOMETRY = 'nav_msgs/msg/Odometry'
 POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
+POSE_WITH_COVARIANCE_STAMPED = 'geometry_msgs/msg/PoseWithCovarianceStamped'
+VECTOR3_STAMPED = 'geometry_msgs/msg/Vector3Stamped'
 CLOCK = 'rosgraph_msgs/msg/Clock'
 
 _T = TYPESTORE.types
@@ -294,6 +297,44 @@ def pose_stamped_message(stamp_ns: int, frame_id: str, position_m: Any,
         pose=_Pose(position=_Point(x=float(position_m[0]), y=float(position_m[1]),
                                    z=float(position_m[2])),
                    orientation=_quaternion(orientation_wxyz)))
+
+
+def pose_with_covariance_stamped_message(stamp_ns: int, frame_id: str, position_m: Any,
+                                         orientation_wxyz: Any, covariance: Any) -> Any:
+    """
+    Build a ``geometry_msgs/PoseWithCovarianceStamped``.
+
+    Parameters
+    ----------
+    stamp_ns
+        Header stamp, ns.
+    frame_id
+        Frame of the pose.
+    position_m
+        ``(3,)``.
+    orientation_wxyz
+        ``[w, x, y, z]``.
+    covariance
+        6 diagonal entries or 6x6 (x, y, z, rotation about x, y, z).
+
+    Returns
+    -------
+    object
+        The message.
+
+    """
+    return _T[POSE_WITH_COVARIANCE_STAMPED](
+        header=_header(stamp_ns, frame_id),
+        pose=_PoseWithCovariance(
+            pose=_Pose(position=_Point(x=float(position_m[0]), y=float(position_m[1]),
+                                       z=float(position_m[2])),
+                       orientation=_quaternion(orientation_wxyz)),
+            covariance=_covariance(covariance, 6)))
+
+
+def vector3_stamped_message(stamp_ns: int, frame_id: str, vector: Any) -> Any:
+    """Build a ``geometry_msgs/Vector3Stamped`` of ``vector`` (3,)."""
+    return _T[VECTOR3_STAMPED](header=_header(stamp_ns, frame_id), vector=_vector3(vector))
 
 
 def clock_message(stamp_ns: int) -> Any:

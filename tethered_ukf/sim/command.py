@@ -202,12 +202,31 @@ def _custom_data(sim: Any, scenario_params: Mapping[str, Any],
     }
 
 
+def _tf_sources(p: Mapping[str, Any]) -> dict[str, Any]:
+    """
+    Return topic -> a function of its record giving its transforms, for the bag's ``/tf``.
+
+    The platform odometry gives ``world -> platform -> tether_anchor``, the truth odometry
+    ``tether_anchor -> frames.truth_base_link`` (the estimator's TF owns ``base_link``).
+    """
+    from tethered_ukf import bag
+    from tethered_ukf.bag.tf import odometry_transforms, Transform
+
+    anchor, truth = p['frames.anchor'], p['frames.truth_base_link']
+    return {
+        bag.topic_name(p['topics.platform_odom']): lambda r: odometry_transforms(r, anchor),
+        bag.topic_name(p['topics.truth_odom']): lambda r: [Transform(
+            r.stamp_ns, anchor, truth, r.position_m, r.orientation_wxyz)],
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``tethered-ukf simulate``."""
     import numpy as np
     from tqdm import tqdm
 
     from tethered_ukf import bag
+    from tethered_ukf.bag.tf import TF_TOPICS, TfWriter
     from tethered_ukf.sim.parameters import load_scenario_parameters, load_sim_parameters
     from tethered_ukf.sim.scenario import Scenario
     from tethered_ukf.sim.simulator import Simulation, SimulationError
@@ -239,11 +258,13 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
 
     topics = SimTopics(sim)
+    tf_sources = _tf_sources(params)
     start = time.perf_counter()
     written = False
     keep: dict[str, list[Any]] = {k: [] for k in ('t', 'p', 'q', 'q1', 'q2', 'q3')}
     try:
-        with bag.BagWriter(out, [(s.topic, s.msgtype, s.qos) for s in topics.specs],
+        declared = [(s.topic, s.msgtype, s.qos) for s in topics.specs] + [TF_TOPICS[0]]
+        with bag.BagWriter(out, declared,
                            storage=args.storage, compress=not args.no_compression,
                            custom_data=_custom_data(sim, scenario_params,
                                                     _command_line(args))) as writer, \
@@ -262,8 +283,12 @@ def run(args: argparse.Namespace) -> int:
 
             # Log time is the delivery time (the stamp unless a sensor is delayed), and
             # the messages go in log-time order, as a recorder would have written them.
+            tf = TfWriter(writer)
             for log_ns, _, topic, msg in topics.delivered(recorded(sim.batches())):
                 writer.write(topic, log_ns, msg)
+                source = tf_sources.get(bag.topic_name(topic))
+                if source is not None:
+                    tf.write(source(bag.record_from_message(msg)), log_ns)
         written = True
     finally:
         if not written and out.exists():

@@ -134,6 +134,9 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
        read_only=True),
     _p('frames.base_link', 'base_link',
        'Helicopter body frame (FLU, origin at the centre of mass HO)', read_only=True),
+    _p('frames.truth_base_link', 'base_link_truth',
+       "The true body frame in the bags' /tf (tether_anchor -> it, from the truth "
+       "odometry): not base_link, which the estimator's TF owns", read_only=True),
     _p('frames.imu', 'imu_link', 'IMU frame, at the IMU, axes by mounting.imu_rpy_deg',
        read_only=True),
     _p('frames.magnetometer', 'magnetometer_link',
