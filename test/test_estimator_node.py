@@ -117,10 +117,15 @@ class Harness:
             message_class(m), t, RELIABLE if t == '/platform/odom' else sensor_qos())
             for t, m in TYPES.items()}
         self.clock = self.driver.create_publisher(message_class(bag.CLOCK), '/clock', RELIABLE)
-        self.received = {k: [] for k in ('odom', 'pose', 'tether', 'diagnostics')}
+        self.received = {k: [] for k in ('odom', 'pose', 'tether', 'pose_cov', 'tether_std',
+                                         'diagnostics')}
         for key, topic, msgtype in (('odom', '/tethered_ukf/odom', bag.ODOMETRY),
                                     ('pose', '/tethered_ukf/pose', bag.POSE_STAMPED),
                                     ('tether', '/tethered_ukf/tether', bag.JOINT_STATE),
+                                    ('pose_cov', '/tethered_ukf/pose_with_covariance',
+                                     bag.POSE_WITH_COVARIANCE_STAMPED),
+                                    ('tether_std', '/tethered_ukf/tether_std',
+                                     bag.VECTOR3_STAMPED),
                                     ('diagnostics', '/diagnostics',
                                      'diagnostic_msgs/msg/DiagnosticArray')):
             self.driver.create_subscription(message_class(msgtype), topic,
@@ -181,7 +186,8 @@ def live(flight):
     """Start a harness and play the first 6 s of the flight."""
     harness = Harness()
     harness.play(flight['ticks'][:600])
-    harness.spin_until(lambda: len(harness.received['tether']) >= 600 - LAG_SAMPLES, 60.0)
+    # tether_std is the last of each estimate's messages
+    harness.spin_until(lambda: len(harness.received['tether_std']) >= 600 - LAG_SAMPLES, 60.0)
     yield harness
     harness.close()
 
@@ -197,19 +203,26 @@ def matrix(covariance):
 @pytest.mark.ros
 def test_one_estimate_per_imu_sample_with_consistent_stamps_frames_and_covariances(live, flight):
     imu = [n for n, msgs in flight['ticks'][:600] if any(t == '/imu/data' for t, _, _ in msgs)]
-    odom, pose, tether = (live.received[k] for k in ('odom', 'pose', 'tether'))
+    odom, pose, tether, pose_cov, tether_std = (
+        live.received[k] for k in ('odom', 'pose', 'tether', 'pose_cov', 'tether_std'))
     assert len(tether) == len(odom) == len(pose) == len(imu) - LAG_SAMPLES == 600 - LAG_SAMPLES
+    assert len(pose_cov) == len(tether_std) == len(odom)
     stamps = [stamp_ns(m) for m in tether]
     # the data each estimate describes: every IMU sample once the horizon, a lag behind,
     # initialised the filter
     assert stamps == imu[LAG_SAMPLES:]
     assert [stamp_ns(m) for m in odom] == stamps == [stamp_ns(m) for m in pose]
     assert set(np.diff(stamps)) == {10 ** 7}          # 100 Hz
-    for o, p, j in zip(odom, pose, tether):
+    for o, p, j, pc, sd in zip(odom, pose, tether, pose_cov, tether_std):
         assert (o.header.frame_id, o.child_frame_id) == ('tether_anchor', 'base_link')
         assert p.header.frame_id == 'tether_anchor' and p.pose == o.pose.pose
-        assert j.header.frame_id == 'base_link' and list(j.name) == ['q1', 'q2', 'q3']
+        assert pc.header == o.header and pc.pose == o.pose
+        # the inputs' and the truth's names
+        assert j.header.frame_id == 'base_link'
+        assert list(j.name) == ['tether_q1', 'tether_q2', 'tether_q3']
         assert len(j.effort) == 3 and min(j.effort) > 0.0
+        assert sd.header == j.header
+        assert [sd.vector.x, sd.vector.y, sd.vector.z] == list(j.effort)
         for cov in (matrix(o.pose.covariance), matrix(o.twist.covariance)):
             scale = np.abs(cov).max()
             assert np.abs(cov - cov.T).max() <= 1e-12 * scale
@@ -219,6 +232,16 @@ def test_one_estimate_per_imu_sample_with_consistent_stamps_frames_and_covarianc
     assert odom[-1].pose.pose.position.z == pytest.approx(10.3, abs=0.05)
     # The standard deviations shrink from their initial values (2 deg, 0.5 m).
     assert tether[-1].effort[2] < 0.1 < tether[0].effort[2]
+
+
+@pytest.mark.ros
+def test_without_tf2_ros_the_node_runs_without_a_broadcaster(live):
+    try:
+        import tf2_ros  # noqa: F401
+    except ImportError:
+        assert live.node.tf_broadcaster is None     # and it estimated: the other tests
+    else:                                           # a Jazzy install
+        assert live.node.tf_broadcaster is not None
 
 
 @pytest.mark.ros
@@ -335,6 +358,9 @@ def test_reset_service_reinitialises_from_the_next_measurements(live, flight):
     client = live.driver.create_client(Trigger, '/estimator_node/reset')
     assert client.wait_for_service(timeout_sec=10.0)
     resets = live.node.est.counts.get('resets', 0)
+    # the diagnostics from the call on: the one that reports the reset may come before the
+    # play below ends, on a loaded machine
+    count = len(live.received['diagnostics'])
     future = client.call_async(Trigger.Request())
     assert live.spin_until(future.done, 10.0)
     assert future.result().success and 'reinitialises' in future.result().message
@@ -347,10 +373,34 @@ def test_reset_service_reinitialises_from_the_next_measurements(live, flight):
     restarted = live.received['tether'][before]
     assert restarted.effort[2] == pytest.approx(0.5, rel=0.05)
     assert len(live.received['tether']) == before + 100
-    count = len(live.received['diagnostics'])
     assert live.spin_until(lambda: any(
         'filter reset (requested on ~/reset)' in s.message
         for m in live.received['diagnostics'][count:] for s in m.status), 3.0)
+
+
+@pytest.mark.ros
+def test_set_state_service_takes_a_state_or_refuses_it_with_the_reason(live):
+    from rcl_interfaces.srv import SetParameters
+    client = live.driver.create_client(SetParameters, '/estimator_node/set_state')
+    assert client.wait_for_service(timeout_sec=10.0)
+
+    def call(**values):
+        request = SetParameters.Request(parameters=[
+            Parameter(name, value=value).to_parameter_msg() for name, value in values.items()])
+        future = client.call_async(request)
+        assert live.spin_until(future.done, 10.0)
+        return future.result().results
+
+    resets = live.node.est.counts['resets']
+    refused = call(q1_deg=1.0, q2_deg=0.5)
+    assert len(refused) == 2 and not any(r.successful for r in refused)
+    assert refused[0].reason == 'state not set: missing q3_m'
+    assert live.node.est.counts['resets'] == resets
+    done = call(q1_deg=1.0, q2_deg=0.5, q3_m=10.0, yaw_deg=20.0)
+    assert [r.successful for r in done] == [True] * 4
+    assert 'initialises from it' in done[0].reason
+    # reset, waiting for the next IMU sample (test_set_state.py: what it initialises to)
+    assert live.node.est.counts['resets'] == resets + 1 and not live.node.est.initialised
 
 
 @pytest.mark.ros

@@ -345,6 +345,7 @@ class Estimator:
         self._gated_since: dict[str, float] = {}
         self._gated_sample: dict[str, Sample] = {}
         self._carried_biases: tuple[np.ndarray, np.ndarray] | None = None
+        self._given_state: tuple[np.ndarray, np.ndarray] | None = None
         self.integrity.clear()
         if reason != 'start':
             self.counts['resets'] += 1
@@ -375,6 +376,48 @@ class Estimator:
 
     def _event(self, stamp_s: float, level: str, message: str) -> None:
         self._events.append(Event(stamp_s, level, message))
+
+    def set_state(self, tether: Any, quaternion_wxyz: Any) -> None:
+        """
+        Reinitialise from a given tether state and attitude (robot_localization's set_pose).
+
+        The filter resets and initialises at the next IMU sample at the horizon from these
+        instead of the encoders, magnetometer and altimeter (which it then fuses as usual),
+        with the ``initial.*`` standard deviations; the bias estimates, if the filter
+        ran, are carried over. Another reset before that drops the given state.
+
+        Parameters
+        ----------
+        tether
+            ``[q1, q2]`` rad and ``q3`` m.
+        quaternion_wxyz
+            Attitude, body to ENU, scalar first (normalised here).
+
+        Raises
+        ------
+        ValueError
+            A non-finite value, ``|q1|`` or ``|q2|`` of 90 deg or more, ``q3 <= 0``, or a
+            zero quaternion, with the reason.
+
+        """
+        p = np.asarray(tether, dtype=float)
+        q = np.asarray(quaternion_wxyz, dtype=float)
+        if p.shape != (3,) or q.shape != (4,):
+            raise ValueError('the state is q1, q2, q3 and a quaternion w, x, y, z')
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+            raise ValueError('the state is not finite')
+        if max(abs(p[0]), abs(p[1])) >= math.pi / 2 or p[2] <= 0.0:
+            raise ValueError('q1 and q2 must be within +-90 deg and q3 above 0 m')
+        if float(np.linalg.norm(q)) < 1e-9:
+            raise ValueError('the quaternion is zero')
+        carried = self._bias_estimate()
+        stamp = self._latest['imu'].stamp_s if self._latest['imu'] is not None else 0.0
+        self.reset('state set')
+        self._carried_biases = carried
+        self._given_state = (p, quat.normalise(q))
+        self._event(stamp, 'info', f'state set: q1 {math.degrees(p[0]):.2f} deg, q2 '
+                                   f'{math.degrees(p[1]):.2f} deg, q3 {p[2]:.2f} m; '
+                                   'initialising from it at the next IMU sample')
 
     def note(self, stamp_s: float, level: str, message: str) -> None:
         """Add an event of the caller's (``info``, ``warn``, ``error``): a finding outside."""
@@ -754,7 +797,8 @@ class Estimator:
 
     def _initialise(self, imu: ImuSample) -> None:
         first = self._recent
-        needed = ['encoders', 'magnetometer', 'altimeter']
+        given = self._given_state
+        needed = [] if given is not None else ['encoders', 'magnetometer', 'altimeter']
         if self.settings.platform_motion == 'known' and self._platform_sample is None:
             self.counts['ticks_waiting_for_sensors'] += 1
             return
@@ -763,21 +807,27 @@ class Estimator:
             return
         prm = self.settings.model
         v_platform, q_platform, known = self._platform(imu.stamp_s)
-        enc, mag, alt = first['encoders'], first['magnetometer'], first['altimeter']
-        accel = np.mean(self._accel_window, axis=0) if self._accel_window else imu.accel_m_s2
         carried = self._carried_biases
         biases = carried[0] if carried is not None else np.zeros(9)
-        try:
-            q = attitude_from_gravity_and_field(accel - biases[:3], mag.field_T - biases[6:],
-                                                prm.earth_field_enu_T)
-            q3 = tether_length_from_altimeter(alt.range_m, enc.q1_rad, enc.q2_rad, q,
-                                              q_platform, prm)
-        except ValueError as exc:
-            self.counts['initialisation_failures'] += 1
-            self._event(imu.stamp_s, 'warn', f'cannot initialise yet: {exc}')
-            return
+        if given is not None:       # set_state: the given tether state and attitude
+            (q1, q2, q3), q = given
+            self._given_state = None
+        else:
+            enc, mag, alt = first['encoders'], first['magnetometer'], first['altimeter']
+            q1, q2 = enc.q1_rad, enc.q2_rad
+            accel = (np.mean(self._accel_window, axis=0) if self._accel_window
+                     else imu.accel_m_s2)
+            try:
+                q = attitude_from_gravity_and_field(accel - biases[:3],
+                                                    mag.field_T - biases[6:],
+                                                    prm.earth_field_enu_T)
+                q3 = tether_length_from_altimeter(alt.range_m, q1, q2, q, q_platform, prm)
+            except ValueError as exc:
+                self.counts['initialisation_failures'] += 1
+                self._event(imu.stamp_s, 'warn', f'cannot initialise yet: {exc}')
+                return
         x0 = np.zeros(model.NX)
-        x0[model.P] = [enc.q1_rad, enc.q2_rad, q3]
+        x0[model.P] = [q1, q2, q3]
         x0[model.V] = v_platform
         x0[model.Q] = q
         s = self.settings
@@ -795,6 +845,7 @@ class Estimator:
         self.integrity.start(imu.stamp_s)
         self.counts['initialisations'] += 1
         self._event(imu.stamp_s, 'info',
-                    f'initialised: q1 {math.degrees(enc.q1_rad):.2f} deg, q2 '
-                    f'{math.degrees(enc.q2_rad):.2f} deg, q3 {q3:.2f} m, yaw '
+                    f'initialised{" from the state set" if given is not None else ""}: '
+                    f'q1 {math.degrees(q1):.2f} deg, q2 '
+                    f'{math.degrees(q2):.2f} deg, q3 {q3:.2f} m, yaw '
                     f'{math.degrees(quat.euler_from_quaternion(q)[2]):.1f} deg')

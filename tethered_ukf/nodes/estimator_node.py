@@ -20,7 +20,12 @@ Outputs (reliable, depth 10, stamped with the IMU sample each estimate describes
 its 6x6 covariance, twist in ``base_link``), ``tethered_ukf/pose`` (PoseStamped) and
 ``tethered_ukf/tether`` (JointState ``q1``, ``q2`` rad and ``q3`` m in ``position``, their
 standard deviations in ``effort``); ``/diagnostics`` at 1 Hz; service ``~/reset``
-(std_srvs/Trigger) reinitialises the filter from the next measurements.
+(std_srvs/Trigger) reinitialises the filter from the next measurements; ``~/set_state``
+(rcl_interfaces/SetParameters, the convention of :mod:`tethered_ukf.set_state`)
+reinitialises it from a given tether state and attitude. TF (``publish_tf``,
+when tf2_ros is importable): ``tether_anchor -> base_link`` at every estimate, the
+platform frame -> ``tether_anchor`` at every platform odometry message, and the static
+``base_link`` -> sensor frames of the mounting (``publish_sensor_tf``).
 
 Timing (README "Timing"). Subscriptions are raw, deserialised by ``rosbags`` as the
 offline replay reads a bag. Each message is converted and given to the estimator at once,
@@ -53,26 +58,31 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import TransformStamped
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.srv import SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
 from std_srvs.srv import Trigger
 from tethered_ukf import bag
+from tethered_ukf.bag.tf import odometry_transforms, Transform
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, validate_value
-from tethered_ukf.conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS,
-                                      INPUT_TYPES, OUTPUT_TYPES)
+from tethered_ukf.conversions import (estimate_messages, estimate_transforms, Frames,
+                                      INPUT_TOPIC_PARAMETERS, INPUT_TYPES, OUTPUT_TYPES)
 from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings, MEASUREMENT_ROWS
-from tethered_ukf.mounting import SampleConverter
+from tethered_ukf.mounting import SampleConverter, sensor_transforms
 from tethered_ukf.nodes.common import (descriptor, message_class, node_arguments, node_parser,
                                        RELIABLE_QOS, run_program, sensor_qos, StopSignals)
 from tethered_ukf.scheduling import feed
+from tethered_ukf.set_state import state_from_values
 from threadpoolctl import threadpool_info, threadpool_limits
 
-__all__ = ['EstimatorNode', 'blas_threads', 'main']
+__all__ = ['EstimatorNode', 'blas_threads', 'main', 'transform_stamped']
 
 _OK, _WARN, _ERROR = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN),
                       ord(DiagnosticStatus.ERROR))
@@ -122,6 +132,18 @@ def _python_value(value: Any) -> Any:
 def _percentile_ms(values: Iterable[float], q: float) -> float:
     data = np.fromiter(values, dtype=float)
     return float(np.percentile(data, q) * 1e3) if data.size else math.nan
+
+
+def transform_stamped(t: Transform) -> TransformStamped:
+    """Convert a :class:`~tethered_ukf.bag.tf.Transform` to the rclpy message tf2_ros sends."""
+    msg = TransformStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t.stamp_ns), 1_000_000_000)
+    msg.header.frame_id = t.parent
+    msg.child_frame_id = t.child
+    tr, rot = msg.transform.translation, msg.transform.rotation
+    tr.x, tr.y, tr.z = (float(v) for v in t.translation_m)
+    rot.w, rot.x, rot.y, rot.z = (float(v) for v in t.rotation_wxyz)
+    return msg
 
 
 def blas_threads() -> int:
@@ -189,7 +211,9 @@ class EstimatorNode(Node):
                                        RELIABLE_QOS)
             for key, msgtype in OUTPUT_TYPES.items()}
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE_QOS)
+        self.tf_broadcaster = self._start_tf()
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(SetParameters, '~/set_state', self._on_set_state)
 
         self.published = 0
         self.imu_gaps = 0
@@ -208,6 +232,24 @@ class EstimatorNode(Node):
             f'{self.settings.platform_motion}; inputs '
             + ', '.join(i.topic for i in self.inputs.values()) + '; outputs '
             + ', '.join(p.topic_name for p in self._outputs.values()))
+
+    def _start_tf(self) -> Any:
+        """Start the TF broadcasters when ``publish_tf`` asks and tf2_ros is installed."""
+        if not self.values['publish_tf']:
+            return None
+        try:
+            # Lazily: tf2_ros comes with a ROS install (tf2_ros_py), not with the PyPI
+            # wheels; without it the node runs, without TF.
+            from tf2_ros import StaticTransformBroadcaster, TransformBroadcaster
+        except ImportError as exc:
+            self.get_logger().warning(f'publish_tf: tf2_ros is not importable ({exc}); no '
+                                      'TF is broadcast (install ros-jazzy-tf2-ros-py)')
+            return None
+        if self.values['publish_sensor_tf']:
+            self._tf_static = StaticTransformBroadcaster(self)
+            self._tf_static.sendTransform([transform_stamped(t) for t in sensor_transforms(
+                self.values, self.get_clock().now().nanoseconds)])
+        return TransformBroadcaster(self)
 
     # -- parameters ---------------------------------------------------------------------
     def _declare(self, spec: ParamSpec) -> Any:
@@ -283,6 +325,12 @@ class EstimatorNode(Node):
             stats.last_accepted_wall_s = received
             if sensor == 'imu':
                 self._count_imu_gaps(sample.stamp_s)
+            elif sensor == 'platform' and self.tf_broadcaster is not None:
+                # platform -> anchor only: world -> platform is the odometry source's
+                self.tf_broadcaster.sendTransform([transform_stamped(t) for t in
+                                                   odometry_transforms(record,
+                                                                       self.frames.anchor,
+                                                                       False)])
         self._log_events()
         if estimate is not None:
             self._publish(estimate, received)
@@ -301,6 +349,9 @@ class EstimatorNode(Node):
         # The messages carry the IMU message's exact integer stamp (Estimate.stamp_ns).
         for key, msg in estimate_messages(estimate, self.frames).items():
             self._outputs[key].publish(bag.serialize(msg))
+        if self.tf_broadcaster is not None:
+            self.tf_broadcaster.sendTransform(
+                [transform_stamped(t) for t in estimate_transforms(estimate, self.frames)])
         wall = time.monotonic()
         latency_stamp = (self.get_clock().now().nanoseconds - estimate.stamp_ns) * 1e-9
         latency_wall = wall - received_s
@@ -344,6 +395,25 @@ class EstimatorNode(Node):
         self._log_events()
         response.success = True
         response.message = 'filter reset; it reinitialises from the next measurements'
+        return response
+
+    def _on_set_state(self, request: Any, response: Any) -> Any:
+        """Reinitialise from a given state (:mod:`tethered_ukf.set_state` convention)."""
+        try:
+            values = {p.name: parameter_value_to_python(p.value) for p in request.parameters}
+            tether, quaternion = state_from_values(values)
+            self.est.set_state(tether, quaternion)
+        except (ValueError, TypeError) as exc:
+            reason = f'state not set: {exc}'
+            self.get_logger().warning(f'~/set_state: {reason}')
+            ok = False
+        else:
+            reason, ok = 'state set; the filter initialises from it at the next IMU sample', True
+            self._last_imu_stamp = None
+            self._log_events()
+        response.results = [SetParametersResult(successful=ok, reason=reason)
+                            for _ in request.parameters] or [
+            SetParametersResult(successful=False, reason=reason)]
         return response
 
     # -- diagnostics ----------------------------------------------------------------------
