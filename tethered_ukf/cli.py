@@ -27,6 +27,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
              'the estimates against the paper'),
     'latency': ('tethered_ukf.commands.latency',
                 "measure the live node's output rate and latency from sensor stamp"),
+    'parameters': ('tethered_ukf.commands.parameters',
+                   "print a node's parameters (the README's tables) from its schema"),
 }
 
 
