@@ -404,6 +404,43 @@ def test_set_state_service_takes_a_state_or_refuses_it_with_the_reason(live):
 
 
 @pytest.mark.ros
+def test_lifecycle_without_autostart_waits_for_configure_and_activate(flight):
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    harness = Harness([Parameter('autostart', value=False)])
+    try:
+        get = harness.driver.create_client(GetState, '/estimator_node/get_state')
+        change = harness.driver.create_client(ChangeState, '/estimator_node/change_state')
+        assert get.wait_for_service(timeout_sec=10.0)
+
+        def call(client, request):
+            future = client.call_async(request)
+            assert harness.spin_until(future.done, 10.0)
+            return future.result()
+
+        assert call(get, GetState.Request()).current_state.label == 'unconfigured'
+        harness.play(flight['ticks'][:100])
+        # play waits for each tick's IMU message but the last one's
+        assert harness.spin_until(lambda: harness.node.inputs['imu'].received == 100, 10.0)
+        imu = harness.node.inputs['imu'].received
+        harness.spin_until(lambda: False, 0.2)      # whatever else is in flight
+        assert harness.received['tether'] == []
+        assert harness.node.est.rejected[('imu', 'inactive')] == imu
+        for transition in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+            assert call(change, ChangeState.Request(
+                transition=Transition(id=transition))).success
+        assert call(get, GetState.Request()).current_state.label == 'active'
+        # configure made a new estimator: nothing of the inactive time is left
+        assert not harness.node.est.rejected
+        harness.play(flight['ticks'][100:300])
+        harness.spin_until(lambda: len(harness.received['tether_std']) >= 200 - LAG_SAMPLES,
+                           60.0)
+        assert len(harness.received['tether']) == 200 - LAG_SAMPLES
+    finally:
+        harness.close()
+
+
+@pytest.mark.ros
 def test_estimates_carry_their_imu_stamp_exactly_even_in_unix_time(flight):
     # Float seconds of a Unix-time stamp are good to 0.24 us only; the header must still
     # be the IMU message's own stamp, to the nanosecond, for exact-time pairing.

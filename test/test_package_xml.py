@@ -52,6 +52,8 @@ TEST_KEYS = {
     'ament_flake8': 'ament_flake8',
     'ament_pep257': 'ament_pep257',
     'setuptools': 'python3-setuptools',
+    # the lifecycle services' types (rclpy.lifecycle uses them at run time too)
+    'lifecycle_msgs': 'lifecycle_msgs',
 }
 # Keys that ros/rosdistro's rosdep/python.yaml does not define (checked by hand): the
 # package defines them in rosdep/tethered_ukf.yaml, with the pip package they install.

@@ -399,6 +399,10 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        "Compare each input message's frame_id with frames.<sensor>: a mismatch is counted "
        'and warned about once per sensor (the sample is still used)', read_only=True),
     *MOUNTING_PARAMS,
+    _p('autostart', True,
+       'estimator_node is a lifecycle node: configure and activate it at start (false: it '
+       'waits, unconfigured, for ros2 lifecycle set ... configure, then activate)',
+       read_only=True),
     _p('publish_tf', True,
        'Broadcast TF live (when tf2_ros is installed): frames.anchor -> frames.base_link '
        "at every estimate, the platform odometry's child frame -> frames.anchor at every "

@@ -66,7 +66,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import parameter_value_to_python
 from std_srvs.srv import Trigger
 from tethered_ukf import bag
@@ -151,14 +151,21 @@ def blas_threads() -> int:
     return max([int(lib.get('num_threads', 1)) for lib in threadpool_info()] or [1])
 
 
-class EstimatorNode(Node):
+class EstimatorNode(LifecycleNode):
     """
     The estimator as a ROS 2 node (see the module documentation).
 
     Parameters
     ----------
     kwargs
-        Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+        Passed to :class:`rclpy.lifecycle.LifecycleNode` (``context``,
+        ``parameter_overrides``, ...).
+
+    A lifecycle node (``~/change_state``, ...): its topics, services and diagnostics
+    exist from the start, but input messages reach the estimator only while it is
+    active; they are counted as ``inactive`` rejections otherwise. ``configure`` makes a
+    new estimator from the current parameters, ``cleanup`` drops it. With ``autostart``
+    (default) it configures and activates itself at once, so ``ros2 run`` just works.
 
     Attributes
     ----------
@@ -226,12 +233,40 @@ class EstimatorNode(Node):
         self._node_time_at_diagnostics: float | None = None
         self._level = _OK
         self.create_timer(1.0, self._on_diagnostics, clock=self._steady)
+        self.active = False
+        if self.values['autostart']:
+            self.trigger_configure()
+            self.trigger_activate()
         self.get_logger().info(
             f'estimating at {self.settings.rate_hz:g} Hz on the '
             f'{"simulated" if self._use_sim_time() else "system"} clock, platform motion '
             f'{self.settings.platform_motion}; inputs '
             + ', '.join(i.topic for i in self.inputs.values()) + '; outputs '
             + ', '.join(p.topic_name for p in self._outputs.values()))
+
+    # -- lifecycle ----------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Make a new estimator from the current parameters."""
+        self.est = Estimator(self.settings)
+        self._last_imu_stamp = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Give the input messages to the estimator from now on."""
+        self.active = True
+        self.get_logger().info('active: estimating')
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop estimating; the filter keeps its state (a reactivation may reset it)."""
+        self.active = False
+        self.get_logger().info('inactive: input messages are counted, not estimated')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Drop the filter; configure makes a new one."""
+        self.est.reset('lifecycle cleanup')
+        return TransitionCallbackReturn.SUCCESS
 
     def _start_tf(self) -> Any:
         """Start the TF broadcasters when ``publish_tf`` asks and tf2_ros is installed."""
@@ -304,6 +339,9 @@ class EstimatorNode(Node):
         stats = self.inputs[sensor]
         stats.received += 1
         stats.window_received += 1
+        if not self.active:
+            self.est.reject(sensor, 'inactive')
+            return
         try:
             # The offline replay's deserialiser, and a quarter of rclpy's cost.
             record = bag.record_from_message(bag.TYPESTORE.deserialize_cdr(data, msgtype),
@@ -458,7 +496,9 @@ class EstimatorNode(Node):
         if clock_stopped and arriving and self._use_sim_time():
             reasons.append((_ERROR, 'node clock stopped: use_sim_time is set but /clock does '
                                     'not advance'))
-        if not est.initialised:
+        if not self.active:
+            reasons.append((_WARN, 'inactive (lifecycle): input messages are not estimated'))
+        elif not est.initialised:
             needed = ['imu', 'encoders', 'magnetometer', 'altimeter'] + (
                 ['platform'] if s.platform_motion == 'known' else [])
             missing = [x for x in needed if est.latest_stamp(x) is None]
