@@ -10,6 +10,18 @@
     frames:
       anchor: tether_anchor        # PS, ENU axes: parent frame of the pose
       base_link: base_link         # helicopter body, FLU, origin at the centre of mass
+      imu: imu_link                # the frame_id each input's messages should carry
+      magnetometer: magnetometer_link
+      altimeter: altimeter_link
+      encoders: base_link
+      check_frame_ids: true        # a mismatch is counted and warned about once
+    mounting:                      # sensor axes in base_link: roll, pitch, yaw [deg] of
+                                   # base_link -> frames.<sensor>, as tf2 / URDF give them
+      imu_rpy_deg: [0.0, 0.0, 0.0] # [180.0, 0.0, 0.0] for an FRD IMU
+      magnetometer_rpy_deg: [0.0, 0.0, 0.0]
+    autostart: true                # lifecycle: configure and activate at start
+    publish_tf: true               # live TF (tf2_ros): anchor -> base_link, platform -> anchor
+    publish_sensor_tf: true        # static base_link -> sensor frames (false with a URDF)
     topics:
       imu: imu/data
       encoders: tether/joint_states
@@ -19,7 +31,10 @@
       odom: tethered_ukf/odom
       pose: tethered_ukf/pose
       tether: tethered_ukf/tether
-    encoder_joint_names: [tether_q1, tether_q2]
+      pose_with_covariance: tethered_ukf/pose_with_covariance
+      tether_std: tethered_ukf/tether_std
+    encoder_joint_names: [tether_q1, tether_q2]  # input and output names of q1, q2
+    tether_length_joint_name: tether_q3          # output name of q3
     use_mag: true                  # false: no magnetometer (README "Sensor sets")
     use_altimeter: true            # false: no altimeter
     without_mag:

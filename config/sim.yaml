@@ -30,10 +30,15 @@
       platform: platform           # S, origin at the anchor PS
       anchor: tether_anchor        # PS, ENU axes: parent of the truth pose
       base_link: base_link         # helicopter body, FLU, origin at the centre of mass
+      truth_base_link: base_link_truth  # the truth's body frame in the bag's /tf
       imu: imu_link
       magnetometer: magnetometer_link
       altimeter: altimeter_link
       encoders: base_link
+    mounting:                      # sensor axes in base_link (roll, pitch, yaw, deg; as
+                                   # config/estimator.yaml): [180.0, 0.0, 0.0] mounts FRD
+      imu_rpy_deg: [0.0, 0.0, 0.0]
+      magnetometer_rpy_deg: [0.0, 0.0, 0.0]
     topics:
       imu: imu/data
       encoders: tether/joint_states

@@ -32,6 +32,7 @@ __all__ = [
     'ParamSpec',
     'ESTIMATOR_PARAMS',
     'GEOMETRY_PARAMS',
+    'MOUNTING_PARAMS',
     'WMM_PARAMS',
     'config_dir',
     'default_config_path',
@@ -391,6 +392,15 @@ GEOMETRY_PARAMS: tuple[ParamSpec, ...] = (
        low=9.7, high=9.9, read_only=True),
 )
 
+#: How the IMU and the magnetometer are mounted: the rotation of their axes from base_link
+#: (:mod:`tethered_ukf.mounting`); shared with the simulator, which can mount them so.
+MOUNTING_PARAMS: tuple[ParamSpec, ...] = tuple(
+    _p(f'mounting.{sensor}_rpy_deg', [0.0, 0.0, 0.0],
+       f'{what} axes in base_link: roll, pitch, yaw of the transform base_link -> '
+       f'frames.{sensor} (fixed axes x, y, z, as tf2 and URDF; [180, 0, 0] for an FRD '
+       'sensor)', 'deg', low=-360.0, high=360.0, length=3, read_only=True)
+    for sensor, what in (('imu', 'IMU'), ('magnetometer', 'Magnetometer')))
+
 #: Where and when the World Magnetic Model gives B0 (paper eq. 51); shared with the simulator.
 WMM_PARAMS: tuple[ParamSpec, ...] = (
     _p('wmm.model', 'WMM2010', 'World Magnetic Model release',
@@ -413,6 +423,31 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'Frame of the tether anchor PS, ENU axes: the pose parent', read_only=True),
     _p('frames.base_link', 'base_link',
        'Helicopter body frame (FLU, origin at the centre of mass HO)', read_only=True),
+    _p('frames.imu', 'imu_link', 'Frame id the IMU messages carry (mounted by '
+       'mounting.imu_rpy_deg)', read_only=True),
+    _p('frames.magnetometer', 'magnetometer_link', 'Frame id the magnetometer messages '
+       'carry (mounted by mounting.magnetometer_rpy_deg)', read_only=True),
+    _p('frames.altimeter', 'altimeter_link', 'Frame id the altimeter messages carry',
+       read_only=True),
+    _p('frames.encoders', 'base_link', 'Frame id the tether encoder JointState carries',
+       read_only=True),
+    _p('frames.check_frame_ids', True,
+       "Compare each input message's frame_id with frames.<sensor>: a mismatch is counted "
+       'and warned about once per sensor (the sample is still used)', read_only=True),
+    *MOUNTING_PARAMS,
+    _p('autostart', True,
+       'estimator_node is a lifecycle node: configure and activate it at start (false: it '
+       'waits, unconfigured, for ros2 lifecycle set ... configure, then activate)',
+       read_only=True),
+    _p('publish_tf', True,
+       'Broadcast TF live (when tf2_ros is installed): frames.anchor -> frames.base_link '
+       "at every estimate, the platform odometry's child frame -> frames.anchor at every "
+       'platform message; the replay always writes them into its output bag',
+       read_only=True),
+    _p('publish_sensor_tf', True,
+       'Also give the static transforms frames.base_link -> the sensor frames from the '
+       'mounting and the geometry (turn off when a URDF / robot_state_publisher gives them)',
+       read_only=True),
     _p('topics.imu', 'imu/data', 'sensor_msgs/Imu input, 100 Hz', read_only=True),
     _p('topics.encoders', 'tether/joint_states',
        'sensor_msgs/JointState input with the tether joint angles, 100 Hz', read_only=True),
@@ -424,9 +459,20 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _p('topics.odom', 'tethered_ukf/odom', 'nav_msgs/Odometry output', read_only=True),
     _p('topics.pose', 'tethered_ukf/pose', 'geometry_msgs/PoseStamped output', read_only=True),
     _p('topics.tether', 'tethered_ukf/tether',
-       'sensor_msgs/JointState output (q1, q2, q3)', read_only=True),
+       'sensor_msgs/JointState output: q1, q2 (rad), q3 (m) in position (named '
+       'encoder_joint_names and tether_length_joint_name)', read_only=True),
+    _p('topics.pose_with_covariance', 'tethered_ukf/pose_with_covariance',
+       'geometry_msgs/PoseWithCovarianceStamped output (the odometry pose and its '
+       'covariance)', read_only=True),
+    _p('topics.tether_std', 'tethered_ukf/tether_std',
+       'geometry_msgs/Vector3Stamped output: x, y, z the standard deviations of q1, q2 '
+       '(rad) and q3 (m)', read_only=True),
     _p('encoder_joint_names', ['tether_q1', 'tether_q2'],
-       'JointState names of the two tether joint angles q1, q2', length=2, read_only=True),
+       'JointState names of the two tether joint angles q1, q2 (input and output)',
+       length=2, read_only=True),
+    _p('tether_length_joint_name', 'tether_q3',
+       'JointState name of the tether length q3 in the tethered_ukf/tether output',
+       read_only=True),
     # Sensor switches, like imu_tools' use_mag (README "Sensor sets").
     _p('use_mag', True,
        'Fuse the magnetometer; false: heading from without_mag.initial_yaw_deg, then the '

@@ -6,7 +6,8 @@ order (the order in which they arrived when recorded), by the same rule as the l
 (:func:`tethered_ukf.scheduling.feed`): one estimate per IMU sample, the fusion horizon
 putting the other samples in stamp order. The estimates can be written to an MCAP bag
 (``tethered_ukf/odom``, ``tethered_ukf/pose``, ``tethered_ukf/tether``, with ``/diagnostics``
-and the NIS and innovations of :mod:`tethered_ukf.replay_diagnostics`), and when the bag
+and the NIS and innovations of :mod:`tethered_ukf.replay_diagnostics`, and ``/tf`` and
+``/tf_static``: :mod:`tethered_ukf.bag.tf`), and when the bag
 holds the simulator's truth they are scored against it (:mod:`tethered_ukf.evaluation`).
 
 Memory does not follow the bag's length but for a few hundred bytes per estimate: the
@@ -32,10 +33,12 @@ from threadpoolctl import threadpool_limits
 
 from . import bag
 from . import quaternion as quat
-from .conversions import (estimate_messages, Frames, INPUT_TOPIC_PARAMETERS, INPUT_TYPES,
-                          OUTPUT_TYPES, sample_from_record)
+from .bag.tf import odometry_transforms, TfWriter
+from .conversions import (estimate_messages, estimate_transforms, Frames,
+                          INPUT_TOPIC_PARAMETERS, INPUT_TYPES, OUTPUT_TYPES)
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
 from .evaluation import EstimateSeries, SeriesRecorder, TruthSeries
+from .mounting import SampleConverter, sensor_transforms
 from .output_dirs import WRITER_KEY
 from .replay_diagnostics import ReplayDiagnostics
 from .scheduling import feed
@@ -199,7 +202,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
             progress: Callable[[float], Any] | None, keep_estimates: bool) -> ReplayResult:
     topics = input_topics(settings)
     mode = settings.platform_motion
-    joint_names = settings.parameters['encoder_joint_names']
+    converter = SampleConverter.from_parameters(settings.parameters)
     frames = Frames.from_parameters(settings.parameters)
     with bag.BagReader(path) as reader:
         # a switched-off sensor (use_mag, use_altimeter false) is neither needed nor read
@@ -222,26 +225,31 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
         outputs = output_topics(settings)
         started = time.perf_counter()
         with contextlib.ExitStack() as stack:
-            writer = diagnostics = None
+            writer = diagnostics = tf = None
             if out is not None:
                 diagnostics = ReplayDiagnostics(settings, {by_topic[t]: t for t in wanted})
                 declared = [(t, OUTPUT_TYPES[k], 'reliable') for k, t in outputs.items()]
-                declared += diagnostics.declared()
+                declared += diagnostics.declared() + TfWriter.topics()
                 if copy_inputs:
                     declared += [(t, m, 'sensor') for t, m in wanted.items()]
                 writer = stack.enter_context(bag.BagWriter(out, declared, custom_data={
                     WRITER_KEY: 'replay',
                     'tethered_ukf.source_bag': str(reader.path),
                     'tethered_ukf.platform_motion': mode}))
+                tf = TfWriter(writer)
+                if settings.parameters['publish_sensor_tf']:
+                    tf.write_static(sensor_transforms(settings.parameters, start_ns), start_ns)
             for n, (topic, log_ns, record) in enumerate(reader.records(wanted)):
                 sensor = by_topic[topic]
                 try:
-                    sample = sample_from_record(sensor, record, joint_names)
+                    sample = converter.convert(est, sensor, record)
                 except bag.RecordError as exc:    # e.g. 'missing joint names'
                     est.reject(sensor, exc.reason)
                     continue
                 e = feed(est, sensor, sample)
                 events.extend(est.pop_events())
+                if tf is not None and sensor == 'platform':
+                    tf.write(odometry_transforms(record, frames.anchor), log_ns)
                 if e is not None:
                     recorder.add(e)
                     if estimates is not None:
@@ -251,6 +259,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                             writer.write(outputs[key], e.stamp_ns, msg)
                         for topic_out, stamp_ns, msg in diagnostics.estimate(e, est):
                             writer.write(topic_out, stamp_ns, msg)
+                        tf.write(estimate_transforms(e, frames))
                 if progress is not None and n % 2000 == 0:
                     progress((log_ns - start_ns) / span_ns)
             if writer is not None:
