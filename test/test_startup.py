@@ -48,7 +48,8 @@ def test_every_command_is_listed_by_help_and_builds_its_options():
                           capture_output=True, text=True, timeout=120)
     from tethered_ukf.cli import build_parser, COMMANDS
     for name in COMMANDS:
-        assert f'    {name} ' in done.stdout
+        # argparse puts a long name's help on the next line
+        assert f'    {name} ' in done.stdout or f'    {name}\n' in done.stdout
     # with every module loaded, each command parses its own options
     parser = build_parser(every_command=True)
     assert parser.parse_args(['bench', '--repeats', '5']).repeats == 5

@@ -202,6 +202,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
             progress: Callable[[float], Any] | None, keep_estimates: bool) -> ReplayResult:
     topics = input_topics(settings)
     mode = settings.platform_motion
+    joint_names = settings.parameters['encoder_joint_names']
     converter = SampleConverter.from_parameters(settings.parameters)
     frames = Frames.from_parameters(settings.parameters)
     with bag.BagReader(path) as reader:
@@ -229,7 +230,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
             if out is not None:
                 diagnostics = ReplayDiagnostics(settings, {by_topic[t]: t for t in wanted})
                 declared = [(t, OUTPUT_TYPES[k], 'reliable') for k, t in outputs.items()]
-                declared += diagnostics.declared() + TfWriter.topics()
+                declared += diagnostics.declared() + list(TfWriter.topics())
                 if copy_inputs:
                     declared += [(t, m, 'sensor') for t, m in wanted.items()]
                 writer = stack.enter_context(bag.BagWriter(out, declared, custom_data={
