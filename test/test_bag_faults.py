@@ -175,14 +175,17 @@ def test_a_cut_mcap_is_salvaged_up_to_its_last_whole_chunk(simulated, clean, tmp
         assert sum(reader.message_count(t) for t in reader.topics) == expected
         assert len(reader.problems.damage) == 1
         assert f'truncated after {expected} messages' in reader.problems.damage[0]
+        imu = reader.message_count('imu/data')
     out = tmp_path / 'estimates'
     code, summary, warnings, _ = run(capsys, damaged, '--out', out, '--platform', 'known')
     assert code == 0
     assert len(warnings) == 1
     assert f'{mcap.name}: truncated after {expected} messages' in warnings[0]
     assert summary['bag_problems']['damage'] == [warnings[0].split(f'{damaged}: ', 1)[1]]
-    # Whole chunks of 1 MiB hold about 4.7 s of this bag.
-    assert summary['estimates'] == pytest.approx(expected / 5.21 - LAG_SAMPLES, abs=5)
+    # One estimate per salvaged IMU sample, but for the fusion lag at the end (the
+    # whole chunks of 1 MiB hold a few seconds of this bag each).
+    assert imu > 200
+    assert summary['estimates'] == pytest.approx(imu - LAG_SAMPLES, abs=2)
     assert summary['rms']['q1_deg'] < 0.2
     # Every estimate but those of the last instants matches the undamaged replay.
     result = replay(damaged, settings())
