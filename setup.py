@@ -72,6 +72,7 @@ setup(
         'console_scripts': [
             'tethered-ukf = tethered_ukf.cli:main',
             'sim_node = tethered_ukf.nodes.sim_node:main',
+            'controller_node = tethered_ukf.nodes.controller_node:main',
             'estimator_node = tethered_ukf.nodes.estimator_node:main',
             'bag_player = tethered_ukf.nodes.bag_player:main',
             'recorder = tethered_ukf.nodes.recorder:main',

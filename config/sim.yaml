@@ -44,6 +44,7 @@
       truth_tether: sim/truth/tether
       truth_biases: sim/truth/biases
       clock: /clock
+      tether_command: tether_controller/command   # in, closed loop (controller_node)
     encoder_joint_names: [tether_q1, tether_q2]
     vehicle:                       # a small (13 kg) helicopter
       mass_kg: 13.0

@@ -17,6 +17,7 @@ NODES = {
     'sim_node': ['--ros-args -p NAME:=VALUE', 'sim.yaml', 'real_time_factor', 'scenario',
                  'controller.*', 'tethered_ukf/sim/parameters.py'],
     'bag_player': ['--ros-args', '--rate', '--clock'],
+    'controller_node': ['--ros-args', 'tethered_ukf/odom', 'tether_controller/command'],
     'recorder': ['--ros-args', '--out', '--topics'],
 }
 

@@ -165,7 +165,6 @@ def test_without_arguments_it_runs_experiment1_in_real_time_and_stops_on_ctrl_c(
 
 @pytest.mark.parametrize('args, message', [
     (['-p', 'rates.imu_hz:=300'], 'must divide physics_rate_hz'),
-    (['-p', 'scenario:=experiment2'], 'on truth feedback: give -p scenario:=FILE'),
     (['-p', 'real_time_factor:=3'], 'decimal point'),
     (['-p', 'scenario:=nope'], "no scenario 'nope'"),
 ])
@@ -195,3 +194,63 @@ def test_loop_restarts_the_scenario_with_stamps_that_keep_increasing(tmp_path, l
     steps = np.diff(stamps)
     # Continuous across the restarts: every step a whole tick (best effort may drop one).
     assert (steps > 0).all() and (steps % 10 ** 7 == 0).all() and np.median(steps) == 10 ** 7
+
+
+def test_closed_loop_holds_trim_until_the_first_command_then_flies_on_the_commands(tmp_path,
+                                                                                  listener):
+    from nav_msgs.msg import Odometry
+    scenario = tmp_path / 'closed.yaml'
+    scenario.write_text(default_config_path('experiment2.yaml').read_text()
+                        .replace('duration_s: 70.0', 'duration_s: 3.0'))
+    wanted = {t: topics()[t] for t in ('/imu/data', '/sim/truth/odom', '/clock')}
+    ears = listener(wanted)
+    commands = ears.node.create_publisher(Odometry, '/tether_controller/command', RELIABLE)
+    epoch_ns = 1000 * 10 ** 9                     # config/sim.yaml epoch_s
+    # It waits for this IMU subscriber and for the command publisher.
+    process = start('-p', f'scenario:={scenario}', '-p', 'real_time_factor:=1.0',
+                    '-p', 'wait_for_subscribers:=1')
+    sent = []
+
+    def command():
+        """Answer each /clock: nothing before 1 s, the trim input, PH 1 m low from 2 s."""
+        got = ears.received['/clock']
+        if not got or (sent and sent[-1] == got[-1][1]):
+            return
+        stamp = got[-1][1]
+        t = (stamp - epoch_ns) * 1e-9
+        if t < 1.0:
+            return
+        msg = Odometry()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10 ** 9)
+        msg.header.frame_id, msg.child_frame_id = 'tether_anchor', 'base_link'
+        msg.pose.pose.orientation.w = 1.0
+        # The first is not a state: counted and not flown.
+        msg.pose.pose.position.z = float('nan') if not sent else 10.0 if t < 2.0 else 9.0
+        commands.publish(msg)
+        sent.append(stamp)
+
+    def running():
+        command()
+        return process.poll() is None
+    ears.spin_while(running, 120.0)
+    ears.spin_while(lambda: True, 0.5)
+    status, _, err = finish(process)
+    assert status == 0, err
+    assert 'closed loop on the commands of /tether_controller/command' in err
+    summary = [line for line in err.splitlines() if 'closed loop:' in line]
+    assert summary and ' 1 rejected' in summary[0], err
+    numbers = summary[0].split('closed loop: ')[1]
+    received = int(numbers.split(' commands received')[0])
+    flown = int(numbers.split('; ')[1].split(' controller steps')[0])
+    held = int(numbers.split('on them, ')[1].split(' held trim')[0])
+    # All but the answers to the last ticks, which come after the end.
+    assert len(sent) - 6 <= received <= len(sent) - 1 and received > 50, (summary, len(sent))
+    # 300 controller steps and the reference at 0 s; the first second at least held.
+    assert flown + held == 301 and held >= 100 and flown > 50, summary
+    truth = [(s, m.pose.pose.position.z) for _, s, m in ears.received['/sim/truth/odom']]
+    assert len(truth) > 250
+    early = [z for s, z in truth if s - epoch_ns < 2 * 10 ** 9]
+    # Held trim, then the trim input itself: the hover stays exact, 10.3 m up (L + d).
+    assert early and max(abs(z - 10.3) for z in early) < 1e-3, early[-1]
+    # Told PH is 1 m too low, the hover controller climbs.
+    assert truth[-1][1] > 10.3 + 0.02, truth[-1]

@@ -17,6 +17,20 @@ after the IMU messages taken meanwhile, as a real driver delivers it
 (``config/sim_realistic_timing.yaml``).
 At the scenario's end it exits (or starts again with ``loop``); Ctrl-C stops it cleanly.
 
+Closed loop. On a scenario with ``feedback: estimate`` (``experiment2``) the hover
+controller flies on the commands of ``controller_node`` (``topics.tether_command``,
+nav_msgs/Odometry, layout in :mod:`tethered_ukf.nodes.controller_node`), with the
+scenario's held length straight above the anchor as its position reference, as the
+offline loop :mod:`tethered_ukf.closed_loop` does. The simulation then steps one tick
+(10 ms) at a time, and each controller step waits for its instant's wall-clock time, so
+that the controller has had the previous tick's estimate to answer; it flies on the
+newest command received. Until the first command arrives it holds the trim command
+(:meth:`~tethered_ukf.tether_control.TetherController.hold_input`), as the offline loop
+does before the first estimate; a command that stops coming is held as it was. With
+``wait_for_subscribers`` it also waits for a publisher of the commands. At each run's end
+it logs the commands received, the steps flown on them and held, and how old (simulated
+time since the estimate's stamp) the commands flown on were.
+
 No maths here: the node steps the very :class:`~tethered_ukf.sim.simulator.Simulation`
 that ``tethered-ukf simulate`` writes to bags, and publishes the same serialised messages.
 """
@@ -28,6 +42,7 @@ import threading
 import time
 from typing import Any
 
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -36,13 +51,15 @@ from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 
 from tethered_ukf import bag
+from tethered_ukf import quaternion as quat
 from tethered_ukf.config import ConfigError, validate_value
 from tethered_ukf.nodes.common import descriptor, message_class, node_arguments, node_parser
-from tethered_ukf.sim.parameters import (check_sim_parameters, load_sim_parameters,
-                                         resolve_scenario_path, SIM_PARAMS)
+from tethered_ukf.sim.controller import ControllerInput
+from tethered_ukf.sim.parameters import check_sim_parameters, load_sim_parameters, SIM_PARAMS
 from tethered_ukf.sim.scenario import Scenario
 from tethered_ukf.sim.simulator import Simulation, SimulationError
 from tethered_ukf.sim.topics import CLOCK, SimTopics
+from tethered_ukf.tether_control import TetherController
 
 __all__ = ['SimNode', 'main']
 
@@ -63,7 +80,7 @@ class SimNode(Node):
     tethered_ukf.config.ConfigError
         A bad parameter or scenario.
     tethered_ukf.sim.simulator.SimulationError
-        A scenario the simulator cannot run (estimate feedback).
+        A scenario the simulator cannot run.
 
     """
 
@@ -88,14 +105,23 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.scenario = Scenario.load(values['scenario'])
-        if self.scenario.feedback == 'estimate':
-            # Say how to do it with this node's parameters, not the simulator's generic way.
-            raise ConfigError(
-                f'scenario {self.scenario.name!r} closes the loop on the estimate (feedback: '
-                'estimate), which needs the estimator in the loop; sim_node runs on truth '
-                'feedback: give -p scenario:=FILE, a copy of '
-                f'{resolve_scenario_path(values["scenario"])} with feedback: truth')
-        self.sim = Simulation(values, self.scenario)
+        #: Closed loop: the hover controller flies on controller_node's commands.
+        self.closed_loop = self.scenario.feedback == 'estimate'
+        # The pace of the current run: wall time of a simulated instant (both s).
+        self._anchor = (time.monotonic(), 0.0)
+        self._epoch_ns = 0
+        self._command: tuple[int, ControllerInput] | None = None
+        self.loop_counts = {'commands': 0, 'rejected': 0, 'flown': 0, 'held': 0}
+        self._ages_s: list[float] = []
+        self._command_sub = None
+        if self.closed_loop:
+            self._tether = TetherController(self.scenario.tether_length_m)
+            self.sim = Simulation(values, self.scenario, feedback=self._feedback)
+            self._command_sub = self.create_subscription(
+                message_class(bag.ODOMETRY), values['topics.tether_command'], self._on_command,
+                _QOS['reliable'])
+        else:
+            self.sim = Simulation(values, self.scenario)
         self.topics = SimTopics(self.sim)
         self._topic_pubs = {
             spec.topic: self.create_publisher(message_class(spec.msgtype), spec.topic,
@@ -108,7 +134,70 @@ class SimNode(Node):
             f'scenario {self.scenario.name} ({self.scenario.description}), '
             f'{self.sim.duration_s:g} s, seed {self.sim.seed}'
             f'{", ideal sensors" if self.sim.ideal_sensors else ""}, '
-            f'real-time factor {self._rtf_text()}')
+            f'real-time factor {self._rtf_text()}'
+            + (f'; closed loop on the commands of {self._command_sub.topic_name}'
+               if self.closed_loop else ''))
+        if self.closed_loop and self.real_time_factor <= 0.0:
+            self.get_logger().warning('closed loop at an unlimited rate: the commands lag '
+                                      'the simulation by as much as it outpaces them')
+
+    def _on_command(self, msg: Any) -> None:
+        """Keep the newest command (spin thread); a non-finite one is counted, not flown."""
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        p, o = msg.pose.pose.position, msg.pose.pose.orientation
+        v, w = msg.twist.twist.linear, msg.twist.twist.angular
+        joint = np.array([p.x, p.y, p.z])
+        q = np.array([o.w, o.x, o.y, o.z])
+        values = np.concatenate([joint, q, [v.x, v.y, v.z, w.x, w.y, w.z]])
+        length = float(np.linalg.norm(joint))
+        norm = float(np.linalg.norm(q))
+        if not np.all(np.isfinite(values)) or length < 1e-6 or norm < 1e-6:
+            self.loop_counts['rejected'] += 1
+            if self.loop_counts['rejected'] == 1:
+                self.get_logger().warning(
+                    f'command stamped {stamp} ns not flown (counted, logged once): '
+                    'non-finite, zero tether or zero quaternion')
+            return
+        self.loop_counts['commands'] += 1
+        q = q / norm
+        current = self._command
+        if current is not None and current[0] >= stamp:
+            return                                  # an older command after a newer one
+        self._command = (stamp, ControllerInput(
+            position_m=joint, velocity_m_s=quat.rotate(q, np.array([v.x, v.y, v.z])),
+            quaternion=q, rates_rad_s=np.array([w.x, w.y, w.z]),
+            tether_direction=joint / length,
+            position_reference_m=self._tether.position_reference_m.copy()))
+
+    def _feedback(self, t_s: float, state: list[float]) -> ControllerInput:
+        """Return the hover controller's input at simulated time ``t_s`` (closed loop)."""
+        rtf = self.real_time_factor
+        if rtf > 0.0:
+            # Wait for the instant: the controller answers the previous tick meanwhile.
+            anchor_wall, anchor_sim = self._anchor
+            delay = anchor_wall + (t_s - anchor_sim) / rtf - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+        command = self._command
+        now_ns = self._epoch_ns + round(t_s * 1e9)
+        if command is None or not self._epoch_ns <= command[0] <= now_ns:
+            self.loop_counts['held'] += 1
+            return self._tether.hold_input(self.scenario.yaw_reference(t_s))
+        self.loop_counts['flown'] += 1
+        self._ages_s.append((now_ns - command[0]) * 1e-9)
+        return command[1]
+
+    def closed_loop_summary(self) -> str:
+        """Say what the run's controller steps flew on (closed loop)."""
+        c = self.loop_counts
+        ages = np.array(self._ages_s)
+        text = (f'closed loop: {c["commands"]} commands received, {c["rejected"]} rejected; '
+                f'{c["flown"]} controller steps flown on them, {c["held"]} held trim')
+        if len(ages):
+            text += (f'; command age (simulated time since its estimate) median '
+                     f'{np.median(ages) * 1e3:.0f} ms, p99 '
+                     f'{np.percentile(ages, 99) * 1e3:.0f} ms, max {ages.max() * 1e3:.0f} ms')
+        return text
 
     def _rtf_text(self) -> str:
         return f'{self.real_time_factor:g}x' if self.real_time_factor > 0 else 'unlimited'
@@ -132,10 +221,15 @@ class SimNode(Node):
         wanted = self.params['wait_for_subscribers']
         if wanted <= 0:
             return True
+        commands = self._command_sub
         self.get_logger().info(f'waiting for {wanted} subscriber(s) on '
-                               f'{self._imu_publisher.topic_name}')
+                               f'{self._imu_publisher.topic_name}'
+                               + (f' and a publisher on {commands.topic_name}'
+                                  if commands is not None else ''))
         while rclpy.ok(context=self.context):
-            if self._imu_publisher.get_subscription_count() >= wanted:
+            if (self._imu_publisher.get_subscription_count() >= wanted
+                    and (commands is None
+                         or self.count_publishers(commands.topic_name) >= 1)):
                 return True
             time.sleep(0.05)
         return False
@@ -162,6 +256,8 @@ class SimNode(Node):
             wall = time.monotonic() - start
             log.info(f'scenario {self.scenario.name} done: {sim.duration_s:g} s simulated in '
                      f'{wall:.2f} s ({sim.duration_s / max(wall, 1e-9):.1f}x real time)')
+            if self.closed_loop:
+                log.info(self.closed_loop_summary())
             if not self.params['loop']:
                 return 0
             epoch += run_ns
@@ -170,7 +266,14 @@ class SimNode(Node):
         pubs, clock = self._topic_pubs, self._clock
         anchor_wall = time.monotonic()
         anchor_sim = 0.0
-        batches = self.sim.batches(ticks_per_batch=10, epoch_ns=epoch_ns)
+        self._anchor = (anchor_wall, anchor_sim)
+        self._epoch_ns = epoch_ns
+        self._command = None                        # a new run: no command of it yet
+        self.loop_counts.update(commands=0, rejected=0, flown=0, held=0)
+        self._ages_s = []
+        # Closed loop: one tick at a time, so that no step is simulated before its time.
+        batches = self.sim.batches(ticks_per_batch=1 if self.closed_loop else 10,
+                                   epoch_ns=epoch_ns)
         # Each message goes out at its delivery time (its stamp unless timing.* delays the
         # sensor), /clock at every tick before the messages due then.
         for delivery, stamp, topic, msg in self.topics.delivered(batches, clock=True):
@@ -180,6 +283,7 @@ class SimNode(Node):
             if self._rate_changed.is_set():
                 self._rate_changed.clear()
                 anchor_wall, anchor_sim = time.monotonic(), t_sim
+                self._anchor = (anchor_wall, anchor_sim)
                 self.get_logger().info(f'real-time factor {self._rtf_text()}')
             rtf = self.real_time_factor
             if rtf > 0.0:
@@ -205,7 +309,9 @@ def main(args: list[str] | None = None) -> int:
         'sim_node', 'The tethered-helicopter simulator, live: publishes the sensor topics, '
         'the platform odometry, the truth and /clock, paced at real_time_factor; the '
         'scenario parameter is a shipped name (experiment1, experiment2, hover) or a '
-        'scenario file.', SIM_PARAMS, 'sim.yaml', 'tethered_ukf/sim/parameters.py'), args)
+        'scenario file; on one with feedback: estimate (experiment2) the hover controller '
+        'flies on the commands of controller_node (topics.tether_command).', SIM_PARAMS,
+        'sim.yaml', 'tethered_ukf/sim/parameters.py'), args)
     rclpy.init(args=args)
     node = None
     spinner = None

@@ -161,6 +161,9 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
        'sensor_msgs/JointState: drawn sensor biases and noise standard deviations, SI',
        read_only=True),
     _p('topics.clock', '/clock', 'rosgraph_msgs/Clock (sim_node only)', read_only=True),
+    _p('topics.tether_command', 'tether_controller/command',
+       'nav_msgs/Odometry in (sim_node in closed loop, feedback: estimate): the input '
+       'of the hover controller, from controller_node', read_only=True),
     _p('encoder_joint_names', ['tether_q1', 'tether_q2'],
        'JointState names of the two tether joint angles q1, q2', length=2, read_only=True),
     # Vehicle: a small (12-15 kg) helicopter.
