@@ -2,6 +2,8 @@
 # `make test`. Each creates .venv with what it needs when it is missing.
 
 PYTHON ?= python3
+# `make demo SCENARIO=experiment2`: the closed loop, flown on the estimate.
+SCENARIO ?= experiment1
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat setup.py | cksum | cut -d' ' -f1)
@@ -23,7 +25,7 @@ $(STAMP): setup.py setup.cfg package.xml
 	@touch $@
 
 demo: $(STAMP)
-	$(BIN)/tethered-ukf demo
+	$(BIN)/tethered-ukf demo --scenario $(SCENARIO)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -14,6 +14,16 @@ Table II, compares them with the offline replay of the same flight (the shipped 
 ``bags/experiment1_seed1``, or a fresh simulation when the bag is missing), replays that
 flight once more with the platform motion unknown (Table II's second row), and writes
 Figs. 3, 4 and 7 of those replays.
+
+``--scenario experiment2`` closes the loop live: ``controller_node`` flies the helicopter
+on the estimate (``estimator_node`` with the platform motion unknown, as in the paper),
+sim_node takes its commands (sim_node waits for its publisher too), and the recorder also
+records the truth and the commands. The demo then prints the RMS errors of the recorded
+estimates beside the paper's Table III, and how well the tether was kept vertical, judged
+on the recorded truth by :func:`tethered_ukf.closed_loop.verticality` (RMS and worst
+inclination, time back under 1 deg after each platform move, length error), next to the
+offline closed loop of the same seed (:func:`tethered_ukf.closed_loop.run_closed_loop`,
+unless ``--no-offline``).
 """
 
 from __future__ import annotations
@@ -39,18 +49,31 @@ from ..conversions import TETHER_NAMES
 from ..estimator import EstimatorSettings
 from ..evaluation import EstimateSeries, pair_by_stamp, series_from_outputs
 
-__all__ = ['SHIPPED_BAG', 'add_arguments', 'compare', 'recorded_diagnostics',
-           'recorded_estimates', 'run']
+__all__ = ['SCENARIOS', 'SHIPPED_BAG', 'add_arguments', 'compare', 'recorded_diagnostics',
+           'recorded_estimates', 'recorded_verticality', 'run']
 
 #: The shipped bag of experiment 1 (seed 1).
 SHIPPED_BAG = Path(__file__).resolve().parents[2] / 'bags' / 'experiment1_seed1'
 _DEG = 180.0 / math.pi
+#: The scenarios the demo runs, with their default real-time factors: the closed loop at
+#: 1x, since its commands answer in wall time and a loaded machine lags them the more the
+#: faster the simulation runs.
+SCENARIOS = {'experiment1': 3.0, 'experiment2': 1.0}
+#: The commands' topic (controller_node to sim_node).
+COMMAND_TOPIC = '/tether_controller/command'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``demo`` options."""
-    parser.add_argument('--rate', type=float, default=3.0,
-                        help='real-time factor of the simulation (default 3)')
+    parser.add_argument('--scenario', choices=sorted(SCENARIOS), default='experiment1',
+                        help='experiment1 (default): estimator and recorder beside the '
+                             'simulator; experiment2: the closed loop, with controller_node '
+                             'flying on the estimate')
+    parser.add_argument('--rate', type=float, default=None,
+                        help='real-time factor of the simulation (default 3 for experiment1, '
+                             '1 for experiment2)')
+    parser.add_argument('--no-offline', action='store_true',
+                        help='experiment2: skip the offline closed loop of the same seed')
     parser.add_argument('--out', type=Path, default=Path('out/demo'),
                         help='directory for the recorded bag, logs and figures '
                              '(default out/demo; its previous run is replaced)')
@@ -183,31 +206,40 @@ def _flight_bag(out: Path) -> Path:
     return path
 
 
-def _live_run(out: Path, rate: float) -> tuple[float, dict[str, int | None]]:
-    """Run the three nodes; return the wall time and their exit statuses."""
+def _live_run(out: Path, rate: float, scenario: str = 'experiment1',
+              ) -> tuple[float, dict[str, int | None], list[str]]:
+    """Run the nodes; return the wall time, their exit statuses and sim_node's log lines."""
     from ..sim.scenario import Scenario
-    duration_s = Scenario.load('experiment1').duration_s
+    duration_s = Scenario.load(scenario).duration_s
+    closed = scenario == 'experiment2'
     live = out / 'live'
     python = sys.executable
     env = node_environment()
     recorded = ['/tethered_ukf/odom', '/tethered_ukf/pose', '/tethered_ukf/tether',
                 '/sim/truth/odom', '/sim/truth/tether', '/sim/truth/biases', '/imu/data',
                 '/diagnostics:diagnostic_msgs/msg/DiagnosticArray']
-    print(f'live: sim_node (experiment1, seed 1, {duration_s:g} s at {rate:g}x real time) -> '
-          f'estimator_node (use_sim_time) -> recorder ({live}); ROS_DOMAIN_ID '
-          f'{env["ROS_DOMAIN_ID"]}, logs in {out / "logs"}', flush=True)
+    if closed:
+        recorded.append(COMMAND_TOPIC)
+    print(f'live: sim_node ({scenario}, seed 1, {duration_s:g} s at {rate:g}x real time) -> '
+          f'estimator_node (use_sim_time{", platform motion unknown" if closed else ""}) -> '
+          + ('controller_node -> sim_node, and ' if closed else '')
+          + f'recorder ({live}); ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}, logs in '
+          f'{out / "logs"}', flush=True)
     started = time.monotonic()
     with ProcessSet(out / 'logs', env) as procs:
         procs.start('estimator_node', [
             python, '-m', 'tethered_ukf.nodes.estimator_node', '--ros-args',
             '--params-file', str(default_config_path('estimator.yaml')),
-            '-p', 'use_sim_time:=true'])
+            '-p', 'use_sim_time:=true']
+            + (['-p', 'platform_motion:=unknown'] if closed else []))
+        if closed:
+            procs.start('controller_node', [python, '-m', 'tethered_ukf.nodes.controller_node'])
         procs.start('recorder', [
             python, '-m', 'tethered_ukf.nodes.recorder', '--out', str(live), '--topics',
             *recorded, '--discovery-timeout', '60', '--ros-args', '-p', 'use_sim_time:=true'])
         procs.start('sim_node', [
             python, '-m', 'tethered_ukf.nodes.sim_node', '--ros-args',
-            '-p', 'scenario:=experiment1', '-p', 'seed:=1',
+            '-p', f'scenario:={scenario}', '-p', 'seed:=1',
             '-p', f'real_time_factor:={float(rate)}', '-p', 'wait_for_subscribers:=2'])
         deadline = time.monotonic() + duration_s / rate + 120.0
         while procs.procs['sim_node'].poll() is None:
@@ -223,7 +255,8 @@ def _live_run(out: Path, rate: float) -> tuple[float, dict[str, int | None]]:
         if procs.procs['sim_node'].returncode != 0:
             raise CommandError('sim_node failed:\n' + procs.log_tail('sim_node'))
         time.sleep(1.0)                          # the last estimates, still in flight
-        statuses = procs.stop(['estimator_node', 'recorder'])
+        statuses = procs.stop(['controller_node', 'estimator_node', 'recorder'] if closed
+                              else ['estimator_node', 'recorder'])
         statuses['sim_node'] = procs.procs['sim_node'].returncode
         for name, status in statuses.items():
             if status != 0:
@@ -231,9 +264,16 @@ def _live_run(out: Path, rate: float) -> tuple[float, dict[str, int | None]]:
                                    + procs.log_tail(name))
         summary = [line for line in procs.log_tail('estimator_node', 40).splitlines()
                    if 'published' in line]
-    if summary:
-        print('  ' + summary[-1].split('] ', 2)[-1])
-    return time.monotonic() - started, statuses
+        if closed:
+            summary += [line for line in procs.log_tail('controller_node', 40).splitlines()
+                        if 'published' in line]
+        sim_log = [line.split('] ', 2)[-1]
+                   for line in procs.log_tail('sim_node', 40).splitlines()]
+    for line in summary:
+        print('  ' + line.split('] ', 2)[-1])
+    if closed:
+        print('\n'.join('  ' + line for line in sim_log if 'closed loop:' in line))
+    return time.monotonic() - started, statuses, sim_log
 
 
 def _interrupt(number: int, frame: Any) -> None:
@@ -248,7 +288,8 @@ DEMO_ENTRIES = ('live', 'figures', 'logs', 'experiment1_seed1', DEMO_MARKER)
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo."""
-    if not 0.0 < args.rate <= 20.0:
+    rate = SCENARIOS[args.scenario] if args.rate is None else args.rate
+    if not 0.0 < rate <= 20.0:
         raise CommandError('--rate must be in (0, 20]')
     # Ctrl-C and a plain kill both stop the nodes first (a shell may have left SIGINT
     # ignored for a background job; the demo is then stopped with SIGTERM).
@@ -271,7 +312,9 @@ def run(args: argparse.Namespace) -> int:
     from ..replay import read_truth
     from ..evaluation import rms_errors
 
-    wall, _ = _live_run(out, args.rate)
+    if args.scenario == 'experiment2':
+        return _run_closed_loop(args, out, rate)
+    wall, _, _ = _live_run(out, rate)
     with bag.BagReader(out / 'live') as reader:
         live = recorded_estimates(reader)
         truth = read_truth(reader)
@@ -313,4 +356,92 @@ def run(args: argparse.Namespace) -> int:
         paths = experiment_figures({'known': known, 'unknown': unknown}, out / 'figures')
         print('\nfigures (the offline replays of the same flight): '
               + ', '.join(str(p) for p in paths))
+    return 0
+
+
+def recorded_verticality(truth: Any, scenario: Any, epoch_s: float) -> dict[str, Any]:
+    """
+    Judge the tether's verticality on a recorded truth.
+
+    Parameters
+    ----------
+    truth
+        The recorded :class:`~tethered_ukf.evaluation.TruthSeries` (true q1, q2 in the
+        body, q3, and the attitude, at each truth stamp).
+    scenario
+        The :class:`~tethered_ukf.sim.scenario.Scenario` flown: its held length and
+        platform moves.
+    epoch_s
+        The stamp of simulated time 0, s (``epoch_s`` of the simulator's parameters).
+
+    Returns
+    -------
+    dict
+        :func:`tethered_ukf.closed_loop.verticality` of the recorded flight.
+
+    """
+    from ..closed_loop import verticality
+    from ..model import tether_direction_body
+    from ..tether_control import inclination_rad
+
+    direction = quat.rotate(quat.normalise(truth.quaternion.T),
+                            tether_direction_body(truth.tether[:, 0], truth.tether[:, 1])).T
+    return verticality(truth.stamp_s - epoch_s, inclination_rad(direction), truth.tether[:, 2],
+                       scenario.tether_length_m, scenario.platform.step_times_s.tolist())
+
+
+def _offline_closed_loop() -> Any:
+    from ..closed_loop import run_closed_loop
+    from ..sim.parameters import load_sim_parameters
+    from ..sim.scenario import Scenario
+    settings = EstimatorSettings.load(overrides={'platform_motion': 'unknown'})
+    return run_closed_loop(load_sim_parameters(), Scenario.load('experiment2'), settings,
+                           seed=1, feedback='estimate')
+
+
+def _verticality_line(label: str, v: dict[str, Any]) -> str:
+    settle = ', '.join(f'{t:g} s: ' + ('not back' if w is None else f'{w:.2f} s')
+                       for t, w in zip(v['move_times_s'], v['settle_s']))
+    return (f'{label:9} tether inclination from the vertical: RMS '
+            f'{v["rms_inclination_deg"]:.3f} deg, worst {v["max_inclination_deg"]:.2f} deg at '
+            f'{v["max_at_s"]:.2f} s; back under {v["threshold_deg"]:g} deg after the move at '
+            f'{settle}; length error RMS {v["rms_length_error_m"]:.3f} m, worst '
+            f'{v["max_length_error_m"]:.3f} m; {"stable" if v["stable"] else "NOT stable"}')
+
+
+def _run_closed_loop(args: argparse.Namespace, out: Path, rate: float) -> int:
+    """Experiment 2 live: the closed loop on the estimate, scored on the recorded truth."""
+    from ..evaluation import PAPER_TABLE_III, rms_errors
+    from ..replay import read_truth
+    from ..report import format_table
+    from ..sim.parameters import load_sim_parameters
+    from ..sim.scenario import Scenario
+
+    scenario = Scenario.load('experiment2')
+    wall, _, _ = _live_run(out, rate, 'experiment2')
+    with bag.BagReader(out / 'live') as reader:
+        live = recorded_estimates(reader)
+        truth = read_truth(reader)
+        commands = reader.message_count(COMMAND_TOPIC)
+        imu_count = reader.message_count('/imu/data')
+    if truth is None:
+        raise CommandError(f'{out / "live"}: the truth was not recorded')
+    print(f'  {len(live.stamp_s)} estimates and {commands} commands recorded for '
+          f'{imu_count} IMU samples; live run {wall:.1f} s')
+    judged = recorded_verticality(truth, scenario, load_sim_parameters()['epoch_s'])
+    rows = [('live, estimate feedback', 'unknown', rms_errors(live, truth))]
+    offline = None
+    if not args.no_offline:
+        # After the live run, not beside it: the nodes have the cores to themselves.
+        started = time.monotonic()
+        offline = _offline_closed_loop()
+        print(f'offline closed loop of the same flight (seed 1, in one process): '
+              f'{time.monotonic() - started:.1f} s')
+        rows.append(('offline, estimate feedback', 'unknown',
+                     rms_errors(offline.series, offline.truth)))
+    print()
+    print(format_table(rows, PAPER_TABLE_III, 'Table III'))
+    print(_verticality_line('live', judged))
+    if offline is not None:
+        print(_verticality_line('offline', offline.verticality))
     return 0
