@@ -196,8 +196,7 @@ def test_loop_restarts_the_scenario_with_stamps_that_keep_increasing(tmp_path, l
     assert (steps > 0).all() and (steps % 10 ** 7 == 0).all() and np.median(steps) == 10 ** 7
 
 
-def test_closed_loop_holds_trim_until_the_first_command_then_flies_on_the_commands(tmp_path,
-                                                                                  listener):
+def test_closed_loop_holds_trim_until_the_first_command_then_flies_on_them(tmp_path, listener):
     from nav_msgs.msg import Odometry
     scenario = tmp_path / 'closed.yaml'
     scenario.write_text(default_config_path('experiment2.yaml').read_text()
