@@ -10,7 +10,8 @@ import sys
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-EXECUTABLES = ('estimator_node', 'bag_player', 'recorder', 'sim_node', 'tethered-ukf')
+EXECUTABLES = ('estimator_node', 'bag_player', 'recorder', 'sim_node', 'controller_node',
+               'tethered-ukf')
 
 
 def colcon():
