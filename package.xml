@@ -48,6 +48,8 @@
   <test_depend>ament_xmllint</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <!-- tethered-ukf bench compares with filterpy's UKF; optional, says so when missing. -->
+  <test_depend>python3-filterpy-pip</test_depend>
   <!-- mcap_ros2 (and mcap) decode the written bags independently of rosbags. -->
   <test_depend>mcap-ros2-support</test_depend>
   <test_depend>python3-catkin-pkg</test_depend>

@@ -43,3 +43,16 @@ python3-mcap-pip:
   ubuntu:
     pip:
       packages: [mcap]
+python3-filterpy-pip:             # test_depend: the benchmark's comparison (optional)
+  debian:
+    pip:
+      packages: [filterpy]
+  fedora:
+    pip:
+      packages: [filterpy]
+  osx:
+    pip:
+      packages: [filterpy]
+  ubuntu:
+    pip:
+      packages: [filterpy]

@@ -55,10 +55,14 @@ TEST_KEYS = {
     # the lifecycle services' types (rclpy.lifecycle uses them at run time too)
     'lifecycle_msgs': 'lifecycle_msgs',
 }
+# Imported by tethered_ukf/ only where it is optional and says so when missing (the
+# benchmark's comparison with filterpy): test_depend keys, in setup.py's test extra.
+OPTIONAL_KEYS = {'filterpy': 'python3-filterpy-pip'}
 # Keys that ros/rosdistro's rosdep/python.yaml does not define (checked by hand): the
 # package defines them in rosdep/tethered_ukf.yaml, with the pip package they install.
 LOCAL_KEYS = {'python3-pygeomag-pip': 'pygeomag', 'python3-threadpoolctl-pip': 'threadpoolctl',
               'python3-mcap-pip': 'mcap'}
+LOCAL_TEST_KEYS = {'python3-filterpy-pip': 'filterpy'}
 # pip distribution name -> import name, where they differ.
 DISTRIBUTION_IMPORTS = {'pyyaml': 'yaml'}
 
@@ -231,6 +235,9 @@ def test_the_check_refuses_a_broken_manifest(old, new, problem):
 def test_every_runtime_import_is_an_exec_depend(manifest):
     imports = third_party_imports(ROOT / 'tethered_ukf')
     imports.update(named_ros_packages(ROOT / 'tethered_ukf'))
+    optional = {name: imports.pop(name) for name in OPTIONAL_KEYS if name in imports}
+    assert set(optional) == set(OPTIONAL_KEYS)
+    assert set(OPTIONAL_KEYS.values()) <= declared(manifest, 'test_depend')
     unmapped = {name: str(path) for name, path in imports.items() if name not in RUNTIME_KEYS}
     assert unmapped == {}, 'add these imports to RUNTIME_KEYS and package.xml'
     exec_keys = declared(manifest, 'exec_depend', 'depend')
@@ -245,7 +252,7 @@ def test_every_runtime_import_is_an_exec_depend(manifest):
 
 def test_every_test_import_is_declared(manifest):
     imports = third_party_imports(ROOT / 'test')
-    keys = {**RUNTIME_KEYS, **TEST_KEYS}
+    keys = {**RUNTIME_KEYS, **TEST_KEYS, **OPTIONAL_KEYS}
     unmapped = sorted(set(imports) - set(keys))
     assert unmapped == [], 'add these imports to TEST_KEYS and package.xml'
     missing = {keys[name] for name in imports} - declared(manifest, 'exec_depend', 'depend',
@@ -266,6 +273,10 @@ def test_manifest_and_setup_py_agree(manifest, distribution):
     assert meta.url.startswith('https://')
     # Each runtime pip requirement is a module the package imports, declared above.
     imports = third_party_imports(ROOT / 'tethered_ukf')
+    for name in OPTIONAL_KEYS:
+        assert name not in {re.match(r'[A-Za-z0-9_.-]+', r).group().lower()
+                            for r in dist.install_requires}
+        assert any(r.lower().startswith(name) for r in dist.extras_require['test'])
     for requirement in dist.install_requires:
         dist_name = re.match(r'[A-Za-z0-9_.-]+', requirement).group().lower()
         assert DISTRIBUTION_IMPORTS.get(dist_name, dist_name) in imports, requirement
@@ -274,8 +285,12 @@ def test_manifest_and_setup_py_agree(manifest, distribution):
 def test_keys_missing_from_rosdistro_are_defined_in_the_shipped_rosdep_file(
         manifest, distribution):
     sources = yaml.safe_load((ROOT / 'rosdep' / 'tethered_ukf.yaml').read_text())
-    assert set(sources) == set(LOCAL_KEYS)
+    assert set(sources) == set(LOCAL_KEYS) | set(LOCAL_TEST_KEYS)
     assert set(LOCAL_KEYS) <= declared(manifest, 'exec_depend')
+    assert set(LOCAL_TEST_KEYS) <= declared(manifest, 'test_depend')
+    for key, pip_name in LOCAL_TEST_KEYS.items():
+        for platform in ('ubuntu', 'debian'):
+            assert sources[key][platform] == {'pip': {'packages': [pip_name]}}, (key, platform)
     requirements = {re.match(r'[A-Za-z0-9_.-]+', r).group().lower()
                     for r in distribution.install_requires}
     for key, pip_name in LOCAL_KEYS.items():
