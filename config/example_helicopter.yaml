@@ -10,6 +10,8 @@
       magnetometer: uav7/mag
       altimeter: uav7/radar/range
       platform_odom: ship/odom
+    mounting:                      # guide, "IMU and magnetometer": an FRD IMU
+      imu_rpy_deg: [180.0, 0.0, 0.0]
     encoder_joint_names: [gimbal_roll, gimbal_pitch]   # JointState names of q1, q2
     geometry:                      # guide, "Geometry": measured on the helicopter
       com_above_joint_m: 0.45      # d: centre of mass HO above the tether joint PH

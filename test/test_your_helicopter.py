@@ -57,3 +57,13 @@ def test_seville_s_field_at_trondheim_is_an_error_the_diagnostics_name(flight):
     assert summary['rms']['yaw_deg'] > 3.0 and summary['rms']['roll_deg'] > 1.0
     assert summary['health']['error'] > 0.05
     assert summary['nis']['magnetometer']['mean'] > 4.0
+
+
+def test_the_frd_imu_left_unconfigured_never_initialises(flight, capsys):
+    # the mounting line left out: gravity reads upside down, no attitude fits it
+    result = replay(flight, EstimatorSettings.load(CONFIG, {
+        'platform_motion': 'known', 'mounting.imu_rpy_deg': [0.0, 0.0, 0.0]}))
+    assert result.count == 0
+    assert cli_main(['replay', str(flight), '--config', str(CONFIG), '--no-out', '--set',
+                     'mounting.imu_rpy_deg=[0, 0, 0]']) == 2
+    assert 'the estimator never started' in capsys.readouterr().err
