@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .processes import node_environment, ProcessSet
+from .processes import node_environment, ProcessSet, worker_context
 from .. import bag
 from .. import quaternion as quat
 from ..cli import CommandError
@@ -335,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
 
     flight = _flight_bag(out)
     started = time.monotonic()
-    with ProcessPoolExecutor(max_workers=2) as pool:
+    with ProcessPoolExecutor(max_workers=2, mp_context=worker_context()) as pool:
         known_job = pool.submit(_replay, str(flight), 'auto')
         unknown_job = pool.submit(_replay, str(flight), 'unknown')
         known, unknown = known_job.result(), unknown_job.result()

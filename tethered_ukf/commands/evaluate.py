@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from .processes import worker_context
 from ..cli import CommandError
 
 MODES = ('known', 'unknown')
@@ -351,7 +352,8 @@ def _monte_carlo(args: argparse.Namespace, seeds: list[int], worker: Any,
     runs: list[dict[str, Any]] = []
     # The bar goes to stderr even with --json (stdout holds only the JSON): a run takes
     # minutes and must not look hung.
-    with ProcessPoolExecutor(max_workers=min(args.jobs, len(seeds))) as pool, \
+    with ProcessPoolExecutor(max_workers=min(args.jobs, len(seeds)),
+                             mp_context=worker_context()) as pool, \
             tqdm(total=len(seeds), unit='seed', desc='evaluate', file=sys.stderr,
                  disable=False, leave=False) as bar:
         futures = [pool.submit(worker, args.scenario, seed, *extra,

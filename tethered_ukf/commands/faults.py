@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from .evaluate import simulate_seed
+from .processes import worker_context
 from ..cli import CommandError
 
 #: The suite's targets.
@@ -291,7 +292,7 @@ def run_faults(args: argparse.Namespace, seeds: list[int], duration_s: float) ->
     results: dict[tuple[int, str | None], dict[str, Any]] = {}
     total = len(seeds) * (2 + len(faults))
     with tempfile.TemporaryDirectory(prefix='tethered_ukf_faults_') as tmp, \
-            ProcessPoolExecutor(max_workers=args.jobs) as pool, \
+            ProcessPoolExecutor(max_workers=args.jobs, mp_context=worker_context()) as pool, \
             tqdm(total=total, unit='run', desc='faults', file=sys.stderr, leave=False) as bar:
         tasks = {pool.submit(simulate_seed, args.scenario, seed, args.ideal_sensors,
                              args.sim_set, args.duration, str(Path(tmp) / f'seed{seed}'),

@@ -9,6 +9,7 @@ which then stops the children in order instead of leaving them to race.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+import multiprocessing
 import os
 from pathlib import Path
 import signal
@@ -16,7 +17,18 @@ import subprocess
 import time
 from typing import Any
 
-__all__ = ['ProcessSet', 'node_environment']
+__all__ = ['ProcessSet', 'node_environment', 'worker_context']
+
+
+def worker_context() -> multiprocessing.context.BaseContext:
+    """
+    Return the start method of the commands' worker processes: spawn, never fork.
+
+    A forked child inherits the parent's threads' locks and half-built objects: after rclpy
+    or Fast DDS ran in the parent (a test session, a notebook), the garbage collector of a
+    forked worker destroys their handles and the worker dies of a segmentation fault.
+    """
+    return multiprocessing.get_context('spawn')
 
 
 def node_environment() -> dict[str, str]:
