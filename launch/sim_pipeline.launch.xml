@@ -4,7 +4,9 @@
        ros2 launch tethered_ukf sim_pipeline.launch.xml
        ros2 launch tethered_ukf sim_pipeline.launch.xml scenario:=hover seed:=3 \
            real_time_factor:=3.0 record:=true record_dir:=run1
-     tethered-ukf demo runs the same three nodes as separate processes and scores them. -->
+       ros2 launch tethered_ukf sim_pipeline.launch.xml scenario:=experiment2 closed_loop:=true
+     tethered-ukf demo runs the same nodes as separate processes and scores them (demo
+     scenario experiment2 adds controller_node, as closed_loop does here). -->
 <launch>
   <arg name="namespace" default=""
        description="Namespace of every node and of their relative topics (/clock stays global)"/>
@@ -19,6 +21,8 @@
        description="ROS 2 parameter file of the simulator (tethered_ukf/sim/parameters.py)"/>
   <arg name="params_file" default="$(find-pkg-share tethered_ukf)/config/estimator.yaml"
        description="ROS 2 parameter file of the estimator (tethered_ukf/config.py)"/>
+  <arg name="closed_loop" default="false"
+       description="true: controller_node flies the helicopter on the estimate (a scenario with feedback: estimate, experiment2)"/>
   <arg name="record" default="false"
        description="true: record the estimates and the simulated truth to record_dir"/>
   <arg name="record_dir" default="tethered_ukf_sim_run"
@@ -36,6 +40,11 @@
   <node pkg="tethered_ukf" exec="estimator_node" name="estimator_node"
         namespace="$(var namespace)" output="screen">
     <param from="$(var params_file)"/>
+    <param name="use_sim_time" value="true"/>
+  </node>
+
+  <node pkg="tethered_ukf" exec="controller_node" name="controller_node"
+        namespace="$(var namespace)" output="screen" if="$(var closed_loop)">
     <param name="use_sim_time" value="true"/>
   </node>
 

@@ -21,7 +21,8 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH_FILES = sorted((ROOT / 'launch').glob('*.launch.xml'))
 # The node's parameter schema, by executable (use_sim_time is rclpy's own).
-SCHEMAS = {'estimator_node': ESTIMATOR_PARAMS, 'sim_node': SIM_PARAMS, 'recorder': ()}
+SCHEMAS = {'estimator_node': ESTIMATOR_PARAMS, 'sim_node': SIM_PARAMS, 'recorder': (),
+           'controller_node': ()}
 SUBSTITUTION = re.compile(r'\$\((\S+)(?: ([^)]*))?\)')
 
 
@@ -124,7 +125,7 @@ def test_parameter_files_reach_the_node_under_a_namespace(path, namespace, distr
     for node in root.iter('node'):
         files = [substitute(p.get('from'), args) for p in node.findall('param')
                  if p.get('from') is not None]
-        if node.get('exec') == 'recorder':
+        if node.get('exec') in ('recorder', 'controller_node'):    # no parameters
             assert files == []
             continue
         assert len(files) == 1
@@ -151,14 +152,19 @@ def test_sim_pipeline_runs_the_estimator_on_sim_time_and_records_on_request():
     root = ElementTree.parse(ROOT / 'launch' / 'sim_pipeline.launch.xml').getroot()
     args = arguments(root)
     nodes = {node.get('exec'): node for node in root.iter('node')}
-    assert set(nodes) == {'sim_node', 'estimator_node', 'recorder'}
+    assert set(nodes) == {'sim_node', 'estimator_node', 'recorder', 'controller_node'}
     assert node_parameters(nodes['estimator_node'], args) == {'use_sim_time': True}
     assert node_parameters(nodes['recorder'], args) == {'use_sim_time': True}
+    # the closed loop of experiment 2 on request
+    assert node_parameters(nodes['controller_node'], args) == {'use_sim_time': True}
+    assert nodes['controller_node'].get('if') == '$(var closed_loop)'
+    assert args['closed_loop'] == 'false'
     sim = node_parameters(nodes['sim_node'], args)
     assert sim == {'scenario': 'experiment1', 'seed': 1, 'real_time_factor': 1.0,
                    'wait_for_subscribers': 1}
     assert nodes['recorder'].get('if') == '$(var record)' and args['record'] == 'false'
-    assert all(node.get('if') is None for name, node in nodes.items() if name != 'recorder')
+    assert all(node.get('if') is None for name, node in nodes.items()
+               if name not in ('recorder', 'controller_node'))
 
 
 def test_recorder_arguments_parse_and_name_the_pipeline_topics():
