@@ -185,7 +185,11 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(
         live = recorded_estimates(reader)
     diff = compare(live, offline.series, CLOSE['q3_m'], CLOSE['attitude_deg'])
     diff['node'] = node_err.splitlines()[-1:]
-    assert diff['common'] == len(live.stamp_s) == int(seconds * 100) - round(lag * 100), diff
+    # With realistic timing the first magnetometer sample is stamped 3 ms after the first
+    # IMU sample, so the filter starts one IMU interval later: one estimate fewer.
+    first = 0 if which == 'shipped' else 1
+    expected = int(seconds * 100) - round(lag * 100) - first
+    assert diff['common'] == len(live.stamp_s) == expected, diff
     for key, limit in TOLERANCE.items():
         assert diff[key] <= limit, diff
     # Late samples are rare and their effect transient.

@@ -347,13 +347,26 @@ def resolve_scenario_path(scenario: str | os.PathLike) -> Path:
     looks_like_name = (os.sep not in text and '/' not in text and not text.endswith('.yaml'))
     if looks_like_name:
         shipped = default_config_path(text + '.yaml')
-        if shipped.is_file():
+        if _is_scenario_file(shipped):
             return shipped
-    # Simulator (sim*.yaml) and estimator parameter files are not scenarios.
+    # config/ also holds simulator and estimator parameter files: not scenarios.
     available = sorted(p.stem for p in default_config_path('x').parent.glob('*.yaml')
-                       if p.stem != 'estimator' and not p.stem.startswith('sim'))
+                       if _is_scenario_file(p))
     raise ConfigError(f'no scenario {text!r}: not a file, nor one of the shipped scenarios '
                       f'({", ".join(available) or "none"})')
+
+
+def _is_scenario_file(path: Path) -> bool:
+    """Whether ``path`` is a YAML file with a top-level ``scenario`` section."""
+    import yaml
+
+    if not path.is_file():
+        return False
+    try:
+        document = yaml.safe_load(path.read_text(encoding='utf-8'))
+    except (OSError, yaml.YAMLError):
+        return False
+    return isinstance(document, dict) and 'scenario' in document
 
 
 def load_sim_parameters(path: str | os.PathLike | None = None,
