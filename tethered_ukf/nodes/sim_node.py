@@ -217,7 +217,11 @@ class SimNode(Node):
         return SetParametersResult(successful=True)
 
     def wait_for_subscribers(self) -> bool:
-        """Block until the IMU topic has ``wait_for_subscribers`` subscribers (or shutdown)."""
+        """
+        Block until the IMU topic has ``wait_for_subscribers`` subscribers (or shutdown).
+
+        Then up to 2 s more until every sensor topic has as many.
+        """
         wanted = self.params['wait_for_subscribers']
         if wanted <= 0:
             return True
@@ -230,9 +234,21 @@ class SimNode(Node):
             if (self._imu_publisher.get_subscription_count() >= wanted
                     and (commands is None
                          or self.count_publishers(commands.topic_name) >= 1)):
-                return True
+                break
             time.sleep(0.05)
-        return False
+        else:
+            return False
+        # The estimator's other subscriptions are discovered a moment after its IMU one: a
+        # first 10 Hz sample published before that is lost, and the estimator then starts
+        # 0.1 s late, from other samples than a replay of the bag. Give them up to 2 s (a
+        # sensor the estimator does not use, use_mag false, never gets one).
+        sensors = [self._topic_pubs[spec.topic] for spec in self.topics.specs
+                   if spec.qos == 'sensor']
+        deadline = time.monotonic() + 2.0
+        while (rclpy.ok(context=self.context) and time.monotonic() < deadline
+               and any(p.get_subscription_count() < wanted for p in sensors)):
+            time.sleep(0.05)
+        return rclpy.ok(context=self.context)
 
     def run(self) -> int:
         """
