@@ -195,3 +195,20 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(
     # Late samples are rare and their effect transient.
     assert diff['beyond'] <= 0.01 * diff['common'], diff
     assert diff['q3_median_m'] < 1e-4 and diff['attitude_median_deg'] < 1e-3, diff
+
+
+def test_make_demo_s_live_estimates_equal_the_offline_replay(tmp_path):
+    # What `make demo` runs: sim_node at 3x into estimator_node and the recorder, then the
+    # offline replay of the shipped bag (the same flight). A sensor subscription discovered
+    # after sim_node started lost the first 10 Hz sample once, and the live filter started
+    # 0.1 s late: 0 of 4985 estimates identical, all beyond the tolerance.
+    done = subprocess.run([sys.executable, '-m', 'tethered_ukf', 'demo', '--out',
+                           str(tmp_path / 'demo'), '--no-figures'],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    line = next(x for x in done.stdout.splitlines() if 'live vs offline at' in x)
+    common = int(line.split('live vs offline at ')[1].split()[0])
+    beyond = int(line.split(' identical, ')[1].split()[0])
+    # every estimate from the sixth IMU sample on (the fusion lag), 1 % of them late-ish
+    assert common == 4995, line
+    assert beyond <= 0.01 * common, line
