@@ -21,7 +21,7 @@ from typing import Any
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 import rclpy
-from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 
@@ -290,6 +290,34 @@ class StopSignals:
         """
         while not self._event.is_set() and executor.context.ok():
             executor.spin_once(timeout_sec=poll_s)
+
+
+def spin_node(stop: StopSignals, node: Any) -> int:
+    """
+    Spin ``node`` on an executor of its own until a stop; then log its summary, destroy it.
+
+    Parameters
+    ----------
+    stop
+        The program's stop request (:func:`run_program` passes it to its body).
+    node
+        The node; it has a ``log_summary()``.
+
+    Returns
+    -------
+    int
+        0, the exit status.
+
+    """
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        stop.spin(executor)
+    finally:
+        node.log_summary()
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    return 0
 
 
 def run_program(program: str, args: list[str] | None,

@@ -42,7 +42,6 @@ import sys
 from typing import Any
 
 import numpy as np
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -50,7 +49,7 @@ from tethered_ukf import bag
 from tethered_ukf import quaternion as quat
 from tethered_ukf.conversions import TETHER_NAMES
 from tethered_ukf.nodes.common import (message_class, node_arguments, node_parser,
-                                       RELIABLE_QOS, run_program, StopSignals)
+                                       RELIABLE_QOS, run_program, spin_node, StopSignals)
 from tethered_ukf.tether_control import tether_direction_enu, TetherState
 
 __all__ = ['COMMAND_TOPIC', 'ControllerNode', 'main']
@@ -182,16 +181,7 @@ def main(args: list[str] | None = None) -> int:
 
 
 def _run(stop: StopSignals) -> int:
-    node = ControllerNode()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        stop.spin(executor)
-    finally:
-        node.log_summary()
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-    return 0
+    return spin_node(stop, ControllerNode())
 
 
 if __name__ == '__main__':

@@ -65,7 +65,6 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import parameter_value_to_python
 from std_srvs.srv import Trigger
@@ -77,7 +76,8 @@ from tethered_ukf.conversions import (estimate_messages, estimate_transforms, Fr
 from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings, MEASUREMENT_ROWS
 from tethered_ukf.mounting import SampleConverter, sensor_transforms
 from tethered_ukf.nodes.common import (descriptor, message_class, node_arguments, node_parser,
-                                       RELIABLE_QOS, run_program, sensor_qos, StopSignals)
+                                       RELIABLE_QOS, run_program, sensor_qos, spin_node,
+                                       StopSignals)
 from tethered_ukf.scheduling import feed
 from tethered_ukf.set_state import state_from_values
 from threadpoolctl import threadpool_info, threadpool_limits
@@ -695,16 +695,7 @@ def main(args: list[str] | None = None) -> int:
 
 
 def _run(stop: StopSignals) -> int:
-    node = EstimatorNode()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        stop.spin(executor)
-    finally:
-        node.log_summary()
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-    return 0
+    return spin_node(stop, EstimatorNode())
 
 
 if __name__ == '__main__':
