@@ -12,10 +12,17 @@ os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
 
 from pathlib import Path  # noqa: E402,I100  after the environment, before numpy loads
 
+from node_processes import running_nodes  # noqa: E402
 import pytest  # noqa: E402
 from setuptools._distutils.core import run_setup  # noqa: E402
 from tethered_ukf.config import default_config_path  # noqa: E402
 import yaml  # noqa: E402
+
+
+@pytest.fixture
+def processes():
+    """Give tests a starter of node processes by name; kill those they leave running."""
+    yield from running_nodes()
 
 
 @pytest.fixture

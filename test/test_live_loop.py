@@ -18,11 +18,9 @@ within 0.04 deg of the offline loop's. The test took 23 s.
 """
 
 import re
-import signal
-import subprocess
-import sys
 import time
 
+from node_processes import stop, wait
 import numpy as np
 import pytest
 
@@ -40,7 +38,6 @@ from tethered_ukf.sim.scenario import Scenario
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-PYTHON = [sys.executable, '-m']
 COMMANDS = '/tether_controller/command'
 RECORDED = ['/tethered_ukf/odom', '/tethered_ukf/tether', '/sim/truth/odom',
             '/sim/truth/tether', '/sim/truth/biases', '/imu/data', COMMANDS]
@@ -52,36 +49,6 @@ MAX_INCLINATION_DEG = 14.0
 RMS_INCLINATION_DEG = 4.0
 MAX_LENGTH_ERROR_M = 0.5
 HELD_STEPS = 100
-
-
-@pytest.fixture
-def processes():
-    """Start node processes; stop the ones a test leaves running, by their own pids."""
-    started = []
-
-    def start(name, *args):
-        started.append(subprocess.Popen(PYTHON + [f'tethered_ukf.nodes.{name}', *args],
-                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                        text=True))
-        return started[-1]
-    yield start
-    for process in started:
-        if process.poll() is None:
-            process.kill()
-            process.communicate()
-
-
-def stop(process, timeout_s=30.0):
-    """SIGINT, then wait: the node must exit cleanly by itself."""
-    process.send_signal(signal.SIGINT)
-    try:
-        _, err = process.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        _, err = process.communicate()
-        pytest.fail(f'{process.args[2]} did not stop on SIGINT:\n{err}')
-    assert process.returncode == 0, err
-    return err
 
 
 def test_the_three_node_loop_keeps_the_tether_near_the_vertical(tmp_path, processes,
@@ -96,17 +63,12 @@ def test_the_three_node_loop_keeps_the_tether_near_the_vertical(tmp_path, proces
     # It waits for the estimator and the recorder on the IMU, and for the controller.
     sim = processes('sim_node', '--ros-args', '-p', f'scenario:={scenario_path}',
                     '-p', 'real_time_factor:=1.0', '-p', 'wait_for_subscribers:=2')
-    try:
-        _, sim_err = sim.communicate(timeout=300.0)
-    except subprocess.TimeoutExpired:
-        sim.kill()
-        pytest.fail('sim_node did not finish:\n' + sim.communicate()[1])
-    assert sim.returncode == 0, sim_err
+    sim_err = wait(sim, 300.0)
     assert 'done: 12 s simulated' in sim_err, sim_err
     time.sleep(1.0)                              # the last messages in flight
-    controller_err = stop(controller)
-    stop(estimator)
-    stop(recorder)
+    controller_err = stop(controller, timeout_s=30.0)
+    stop(estimator, timeout_s=30.0)
+    stop(recorder, timeout_s=30.0)
     assert 'Traceback' not in controller_err + sim_err
 
     # Every estimate became a command, and sim_node flew on them from the first tenth of

@@ -18,11 +18,11 @@ estimates were bit-identical. The tolerances below allow a few times those figur
 """
 
 import os
-import signal
 import subprocess
 import sys
 import time
 
+from node_processes import stop, wait
 import numpy as np
 import pytest
 
@@ -36,7 +36,6 @@ from tethered_ukf.replay import read_truth, replay
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 SHIPPED = default_config_path('x').parent.parent / 'bags' / 'experiment1_seed1'
-PYTHON = [sys.executable, '-m']
 OUTPUTS = ['/tethered_ukf/odom', '/tethered_ukf/pose', '/tethered_ukf/tether',
            '/diagnostics:diagnostic_msgs/msg/DiagnosticArray']
 INPUTS = ['imu/data', 'tether/joint_states', 'magnetic_field', 'altimeter', 'platform/odom']
@@ -45,47 +44,6 @@ INPUTS = ['imu/data', 'tether/joint_states', 'magnetic_field', 'altimeter', 'pla
 TOLERANCE = {'q1_deg': 0.01, 'q2_deg': 0.01, 'q3_m': 0.05, 'attitude_deg': 0.2}
 #: ... and the one at all but 1 % of the stamps.
 CLOSE = {'q3_m': 0.002, 'attitude_deg': 0.01}
-
-
-@pytest.fixture
-def processes():
-    """Start node processes; stop the ones a test leaves running, by their own pids."""
-    started = []
-
-    def start(name, *args, env=None):
-        started.append(subprocess.Popen(PYTHON + [f'tethered_ukf.nodes.{name}', *args],
-                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                        text=True, env=env))
-        return started[-1]
-    yield start
-    for process in started:
-        if process.poll() is None:
-            process.kill()
-            process.communicate()
-
-
-def stop(process, timeout_s=15.0):
-    """SIGINT, then wait: the node must exit cleanly by itself."""
-    process.send_signal(signal.SIGINT)
-    try:
-        _, err = process.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        _, err = process.communicate()
-        pytest.fail(f'{process.args[2]} did not stop on SIGINT:\n{err}')
-    assert process.returncode == 0, err
-    return err
-
-
-def wait(process, timeout_s):
-    try:
-        _, err = process.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        _, err = process.communicate()
-        pytest.fail(f'{process.args[2]} did not finish:\n{err}')
-    assert process.returncode == 0, err
-    return err
 
 
 def estimator(start, *extra, env=None):
