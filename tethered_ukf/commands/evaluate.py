@@ -370,6 +370,17 @@ def _monte_carlo(args: argparse.Namespace, seeds: list[int], worker: Any,
     return runs
 
 
+def _heading(args: argparse.Namespace, seeds: list[int], run: str = '') -> str:
+    """Return the table's first line: scenario, seeds, what was run, what the cells are."""
+    from ..report import plural
+
+    span = f'seed {seeds[0]}' if len(seeds) == 1 else f'seeds {seeds[0]}..{seeds[-1]}'
+    what = ('the RMS errors' if len(seeds) == 1
+            else 'mean ± standard deviation over the seeds of the RMS errors')
+    return (f'{args.scenario}: {plural(len(seeds), "seed")} ({span}){run}'
+            f'{", ideal sensors" if args.ideal_sensors else ""}; {what}')
+
+
 def _nees_line(label: str, s: dict[str, Any], seeds: int, what: str) -> str:
     from ..report import plural
 
@@ -385,7 +396,7 @@ def _nees_line(label: str, s: dict[str, Any], seeds: int, what: str) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run the Monte Carlo and print the table."""
     from ..evaluation import PAPER_TABLE_II, RMS_KEYS
-    from ..report import format_table, NEES_LEGEND, plural
+    from ..report import format_table, NEES_LEGEND
 
     try:
         seeds = parse_seeds(args.seeds or (['1'] if args.faults else ['20']))
@@ -434,11 +445,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    span = f'seed {seeds[0]}' if len(seeds) == 1 else f'seeds {seeds[0]}..{seeds[-1]}'
-    what = ('the RMS errors' if len(seeds) == 1
-            else 'mean ± standard deviation over the seeds of the RMS errors')
-    print(f'{args.scenario}: {plural(len(seeds), "seed")} ({span})'
-          f'{", ideal sensors" if args.ideal_sensors else ""}; {what}')
+    print(_heading(args, seeds))
     print(format_table([(f'platform motion {m}', m, summary['modes'][m]['rms'])
                         for m in MODES]))
     for mode in MODES:
@@ -458,7 +465,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_closed_loop(args: argparse.Namespace, seeds: list[int]) -> int:
     """Experiment 2: the closed loop per seed and feedback, against Table III."""
     from ..evaluation import PAPER_TABLE_III
-    from ..report import format_table, NEES_LEGEND, plural
+    from ..report import format_table, NEES_LEGEND
 
     feedbacks = FEEDBACK_RUNS[args.feedback or 'both']
     config = str(args.config) if args.config else None
@@ -486,11 +493,7 @@ def _run_closed_loop(args: argparse.Namespace, seeds: list[int]) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    span = f'seed {seeds[0]}' if len(seeds) == 1 else f'seeds {seeds[0]}..{seeds[-1]}'
-    what = ('the RMS errors' if len(seeds) == 1
-            else 'mean ± standard deviation over the seeds of the RMS errors')
-    print(f'{args.scenario}: {plural(len(seeds), "seed")} ({span}), closed loop, platform '
-          f'motion unknown{", ideal sensors" if args.ideal_sensors else ""}; {what}')
+    print(_heading(args, seeds, ', closed loop, platform motion unknown'))
     print(format_table([(f'{f} feedback', 'unknown', blocks[f]['rms']) for f in feedbacks],
                        PAPER_TABLE_III, 'Table III'))
     for f in feedbacks:
