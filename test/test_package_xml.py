@@ -168,7 +168,9 @@ def third_party_imports(folder):
                 continue
             for name in names:
                 top = name.split('.')[0]
-                local = top in ('tethered_ukf', '__future__')
+                # the package, and the folder's own modules (test/node_processes.py)
+                local = (top in ('tethered_ukf', '__future__')
+                         or (folder / f'{top}.py').is_file())
                 if top not in sys.stdlib_module_names and not local:
                     found.setdefault(top, path.relative_to(ROOT))
     return found
