@@ -5,6 +5,7 @@ from pathlib import Path
 import shutil
 import tempfile
 
+from cdr_strategies import damaged_bytes
 from hypothesis import given, HealthCheck, settings as hsettings, strategies as st
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
@@ -274,15 +275,7 @@ MSGTYPES = st.sampled_from(sorted(VALID))
 def damaged_cdr(draw):
     """Draw random bytes, or a valid message's CDR cut short or partly overwritten."""
     msgtype = draw(MSGTYPES)
-    valid = bag.serialize(VALID[msgtype])
-    kind = draw(st.sampled_from(['random', 'cut', 'overwrite']))
-    if kind == 'random':
-        return msgtype, draw(st.binary(max_size=2 * len(valid)))
-    if kind == 'cut':
-        return msgtype, valid[:draw(st.integers(0, len(valid) - 1))]
-    start = draw(st.integers(0, len(valid) - 1))
-    patch = draw(st.binary(min_size=1, max_size=16))
-    return msgtype, valid[:start] + patch + valid[start + len(patch):]
+    return msgtype, draw(damaged_bytes(bag.serialize(VALID[msgtype])))
 
 
 @hsettings(max_examples=400, deadline=None)

@@ -8,6 +8,7 @@ messages of random field values. Each call must return, and each message must be
 received by its input, and accepted or rejected (with a reason) by the estimator.
 """
 
+from cdr_strategies import damaged_bytes
 from hypothesis import given, HealthCheck, settings as hsettings, strategies as st
 import numpy as np
 import pytest
@@ -44,15 +45,7 @@ def valid(sensor, stamp_ns):
 def damaged(draw):
     """Draw a sensor and bytes: random, or its valid message cut or partly overwritten."""
     sensor = draw(st.sampled_from(sorted(INPUT_TYPES)))
-    data = bag.serialize(valid(sensor, 5 * NS))
-    kind = draw(st.sampled_from(['random', 'cut', 'overwrite']))
-    if kind == 'random':
-        return sensor, draw(st.binary(max_size=2 * len(data)))
-    if kind == 'cut':
-        return sensor, data[:draw(st.integers(0, len(data) - 1))]
-    start = draw(st.integers(0, len(data) - 1))
-    patch = draw(st.binary(min_size=1, max_size=16))
-    return sensor, data[:start] + patch + data[start + len(patch):]
+    return sensor, draw(damaged_bytes(bag.serialize(valid(sensor, 5 * NS))))
 
 
 @st.composite
