@@ -67,6 +67,7 @@ import numpy as np
 from . import fusion
 from . import model
 from . import quaternion as quat
+from . import srukf_kernel
 from .config import ESTIMATOR_PARAMS, load_parameters
 from .fusion import MEASUREMENT_ROWS
 from .horizon import FusionHorizon, Interval, TimeJump
@@ -214,6 +215,7 @@ class EstimatorSettings:
     initial_yaw_rad: float = 0.0
     initial_tether_length_m: float = 10.0
     parameters: Mapping[str, Any] = field(default_factory=dict)
+    kernel: str = 'auto'
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> EstimatorSettings:
@@ -267,7 +269,7 @@ class EstimatorSettings:
                        if not used),
                    initial_yaw_rad=v['without_mag.initial_yaw_deg'] * _DEG,
                    initial_tether_length_m=v['without_altimeter.initial_tether_length_m'],
-                   parameters=dict(values))
+                   parameters=dict(values), kernel=v['ukf.kernel'])
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None,
@@ -318,9 +320,16 @@ class Estimator:
 
     SENSORS = ('imu', 'encoders', 'magnetometer', 'altimeter', 'platform')
 
-    def __init__(self, settings: EstimatorSettings) -> None:
+    def __init__(self, settings: EstimatorSettings, kernel_wait_s: float | None = None) -> None:
         self.settings = settings
         self._model = model.TetheredHelicopterModel(settings.model)
+        # The compiled step (ukf.kernel, tethered_ukf.srukf_kernel), loading in the
+        # background. Offline (kernel_wait_s None) it is awaited, so a run takes one path
+        # from its first estimate; the node waits at most kernel_wait_s and otherwise
+        # starts on numpy and switches when it is ready (equal estimates to rounding).
+        self.kernel = srukf_kernel.kernel_for(settings.kernel)
+        if self.kernel is not None:
+            self.kernel.wait(kernel_wait_s)
         self.accepted: Counter[str] = Counter()
         self.rejected: Counter[tuple[str, str]] = Counter()
         self.counts: Counter[str] = Counter()
@@ -688,6 +697,8 @@ class Estimator:
         if self._ukf is None:
             self._accel_window.append(np.asarray(imu.accel_m_s2, dtype=float))
             self._initialise(imu)
+            if self._ukf is not None:
+                self._ukf.kernel = self.kernel
             return None
         previous = self._filter_imu
         dt = imu.stamp_s - previous.stamp_s

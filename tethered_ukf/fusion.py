@@ -152,4 +152,6 @@ def stacked_h(tethered: model.TetheredHelicopterModel, prediction: Prediction,
             Y = tethered.h(Xm, N, part.inputs)
             rows.append(Y if part.basis is None else part.basis @ Y)
         return np.vstack(rows)
+    # what the compiled kernel reads to compute the same rows (tethered_ukf.srukf_kernel)
+    h.tethered, h.prediction, h.parts = tethered, prediction, parts
     return h

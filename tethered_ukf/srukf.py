@@ -352,6 +352,10 @@ class SquareRootUKF:
         # of Sv/Sn, so they are written once and only the state block changes per step.
         self._chi = np.zeros((self.L, 2 * self.L + 1))
         self._write_noise_points()
+        #: Optional compiled step (:mod:`tethered_ukf.srukf_kernel`): predict,
+        #: predict_measurement and update offer it their work first and run the numpy code
+        #: below when it declines (None / False).
+        self.kernel: Any = None
 
     # -- state access ---------------------------------------------------------------
     @property
@@ -469,6 +473,8 @@ class SquareRootUKF:
             The prior sigma points, the propagated ones, ``x-`` and ``S-``.
 
         """
+        if self.kernel is not None and (done := self.kernel.predict(self, f, u)) is not None:
+            return done
         nx, nv = self.nx, self.nv
         chi = self.sigma_points()
         X = np.asarray(f(chi[:nx], chi[nx:nx + nv], u), dtype=float)
@@ -509,6 +515,9 @@ class SquareRootUKF:
         predicted on points interpolated between the two). Nothing is committed, so a
         caller can gate on the innovation before :meth:`update`.
         """
+        if self.kernel is not None and (
+                done := self.kernel.predict_measurement(self, prediction, h, u)) is not None:
+            return done
         Y = np.asarray(h(prediction.points, prediction.noise, u), dtype=float)
         columns = prediction.points.shape[1]
         if Y.ndim != 2 or Y.shape[1] != columns:
@@ -534,6 +543,8 @@ class SquareRootUKF:
             ``y`` has the wrong shape.
 
         """
+        if self.kernel is not None and self.kernel.update(self, mp, y):
+            return
         y = np.asarray(y, dtype=float).reshape(-1)
         if y.shape != mp.y.shape:
             raise ValueError(f'y has shape {y.shape}, expected {mp.y.shape}')

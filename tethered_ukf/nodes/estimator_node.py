@@ -68,7 +68,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import parameter_value_to_python
 from std_srvs.srv import Trigger
-from tethered_ukf import bag
+from tethered_ukf import bag, srukf_kernel
 from tethered_ukf.bag.tf import odometry_transforms, Transform
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, validate_value
 from tethered_ukf.conversions import (estimate_messages, estimate_transforms, Frames,
@@ -88,6 +88,9 @@ _OK, _WARN, _ERROR = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN),
                       ord(DiagnosticStatus.ERROR))
 _LEVEL_NAMES = {_OK: 'OK', _WARN: 'WARN', _ERROR: 'ERROR'}
 _HEALTH_LEVELS = {'ok': _OK, 'warn': _WARN, 'error': _ERROR}
+#: Longest wait for the compiled SR-UKF step at start (read from numba's cache: 0.4-0.8 s);
+#: beyond it the node starts on numpy and switches when the kernel is ready.
+KERNEL_WAIT_S = 1.0
 
 
 @dataclass
@@ -196,7 +199,7 @@ class EstimatorNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self.est = Estimator(self.settings)
+        self.est = Estimator(self.settings, kernel_wait_s=KERNEL_WAIT_S)
         self.frames = Frames.from_parameters(self.values)
         self._converter = SampleConverter.from_parameters(self.values)
         self._period_s = 1.0 / self.settings.rate_hz
@@ -244,12 +247,13 @@ class EstimatorNode(LifecycleNode):
             f'{"simulated" if self._use_sim_time() else "system"} clock, platform motion '
             f'{self.settings.platform_motion}; inputs '
             + ', '.join(i.topic for i in self.inputs.values()) + '; outputs '
-            + ', '.join(p.topic_name for p in self._outputs.values()))
+            + ', '.join(p.topic_name for p in self._outputs.values())
+            + f'; SR-UKF step: {srukf_kernel.describe(self.est.kernel)}')
 
     # -- lifecycle ----------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Make a new estimator from the current parameters."""
-        self.est = Estimator(self.settings)
+        self.est = Estimator(self.settings, kernel_wait_s=KERNEL_WAIT_S)
         self._last_imu_stamp = None
         return TransitionCallbackReturn.SUCCESS
 

@@ -1,0 +1,284 @@
+"""
+The optional compiled kernel of the SR-UKF step: selection, loading and the fallback.
+
+:class:`~tethered_ukf.srukf.SquareRootUKF` has one dispatch point: when its ``kernel``
+attribute is set, ``predict``, ``predict_measurement`` and ``update`` first offer the work
+to it, and run their numpy code when it declines (returns None). A :class:`Kernel` serves
+the tethered model only (``TetheredHelicopterModel.f`` and ``.h``, and the fusion's stacked
+``h`` of :func:`tethered_ukf.fusion.stacked_h`); it declines any other ``f`` or ``h``,
+any step while it is not loaded yet, and any step whose compiled result says "failed" (a
+non-finite ``f``, an impossible downdate, ...), which the numpy path then repeats and
+reports with its own error. The compiled code (:mod:`tethered_ukf.srukf_numba`) agrees with
+the numpy path to rounding (``test/test_srukf_kernel.py``: 1e-10 per step and on the
+shipped bag), so which path ran is invisible in the estimates beyond that.
+
+Selection, the ``ukf.kernel`` parameter (``auto``, ``numpy``, ``numba``), overridden by the
+environment variable ``TETHERED_UKF_KERNEL`` when it is set: ``numpy`` never loads numba;
+``auto`` and ``numba`` load it when it is importable, and fall back to numpy with one
+logged line when it is not or when its compile fails (``numba`` logs it as a warning,
+``auto`` as information); never a crash.
+
+Loading never blocks the import of the estimator. :func:`kernel_for` starts it in a
+background thread, once per process (numba's import 0.4 s; the compile about 6 s the
+first time on a machine, then read from numba's cache, stored beside the module or, when
+that is read-only, in ``NUMBA_CACHE_DIR`` or the user's cache directory: about 0.4 s).
+An offline estimator waits for it before its first step (the same path from the first
+estimate to the last, so two runs give the same bits); the node waits at most a bound
+and otherwise starts on numpy and switches when the kernel is ready.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from . import model
+from .srukf import MeasurementPrediction, Prediction, SquareRootUKF
+
+__all__ = ['ENVIRONMENT', 'Kernel', 'MODES', 'describe', 'kernel_for', 'mode_from_environment']
+
+MODES = ('auto', 'numpy', 'numba')
+#: Environment variable that overrides the ``ukf.kernel`` parameter.
+ENVIRONMENT = 'TETHERED_UKF_KERNEL'
+
+_log = logging.getLogger(__name__)
+#: srukf_numba.measure's part kinds and their rows (the magnetometer's without a basis).
+_KINDS = {'encoders': 0.0, 'altimeter': 1.0, 'magnetometer': 2.0}
+_ROWS = {0.0: 2, 1.0: 1, 2.0: 3}
+#: The tangent basis argument of a measurement without one (unread).
+_NO_BASIS = np.zeros((2, 3))
+
+
+def mode_from_environment(mode: str) -> str:
+    """Return ``mode`` or the value of ``TETHERED_UKF_KERNEL``; a bad value is an error."""
+    value = os.environ.get(ENVIRONMENT) or mode
+    if value not in MODES:
+        source = ENVIRONMENT if os.environ.get(ENVIRONMENT) else 'ukf.kernel'
+        raise ValueError(f'{source} must be one of {", ".join(MODES)}, got {value!r}')
+    return value
+
+
+class Kernel:
+    """
+    The compiled step, loaded in a background thread (:func:`kernel_for` makes one).
+
+    Attributes
+    ----------
+    ready
+        The compiled code is loaded: the methods serve the tethered model.
+    failed
+        Why it could not be loaded (then it never serves), or None.
+    load_s
+        Seconds the load took (import and compile, or read from the cache), once done.
+    served, declined
+        Phases (predict, predict_measurement, update) the compiled code did, and those it
+        left to the numpy path although it was loaded (another model, a failed result).
+
+    """
+
+    def __init__(self, required: bool = False) -> None:
+        self.ready = False
+        self.failed: str | None = None
+        self.load_s: float | None = None
+        self.served = 0
+        self.declined = 0
+        self._required = required
+        self._code: Any = None
+        self._done = threading.Event()
+        self._prm: dict[int, tuple[model.ModelParameters, np.ndarray]] = {}
+        self._thread = threading.Thread(target=self._load, name='tethered-ukf-kernel',
+                                        daemon=True)
+        self._thread.start()
+
+    def _load(self) -> None:
+        start = time.perf_counter()
+        try:
+            from . import srukf_numba
+        except Exception as exc:  # noqa: B902 - any failure of an optional compile: numpy
+            self.failed = f'{type(exc).__name__}: {exc}'.splitlines()[0][:300]
+            level = logging.WARNING if self._required else logging.INFO
+            _log.log(level, 'tethered_ukf: the numba kernel is unavailable (%s); the SR-UKF '
+                     'runs its numpy path', self.failed)
+        else:
+            self._code = srukf_numba
+            self.ready = True
+        finally:
+            self.load_s = time.perf_counter() - start
+            self._done.set()
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Wait for the load to end (at most ``timeout_s``); return :attr:`ready`."""
+        self._done.wait(timeout_s)
+        return self.ready
+
+    # -- inputs -----------------------------------------------------------------------
+    def _parameters(self, params: model.ModelParameters) -> np.ndarray:
+        cached = self._prm.get(id(params))
+        if cached is not None and cached[0] is params:
+            return cached[1]
+        prm = np.concatenate(([params.com_above_joint_m], params.imu_from_com_m,
+                              params.altimeter_from_joint_m, [params.gravity_m_s2],
+                              params.earth_field_enu_T))
+        self._prm[id(params)] = (params, prm)
+        return prm
+
+    @staticmethod
+    def _parts(h: Any, u: Any, prediction: Prediction
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
+        """
+        Return ``(spec, platform_quat, basis, ny)`` for an ``h`` the kernel knows, or None.
+
+        ``spec`` holds ``(kind, fraction, has_basis)`` per part (srukf_numba.measure).
+        """
+        parts = getattr(h, 'parts', None)
+        if parts is not None:        # fusion.stacked_h
+            if getattr(h, 'prediction', None) is not prediction or not parts:
+                return None
+            quat = parts[0].inputs.platform_quat
+            spec, ny, basis = [], 0, _NO_BASIS
+            for p in parts:
+                if p.inputs.platform_quat is not quat:
+                    return None
+                kind = _KINDS[p.sensor]
+                if p.basis is not None:
+                    if kind != 2.0 or basis is not _NO_BASIS:
+                        return None
+                    basis = p.basis
+                spec += (kind, p.fraction, 0.0 if p.basis is None else 1.0)
+                ny += _ROWS[kind] if p.basis is None else 2
+        elif getattr(h, '__func__', None) is model.TetheredHelicopterModel.h:
+            mu = getattr(u, 'measurement', u)
+            quat, basis = mu.platform_quat, _NO_BASIS
+            spec, ny = [], 0
+            for kind, present in ((0.0, mu.encoders), (1.0, mu.altimeter),
+                                  (2.0, mu.magnetometer)):
+                if present:
+                    spec += (kind, 1.0, 0.0)
+                    ny += _ROWS[kind]
+        else:
+            return None
+        return np.array(spec), quat, basis, ny
+
+    # -- the three phases (None / False: the numpy path runs) ---------------------------
+    def predict(self, ukf: SquareRootUKF, f: Any, u: Any) -> Prediction | None:
+        """Time update of the tethered model (eqs. 14-18), or None for another ``f``."""
+        if not self.ready:
+            return None
+        tethered = getattr(f, '__self__', None)
+        if getattr(f, '__func__', None) is not model.TetheredHelicopterModel.f:
+            self.declined += 1
+            return None
+        pu = getattr(u, 'process', u)
+        wdot = pu.angular_accel_rad_s2
+        try:
+            prior, X, dX, x, S, noise, status = self._code.predict(
+                ukf.x, ukf.S, ukf._chi, ukf.gamma, ukf.Wm, ukf.Wc, ukf._sqrt_wc,
+                self._parameters(tethered.params), pu.accel_m_s2, pu.gyro_rad_s,
+                pu.gyro_prev_rad_s if wdot is None else wdot, wdot is None,
+                pu.platform_velocity_enu_m_s, float(pu.dt_s))
+        except TypeError:            # an input of another type or shape: numpy does it
+            status = -1
+        if status != 0:
+            self.declined += 1
+            return None
+        self.served += 1
+        return _record(Prediction, prior=prior, points=X, deviations=dX, x=x, S=S, noise=noise)
+
+    def predict_measurement(self, ukf: SquareRootUKF, prediction: Prediction, h: Any,
+                            u: Any) -> MeasurementPrediction | None:
+        """Eqs. 19-23 of the tethered model's ``h`` or the fusion's stacked one, or None."""
+        if not self.ready:
+            return None
+        tethered = getattr(h, 'tethered', None) or getattr(h, '__self__', None)
+        spec = (self._parts(h, u, prediction)
+                if isinstance(tethered, model.TetheredHelicopterModel) else None)
+        if spec is None:
+            self.declined += 1
+            return None
+        parts, quat, basis, ny = spec
+        try:
+            y, Sy, Pxy, status = self._code.measure(
+                prediction.points, prediction.prior, prediction.noise, prediction.deviations,
+                parts, quat, basis, ny, ukf.Wm, ukf.Wc, ukf._sqrt_wc,
+                self._parameters(tethered.params))
+        except TypeError:
+            status = -1
+        if status != 0:
+            self.declined += 1
+            return None
+        self.served += 1
+        return _record(MeasurementPrediction, prediction=prediction, y=y, Sy=Sy, Pxy=Pxy)
+
+    def update(self, ukf: SquareRootUKF, mp: MeasurementPrediction, y: np.ndarray) -> bool:
+        """Eqs. 24-27 and commit, as ``SquareRootUKF.update``; False: numpy does it."""
+        if not self.ready:
+            return False
+        if type(y) is not np.ndarray or y.ndim != 1:
+            y = np.asarray(y, dtype=float).reshape(-1)
+        if y.shape != mp.y.shape:
+            self.declined += 1
+            return False             # the numpy path raises its error
+        pred = mp.prediction
+        try:
+            x, S, innovation, white, status = self._code.update(pred.x, pred.S, mp.Pxy, mp.Sy,
+                                                                mp.y, y)
+        except TypeError:
+            status = -1
+        if status != 0:
+            self.declined += 1
+            return False
+        self.served += 1
+        # the commit of SquareRootUKF.update
+        ukf._x, ukf._S = x, S
+        ukf.innovation, ukf.Sy, ukf.y_predicted = innovation, mp.Sy, mp.y
+        ukf._white, ukf._white_of = white, innovation
+        return True
+
+
+def _record(cls: type, **fields: Any) -> Any:
+    """
+    Return a frozen dataclass ``cls(**fields)`` without its ``__init__``.
+
+    The fields are the compiled code's fresh arrays, of the right types by construction;
+    the frozen ``__init__`` (one ``object.__setattr__`` a field) cost 1.4 us of a 30 us step.
+    """
+    record = object.__new__(cls)
+    record.__dict__.update(fields)
+    return record
+
+
+_KERNELS: dict[bool, Kernel] = {}
+_LOCK = threading.Lock()
+
+
+def kernel_for(mode: str) -> Kernel | None:
+    """
+    Return the process's kernel for ``mode`` (``ukf.kernel``), or None for ``numpy``.
+
+    The environment variable ``TETHERED_UKF_KERNEL`` overrides ``mode``. The first call
+    starts the load in a background thread; every later one returns the same kernel.
+    """
+    mode = mode_from_environment(mode)
+    if mode == 'numpy':
+        return None
+    with _LOCK:
+        kernel = _KERNELS.get(mode == 'numba')
+        if kernel is None:
+            kernel = _KERNELS[mode == 'numba'] = Kernel(required=mode == 'numba')
+    return kernel
+
+
+def describe(kernel: Kernel | None) -> str:
+    """Return which path the SR-UKF step takes, in words (a node's start-up line)."""
+    if kernel is None:
+        return 'numpy (ukf.kernel numpy)'
+    if kernel.ready:
+        return f'numba kernel (loaded in {kernel.load_s:.2f} s)'
+    if kernel.failed is not None:
+        return f'numpy (the numba kernel is unavailable: {kernel.failed})'
+    return 'numpy until the numba kernel is loaded (compiling in the background)'
