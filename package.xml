@@ -50,6 +50,10 @@
   <test_depend>python3-hypothesis</test_depend>
   <!-- tethered-ukf bench compares with filterpy's UKF; optional, says so when missing. -->
   <test_depend>python3-filterpy-pip</test_depend>
+  <!-- The compiled SR-UKF step (ukf.kernel auto: used when importable, numpy without);
+       tested equal to the numpy path. On a flight computer install it for the speed:
+       rosdep install ... with this key, or pip's tethered_ukf[fast]. -->
+  <test_depend>python3-numba-pip</test_depend>
   <!-- mcap_ros2 (and mcap) decode the written bags independently of rosbags. -->
   <test_depend>mcap-ros2-support</test_depend>
   <test_depend>python3-catkin-pkg</test_depend>

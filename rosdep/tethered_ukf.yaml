@@ -56,3 +56,16 @@ python3-filterpy-pip:             # test_depend: the benchmark's comparison (opt
   ubuntu:
     pip:
       packages: [filterpy]
+python3-numba-pip:               # test_depend: the compiled SR-UKF step (optional)
+  debian:
+    pip:
+      packages: [numba]
+  fedora:
+    pip:
+      packages: [numba]
+  osx:
+    pip:
+      packages: [numba]
+  ubuntu:
+    pip:
+      packages: [numba]

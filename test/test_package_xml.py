@@ -56,13 +56,14 @@ TEST_KEYS = {
     'lifecycle_msgs': 'lifecycle_msgs',
 }
 # Imported by tethered_ukf/ only where it is optional and says so when missing (the
-# benchmark's comparison with filterpy): test_depend keys, in setup.py's test extra.
-OPTIONAL_KEYS = {'filterpy': 'python3-filterpy-pip'}
+# benchmark's comparison with filterpy, the compiled SR-UKF step): test_depend keys, in
+# setup.py's test extra.
+OPTIONAL_KEYS = {'filterpy': 'python3-filterpy-pip', 'numba': 'python3-numba-pip'}
 # Keys that ros/rosdistro's rosdep/python.yaml does not define (checked by hand): the
 # package defines them in rosdep/tethered_ukf.yaml, with the pip package they install.
 LOCAL_KEYS = {'python3-pygeomag-pip': 'pygeomag', 'python3-threadpoolctl-pip': 'threadpoolctl',
               'python3-mcap-pip': 'mcap'}
-LOCAL_TEST_KEYS = {'python3-filterpy-pip': 'filterpy'}
+LOCAL_TEST_KEYS = {'python3-filterpy-pip': 'filterpy', 'python3-numba-pip': 'numba'}
 # pip distribution name -> import name, where they differ.
 DISTRIBUTION_IMPORTS = {'pyyaml': 'yaml'}
 

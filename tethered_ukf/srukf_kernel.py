@@ -212,11 +212,18 @@ class Kernel:
             self.declined += 1
             return None
         self.served += 1
-        return _record(MeasurementPrediction, prediction=prediction, y=y, Sy=Sy, Pxy=Pxy)
+        mp = _record(MeasurementPrediction, prediction=prediction, y=y, Sy=Sy, Pxy=Pxy)
+        # marks it as this kernel's (not a field: dataclasses.replace makes an unmarked one)
+        mp.__dict__['_kernel'] = self
+        return mp
 
     def update(self, ukf: SquareRootUKF, mp: MeasurementPrediction, y: np.ndarray) -> bool:
-        """Eqs. 24-27 and commit, as ``SquareRootUKF.update``; False: numpy does it."""
+        """Eqs. 24-27 and commit, as ``SquareRootUKF.update``, of a measurement it predicted."""
         if not self.ready:
+            return False
+        if mp.__dict__.get('_kernel') is not self:
+            # another model's measurement (or one the numpy path predicted): numpy commits it
+            self.declined += 1
             return False
         if type(y) is not np.ndarray or y.ndim != 1:
             y = np.asarray(y, dtype=float).reshape(-1)
