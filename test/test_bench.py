@@ -1,6 +1,7 @@
 """``tethered-ukf bench`` runs and reports every figure (speed is judged there, not here)."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -39,12 +40,37 @@ def test_bench_reports_every_figure():
     assert report['replay']['estimates'] > 4900
     assert report['replay_realtime_factor'] > 0.0
     assert report['montecarlo_20_s'] is None           # only with --montecarlo
+    # both step paths in one run; the step figures are those of the path the estimator takes
+    kernel = report['kernel']
+    assert kernel['step_enc_us']['numpy']['median'] > 0.0
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        assert kernel['path'] == 'numpy' and kernel['step_enc_us']['numba'] is None
+    else:
+        assert kernel['path'] == 'numba' and kernel['load_s'] > 0.0
+        assert kernel['described'].startswith('numba kernel (loaded in')
+    path = kernel['path']
+    for kind in ('enc', 'full'):
+        assert kernel[f'step_{kind}_us'][path] == report[f'step_{kind}_us']
+    assert report['ratio_vs_filterpy'] in (None, kernel['ratio_vs_filterpy'][path])
     try:
         import filterpy  # noqa: F401
     except ImportError:
         assert report['filterpy_step_us'] is None and 'not installed' in report['filterpy']
     else:
         assert report['filterpy_step_us']['median'] > 0.0 and report['ratio_vs_filterpy'] > 0
+
+
+def test_bench_forced_to_numpy_times_the_numpy_path_alone():
+    done = subprocess.run([sys.executable, '-m', 'tethered_ukf', 'bench', '--repeats', '20',
+                           '--no-replay', '--json'], capture_output=True, text=True,
+                          timeout=600, env={**os.environ, 'TETHERED_UKF_KERNEL': 'numpy'})
+    assert done.returncode == 0, done.stderr
+    kernel = json.loads(done.stdout)['kernel']
+    assert kernel['path'] == 'numpy' and kernel['described'] == 'numpy (ukf.kernel numpy)'
+    assert kernel['step_enc_us']['numba'] is None and kernel['load_s'] is None
+    assert kernel['step_full_us']['numpy']['median'] > 0.0
 
 
 def test_bench_says_when_filterpy_is_missing():

@@ -4,7 +4,10 @@
 It times, with BLAS held to one thread (as the node runs it), on the same model and inputs:
 
 * one ``SquareRootUKF.step`` of the 19-state tethered model with the encoders alone
-  (the paper's 100 Hz step) and with every sensor (the 10 Hz step);
+  (the paper's 100 Hz step) and with every sensor (the 10 Hz step), on the numpy path and
+  with the compiled kernel (:mod:`tethered_ukf.srukf_kernel`, when numba is importable
+  and ``ukf.kernel`` / ``TETHERED_UKF_KERNEL`` is not ``numpy``); the ``step_*`` figures
+  and the ratios are those of the path the estimator takes, the ``kernel`` entry has both;
 * one ``Estimator.tick`` (the step plus the output predictor, the integrity monitor and
   the published quantities with their covariances), separately for the ticks that fused
   the encoders alone and those that fused every sensor;
@@ -199,18 +202,31 @@ def measure(repeats: int = 2000, filterpy_repeats: int | None = None
     import numpy as np
 
     from . import model
+    from . import srukf_kernel
     from .estimator import EstimatorSettings
     from .srukf import SquareRootUKF
 
     settings = EstimatorSettings.load()
     m = model.TetheredHelicopterModel(settings.model)
     x0, enc, full, y_full = _hover_inputs(settings)
-    ukf = SquareRootUKF(x0, np.diag(settings.initial_std), np.diag(settings.process_noise_std),
-                        np.diag(settings.measurement_noise_std), settings.alpha,
-                        settings.beta, settings.kappa)
-    results = _time_steps(lambda u, y: ukf.step(m.f, m.h, y, u),
-                          [('step_100hz', enc, y_full[:2]), ('step_10hz', full, y_full)],
-                          repeats, warmup=50)
+    kernel = srukf_kernel.kernel_for(settings.kernel)
+    paths = {'numpy': None}
+    if kernel is not None and kernel.wait():
+        paths['numba'] = kernel
+    results = {}
+    for path, k in paths.items():
+        ukf = SquareRootUKF(x0, np.diag(settings.initial_std),
+                            np.diag(settings.process_noise_std),
+                            np.diag(settings.measurement_noise_std), settings.alpha,
+                            settings.beta, settings.kappa)
+        ukf.kernel = k
+        results.update(_time_steps(lambda u, y: ukf.step(m.f, m.h, y, u),
+                                   [(f'step_100hz_{path}', enc, y_full[:2]),
+                                    (f'step_10hz_{path}', full, y_full)], repeats, warmup=50))
+    # the figures of the path the estimator takes
+    chosen = 'numba' if 'numba' in paths else 'numpy'
+    results['step_100hz'] = results[f'step_100hz_{chosen}']
+    results['step_10hz'] = results[f'step_10hz_{chosen}']
     results.update(_tick_figures(settings, repeats))
     peer = _filterpy_figures(settings, filterpy_repeats or max(repeats // 10, 20))
     if peer is not None:
@@ -257,11 +273,33 @@ def _ratio(a: dict[str, float] | None, b: dict[str, float] | None) -> float | No
     return a['median_ms'] / b['median_ms'] if a is not None and b is not None else None
 
 
+def kernel_figures(results: dict[str, dict[str, float]]) -> dict[str, Any]:
+    """Return which step path the estimator takes and both paths' step figures, µs."""
+    from . import srukf_kernel
+    from .estimator import EstimatorSettings
+
+    kernel = srukf_kernel.kernel_for(EstimatorSettings.load().kernel)
+    fp100, fp10 = results.get('filterpy_100hz'), results.get('filterpy_10hz')
+    return {
+        'path': 'numba' if kernel is not None and kernel.ready else 'numpy',
+        'described': srukf_kernel.describe(kernel),
+        'load_s': None if kernel is None else kernel.load_s,
+        **{f'step_{kind}_us': {path: _us(results.get(f'step_{rate}_{path}'))
+                               for path in ('numpy', 'numba')}
+           for kind, rate in (('enc', '100hz'), ('full', '10hz'))},
+        'ratio_vs_filterpy': {path: _ratio(fp100, results.get(f'step_100hz_{path}'))
+                              for path in ('numpy', 'numba')},
+        'ratio_vs_filterpy_10hz': {path: _ratio(fp10, results.get(f'step_10hz_{path}'))
+                                   for path in ('numpy', 'numba')},
+    }
+
+
 def summary(results: dict[str, dict[str, float]], replay_s: dict[str, float] | None,
             montecarlo_s: float | None) -> dict[str, Any]:
     """Return the issue's figures: µs medians and p99, the ratios, replay and Monte Carlo."""
     fp100, fp10 = results.get('filterpy_100hz'), results.get('filterpy_10hz')
     return {
+        'kernel': kernel_figures(results),
         'step_enc_us': _us(results['step_100hz']), 'step_full_us': _us(results['step_10hz']),
         'tick_enc_us': _us(results['tick_100hz']), 'tick_full_us': _us(results['tick_10hz']),
         'filterpy_step_us': _us(fp100), 'filterpy_step_full_us': _us(fp10),
@@ -302,9 +340,12 @@ def run(args: argparse.Namespace) -> int:
     L = model.NX + model.NV + model.NN
     print(f'SR-UKF, {model.NX} states, L = {L}, {2 * L + 1} sigma points, 1 BLAS thread, '
           f'{args.repeats} steps each')
+    print(f'SR-UKF step: {figures["kernel"]["described"]}')
     print(f'{"":34}{"mean":>9}{"median":>9}{"p99":>9}{"max":>9}')
-    rows = (('step_100hz', 'ukf.step, encoders (100 Hz)'),
-            ('step_10hz', 'ukf.step, all sensors (10 Hz)'),
+    rows = (('step_100hz_numba', 'ukf.step, kernel, encoders'),
+            ('step_10hz_numba', 'ukf.step, kernel, all sensors'),
+            ('step_100hz_numpy', 'ukf.step, numpy, encoders'),
+            ('step_10hz_numpy', 'ukf.step, numpy, all sensors'),
             ('tick_100hz', 'Estimator.tick, encoders'),
             ('tick_10hz', 'Estimator.tick, all sensors'),
             ('filterpy_100hz', 'filterpy UKF, encoders'),
@@ -316,8 +357,11 @@ def run(args: argparse.Namespace) -> int:
                                           ('mean_ms', 'median_ms', 'p99_ms', 'max_ms')))
     print('times in ms')
     if figures['ratio_vs_filterpy'] is not None:
-        print(f'filterpy / ours (median step): {figures["ratio_vs_filterpy"]:.1f}x (100 Hz), '
-              f'{figures["ratio_vs_filterpy_10hz"]:.1f}x (10 Hz)')
+        ratios = figures['kernel']['ratio_vs_filterpy'], figures['kernel']['ratio_vs_filterpy_10hz']
+        for path in ('numba', 'numpy'):
+            if ratios[0][path] is not None:
+                print(f'filterpy / ours (median step, {path}): {ratios[0][path]:.1f}x (100 Hz), '
+                      f'{ratios[1][path]:.1f}x (10 Hz)')
     else:
         print(FILTERPY_MISSING)
     print(f'paper / ours (median tick; paper 3.5 and 4.2 ms on its flight computer): '
