@@ -277,6 +277,11 @@ def _propagate(chi: np.ndarray, X: np.ndarray, centre: np.ndarray, prm: np.ndarr
     cx = d1 * rz - d2 * ry
     cy = d2 * rx - d0 * rz
     cz = d0 * ry - d1 * rx
+    # Most columns share the centre's tether angles or its body rate exactly (S is lower
+    # triangular, so only its first columns move q1 and q2): their sines and cosines are
+    # those of the last column computed when the arguments are the same numbers.
+    last_p1 = last_p2 = last_w_sq = math.nan
+    sn1 = cs1 = sn2 = cs2 = dw = sin_half = 0.0
     for j in range(chi.shape[1]):
         centre[j] = False
         if j > 0 and _like_centre(chi, j):
@@ -321,7 +326,10 @@ def _propagate(chi: np.ndarray, X: np.ndarray, centre: np.ndarray, prm: np.ndarr
         b0 = r00 * e0 + r10 * e1 + r20 * e2                                      # R^T (v - vS)
         b1 = r01 * e0 + r11 * e1 + r21 * e2
         b2 = r02 * e0 + r12 * e1 + r22 * e2
-        sn1, cs1, sn2, cs2 = math.sin(p1), math.cos(p1), math.sin(p2), math.cos(p2)
+        if p1 != last_p1:
+            sn1, cs1, last_p1 = math.sin(p1), math.cos(p1), p1
+        if p2 != last_p2:
+            sn2, cs2, last_p2 = math.sin(p2), math.cos(p2), p2
         c0, c1, c2 = sn2, -(sn1 * cs2), cs1 * cs2                                # eq. 46
         m0, m1, m2 = q3 * c0, q3 * c1, q3 * c2 + d
         t0 = b0 - (w1 * m2 - w2 * m1)
@@ -335,9 +343,10 @@ def _propagate(chi: np.ndarray, X: np.ndarray, centre: np.ndarray, prm: np.ndarr
         X[4, j] = chi[4, j] + vd1 * dt
         X[5, j] = chi[5, j] + vd2 * dt
         angle = math.sqrt(w_sq) * dt                                             # eq. 35
-        half = 0.5 * angle
-        dw = math.cos(half)
-        scale = math.sin(half) * dt / max(angle, 1e-300)
+        if w_sq != last_w_sq:
+            half = 0.5 * angle
+            dw, sin_half, last_w_sq = math.cos(half), math.sin(half), w_sq
+        scale = sin_half * dt / max(angle, 1e-300)
         dx, dy, dz = w0 * scale, w1 * scale, w2 * scale
         X[6, j] = qw * dw - qx * dx - qy * dy - qz * dz
         X[7, j] = qw * dx + qx * dw + qy * dz - qz * dy
