@@ -326,6 +326,11 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_replay and not args.bag.exists():
         raise CommandError(f'no bag at {args.bag} for the replay figure (--bag PATH, or '
                            '--no-replay)')
+    # threadpoolctl limits the BLAS libraries loaded when it is entered: numpy's and scipy's
+    # OpenBLAS must be loaded first, or they run a thread per core (on a busy 2-core
+    # machine a step then waits 10-50 ms for a descheduled BLAS thread)
+    import numpy  # noqa: F401
+    import scipy.linalg  # noqa: F401
     with threadpool_limits(limits=1):
         results = measure(args.repeats, args.filterpy_repeats)
         replay_s = None if args.no_replay else replay_figures(args.bag)
