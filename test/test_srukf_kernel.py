@@ -16,6 +16,7 @@ import sys
 
 import numpy as np
 import pytest
+from test_equality import BAG, PUBLISHED
 from tethered_ukf import bag, fusion, model, srukf_kernel
 from tethered_ukf import quaternion as quat
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, load_parameters
@@ -25,8 +26,6 @@ from tethered_ukf.replay import input_topics
 from tethered_ukf.samples import AltimeterSample, EncoderSample, MagnetometerSample
 from tethered_ukf.scheduling import feed
 from tethered_ukf.srukf import DowndateError, SquareRootUKF
-
-from test_equality import BAG, PUBLISHED
 
 pytest.importorskip('numba', reason='numba is not installed (the fast extra)')
 
@@ -85,7 +84,7 @@ def random_inputs(rng, settings):
 
 
 def pair(x, S, settings, kernel):
-    """The same filter twice: on the numpy path and with the kernel."""
+    """Return the same filter twice: on the numpy path and with the kernel."""
     made = []
     for k in (None, kernel):
         ukf = SquareRootUKF(x, S, np.diag(settings.process_noise_std),
@@ -274,8 +273,8 @@ def test_forced_numpy_never_loads_numba(monkeypatch):
     assert est.kernel is None
     assert srukf_kernel.describe(None) == 'numpy (ukf.kernel numpy)'
     monkeypatch.setenv(srukf_kernel.ENVIRONMENT, 'fast')
-    with pytest.raises(ValueError, match=r"TETHERED_UKF_KERNEL must be one of auto, numpy, "
-                                         r"numba, got 'fast'"):
+    with pytest.raises(ValueError, match='TETHERED_UKF_KERNEL must be one of auto, numpy, '
+                                         "numba, got 'fast'"):
         srukf_kernel.kernel_for('auto')
 
 

@@ -362,7 +362,8 @@ def run(args: argparse.Namespace) -> int:
                                           ('mean_ms', 'median_ms', 'p99_ms', 'max_ms')))
     print('times in ms')
     if figures['ratio_vs_filterpy'] is not None:
-        ratios = figures['kernel']['ratio_vs_filterpy'], figures['kernel']['ratio_vs_filterpy_10hz']
+        kernel = figures['kernel']
+        ratios = kernel['ratio_vs_filterpy'], kernel['ratio_vs_filterpy_10hz']
         for path in ('numba', 'numpy'):
             if ratios[0][path] is not None:
                 print(f'filterpy / ours (median step, {path}): {ratios[0][path]:.1f}x (100 Hz), '
