@@ -83,13 +83,14 @@ def random_inputs(rng, settings):
     return process, q_platform
 
 
-def pair(x, S, settings, kernel):
+def pair(x, S, settings, kernel, alpha=None):
     """Return the same filter twice: on the numpy path and with the kernel."""
     made = []
     for k in (None, kernel):
         ukf = SquareRootUKF(x, S, np.diag(settings.process_noise_std),
-                            np.diag(settings.measurement_noise_std), settings.alpha,
-                            settings.beta, settings.kappa)
+                            np.diag(settings.measurement_noise_std),
+                            settings.alpha if alpha is None else alpha, settings.beta,
+                            settings.kappa)
         ukf.kernel = k
         made.append(ukf)
     return made
@@ -165,6 +166,23 @@ def test_each_phase_equals_the_numpy_path_with_the_stacked_h_of_the_fusion(
                      lambda p: fusion.stacked_h(tethered, p, parts), process, y)
     assert kernel.served - served == 8 * 3
     assert min(fractions) < 0.9 and max(fractions) == 1.0      # inside the step and at its end
+
+
+def test_a_negative_zeroth_weight_takes_the_downdate_of_eq_18_on_both_paths(kernel, settings):
+    # alpha 0.5, L = 40: Wc_0 = -0.25, so eqs. 18 and 22 are downdates after the QR
+    tethered = model.TetheredHelicopterModel(settings.model)
+    rng = np.random.default_rng(11)
+    served = kernel.served
+    for _ in range(6):
+        x, S = random_filter(rng, settings)
+        process, q_platform = random_inputs(rng, settings)
+        u = model.StepInput(process, model.MeasurementInput(
+            altimeter=True, magnetometer=True, platform_quat=q_platform))
+        y = tethered.h(x, None, u) + rng.normal(0.0, 1e-3, 6)
+        numpy_ukf, kernel_ukf = pair(x, S, settings, kernel, alpha=0.5)
+        assert numpy_ukf.Wc[0] == pytest.approx(-0.25)
+        compare_step(numpy_ukf, kernel_ukf, tethered.f, lambda p: tethered.h, u, y)
+    assert kernel.served - served == 6 * 3
 
 
 def run_bag(settings, duration_s=15.0):
