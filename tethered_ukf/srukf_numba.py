@@ -5,10 +5,13 @@ The same equations as :mod:`tethered_ukf.srukf` (eqs. 14-27) and the model's ``f
 ``h`` (:mod:`tethered_ukf.model`, eqs. 33-53, with the fusion's interpolation to a sample's
 stamp and the magnetometer's tangent plane, :mod:`tethered_ukf.fusion`), written as loops
 over the 81 sigma-point columns: on these sizes numpy's per-call cost is most of the numpy
-step's time. The QR of eqs. 17-18 and 21-22 is a Householder LQ of the weighted deviations
-(rows contiguous), the downdate the same single factorisation as the numpy path
-(``S chol(I - W W^T)``, ``W = S^-1 U``). Results agree with the numpy path to rounding
-(``test/test_srukf_kernel.py``), not to the bit: the sums run in another order.
+step's time. The QR of eqs. 17-18 is LAPACK's ``dgeqrf`` (through numba's own binding) of
+the weighted deviations, with the 12 measurement-noise points, which ``f`` never sees and
+which so equal the centre point, folded into its column (the same sum of outer products);
+the measurement's QR (eqs. 21-22, at most 6 rows) a Householder loop here; the downdate
+the same single factorisation as the numpy path (``S chol(I - W W^T)``, ``W = S^-1 U``).
+Results agree with the numpy path to rounding (``test/test_srukf_kernel.py``), not to the
+bit: the sums run in another order.
 
 Every entry point has explicit argument types (no compilation at run time for an
 unexpected type: a ``TypeError`` instead, which the caller turns into the numpy path) and
