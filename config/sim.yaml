@@ -86,6 +86,16 @@
       magnetometer_rms_ut: 0.4     # Freescale MAG3110
       random_std: true             # each std uniform in (0, sigma], as the paper
       bias_bound_sigmas: 2.0       # accel/gyro/mag biases uniform in +-2 sigma
+      platform_velocity_rms_m_s: 0.0   # platform/odom noise; 0: exact (see
+      platform_attitude_rms_deg: 0.0   # config/hard_platform_odometry_noise.yaml)
+    vibration:                     # rotor vibration on the IMU, off (amplitudes 0); see
+      rotor_hz: 27.0               # config/hard_vibration.yaml and tethered_ukf/sim/vibration.py
+      accel_amplitude_m_s2: [0.0, 0.0, 0.0]
+      gyro_amplitude_deg_s: [0.0, 0.0, 0.0]
+      harmonic_ratio: 0.5
+      accel_band_std_m_s2: [0.0, 0.0, 0.0]
+      gyro_band_std_deg_s: [0.0, 0.0, 0.0]
+      band_width_hz: 2.0
     sensors:
       encoder_bits: 0              # 12 for the MAE3's quantisation; 0: none
       altimeter_min_range_m: 0.2

@@ -76,7 +76,8 @@ def test_simulate_refuses_a_bad_timing_in_one_line(tmp_path, capsys):
     assert main(['simulate', '--quiet', '--out', str(tmp_path / 'y'),
                  '--scenario', 'nope']) == 2
     err = capsys.readouterr().err
-    assert '(experiment1, experiment2, hover)' in err and 'sim_realistic_timing' not in err
+    assert '(experiment1, experiment2, hard_fast_moves, hard_gusts, hover)' in err
+    assert 'sim_realistic_timing' not in err and 'hard_vibration' not in err
 
 
 def test_phase_and_jitter_move_the_stamps_and_the_values_are_the_truth_at_the_stamp():

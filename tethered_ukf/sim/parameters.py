@@ -244,6 +244,37 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
     _p('noise.bias_bound_sigmas', 2.0,
        'Accelerometer, gyroscope and magnetometer biases are drawn uniformly in '
        '[-k sigma, k sigma] per axis (the paper: 2)', low=0.0, high=100.0, read_only=True),
+    # Platform odometry noise (off by default: the odometry is exact).
+    _p('noise.platform_velocity_rms_m_s', 0.0,
+       'White noise on the platform odometry velocity, per world axis, rms (the message '
+       'twist covariance says so)', 'm/s', low=0.0, high=10.0, read_only=True),
+    _p('noise.platform_attitude_rms_deg', 0.0,
+       'White noise on the platform odometry attitude: a rotation vector per world axis, '
+       'rms (the message pose covariance says so)', 'deg', low=0.0, high=20.0,
+       read_only=True),
+    # Rotor vibration on the IMU (off by default; tethered_ukf/sim/vibration.py).
+    _p('vibration.rotor_hz', 27.0,
+       'Main-rotor frequency: a sinusoid once per revolution and its harmonic at twice '
+       'this, point-sampled at the IMU rate (above half of it they alias)', 'Hz',
+       low=0.1, high=1000.0, read_only=True),
+    _p('vibration.accel_amplitude_m_s2', [0.0, 0.0, 0.0],
+       'Accelerometer vibration amplitude at the rotor frequency, per base_link axis',
+       'm/s^2', low=0.0, high=100.0, length=3, read_only=True),
+    _p('vibration.gyro_amplitude_deg_s', [0.0, 0.0, 0.0],
+       'Gyroscope vibration amplitude at the rotor frequency, per base_link axis', 'deg/s',
+       low=0.0, high=100.0, length=3, read_only=True),
+    _p('vibration.harmonic_ratio', 0.5,
+       'Amplitude of the twice-per-revolution sinusoid over the fundamental', '',
+       low=0.0, high=10.0, read_only=True),
+    _p('vibration.accel_band_std_m_s2', [0.0, 0.0, 0.0],
+       'Accelerometer band noise around the rotor frequency (seeded), std per axis',
+       'm/s^2', low=0.0, high=100.0, length=3, read_only=True),
+    _p('vibration.gyro_band_std_deg_s', [0.0, 0.0, 0.0],
+       'Gyroscope band noise around the rotor frequency (seeded), std per axis', 'deg/s',
+       low=0.0, high=100.0, length=3, read_only=True),
+    _p('vibration.band_width_hz', 2.0,
+       'Width of the band noise resonance around the (aliased) rotor frequency', 'Hz',
+       low=0.01, high=100.0, read_only=True),
     # Sensor details.
     _p('sensors.encoder_bits', 0,
        'Quantise the encoder angles to this many bits per turn (12 for the US Digital '

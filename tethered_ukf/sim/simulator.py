@@ -41,6 +41,7 @@ from tethered_ukf.sim.platform_motion import PlatformState
 from tethered_ukf.sim.scenario import Scenario
 from tethered_ukf.sim.tether import tether_geometry, TetherGeometry
 from tethered_ukf.sim.timing import Samples, Schedule, SensorTiming
+from tethered_ukf.sim.vibration import PlatformOdometryNoise, VibrationParams, VibrationSource
 from tethered_ukf.sim.wind import Wind
 
 __all__ = ['Batch', 'Readings', 'Simulation', 'SimulationError', 'STREAMS']
@@ -53,7 +54,7 @@ _RATE_PARAM = {'imu': 'rates.imu_hz', 'encoders': 'rates.encoders_hz',
                'biases': 'rates.biases_hz'}
 # SeedSequence children, by purpose; append new purposes at the end.
 _RNG_ORDER = ('errors', 'wind', 'accelerometer', 'gyroscope', 'encoders', 'magnetometer',
-              'altimeter', 'timing')
+              'altimeter', 'timing', 'vibration', 'platform')
 
 
 class SimulationError(RuntimeError):
@@ -187,6 +188,9 @@ class Simulation:
                                                  params['noise.random_std'],
                                                  params['noise.bias_bound_sigmas']))
         self.earth_field_T = sensors.earth_field(params)
+        # Both off by default; on, each draws from its own stream (none of the others moves).
+        self.vibration = VibrationParams.from_parameters(params)
+        self.platform_noise = PlatformOdometryNoise.from_parameters(params)
         self.wind = Wind(scenario.wind_mean_m_s, scenario.wind_gust_std_m_s,
                          scenario.wind_time_constant_s, rngs['wind'])
         self.dynamics = HelicopterDynamics(self.vehicle, scenario.platform, self.wind)
@@ -215,9 +219,18 @@ class Simulation:
         children = np.random.SeedSequence(self.seed).spawn(len(_RNG_ORDER))
         return {name: np.random.default_rng(c) for name, c in zip(_RNG_ORDER, children)}
 
+    def _vibration_source(self, rngs: Mapping[str, np.random.Generator]
+                          ) -> VibrationSource | None:
+        # the band noise has a state: one source per run, drawing from its own stream
+        if not self.vibration.enabled or self.ideal_sensors:
+            return None
+        return VibrationSource(self.vibration, self.rates_hz['imu'], rngs['vibration'])
+
     def _schedules(self) -> dict[str, Schedule]:
         # The timing child spawns one sequence per timed sensor, in a fixed order.
-        timing = np.random.SeedSequence(self.seed).spawn(len(_RNG_ORDER))[-1]
+        # (a child depends on its index only, not on how many are spawned)
+        timing = np.random.SeedSequence(self.seed).spawn(len(_RNG_ORDER))[
+            _RNG_ORDER.index('timing')]
         seeds = dict(zip(TIMED_SENSORS, timing.spawn(len(TIMED_SENSORS))))
         return {s: Schedule(self.timing[s], 1_000_000_000 // self.rates_hz[s], self.end_ns,
                             seeds[s]) for s in self.scheduled}
@@ -296,7 +309,8 @@ class Simulation:
         if ticks_per_batch < 1:
             raise ValueError('ticks_per_batch must be at least 1')
         epoch = self.epoch_ns if epoch_ns is None else int(epoch_ns)
-        rngs = self._rngs()
+        rngs: dict[str, Any] = dict(self._rngs())
+        rngs['vibration_source'] = self._vibration_source(rngs)
         schedules = self._schedules()
         physical = [s for s in self.scheduled if s != 'platform']   # platform: analytic
         step_ns = self.step_ns
@@ -364,7 +378,7 @@ class Simulation:
         return concatenate(list(self.batches(ticks_per_batch)))
 
     def _batch(self, first: int, states: np.ndarray, rates: np.ndarray, commands: np.ndarray,
-               rngs: Mapping[str, np.random.Generator], epoch_ns: int,
+               rngs: Mapping[str, Any], epoch_ns: int,
                samples: Mapping[str, Samples],
                off_grid: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Batch:
         n = len(states)
@@ -386,7 +400,8 @@ class Simulation:
                                                             rngs, epoch_ns, off_grid)
             else:
                 r = rows[stream]
-                at = _Instants(states[r], rates[r], _select(platform, r), _select(tether, r))
+                at = _Instants(states[r], rates[r], _select(platform, r), _select(tether, r),
+                               time_s[r])
                 readings[stream] = Readings(r, self._read(stream, at, rngs), stamp_ns[r],
                                             stamp_ns[r])
         wind = self.wind.sample(time_s)
@@ -394,12 +409,12 @@ class Simulation:
                      readings)
 
     def _scheduled_readings(self, stream: str, samples: Samples, first: int,
-                            rngs: Mapping[str, np.random.Generator], epoch_ns: int,
+                            rngs: Mapping[str, Any], epoch_ns: int,
                             off_grid: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Readings:
         t_ns = samples.time_ns
         platform = self.scenario.platform.sample(t_ns * 1e-9)
         if stream == 'platform':
-            at = _Instants(None, None, platform, None)
+            at = _Instants(None, None, platform, None, t_ns * 1e-9)
         else:
             need, at_state, at_rate = off_grid
             i = np.searchsorted(need, t_ns)
@@ -407,7 +422,7 @@ class Simulation:
             tether = tether_geometry(state[:, POS], state[:, VEL], state[:, QUAT],
                                      state[:, RATES], platform.position_m,
                                      platform.velocity_m_s, self.vehicle.com_above_joint_m)
-            at = _Instants(state, at_rate[i], platform, tether)
+            at = _Instants(state, at_rate[i], platform, tether, t_ns * 1e-9)
         # Every sample draws its noise, dropped or not: drops change no other reading.
         values = self._read(stream, at, rngs)
         kept = samples.kept
@@ -415,12 +430,15 @@ class Simulation:
         return Readings(t_ns[kept] // self.tick_ns - first, values[kept], stamp,
                         stamp + samples.delay_ns[kept])
 
-    def _read(self, stream: str, at: _Instants,
-              rngs: Mapping[str, np.random.Generator]) -> np.ndarray:
+    def _read(self, stream: str, at: _Instants, rngs: Mapping[str, Any]) -> np.ndarray:
         g, e, p = self.geometry, self.errors, self.params
         if stream == 'platform':
             pl = at.platform
-            return np.column_stack([pl.position_m, pl.quaternion, pl.velocity_m_s,
+            quaternion, velocity = pl.quaternion, pl.velocity_m_s
+            if self.platform_noise.enabled and not self.ideal_sensors:
+                quaternion, velocity = self.platform_noise.apply(quaternion, velocity,
+                                                                 rngs['platform'])
+            return np.column_stack([pl.position_m, quaternion, velocity,
                                     pl.angular_velocity_rad_s])
         quat = at.state[:, QUAT]
         if stream == 'imu':
@@ -430,6 +448,11 @@ class Simulation:
                                            g.gravity_m_s2)
             gyro = sensors.gyroscope(rates_body, e, rngs['gyroscope'])
             accel = sensors.accelerometer(force, e, rngs['accelerometer'])
+            source = rngs.get('vibration_source')
+            if source is not None:
+                # rotor vibration, in base_link axes like the other errors
+                shake = source.sample(at.time_s)
+                gyro, accel = gyro + shake[:, :3], accel + shake[:, 3:]
             return np.column_stack([sensors.to_sensor_axes(gyro, g.imu_rotation),
                                     sensors.to_sensor_axes(accel, g.imu_rotation)])
         if stream == 'encoders':
@@ -458,6 +481,7 @@ class _Instants:
     rate: np.ndarray | None
     platform: PlatformState
     tether: TetherGeometry | None
+    time_s: np.ndarray | None = None
 
 
 def _select(arrays: Any, rows: np.ndarray) -> Any:

@@ -108,6 +108,13 @@ class SimTopics:
         self._bias_values = np.array([v for _, v in named])
         self._span = (p['sensors.altimeter_min_range_m'], p['sensors.altimeter_max_range_m'],
                       p['sensors.altimeter_field_of_view_rad'])
+        # The platform odometry's covariance: zeros (exact) unless it is noisy; the
+        # position is always exact, the angular velocity too.
+        odometry = sim.platform_noise
+        self._platform_cov: tuple[list[float] | None, list[float] | None] = (None, None)
+        if odometry.enabled and not sim.ideal_sensors:
+            self._platform_cov = ([0.0] * 3 + [odometry.attitude_std_rad ** 2] * 3,
+                                  [odometry.velocity_std_m_s ** 2] * 3 + [0.0] * 3)
 
     def counts(self) -> dict[str, int]:
         """Messages per topic over the whole run."""
@@ -219,10 +226,11 @@ class SimTopics:
             # REP-105: the twist in the child frame, here the platform's own axes.
             v_platform = _rotate_inverse(quaternion, values[:, 7:10])
             w_platform = _rotate_inverse(quaternion, values[:, 10:13])
+            pose_cov, twist_cov = self._platform_cov
             for i, (r, stamp, delivery) in enumerate(items):
                 yield r, stamp, delivery, bag.odometry_message(
                     stamp, f['world'], f['platform'], position[i], quaternion[i],
-                    v_platform[i], w_platform[i])
+                    v_platform[i], w_platform[i], pose_cov, twist_cov)
         else:  # pragma: no cover - specs and streams are both defined in this package
             raise AssertionError(f'unknown stream {name!r}; streams: {STREAMS}')
 
