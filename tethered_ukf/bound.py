@@ -34,10 +34,23 @@ of the variables in the error state; :func:`summarise` reports the root of its m
 the run and the seeds, comparable to the root mean square over the seeds of the RMS
 errors that ``tethered-ukf evaluate`` prints.
 
+Harder scenarios (README "Results: harder scenarios"): noisy platform odometry enters as
+what it is, white noise on the filter's inputs: the velocity noise (``σ_v`` per world axis,
+a fresh odometry sample each IMU step) adds ``G_v σ_v² G_vᵀ`` to ``Q_k`` (``G_v`` the
+finite-difference Jacobian of ``f`` in the platform velocity), the attitude noise
+(``σ_θ``) adds ``|∂h_alt/∂θ_S|² σ_θ²`` to the altimeter's variance (the platform attitude
+enters only the altimeter, eq. 50). Rotor vibration is approximated as extra white IMU
+noise of its variance (:meth:`tethered_ukf.sim.vibration.VibrationParams.variance`) added
+to the drawn noise's: an approximation, not a bound, since the vibration is narrow-band at
+the rotor frequency, far above the filter's bandwidth, where integrating it averages much
+of it out; white noise of the same variance puts its power at every frequency, so this
+"bound" is pessimistic (too high), the more so for the gyroscope.
+
 What it assumes: the geometry, gravity, Earth field and platform motion are exactly known
-(as in the simulator), the noises white Gaussian at the drawn levels (the simulator's
-are), the aiding samples fused at the IMU step at or after their stamp (exact for the
-simulator's synchronous default timing), and the bound of the linearisation along the
+(as in the simulator; with noisy odometry, the Jacobians are taken at the odometry's
+values), the noises white Gaussian at the drawn levels (the simulator's are), the aiding
+samples fused at the IMU step at or after their stamp (exact for the simulator's
+synchronous default timing), and the bound of the linearisation along the
 truth, which for errors of a fraction of a degree is the exact PCRB to first order. It
 bounds the estimate at the fusion horizon: the published estimate, carried over the
 0.05 s fusion lag by the IMU alone (README "Timing"), can do no better.
@@ -100,6 +113,9 @@ class Trajectory:
         (9,) prior standard deviations of the accelerometer, gyro, magnetometer biases.
     params
         The geometry and constants of the run (the simulator's).
+    platform_velocity_std_m_s, platform_attitude_std_rad
+        White noise of the platform odometry's velocity (per world axis) and attitude
+        (rotation vector per axis); 0: exact.
 
     """
 
@@ -117,6 +133,8 @@ class Trajectory:
     measurement_std: np.ndarray
     bias_prior_std: np.ndarray
     params: model.ModelParameters
+    platform_velocity_std_m_s: float = 0.0
+    platform_attitude_std_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -223,6 +241,39 @@ def _measurement_rows(m: model.TetheredHelicopterModel, x: np.ndarray,
     U, s, _ = np.linalg.svd(L * std, full_matrices=False)
     T = U[:, s > 1e-6 * s.max()].T
     return T @ H, T @ L
+
+
+def _platform_velocity_map(m: model.TetheredHelicopterModel, x: np.ndarray,
+                           u: model.ProcessInput) -> np.ndarray:
+    """Return ``G_v`` (18, 3): the error state's change per platform velocity input."""
+    h = 1e-6
+    G = np.empty((ERROR_SIZE, 3))
+    for i in range(3):
+        cols = []
+        for sign in (1.0, -1.0):
+            v = np.array(u.platform_velocity_enu_m_s, dtype=float)
+            v[i] += sign * h
+            w = model.ProcessInput(accel_m_s2=u.accel_m_s2, gyro_rad_s=u.gyro_rad_s,
+                                   gyro_prev_rad_s=u.gyro_prev_rad_s, dt_s=u.dt_s,
+                                   platform_velocity_enu_m_s=v, platform_quat=u.platform_quat)
+            cols.append(m.f(x[:, np.newaxis], np.zeros((model.NV, 1)), w)[:, 0])
+        G[:, i] = difference(np.column_stack([cols[0]]), cols[1])[:, 0] / (2.0 * h)
+    return G
+
+
+def _altimeter_platform_gain(m: model.TetheredHelicopterModel, x: np.ndarray,
+                             q_platform: np.ndarray) -> float:
+    """Return ``|∂h_alt/∂θ_S|``, m/rad: the range's change per platform tilt error."""
+    h = 1e-6
+    J = np.empty(3)
+    for i in range(3):
+        d = np.zeros((3, 2))
+        d[i] = (h, -h)
+        qs = quat.multiply(quat.from_rotation_vector(d), np.repeat(q_platform[:, np.newaxis],
+                                                                   2, axis=1))
+        r = model.altimeter_range(x[model.P], x[model.Q], qs, m.params)
+        J[i] = (r[0] - r[1]) / (2.0 * h)
+    return float(np.linalg.norm(J))
 
 
 def _accelerometer_rows(x: np.ndarray, gravity_m_s2: float, std: np.ndarray) -> np.ndarray:
@@ -446,6 +497,7 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
     Q = np.zeros((steps, n, n))
     H: list[np.ndarray | None] = [None] * steps
     rows: list[tuple[np.ndarray, np.ndarray] | None] = [None] * steps
+    R_std: list[np.ndarray] = [t.measurement_std] * steps
     Qa = np.zeros_like(Q) if tuning is not None else None
     for k in range(steps):
         pu, mu = _step_inputs(t, k)
@@ -455,12 +507,23 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
             F[k], G = _process_jacobians(m, t.state[k - 1], pu)
             # the noise of one sample is std; the model's V is a density: std √dt
             Q[k] = (G * (noise_var * pu.dt_s)) @ G.T
+            if t.platform_velocity_std_m_s > 0.0:
+                # a fresh, noisy odometry velocity every step: white noise on the input
+                Gv = _platform_velocity_map(m, t.state[k - 1], pu)
+                Q[k] += (Gv * t.platform_velocity_std_m_s ** 2) @ Gv.T
             if Qa is not None:
                 # the tuning's std is already that of the model's V (a density)
                 Qa[k] = (G * tuning.process_noise_std ** 2) @ G.T
         if mu.size:
-            rows[k] = _measurement_rows(m, t.state[k], mu, t.measurement_std)
-            H[k] = _whiten(*rows[k], t.measurement_std)
+            std_k = t.measurement_std
+            if t.platform_attitude_std_rad > 0.0 and mu.altimeter:
+                # the platform attitude's noise reaches the range: more altimeter noise
+                gain = _altimeter_platform_gain(m, t.state[k], t.platform_quat[k])
+                std_k = std_k.copy()
+                std_k[2] = math.hypot(std_k[2], gain * t.platform_attitude_std_rad)
+            rows[k] = _measurement_rows(m, t.state[k], mu, std_k)
+            R_std[k] = std_k
+            H[k] = _whiten(*rows[k], std_k)
     # The prior: biases from their draw, velocity known, tilt from the first accelerometer
     # sample; the first encoder, altimeter and magnetometer samples are H[0].
     info = np.zeros((n, n))
@@ -485,8 +548,9 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
     tuned = None
     if tuning is not None and Qa is not None:
         triples = [None if r is None else
-                   (r[0], (r[1] * t.measurement_std ** 2) @ r[1].T,
-                    (r[1] * tuning.measurement_noise_std ** 2) @ r[1].T) for r in rows]
+                   (r[0], (r[1] * std ** 2) @ r[1].T,
+                    (r[1] * tuning.measurement_noise_std ** 2) @ r[1].T)
+                   for r, std in zip(rows, R_std)]
         tuned = variances(tuned_filter(P0, F, Q, Qa, triples, np.diag(tuning.initial_std ** 2)))
     return Bound(time_s=t.time_s, filtering=variances(filtered),
                  smoothing=variances(smoothed), lagged=lagged, tuned=tuned)
@@ -604,6 +668,8 @@ def trajectory_from_bag(path: str | os.PathLike,
         return at
 
     valid_alt = np.isfinite(alt['range_m'])
+    # what the IMU and the odometry carry beyond Table I's noise (see the module notes)
+    gyro_vibration, accel_vibration = _vibration_variance(sim_params)
     return Trajectory(
         time_s=(t_ns - t_ns[0]) * 1e-9, state=state,
         accel_m_s2=imu['linear_acceleration_m_s2'],
@@ -611,11 +677,25 @@ def trajectory_from_bag(path: str | os.PathLike,
         gyro_rad_s=odom['angular_velocity_rad_s'][i_odom] + errors.gyro_bias_rad_s,
         platform_velocity_enu_m_s=v_platform, platform_quat=q_platform,
         encoders=fused_at(enc_ns), altimeter=fused_at(alt.stamp_ns[valid_alt]),
-        magnetometer=fused_at(mag_ns), accel_std_m_s2=errors.accel_std_m_s2,
-        gyro_std_rad_s=errors.gyro_std_rad_s,
+        magnetometer=fused_at(mag_ns),
+        accel_std_m_s2=np.sqrt(errors.accel_std_m_s2 ** 2 + accel_vibration),
+        gyro_std_rad_s=np.sqrt(errors.gyro_std_rad_s ** 2 + gyro_vibration),
         measurement_std=np.concatenate((errors.encoder_std_rad, errors.altimeter_std_m,
                                         errors.mag_std_T)),
-        bias_prior_std=bias_prior_std(sim_params), params=params)
+        bias_prior_std=bias_prior_std(sim_params), params=params,
+        platform_velocity_std_m_s=float(sim_params.get('noise.platform_velocity_rms_m_s', 0.0)),
+        platform_attitude_std_rad=math.radians(
+            sim_params.get('noise.platform_attitude_rms_deg', 0.0)))
+
+
+def _vibration_variance(sim_params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """Return the rotor vibration's (3,) gyro and accel variances; zeros in older bags."""
+    from .sim.parameters import SIM_PARAMS
+    from .sim.vibration import VibrationParams
+
+    defaults = {spec.name: spec.default for spec in SIM_PARAMS
+                if spec.name.startswith('vibration.')}
+    return VibrationParams.from_parameters({**defaults, **sim_params}).variance()
 
 
 def _rows_at(stamps_ns: np.ndarray, wanted_ns: np.ndarray, what: str) -> np.ndarray:
