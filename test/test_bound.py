@@ -1,5 +1,6 @@
 """The posterior Cramér-Rao bound (tethered_ukf/bound.py) and ``evaluate --bound``."""
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -227,3 +228,88 @@ def test_evaluate_bound_refuses_ideal_sensors(capsys):
 
     assert main(['evaluate', '--seeds', '1', '--bound', '--ideal-sensors']) == 2
     assert 'noise-free sensors have no bound' in capsys.readouterr().err
+
+
+def _hover_state(length_m=10.0):
+    """Return the filter state of a level hover over the anchor, tether vertical."""
+    from tethered_ukf import model
+
+    x = np.zeros(model.NX)
+    x[model.P] = [0.0, 0.0, length_m]
+    x[model.Q] = [1.0, 0.0, 0.0, 0.0]
+    return x
+
+
+def _model():
+    from tethered_ukf import model
+
+    return model.TetheredHelicopterModel(model.ModelParameters(
+        com_above_joint_m=0.3, imu_from_com_m=np.array([0.05, 0.0, 0.1]),
+        altimeter_from_joint_m=np.array([0.25, 0.0, 0.05]), gravity_m_s2=9.80665,
+        earth_field_enu_T=np.array([0.0, 2.4e-5, -3.3e-5])))
+
+
+def test_platform_velocity_noise_enters_the_tether_state_as_dt_over_the_length():
+    from tethered_ukf import model
+
+    m = _model()
+    u = model.ProcessInput(accel_m_s2=np.array([0.0, 0.0, 9.80665]), gyro_rad_s=np.zeros(3),
+                           gyro_prev_rad_s=np.zeros(3), dt_s=0.01,
+                           platform_velocity_enu_m_s=np.zeros(3),
+                           platform_quat=np.array([1.0, 0.0, 0.0, 0.0]))
+    G = bound._platform_velocity_map(m, _hover_state(10.0), u)
+    # the anchor moving at 1 m/s for 10 ms turns a 10 m tether by 1 mrad, shortens it 1 cm
+    np.testing.assert_allclose(np.sort(np.abs(G[0:2, 0:2]).ravel()), [0, 0, 1e-3, 1e-3],
+                               atol=2e-6)
+    assert G[2, 2] == pytest.approx(-0.01, rel=1e-3)
+    # nothing else of the state feels the platform's velocity within one step
+    assert np.abs(G[3:]).max() < 1e-9
+
+
+def test_platform_tilt_moves_the_range_by_the_altimeters_horizontal_offset():
+    # PA is 0.25 m forward of the anchor's vertical: a tilt of the deck by 1 mrad about
+    # north moves the plane under it by 0.25 mm; about east and up it moves nothing
+    gain = bound._altimeter_platform_gain(_model(), _hover_state(), np.array([1., 0, 0, 0]))
+    assert gain == pytest.approx(0.25, rel=1e-4)
+
+
+@pytest.fixture(scope='module')
+def noisy_bags(tmp_path_factory):
+    """6 s of experiment 1, seed 2: plain, with vibration, with noisy odometry."""
+    from tethered_ukf.commands.evaluate import simulate_seed
+    from tethered_ukf.config import default_config_path
+
+    root = tmp_path_factory.mktemp('noisy')
+    return {name: Path(simulate_seed('experiment1', 2, False, [], 6.0, str(root / name),
+                                     None if name == 'plain' else
+                                     str(default_config_path(f'hard_{name}.yaml'))))
+            for name in ('plain', 'vibration', 'platform_odometry_noise')}
+
+
+def test_the_bound_carries_the_vibration_and_the_odometry_noise(noisy_bags):
+    from dataclasses import replace
+
+    plain = bound.trajectory_from_bag(noisy_bags['plain'])
+    shaken = bound.trajectory_from_bag(noisy_bags['vibration'])
+    noisy = bound.trajectory_from_bag(noisy_bags['platform_odometry_noise'])
+    # vibration as white noise of its variance, on top of the drawn noise (same seed)
+    np.testing.assert_allclose(shaken.accel_std_m_s2 ** 2 - plain.accel_std_m_s2 ** 2,
+                               [0.846 ** 2, 0.846 ** 2, 1.223 ** 2], rtol=2e-3)
+    np.testing.assert_allclose(np.degrees(np.sqrt(shaken.gyro_std_rad_s ** 2
+                                                  - plain.gyro_std_rad_s ** 2)),
+                               [0.846, 0.846, 0.496], rtol=2e-3)
+    assert (plain.platform_velocity_std_m_s, plain.platform_attitude_std_rad) == (0.0, 0.0)
+    assert noisy.platform_velocity_std_m_s == 0.05
+    assert noisy.platform_attitude_std_rad == pytest.approx(math.radians(0.1))
+    with_noise = bound.summarise([bound.pcrb(noisy)])['filtering']
+    exact = bound.summarise([bound.pcrb(replace(noisy, platform_velocity_std_m_s=0.0,
+                                                platform_attitude_std_rad=0.0))])['filtering']
+    for key in bound.BOUND_KEYS:
+        assert with_noise[key] >= exact[key] * (1 - 1e-9), key
+    # the velocity noise walks the tether angles, 0.05 m/s * 10 ms / 10 m = 0.003 deg a
+    # step against 0.5 deg encoders at 100 Hz: over these 6 s q1 1.058x, q2 1.023x
+    assert 1.03 * exact['q1_deg'] < with_noise['q1_deg'] < 1.10 * exact['q1_deg']
+    assert 1.01 * exact['q2_deg'] < with_noise['q2_deg'] < 1.05 * exact['q2_deg']
+    # the deck's 0.1 deg reaches the range as 0.25 m * 1.7 mrad = 0.4 mm, against the
+    # altimeter's 0.1 m: nothing
+    assert with_noise['q3_m'] < 1.01 * exact['q3_m']
