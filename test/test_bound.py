@@ -280,10 +280,26 @@ def noisy_bags(tmp_path_factory):
     from tethered_ukf.config import default_config_path
 
     root = tmp_path_factory.mktemp('noisy')
+    files = {'plain': None, 'vibration': 'hard_vibration.yaml',
+             'platform_odometry_noise': 'hard_platform_odometry_noise.yaml',
+             'realistic_timing': 'sim_realistic_timing.yaml'}
     return {name: Path(simulate_seed('experiment1', 2, False, [], 6.0, str(root / name),
-                                     None if name == 'plain' else
-                                     str(default_config_path(f'hard_{name}.yaml'))))
-            for name in ('plain', 'vibration', 'platform_odometry_noise')}
+                                     file and str(default_config_path(file))))
+            for name, file in files.items()}
+
+
+def test_the_bound_of_realistic_timing_starts_from_the_first_samples_a_step_late(noisy_bags):
+    # the aiding sensors sampled 2-7 ms after the IMU: their first samples are at step 1
+    late = bound.trajectory_from_bag(noisy_bags['realistic_timing'])
+    assert not (late.encoders[0] or late.altimeter[0] or late.magnetometer[0])
+    assert late.encoders[1] and late.altimeter[1] and late.magnetometer[1]
+    late_bound = bound.summarise([bound.pcrb(late)])['filtering']
+    on_grid = bound.summarise([bound.pcrb(bound.trajectory_from_bag(
+        noisy_bags['plain']))])['filtering']
+    for key in bound.BOUND_KEYS:
+        # the same seed's noise and drops of 0.2 %: at or a little above the synchronous
+        # sensors' bound (measured 1.027, 1.034, 1.005, attitude 1.000)
+        assert 0.995 < late_bound[key] / on_grid[key] < 1.06, (key, late_bound, on_grid)
 
 
 def test_the_bound_carries_the_vibration_and_the_odometry_noise(noisy_bags):

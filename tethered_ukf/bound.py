@@ -531,10 +531,14 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
     info[3:6, 3:6] = np.eye(3) / _VELOCITY_PRIOR_STD ** 2
     A = _accelerometer_rows(t.state[0], params.gravity_m_s2, t.accel_std_m_s2)
     info += A.T @ A
-    if H[0] is not None:
-        # in the information form: without them the prior has no q1, q2, q3 or yaw
-        info += H[0].T @ H[0]
-        H[0] = None
+    # in the information form: without them the prior has no q1, q2, q3 or yaw. Sampled
+    # after the IMU (realistic timing) they come a step later: folded in as if at step 0.
+    first = max((int(np.argmax(a)) for a in (t.encoders, t.altimeter, t.magnetometer)
+                 if a.any()), default=0)
+    for k in range(first + 1):
+        if H[k] is not None:
+            info += H[k].T @ H[k]
+            H[k] = None
     P0 = np.linalg.inv(info)
     filtered, predicted = riccati(P0, F, Q, H)
     smoothed = rts_smoother(filtered, predicted, F)
