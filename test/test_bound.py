@@ -302,18 +302,16 @@ def test_the_bound_of_realistic_timing_starts_from_the_first_samples_a_step_late
         assert 0.995 < late_bound[key] / on_grid[key] < 1.06, (key, late_bound, on_grid)
 
 
-def test_the_bound_carries_the_vibration_and_the_odometry_noise(noisy_bags):
+def test_the_bound_leaves_out_the_vibration_and_carries_the_odometry_noise(noisy_bags):
     from dataclasses import replace
 
     plain = bound.trajectory_from_bag(noisy_bags['plain'])
     shaken = bound.trajectory_from_bag(noisy_bags['vibration'])
     noisy = bound.trajectory_from_bag(noisy_bags['platform_odometry_noise'])
-    # vibration as white noise of its variance, on top of the drawn noise (same seed)
-    np.testing.assert_allclose(shaken.accel_std_m_s2 ** 2 - plain.accel_std_m_s2 ** 2,
-                               [0.846 ** 2, 0.846 ** 2, 1.223 ** 2], rtol=2e-3)
-    np.testing.assert_allclose(np.degrees(np.sqrt(shaken.gyro_std_rad_s ** 2
-                                                  - plain.gyro_std_rad_s ** 2)),
-                               [0.846, 0.846, 0.496], rtol=2e-3)
+    # vibration left out of the bound (a true lower bound): the same seed's drawn noise
+    np.testing.assert_array_equal(shaken.accel_std_m_s2, plain.accel_std_m_s2)
+    np.testing.assert_array_equal(shaken.gyro_std_rad_s, plain.gyro_std_rad_s)
+    assert not np.array_equal(shaken.accel_m_s2, plain.accel_m_s2)    # the bag is shaken
     assert (plain.platform_velocity_std_m_s, plain.platform_attitude_std_rad) == (0.0, 0.0)
     assert noisy.platform_velocity_std_m_s == 0.05
     assert noisy.platform_attitude_std_rad == pytest.approx(math.radians(0.1))

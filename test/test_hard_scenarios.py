@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from tethered_ukf import hard_scenarios
+from tethered_ukf.commands import scenarios as hard_scenarios
 from tethered_ukf.config import default_config_path
 from tethered_ukf.estimator import EstimatorSettings
 from tethered_ukf.sim.parameters import load_sim_parameters
@@ -69,3 +69,10 @@ def test_every_row_has_its_files_and_the_table_its_cells():
     assert lines[2] == ('| x | known' + ' | 0.035 / 0.030 (1.18)' * 6
                         + ' | 12.3 [15.5, 20.7] | 1.5 min |')
     assert lines[3].endswith('| 12.3 [15.5, 20.7] |  |')
+
+
+def test_tethered_ukf_scenarios_refuses_a_filter_that_matches_nothing(capsys):
+    from tethered_ukf.cli import main
+
+    assert main(['scenarios', '--only', 'no such scenario']) == 2
+    assert "no scenario matches ['no such scenario']" in capsys.readouterr().err

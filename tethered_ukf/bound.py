@@ -39,12 +39,14 @@ what it is, white noise on the filter's inputs: the velocity noise (``σ_v`` per
 a fresh odometry sample each IMU step) adds ``G_v σ_v² G_vᵀ`` to ``Q_k`` (``G_v`` the
 finite-difference Jacobian of ``f`` in the platform velocity), the attitude noise
 (``σ_θ``) adds ``|∂h_alt/∂θ_S|² σ_θ²`` to the altimeter's variance (the platform attitude
-enters only the altimeter, eq. 50). Rotor vibration is approximated as extra white IMU
-noise of its variance (:meth:`tethered_ukf.sim.vibration.VibrationParams.variance`) added
-to the drawn noise's: an approximation, not a bound, since the vibration is narrow-band at
-the rotor frequency, far above the filter's bandwidth, where integrating it averages much
-of it out; white noise of the same variance puts its power at every frequency, so this
-"bound" is pessimistic (too high), the more so for the gyroscope.
+enters only the altimeter, eq. 50). Rotor vibration is left out: the vibration is noise
+added to the IMU independently of the state, so the data with it can tell no more than the
+data without it, and the bound of the same run without vibration is a true lower bound
+(not a tight one: how much of the vibration a filter can average out is what the
+efficiency then shows). White noise of the vibration's variance would not be a bound: the
+vibration is narrow-band at the rotor frequency, far above the filter's bandwidth, where
+integration averages most of it out, and a filter beats that "bound" (efficiency 0.64-0.97
+on seeds 1-5 of ``config/hard_vibration.yaml``).
 
 What it assumes: the geometry, gravity, Earth field and platform motion are exactly known
 (as in the simulator; with noisy odometry, the Jacobians are taken at the odometry's
@@ -672,8 +674,6 @@ def trajectory_from_bag(path: str | os.PathLike,
         return at
 
     valid_alt = np.isfinite(alt['range_m'])
-    # what the IMU and the odometry carry beyond Table I's noise (see the module notes)
-    gyro_vibration, accel_vibration = _vibration_variance(sim_params)
     return Trajectory(
         time_s=(t_ns - t_ns[0]) * 1e-9, state=state,
         accel_m_s2=imu['linear_acceleration_m_s2'],
@@ -682,24 +682,14 @@ def trajectory_from_bag(path: str | os.PathLike,
         platform_velocity_enu_m_s=v_platform, platform_quat=q_platform,
         encoders=fused_at(enc_ns), altimeter=fused_at(alt.stamp_ns[valid_alt]),
         magnetometer=fused_at(mag_ns),
-        accel_std_m_s2=np.sqrt(errors.accel_std_m_s2 ** 2 + accel_vibration),
-        gyro_std_rad_s=np.sqrt(errors.gyro_std_rad_s ** 2 + gyro_vibration),
+        # rotor vibration left out: a true lower bound (see the module notes)
+        accel_std_m_s2=errors.accel_std_m_s2, gyro_std_rad_s=errors.gyro_std_rad_s,
         measurement_std=np.concatenate((errors.encoder_std_rad, errors.altimeter_std_m,
                                         errors.mag_std_T)),
         bias_prior_std=bias_prior_std(sim_params), params=params,
         platform_velocity_std_m_s=float(sim_params.get('noise.platform_velocity_rms_m_s', 0.0)),
         platform_attitude_std_rad=math.radians(
             sim_params.get('noise.platform_attitude_rms_deg', 0.0)))
-
-
-def _vibration_variance(sim_params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """Return the rotor vibration's (3,) gyro and accel variances; zeros in older bags."""
-    from .sim.parameters import SIM_PARAMS
-    from .sim.vibration import VibrationParams
-
-    defaults = {spec.name: spec.default for spec in SIM_PARAMS
-                if spec.name.startswith('vibration.')}
-    return VibrationParams.from_parameters({**defaults, **sim_params}).variance()
 
 
 def _rows_at(stamps_ns: np.ndarray, wanted_ns: np.ndarray, what: str) -> np.ndarray:

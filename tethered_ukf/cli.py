@@ -22,6 +22,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
                'run the estimator over a rosbag2 bag and write its estimates'),
     'evaluate': ('tethered_ukf.commands.evaluate',
                  "Monte Carlo over seeds against the paper's Table II"),
+    'scenarios': ('tethered_ukf.commands.scenarios',
+                  'evaluate experiment 1 made harder, one difficulty at a time, against the '
+                  'bound (the README table)'),
     'bench': ('tethered_ukf.bench', "time the filter step and tick, filterpy's UKF on the "
               'same model and the replay; print the figures'),
     'demo': ('tethered_ukf.commands.demo',

@@ -1,7 +1,7 @@
 """
 The harder-scenario table of the README (issue 13), made by one command.
 
-``python -m tethered_ukf.hard_scenarios --seeds 5 --jobs 2`` runs ``tethered-ukf evaluate
+``tethered-ukf scenarios --seeds 5 --jobs 2`` runs ``tethered-ukf evaluate
 --json --bound`` once per scenario of :data:`SCENARIOS` (each a shipped file of
 ``config/``: a scenario, a simulator overlay or an estimator overlay), one after the other,
 and prints one markdown table: per scenario and platform mode, each cell as ``RMS / bound
@@ -24,10 +24,11 @@ import sys
 import time
 from typing import Any
 
-from .bound import BOUND_KEYS
-from .config import default_config_path
+from ..bound import BOUND_KEYS
+from ..config import default_config_path
 
-__all__ = ['SCENARIOS', 'Scenario', 'format_table', 'main', 'scenario_arguments']
+__all__ = ['SCENARIOS', 'Scenario', 'add_arguments', 'format_table', 'run',
+           'scenario_arguments']
 
 
 class Scenario:
@@ -102,7 +103,7 @@ def format_table(results: Sequence[tuple[Scenario, Mapping[str, Any], float]]) -
         The table: one row per scenario and mode.
 
     """
-    from .report import COLUMN_LABELS
+    from ..report import COLUMN_LABELS
 
     head = ['scenario', 'mode'] + [COLUMN_LABELS[k].replace('deg', '°') for k in BOUND_KEYS]
     lines = ['| ' + ' | '.join(head + ['NEES [95 % band]', 'wall time']) + ' |',
@@ -122,19 +123,24 @@ def format_table(results: Sequence[tuple[Scenario, Mapping[str, Any], float]]) -
     return '\n'.join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run every scenario's evaluation and print the table (see the module notes)."""
-    parser = argparse.ArgumentParser(prog='python -m tethered_ukf.hard_scenarios',
-                                     description=__doc__.split('\n\n')[0].strip())
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``tethered-ukf scenarios``."""
     parser.add_argument('--seeds', type=int, default=5, help='seeds 1..N (default 5)')
     parser.add_argument('--jobs', type=int, default=2, help='parallel seeds (default 2)')
     parser.add_argument('--only', action='append', default=[], metavar='TEXT',
                         help='only the scenarios whose label contains TEXT (repeatable)')
     parser.add_argument('--out', type=Path, help='also write each JSON into this directory')
-    args = parser.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run every scenario's evaluation and print the table (see the module notes)."""
+    from ..cli import CommandError
+
     chosen = [s for s in SCENARIOS if not args.only or any(t in s.name for t in args.only)]
     if not chosen:
-        parser.error(f'no scenario matches {args.only}')
+        raise CommandError(f'no scenario matches {args.only}')
+    if args.seeds < 1 or args.jobs < 1:
+        raise CommandError('--seeds and --jobs must be at least 1')
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
     results = []
@@ -142,7 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         start = time.monotonic()
         command = [sys.executable, '-m', 'tethered_ukf',
                    *scenario_arguments(scenario, args.seeds, args.jobs)]
-        print(f'[{i + 1}/{len(chosen)}] {scenario.name}: ' + ' '.join(command[2:]),
+        print(f'[{i + 1}/{len(chosen)}] {scenario.name}: tethered-ukf ' + ' '.join(command[3:]),
               file=sys.stderr, flush=True)
         done = subprocess.run(command, stdout=subprocess.PIPE, check=False,
                               env={**os.environ, 'OMP_NUM_THREADS': '1'})
@@ -158,7 +164,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         results.append((scenario, summary, wall))
     print(format_table(results))
     return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())
