@@ -15,6 +15,7 @@
     real_time_factor: 1.0          # sim_node only; 0 = as fast as it can publish
     wait_for_subscribers: 0        # sim_node only: IMU subscribers to wait for
     loop: false                    # sim_node only: restart at the scenario's end
+    command_timeout_s: 0.1         # sim_node closed loop: older commands -> hold trim
     physics_rate_hz: 1000          # RK4
     controller_rate_hz: 100
     rates:                         # each divides physics_rate_hz
@@ -50,6 +51,7 @@
       truth_biases: sim/truth/biases
       clock: /clock
       tether_command: tether_controller/command   # in, closed loop (controller_node)
+      command_flown: sim/closed_loop/flown        # out, closed loop: what each step flew
     encoder_joint_names: [tether_q1, tether_q2]
     vehicle:                       # a small (13 kg) helicopter
       mass_kg: 13.0

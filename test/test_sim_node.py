@@ -1,6 +1,7 @@
 """sim_node, live: a real rclpy subscriber receives every topic at its rate, and /clock."""
 
 from pathlib import Path
+import re
 import shutil
 import signal
 import subprocess
@@ -253,3 +254,75 @@ def test_closed_loop_holds_trim_until_the_first_command_then_flies_on_them(tmp_p
     assert early and max(abs(z - 10.3) for z in early) < 1e-3, early[-1]
     # Told PH is 1 m too low, the hover controller climbs.
     assert truth[-1][1] > 10.3 + 0.02, truth[-1]
+
+
+def test_closed_loop_falls_back_to_trim_when_the_commands_stop_and_flies_again(tmp_path,
+                                                                               listener):
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import TimeReference
+    scenario = tmp_path / 'closed.yaml'
+    scenario.write_text(default_config_path('experiment2.yaml').read_text()
+                        .replace('duration_s: 70.0', 'duration_s: 3.0'))
+    # sim_node waits for this IMU subscriber and for the command publisher.
+    wanted = {'/imu/data': topics()['/imu/data'], '/clock': topics()['/clock'],
+              '/sim/closed_loop/flown': (TimeReference, RELIABLE, 100)}
+    ears = listener(wanted)
+    commands = ears.node.create_publisher(Odometry, '/tether_controller/command', RELIABLE)
+    epoch_ns = 1000 * 10 ** 9                     # config/sim.yaml epoch_s
+    process = start('-p', f'scenario:={scenario}', '-p', 'real_time_factor:=1.0',
+                    '-p', 'wait_for_subscribers:=1', '-p', 'command_timeout_s:=0.1')
+    sent = []
+
+    def command():
+        """Answer each /clock from 0.5 s on, except from 1.2 s to 2 s: the controller stops."""
+        got = ears.received['/clock']
+        if not got or (sent and sent[-1] == got[-1][1]):
+            return
+        stamp = got[-1][1]
+        t = (stamp - epoch_ns) * 1e-9
+        if t < 0.5 or 1.2 <= t < 2.0:
+            return
+        msg = Odometry()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10 ** 9)
+        msg.pose.pose.orientation.w = 1.0
+        msg.pose.pose.position.z = 10.0
+        commands.publish(msg)
+        sent.append(stamp)
+
+    def running():
+        command()
+        return process.poll() is None
+    ears.spin_while(running, 120.0)
+    ears.spin_while(lambda: len(ears.received['/sim/closed_loop/flown']) < 301, 5.0)
+    status, _, err = finish(process)
+    assert status == 0, err
+    # Logged once, however many outages a loaded test process adds to the real one.
+    assert err.count('commands stopped: the newest is') == 1, err
+    assert 'commands resumed at' in err, err
+    summary = [line for line in err.splitlines() if 'closed loop:' in line]
+    assert len(summary) == 1, err
+    timed_out, outages = (int(v) for v in re.search(
+        r'\((\d+) of them in (\d+) outages of the commands, older than 100 ms\)',
+        summary[0]).groups())
+
+    # What every controller step flew on, as sim_node recorded it.
+    steps = [(s, m.source, m.time_ref.sec * 10 ** 9 + m.time_ref.nanosec)
+             for _, s, m in ears.received['/sim/closed_loop/flown']]
+    assert len(steps) == 301 and [s for s, _, _ in steps] == sorted(s for s, _, _ in steps)
+    assert sum(source == 'timeout' for _, source, _ in steps) == timed_out
+    assert all(ref <= s and (source == 'command') == (ref > 0) for s, source, ref in steps)
+    flown = [(s, ref) for s, source, ref in steps if source == 'command']
+    # Before the gap: the last command flown; in it, trim from 100 ms after that command's
+    # stamp until a new command arrives after 2 s.
+    last = max(ref for _, ref in flown if ref < epoch_ns + 1.2e9)
+    first_after = min(s for s, ref in flown if ref >= epoch_ns + 2.0e9)
+    gap = [(s, source) for s, source, _ in steps if last < s < first_after]
+    timeouts = [s for s, source in gap if source == 'timeout']
+    assert timeouts and all(source in ('command', 'timeout') for _, source in gap), gap
+    assert (timeouts[0] - last) * 1e-9 == pytest.approx(0.11, abs=1e-9), gap[:15]
+    # Every step from then to the resumption held trim: at least 1.9 s - 1.2 s of them.
+    assert all(source == 'timeout' for s, source in gap if s >= timeouts[0])
+    assert len(timeouts) >= 70 and outages >= 1, (len(timeouts), summary)
+    # After the resumption, the commands are flown again.
+    assert (first_after - epoch_ns) * 1e-9 < 2.5 and len([s for s, _ in flown
+                                                          if s >= first_after]) > 30

@@ -20,6 +20,13 @@ stamped after the instant would raise. Before the first estimate, and after a fi
 reset, the controller holds the trim command (:meth:`TetherController.hold_input`); those
 steps are counted (``counts['held_steps']``).
 
+Replaying a live loop's delays. Live, ``sim_node`` flies on the newest command that has
+arrived, which a loaded machine delivers later than the offline rule, and it records what
+each controller step flew on (``topics.command_flown``). Given that record
+(``command_stamps_ns``), the offline loop flies every step on the estimate of the same
+stamp (or holds trim where the live step did): the same flight with the live run's own
+delays, which a test can compare with the live run whatever the load.
+
 On truth feedback the same tether controller flies on the true tether angles, length,
 attitude and anchor-relative velocity, while the estimator runs on the same sensors beside
 it: the difference between the two runs of a seed is the cost of flying on the estimate.
@@ -31,6 +38,7 @@ The tether's verticality is judged on the truth (:func:`verticality`).
 
 from __future__ import annotations
 
+import bisect
 from collections import Counter
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -217,7 +225,8 @@ class _Truth:
 def run_closed_loop(sim_params: Mapping[str, Any], scenario: Scenario,
                     settings: EstimatorSettings, *, seed: int | None = None,
                     feedback: str = 'estimate', ideal_sensors: bool | None = None,
-                    keep_estimates: bool = False) -> ClosedLoopResult:
+                    keep_estimates: bool = False,
+                    command_stamps_ns: Mapping[int, int] | None = None) -> ClosedLoopResult:
     """
     Fly a tether-vertical scenario on the estimate (or the truth), the estimator in the loop.
 
@@ -236,6 +245,12 @@ def run_closed_loop(sim_params: Mapping[str, Any], scenario: Scenario,
         ``estimate`` or ``truth`` (see the module notes).
     keep_estimates
         Also keep the :class:`~tethered_ukf.estimator.Estimate` objects (several kB each).
+    command_stamps_ns
+        Estimate feedback only: per controller step (its stamp, ns), the stamp of the
+        estimate to fly on (ns), 0 to hold trim, as a live run's record gives them (module
+        notes). An estimate this run did not make is replaced by its newest one before
+        that stamp (``counts['schedule_substituted']``); a step not in the mapping flies
+        on the newest estimate (``counts['schedule_missing']``).
 
     Returns
     -------
@@ -245,7 +260,8 @@ def run_closed_loop(sim_params: Mapping[str, Any], scenario: Scenario,
     Raises
     ------
     ValueError
-        An unknown feedback, or a scenario whose reference is not the vertical tether.
+        An unknown feedback, a scenario whose reference is not the vertical tether, or
+        ``command_stamps_ns`` with truth feedback.
     RuntimeError
         The run produced no estimate, or the controller was handed one from its future.
 
@@ -256,15 +272,19 @@ def run_closed_loop(sim_params: Mapping[str, Any], scenario: Scenario,
         raise ValueError(f'scenario {scenario.name!r} has reference {scenario.reference!r}; '
                          'the tether controller holds the tether vertical (reference: '
                          'tether_vertical)')
+    if command_stamps_ns is not None and feedback != 'estimate':
+        raise ValueError('command_stamps_ns replays the commands of estimate feedback')
     with threadpool_limits(limits=1):       # small matrices: BLAS threads only cost
-        result = _run(sim_params, scenario, settings, seed, feedback, ideal_sensors)
+        result = _run(sim_params, scenario, settings, seed, feedback, ideal_sensors,
+                      command_stamps_ns)
     if not keep_estimates:
         result.estimates = None
     return result
 
 
 def _run(sim_params: Mapping[str, Any], scenario: Scenario, settings: EstimatorSettings,
-         seed: int | None, feedback: str, ideal_sensors: bool | None) -> ClosedLoopResult:
+         seed: int | None, feedback: str, ideal_sensors: bool | None,
+         schedule: Mapping[int, int] | None = None) -> ClosedLoopResult:
     est = Estimator(settings)
     controller = TetherController(scenario.tether_length_m)
     counts: Counter[str] = Counter()
@@ -273,7 +293,7 @@ def _run(sim_params: Mapping[str, Any], scenario: Scenario, settings: EstimatorS
     sim: Simulation
 
     def on_estimate(t: float, x: list) -> ControllerInput:
-        e = est.last_estimate
+        e = est.last_estimate if schedule is None else scheduled(t)
         if e is None:
             counts['held_steps'] += 1
             return controller.hold_input(scenario.yaw_reference(t))
@@ -283,6 +303,21 @@ def _run(sim_params: Mapping[str, Any], scenario: Scenario, settings: EstimatorS
                                f'{-age:.3f} s later')
         ages.append(age)
         return controller.controller_input(TetherState.from_estimate(e))
+
+    def scheduled(t: float) -> Estimate | None:
+        wanted = schedule.get(sim.epoch_ns + round(t * 1e9))
+        if wanted is None:
+            counts['schedule_missing'] += 1
+            return est.last_estimate
+        if wanted == 0:
+            return None
+        k = bisect.bisect_right(stamps, wanted) - 1
+        if k < 0:
+            counts['schedule_substituted'] += 1
+            return None
+        if stamps[k] != wanted:
+            counts['schedule_substituted'] += 1
+        return estimates[k]
 
     def on_truth(t: float, x: list) -> ControllerInput:
         s = np.asarray(x, dtype=float)[None, :]
@@ -303,6 +338,7 @@ def _run(sim_params: Mapping[str, Any], scenario: Scenario, settings: EstimatorS
     truth = _Truth(np.array([named[f'{kind}_bias_{axis}'] for kind in ('accel', 'gyro', 'mag')
                              for axis in 'xyz']))
     estimates: list[Estimate] = []
+    stamps: list[int] = []              # the estimates' stamps, ns, increasing
     events: list[Event] = []
 
     def simulated() -> Iterator[Batch]:
@@ -326,6 +362,7 @@ def _run(sim_params: Mapping[str, Any], scenario: Scenario, settings: EstimatorS
         events.extend(est.pop_events())
         if e is not None:
             estimates.append(e)
+            stamps.append(e.stamp_ns)
     wall = time.perf_counter() - started
     if not estimates:
         raise RuntimeError(f'seed {sim.seed}: the estimator produced no estimate')
@@ -339,6 +376,7 @@ def _run(sim_params: Mapping[str, Any], scenario: Scenario, settings: EstimatorS
     judged = verticality(a['time_s'], a['inclination'], a['tether'][:, 2],
                          scenario.tether_length_m, platform.step_times_s.tolist())
     all_counts = dict(est.counts)
+    all_counts.update(counts)
     all_counts['held_steps'] = counts['held_steps']
     return ClosedLoopResult(
         feedback=feedback, series=series, truth=truth_series, time_s=a['time_s'],

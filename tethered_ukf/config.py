@@ -30,10 +30,12 @@ import yaml
 __all__ = [
     'ConfigError',
     'ParamSpec',
+    'CONTROLLER_PARAMS',
     'ESTIMATOR_PARAMS',
     'GEOMETRY_PARAMS',
     'MOUNTING_PARAMS',
     'WMM_PARAMS',
+    'check_controller_parameters',
     'config_dir',
     'default_config_path',
     'flatten',
@@ -610,3 +612,28 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        low=1e-6, high=100.0),
     *WMM_PARAMS,
 )
+
+#: ``controller_node``'s parameters (README "Parameters").
+CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
+    _p('tether_joint_names', ['tether_q1', 'tether_q2', 'tether_q3'],
+       'JointState names of q1, q2 (rad) and q3 (m) in the tethered_ukf/tether estimates: '
+       "the estimator's encoder_joint_names and tether_length_joint_name; three distinct "
+       'names', length=3, read_only=True),
+)
+
+
+def check_controller_parameters(values: Mapping[str, Any], where: str = '') -> None:
+    """
+    Check what :func:`validate_value` cannot see alone in ``controller_node``'s parameters.
+
+    Raises
+    ------
+    ConfigError
+        ``tether_joint_names`` names one joint twice.
+
+    """
+    names = list(values['tether_joint_names'])
+    if len(set(names)) != len(names):
+        prefix = f'{where}: ' if where else ''
+        raise ConfigError(f'{prefix}parameter \'tether_joint_names\' = {names!r} names a '
+                          'joint twice; q1, q2 and q3 need three distinct names')

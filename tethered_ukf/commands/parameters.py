@@ -17,18 +17,20 @@ from pathlib import Path
 import re
 from typing import Any
 
-from ..config import ESTIMATOR_PARAMS, ParamSpec
+from ..config import CONTROLLER_PARAMS, ESTIMATOR_PARAMS, ParamSpec
 
 __all__ = ['NODES', 'add_arguments', 'markdown_table', 'node_specs', 'replace_tables', 'run']
 
 #: The nodes whose parameters this command lists.
-NODES = ('estimator_node', 'sim_node')
+NODES = ('estimator_node', 'sim_node', 'controller_node')
 
 
 def node_specs(node: str) -> tuple[ParamSpec, ...]:
-    """Return the parameter schema of ``estimator_node`` or ``sim_node``."""
+    """Return the parameter schema of ``estimator_node``, ``sim_node`` or ``controller_node``."""
     if node == 'estimator_node':
         return ESTIMATOR_PARAMS
+    if node == 'controller_node':
+        return CONTROLLER_PARAMS
     if node == 'sim_node':
         from ..sim.parameters import SIM_PARAMS
         return SIM_PARAMS

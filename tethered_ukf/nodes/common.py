@@ -185,8 +185,9 @@ def ros_usage(specs: Iterable[ParamSpec], params_file: str, schema: str) -> str:
         The text.
 
     """
+    defaults = f'defaults in {params_file}, ' if params_file else 'defaults, '
     head = ('ROS parameters: --ros-args -p NAME:=VALUE, or --ros-args --params-file FILE; '
-            f'defaults in {params_file}, units and ranges in {schema} or '
+            f'{defaults}units and ranges in {schema} or '
             '"ros2 param describe" on the running node.')
     return textwrap.fill(head, _WIDTH, break_on_hyphens=False) + '\n' + parameter_summary(specs)
 
@@ -219,7 +220,7 @@ def node_parser(program: str, description: str, specs: Iterable[ParamSpec] | Non
         epilog = textwrap.fill(ROS_ARGUMENTS, _WIDTH, break_on_hyphens=False)
     else:
         try:
-            where = str(default_config_path(params_file))
+            where = str(default_config_path(params_file)) if params_file else ''
         except ConfigError:
             where = f'config/{params_file}'
         epilog = ros_usage(specs, where, schema)

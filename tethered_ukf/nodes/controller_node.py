@@ -5,10 +5,12 @@
 
     ros2 run tethered_ukf controller_node
     controller_node --ros-args -r tether_controller/command:=/robot/hover_input
+    controller_node --ros-args -p "tether_joint_names:=[q1, q2, q3]"
 
 A client of the estimator's topics, as a flight computer's controller would be: it
 subscribes to ``tethered_ukf/odom`` (nav_msgs/Odometry) and ``tethered_ukf/tether``
-(sensor_msgs/JointState) best effort with depth 10 (a controller wants the newest
+(sensor_msgs/JointState, the entries ``tether_joint_names``: by default the estimator's
+``tether_q1``, ``tether_q2``, ``tether_q3``) best effort with depth 10 (a controller wants the newest
 estimate, never a retransmission of a stale one; best effort matches the estimator's
 reliable publishers), pairs the two messages of each estimate by their stamp
 (:meth:`tethered_ukf.tether_control.TetherState.from_records`), and runs the tether law of
@@ -47,8 +49,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from tethered_ukf import bag
 from tethered_ukf import quaternion as quat
-from tethered_ukf.conversions import TETHER_NAMES
-from tethered_ukf.nodes.common import (message_class, node_arguments, node_parser,
+from tethered_ukf.config import (check_controller_parameters, ConfigError, CONTROLLER_PARAMS,
+                                 validate_value)
+from tethered_ukf.nodes.common import (descriptor, message_class, node_arguments, node_parser,
                                        RELIABLE_QOS, run_program, spin_node, StopSignals)
 from tethered_ukf.tether_control import tether_direction_enu, TetherState
 
@@ -74,11 +77,28 @@ class ControllerNode(Node):
         ``odom``, ``tether``: messages received; ``commands``: published; ``rejected``:
         pairs that did not make a tether state; ``unpaired``: messages dropped without
         their partner.
+    joint_names
+        The JointState entries of q1, q2, q3 (``tether_joint_names``).
+
+    Raises
+    ------
+    tethered_ukf.config.ConfigError
+        A bad parameter.
 
     """
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('controller_node', **kwargs)
+        values = {}
+        for spec in CONTROLLER_PARAMS:
+            try:
+                param = self.declare_parameter(spec.name, spec.default, descriptor(spec))
+            except Exception as exc:  # noqa: B902  rclpy raises several kinds; say which
+                raise ConfigError(f'parameter {spec.name!r}: {exc}; allowed: '
+                                  f'{spec.allowed()}') from exc
+            values[spec.name] = validate_value(spec, param.value, 'ROS parameter')
+        check_controller_parameters(values, 'ROS parameter')
+        self.joint_names = tuple(values['tether_joint_names'])
         self.counts = {'odom': 0, 'tether': 0, 'commands': 0, 'rejected': 0, 'unpaired': 0}
         self._pending: dict[str, dict[int, Any]] = {'odom': {}, 'tether': {}}
         self._last_stamp_ns: int | None = None
@@ -114,7 +134,7 @@ class ControllerNode(Node):
         try:
             state = TetherState.from_records(bag.record_from_message(odom, bag.ODOMETRY),
                                              bag.record_from_message(tether, bag.JOINT_STATE),
-                                             TETHER_NAMES)
+                                             self.joint_names)
         except (bag.RecordError, ValueError) as exc:
             self.counts['rejected'] += 1
             if not self._warned:
@@ -176,7 +196,8 @@ def main(args: list[str] | None = None) -> int:
         'controller_node', 'The tether controller of experiment 2, live: tethered_ukf/odom '
         'and tethered_ukf/tether in, the input of the hover controller (nav_msgs/Odometry: the '
         'tether joint relative to the anchor, attitude, velocity and rates) out on '
-        f'{COMMAND_TOPIC}, for sim_node in closed loop.'), args)
+        f'{COMMAND_TOPIC}, for sim_node in closed loop.', CONTROLLER_PARAMS, '',
+        'tethered_ukf/config.py'), args)
     return run_program('controller_node', args, _run)
 
 

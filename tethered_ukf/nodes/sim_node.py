@@ -26,10 +26,16 @@ offline loop :mod:`tethered_ukf.closed_loop` does. The simulation then steps one
 that the controller has had the previous tick's estimate to answer; it flies on the
 newest command received. Until the first command arrives it holds the trim command
 (:meth:`~tethered_ukf.tether_control.TetherController.hold_input`), as the offline loop
-does before the first estimate; a command that stops coming is held as it was. With
-``wait_for_subscribers`` it also waits for a publisher of the commands. At each run's end
-it logs the commands received, the steps flown on them and held, and how old (simulated
-time since the estimate's stamp) the commands flown on were.
+does before the first estimate. When commands stop (the newest is older than
+``command_timeout_s`` of simulated time: the controller stopped or starves) it falls
+back to the same trim command, warns once, and flies on the commands again as soon as a
+fresh one arrives. Each controller step is published on ``topics.command_flown``
+(sensor_msgs/TimeReference: the step's instant, the stamp of the command flown or zero,
+``source`` ``command``, ``trim`` or ``timeout``), so that a recording says what every
+step flew on. With ``wait_for_subscribers`` it also waits for a publisher of the
+commands. At each run's end it logs the commands received, the steps flown on them and
+held (of them timed out, in how many outages), and how old (simulated time since the
+estimate's stamp) the commands flown on were.
 
 No maths here: the node steps the very :class:`~tethered_ukf.sim.simulator.Simulation`
 that ``tethered-ukf simulate`` writes to bags, and publishes the same serialised messages.
@@ -61,7 +67,13 @@ from tethered_ukf.sim.simulator import Simulation, SimulationError
 from tethered_ukf.sim.topics import CLOCK, SimTopics
 from tethered_ukf.tether_control import TetherController
 
-__all__ = ['SimNode', 'main']
+__all__ = ['SimNode', 'TIME_REFERENCE', 'main']
+
+#: The closed loop's counters: commands received and rejected, controller steps flown on
+#: them and held at trim (before the first and in outages), steps and outages timed out.
+_LOOP_COUNTS = ('commands', 'rejected', 'flown', 'held', 'timed_out', 'outages')
+#: Per controller step, what it flew on (``topics.command_flown``).
+TIME_REFERENCE = 'sensor_msgs/msg/TimeReference'
 
 _QOS = {
     'sensor': qos_profile_sensor_data,
@@ -111,7 +123,9 @@ class SimNode(Node):
         self._anchor = (time.monotonic(), 0.0)
         self._epoch_ns = 0
         self._command: tuple[int, ControllerInput] | None = None
-        self.loop_counts = {'commands': 0, 'rejected': 0, 'flown': 0, 'held': 0}
+        self.loop_counts = dict.fromkeys(_LOOP_COUNTS, 0)
+        self._command_timeout_ns = round(values['command_timeout_s'] * 1e9)
+        self._timed_out = False                     # in an outage of the commands
         self._ages_s: list[float] = []
         self._command_sub = None
         if self.closed_loop:
@@ -120,6 +134,9 @@ class SimNode(Node):
             self._command_sub = self.create_subscription(
                 message_class(bag.ODOMETRY), values['topics.tether_command'], self._on_command,
                 _QOS['reliable'])
+            self._time_reference = message_class(TIME_REFERENCE)
+            self._flown_pub = self.create_publisher(
+                self._time_reference, values['topics.command_flown'], _QOS['reliable'])
         else:
             self.sim = Simulation(values, self.scenario)
         self.topics = SimTopics(self.sim)
@@ -180,19 +197,54 @@ class SimNode(Node):
                 time.sleep(delay)
         command = self._command
         now_ns = self._epoch_ns + round(t_s * 1e9)
+        counts = self.loop_counts
         if command is None or not self._epoch_ns <= command[0] <= now_ns:
-            self.loop_counts['held'] += 1
+            source = 'trim'
+        elif now_ns - command[0] > self._command_timeout_ns:
+            source = 'timeout'
+            if not self._timed_out:
+                self._timed_out = True
+                counts['outages'] += 1
+                if counts['outages'] == 1:
+                    self.get_logger().warning(
+                        f'commands stopped: the newest is {(now_ns - command[0]) * 1e-6:.0f} '
+                        f'ms old at {t_s:.2f} s (command_timeout_s '
+                        f'{self._command_timeout_ns * 1e-9:g}); holding trim until they '
+                        'resume (logged once, counted in the summary)')
+        else:
+            source = 'command'
+            if self._timed_out:
+                self._timed_out = False
+                if counts['outages'] == 1:
+                    self.get_logger().info(f'commands resumed at {t_s:.2f} s')
+        self._publish_flown(now_ns, command[0] if source == 'command' else 0, source)
+        if source != 'command':
+            counts['held'] += 1
+            counts['timed_out'] += source == 'timeout'
             return self._tether.hold_input(self.scenario.yaw_reference(t_s))
-        self.loop_counts['flown'] += 1
+        counts['flown'] += 1
         self._ages_s.append((now_ns - command[0]) * 1e-9)
         return command[1]
+
+    def _publish_flown(self, step_ns: int, command_ns: int, source: str) -> None:
+        msg = self._time_reference()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(step_ns, 1_000_000_000)
+        msg.time_ref.sec, msg.time_ref.nanosec = divmod(command_ns, 1_000_000_000)
+        msg.source = source
+        try:
+            self._flown_pub.publish(msg)
+        except Exception:  # noqa: B902  rclpy's RCLError once Ctrl-C shut it down
+            if rclpy.ok(context=self.context):
+                raise
 
     def closed_loop_summary(self) -> str:
         """Say what the run's controller steps flew on (closed loop)."""
         c = self.loop_counts
         ages = np.array(self._ages_s)
         text = (f'closed loop: {c["commands"]} commands received, {c["rejected"]} rejected; '
-                f'{c["flown"]} controller steps flown on them, {c["held"]} held trim')
+                f'{c["flown"]} controller steps flown on them, {c["held"]} held trim '
+                f'({c["timed_out"]} of them in {c["outages"]} outages of the commands, '
+                f'older than {self._command_timeout_ns * 1e-6:.0f} ms)')
         if len(ages):
             text += (f'; command age (simulated time since its estimate) median '
                      f'{np.median(ages) * 1e3:.0f} ms, p99 '
@@ -285,7 +337,8 @@ class SimNode(Node):
         self._anchor = (anchor_wall, anchor_sim)
         self._epoch_ns = epoch_ns
         self._command = None                        # a new run: no command of it yet
-        self.loop_counts.update(commands=0, rejected=0, flown=0, held=0)
+        self.loop_counts.update(dict.fromkeys(_LOOP_COUNTS, 0))
+        self._timed_out = False
         self._ages_s = []
         # Closed loop: one tick at a time, so that no step is simulated before its time.
         batches = self.sim.batches(ticks_per_batch=1 if self.closed_loop else 10,

@@ -109,6 +109,10 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
     _p('loop', False,
        'sim_node: start the scenario again at its end (same seed, stamps keep increasing) '
        'instead of exiting', read_only=True),
+    _p('command_timeout_s', 0.1,
+       'sim_node in closed loop: a command older than this (simulated time since its '
+       "estimate's stamp) is not flown; the hover controller holds trim until commands "
+       'resume (10 command periods by default)', 's', low=0.01, high=60.0, read_only=True),
     # Rates: every output rate must divide the physics rate.
     _p('physics_rate_hz', 1000, 'RK4 integration rate of the truth dynamics', 'Hz',
        low=500, high=20000, read_only=True),
@@ -167,6 +171,10 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
     _p('topics.tether_command', 'tether_controller/command',
        'nav_msgs/Odometry in (sim_node in closed loop, feedback: estimate): the input '
        'of the hover controller, from controller_node', read_only=True),
+    _p('topics.command_flown', 'sim/closed_loop/flown',
+       'sensor_msgs/TimeReference out (sim_node in closed loop), one per controller step: '
+       'header.stamp the step, time_ref the stamp of the command flown (zero when trim was '
+       'held), source command, trim or timeout', read_only=True),
     _p('encoder_joint_names', ['tether_q1', 'tether_q2'],
        'JointState names of the two tether joint angles q1, q2', length=2, read_only=True),
     # Vehicle: a small (12-15 kg) helicopter.
