@@ -15,7 +15,7 @@
     real_time_factor: 1.0          # sim_node only; 0 = as fast as it can publish
     wait_for_subscribers: 0        # sim_node only: IMU subscribers to wait for
     loop: false                    # sim_node only: restart at the scenario's end
-    command_timeout_s: 0.1         # sim_node closed loop: older commands -> hold trim
+    command_timeout_s: 0.1         # sim_node closed loop: none for this long -> trim
     physics_rate_hz: 1000          # RK4
     controller_rate_hz: 100
     rates:                         # each divides physics_rate_hz

@@ -14,7 +14,8 @@ import shlex
 import xml.etree.ElementTree as ElementTree
 
 import pytest
-from tethered_ukf.config import ESTIMATOR_PARAMS, load_parameters, validate_value
+from tethered_ukf.config import (CONTROLLER_PARAMS, ESTIMATOR_PARAMS, load_parameters,
+                                 validate_value)
 from tethered_ukf.sim.parameters import SIM_PARAMS
 import yaml
 
@@ -22,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LAUNCH_FILES = sorted((ROOT / 'launch').glob('*.launch.xml'))
 # The node's parameter schema, by executable (use_sim_time is rclpy's own).
 SCHEMAS = {'estimator_node': ESTIMATOR_PARAMS, 'sim_node': SIM_PARAMS, 'recorder': (),
-           'controller_node': ()}
+           'controller_node': CONTROLLER_PARAMS}
 SUBSTITUTION = re.compile(r'\$\((\S+)(?: ([^)]*))?\)')
 
 
@@ -125,7 +126,7 @@ def test_parameter_files_reach_the_node_under_a_namespace(path, namespace, distr
     for node in root.iter('node'):
         files = [substitute(p.get('from'), args) for p in node.findall('param')
                  if p.get('from') is not None]
-        if node.get('exec') in ('recorder', 'controller_node'):    # no parameters
+        if node.get('exec') in ('recorder', 'controller_node'):    # no parameter file
             assert files == []
             continue
         assert len(files) == 1

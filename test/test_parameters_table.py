@@ -37,7 +37,8 @@ def test_update_rewrites_a_stale_file_and_refuses_one_without_markers(tmp_path, 
     stale = tmp_path / 'doc.md'
     stale.write_text('x\n<!-- parameters:estimator_node -->\nSTALE ROW\n'
                      '<!-- /parameters:estimator_node -->\n<!-- parameters:sim_node -->\n'
-                     '<!-- /parameters:sim_node -->\n')
+                     '<!-- /parameters:sim_node -->\n<!-- parameters:controller_node -->\n'
+                     '<!-- /parameters:controller_node -->\n')
     assert main(['parameters', '--update', str(stale)]) == 0
     text = stale.read_text()
     assert 'STALE ROW' not in text and text.count('| `') > len(ESTIMATOR_PARAMS)

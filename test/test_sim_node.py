@@ -302,7 +302,7 @@ def test_closed_loop_falls_back_to_trim_when_the_commands_stop_and_flies_again(t
     summary = [line for line in err.splitlines() if 'closed loop:' in line]
     assert len(summary) == 1, err
     timed_out, outages = (int(v) for v in re.search(
-        r'\((\d+) of them in (\d+) outages of the commands, older than 100 ms\)',
+        r'\((\d+) of them in (\d+) outages, no command for more than 100 ms\)',
         summary[0]).groups())
 
     # What every controller step flew on, as sim_node recorded it.
@@ -312,14 +312,15 @@ def test_closed_loop_falls_back_to_trim_when_the_commands_stop_and_flies_again(t
     assert sum(source == 'timeout' for _, source, _ in steps) == timed_out
     assert all(ref <= s and (source == 'command') == (ref > 0) for s, source, ref in steps)
     flown = [(s, ref) for s, source, ref in steps if source == 'command']
-    # Before the gap: the last command flown; in it, trim from 100 ms after that command's
-    # stamp until a new command arrives after 2 s.
+    # Before the gap: the last command flown; in it, trim from 100 ms after that command
+    # arrived (its step, at or a little after its stamp) until a new one arrives after 2 s.
     last = max(ref for _, ref in flown if ref < epoch_ns + 1.2e9)
     first_after = min(s for s, ref in flown if ref >= epoch_ns + 2.0e9)
     gap = [(s, source) for s, source, _ in steps if last < s < first_after]
     timeouts = [s for s, source in gap if source == 'timeout']
     assert timeouts and all(source in ('command', 'timeout') for _, source in gap), gap
-    assert (timeouts[0] - last) * 1e-9 == pytest.approx(0.11, abs=1e-9), gap[:15]
+    arrived = min(s for s, ref in flown if ref == last)
+    assert (timeouts[0] - arrived) * 1e-9 == pytest.approx(0.11, abs=1e-9), gap[:15]
     # Every step from then to the resumption held trim: at least 1.9 s - 1.2 s of them.
     assert all(source == 'timeout' for s, source in gap if s >= timeouts[0])
     assert len(timeouts) >= 70 and outages >= 1, (len(timeouts), summary)

@@ -635,5 +635,5 @@ def check_controller_parameters(values: Mapping[str, Any], where: str = '') -> N
     names = list(values['tether_joint_names'])
     if len(set(names)) != len(names):
         prefix = f'{where}: ' if where else ''
-        raise ConfigError(f'{prefix}parameter \'tether_joint_names\' = {names!r} names a '
+        raise ConfigError(f"{prefix}parameter 'tether_joint_names' = {names!r} names a "
                           'joint twice; q1, q2 and q3 need three distinct names')

@@ -26,10 +26,13 @@ offline loop :mod:`tethered_ukf.closed_loop` does. The simulation then steps one
 that the controller has had the previous tick's estimate to answer; it flies on the
 newest command received. Until the first command arrives it holds the trim command
 (:meth:`~tethered_ukf.tether_control.TetherController.hold_input`), as the offline loop
-does before the first estimate. When commands stop (the newest is older than
-``command_timeout_s`` of simulated time: the controller stopped or starves) it falls
-back to the same trim command, warns once, and flies on the commands again as soon as a
-fresh one arrives. Each controller step is published on ``topics.command_flown``
+does before the first estimate. When commands stop (none has arrived for more than
+``command_timeout_s`` of simulated time: the controller or the estimator stopped) it
+falls back to the same trim command, warns once, and flies on the commands again as soon
+as a new one arrives. Commands that keep arriving late (a loaded machine) are flown: their
+age is reported, and the timeout judges arrivals, not ages. A step starved later than
+20 ms goes on from its instant instead of catching up (a burst of steps would fly on one
+stale command). Each controller step is published on ``topics.command_flown``
 (sensor_msgs/TimeReference: the step's instant, the stamp of the command flown or zero,
 ``source`` ``command``, ``trim`` or ``timeout``), so that a recording says what every
 step flew on. With ``wait_for_subscribers`` it also waits for a publisher of the
@@ -70,8 +73,11 @@ from tethered_ukf.tether_control import TetherController
 __all__ = ['SimNode', 'TIME_REFERENCE', 'main']
 
 #: The closed loop's counters: commands received and rejected, controller steps flown on
-#: them and held at trim (before the first and in outages), steps and outages timed out.
-_LOOP_COUNTS = ('commands', 'rejected', 'flown', 'held', 'timed_out', 'outages')
+#: them and held at trim (before the first and in outages), steps and outages timed out,
+#: and the wall time (ms) the simulation fell behind its pace and gave up (starved).
+_LOOP_COUNTS = ('commands', 'rejected', 'flown', 'held', 'timed_out', 'outages', 'lag_ms')
+#: Closed loop: a controller step this late (wall time, s) re-anchors the pace.
+_MAX_LAG_S = 0.02
 #: Per controller step, what it flew on (``topics.command_flown``).
 TIME_REFERENCE = 'sensor_msgs/msg/TimeReference'
 
@@ -123,6 +129,8 @@ class SimNode(Node):
         self._anchor = (time.monotonic(), 0.0)
         self._epoch_ns = 0
         self._command: tuple[int, ControllerInput] | None = None
+        # The newest command a controller step has seen: its stamp, and that step (both ns).
+        self._seen = (0, 0)
         self.loop_counts = dict.fromkeys(_LOOP_COUNTS, 0)
         self._command_timeout_ns = round(values['command_timeout_s'] * 1e9)
         self._timed_out = False                     # in an outage of the commands
@@ -192,23 +200,32 @@ class SimNode(Node):
         if rtf > 0.0:
             # Wait for the instant: the controller answers the previous tick meanwhile.
             anchor_wall, anchor_sim = self._anchor
-            delay = anchor_wall + (t_s - anchor_sim) / rtf - time.monotonic()
+            now = time.monotonic()
+            delay = anchor_wall + (t_s - anchor_sim) / rtf - now
             if delay > 0.0:
                 time.sleep(delay)
-        command = self._command
+            elif delay < -_MAX_LAG_S:
+                # Starved (a loaded machine): go on from here at the pace instead of
+                # catching up, which would fly a burst of steps on one stale command.
+                self._anchor = (now, t_s)
+                self.loop_counts['lag_ms'] += round(-delay * 1e3)
         now_ns = self._epoch_ns + round(t_s * 1e9)
+        command = self._command
         counts = self.loop_counts
+        if command is not None and command[0] != self._seen[0]:
+            self._seen = (command[0], now_ns)        # it arrived since the last step
         if command is None or not self._epoch_ns <= command[0] <= now_ns:
             source = 'trim'
-        elif now_ns - command[0] > self._command_timeout_ns:
+        elif now_ns - self._seen[1] > self._command_timeout_ns:
             source = 'timeout'
             if not self._timed_out:
                 self._timed_out = True
                 counts['outages'] += 1
                 if counts['outages'] == 1:
                     self.get_logger().warning(
-                        f'commands stopped: the newest is {(now_ns - command[0]) * 1e-6:.0f} '
-                        f'ms old at {t_s:.2f} s (command_timeout_s '
+                        'commands stopped: none new since '
+                        f'{(self._seen[1] - self._epoch_ns) * 1e-9:.2f} s, at {t_s:.2f} s '
+                        '(command_timeout_s '
                         f'{self._command_timeout_ns * 1e-9:g}); holding trim until they '
                         'resume (logged once, counted in the summary)')
         else:
@@ -243,8 +260,9 @@ class SimNode(Node):
         ages = np.array(self._ages_s)
         text = (f'closed loop: {c["commands"]} commands received, {c["rejected"]} rejected; '
                 f'{c["flown"]} controller steps flown on them, {c["held"]} held trim '
-                f'({c["timed_out"]} of them in {c["outages"]} outages of the commands, '
-                f'older than {self._command_timeout_ns * 1e-6:.0f} ms)')
+                f'({c["timed_out"]} of them in {c["outages"]} outages, no command for more '
+                f'than {self._command_timeout_ns * 1e-6:.0f} ms); the simulation fell '
+                f'{c["lag_ms"] * 1e-3:.2f} s behind its pace, not caught up')
         if len(ages):
             text += (f'; command age (simulated time since its estimate) median '
                      f'{np.median(ages) * 1e3:.0f} ms, p99 '
@@ -337,6 +355,7 @@ class SimNode(Node):
         self._anchor = (anchor_wall, anchor_sim)
         self._epoch_ns = epoch_ns
         self._command = None                        # a new run: no command of it yet
+        self._seen = (0, epoch_ns)
         self.loop_counts.update(dict.fromkeys(_LOOP_COUNTS, 0))
         self._timed_out = False
         self._ages_s = []

@@ -110,9 +110,10 @@ SIM_PARAMS: tuple[ParamSpec, ...] = (
        'sim_node: start the scenario again at its end (same seed, stamps keep increasing) '
        'instead of exiting', read_only=True),
     _p('command_timeout_s', 0.1,
-       'sim_node in closed loop: a command older than this (simulated time since its '
-       "estimate's stamp) is not flown; the hover controller holds trim until commands "
-       'resume (10 command periods by default)', 's', low=0.01, high=60.0, read_only=True),
+       'sim_node in closed loop: when no command has arrived for this long (simulated '
+       'time), the hover controller holds trim until commands resume (10 command periods '
+       'by default; late commands that keep arriving are flown)', 's', low=0.01, high=60.0,
+       read_only=True),
     # Rates: every output rate must divide the physics rate.
     _p('physics_rate_hz', 1000, 'RK4 integration rate of the truth dynamics', 'Hz',
        low=500, high=20000, read_only=True),
