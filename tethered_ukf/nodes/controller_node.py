@@ -12,9 +12,9 @@ subscribes to ``tethered_ukf/odom`` (nav_msgs/Odometry) and ``tethered_ukf/tethe
 (sensor_msgs/JointState, the entries ``tether_joint_names``: by default the
 estimator's ``tether_q1``, ``tether_q2``, ``tether_q3``) best effort with depth 10 (a
 controller wants the newest estimate, never a retransmission of a stale one; best
-effort matches the estimator's reliable publishers), pairs the two messages of each estimate by their stamp
-(:meth:`tethered_ukf.tether_control.TetherState.from_records`), and runs the tether law of
-:mod:`tethered_ukf.tether_control` on it.
+effort matches the estimator's reliable publishers), pairs the two messages of each
+estimate by their stamp (:meth:`tethered_ukf.tether_control.TetherState.from_records`),
+and runs the tether law of :mod:`tethered_ukf.tether_control` on it.
 
 Output: ``tether_controller/command``, nav_msgs/Odometry, reliable with depth 10, one per
 estimate and stamped with it: the input of the helicopter's hover controller as the law
