@@ -19,6 +19,9 @@
                                    # base_link -> frames.<sensor>, as tf2 / URDF give them
       imu_rpy_deg: [0.0, 0.0, 0.0] # [180.0, 0.0, 0.0] for an FRD IMU
       magnetometer_rpy_deg: [0.0, 0.0, 0.0]
+      from_tf: false               # live, with tf2_ros: the mounting from /tf_static
+    inputs:
+      use_message_covariance: false  # noise from the messages' covariances when valid
     autostart: true                # lifecycle: configure and activate at start
     publish_tf: true               # live TF (tf2_ros): anchor -> base_link, platform -> anchor
     publish_sensor_tf: true        # static base_link -> sensor frames (false with a URDF)

@@ -437,6 +437,17 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        "Compare each input message's frame_id with frames.<sensor>: a mismatch is counted "
        'and warned about once per sensor (the sample is still used)', read_only=True),
     *MOUNTING_PARAMS,
+    _p('mounting.from_tf', False,
+       'estimator_node: take the IMU and magnetometer mounting (rotation; the IMU lever arm '
+       "too) from /tf_static, base_link -> the message's frame_id, instead of mounting.* "
+       'and geometry.imu_from_com_m; needs tf2_ros (a Jazzy install), refused without it',
+       read_only=True),
+    _p('inputs.use_message_covariance', False,
+       "Take each sample's measurement noise from its message's covariance when valid "
+       '(Imu angular_velocity/linear_acceleration_covariance, MagneticField '
+       'magnetic_field_covariance, Range variance; JointState has none); -1 in element 0 '
+       'or all zeros: unknown, a non-finite or non-positive-definite one is rejected and '
+       'counted; both fall back to noise.*', read_only=True),
     _p('autostart', True,
        'estimator_node is a lifecycle node: configure and activate it at start (false: it '
        'waits, unconfigured, for ros2 lifecycle set ... configure, then activate)',

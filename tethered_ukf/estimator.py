@@ -365,6 +365,43 @@ class Estimator:
         std[model.NG] = np.maximum(std[model.NG], f.held_gyro_std_rad_s * math.sqrt(dt_s))
         return np.diag(std)
 
+    def _message_process_noise(self, imu: ImuSample, known: bool) -> np.ndarray | None:
+        """
+        Return Sv from an IMU sample's own covariances, or None (the configured noise).
+
+        A per-sample covariance ``C`` is the density covariance ``C / rate`` (the model's
+        noise convention, as ``noise.gyro_rms_deg_s`` is converted); with the platform
+        motion unknown the accelerometer block keeps the platform's density added.
+        """
+        accel, gyro = imu.accel_cov_m2_s4, imu.gyro_cov_rad2_s2
+        if accel is None and gyro is None:
+            return None
+        s = self.settings
+        sv = self._process_noise(known)
+        if accel is not None:
+            extra = (s.process_noise_std_unknown_platform[model.NA] ** 2
+                     - s.process_noise_std[model.NA] ** 2) if not known else np.zeros(3)
+            sv[model.NA, model.NA] = np.linalg.cholesky(accel / s.rate_hz + np.diag(extra))
+        if gyro is not None:
+            sv[model.NG, model.NG] = np.linalg.cholesky(gyro / s.rate_hz)
+        return sv
+
+    def _message_measurement_noise(self, batch: fusion.Batch) -> np.ndarray | None:
+        """Return Sn from a batch's samples' own covariances, or None (the configured)."""
+        sn = None
+        for _, sample in batch.samples:
+            field = getattr(sample, 'field_cov_T2', None)
+            variance = getattr(sample, 'variance_m2', None)
+            if field is None and variance is None:
+                continue
+            if sn is None:
+                sn = np.diag(self.settings.measurement_noise_std)
+            if field is not None:
+                sn[model.N_MAG, model.N_MAG] = np.linalg.cholesky(field)
+            else:
+                sn[model.N_ALT, model.N_ALT] = math.sqrt(variance)
+        return sn
+
     def _use_process_noise(self, platform_known: bool) -> None:
         """Switch Sv when the platform motion becomes known or unknown."""
         if platform_known != self._sv_known:
@@ -701,14 +738,20 @@ class Estimator:
         if len(steps) > 1:
             self.counts['split_steps'] += len(steps) - 1
         ukf = self._ukf
+        own_sv = None if imu.held else self._message_process_noise(imu, known)
         if imu.held:
             ukf.Sv = self._held_process_noise(dt)
+        elif own_sv is not None:
+            ukf.Sv = own_sv
         try:
             for batch in steps:
                 if batch.end_s - start < _MIN_STEP_S:
                     for sensor, _ in batch.samples:
                         self.rejected[(sensor, 'superseded (same instant)')] += 1
                     continue
+                own_sn = self._message_measurement_noise(batch)
+                if own_sn is not None:
+                    ukf.Sn = own_sn
                 process = model.ProcessInput.trusted(
                     accel_m_s2=imu.accel_m_s2, gyro_rad_s=imu.gyro_rad_s,
                     gyro_prev_rad_s=previous.gyro_rad_s, dt_s=batch.end_s - start,
@@ -725,6 +768,8 @@ class Estimator:
                 else:
                     ukf.commit(prediction)
                     self.counts['time_updates_only'] += 1
+                if own_sn is not None:
+                    ukf.Sn = np.diag(self.settings.measurement_noise_std)
                 x = ukf.x.copy()
                 x[model.Q] = quat.normalise(x[model.Q])
                 self._limit_biases(x, imu.stamp_s)
@@ -736,7 +781,7 @@ class Estimator:
             self.counts['filter_failures'] += 1
             self.reset(f'filter failure: {exc}')
             return None
-        if imu.held:
+        if imu.held or own_sv is not None:
             ukf.Sv = self._process_noise(self._sv_known)
         self.counts['steps'] += 1
         self._filter_imu = imu

@@ -32,6 +32,7 @@ import numpy as np
 
 from .bag.tf import Transform
 from .conversions import sample_from_record
+from .covariance import check_covariance, check_variance, INVALID, VALID
 from .estimator import Estimator
 from .samples import ImuSample, MagnetometerSample, Sample
 
@@ -183,11 +184,19 @@ class Mounting:
         if isinstance(sample, ImuSample) and not self.is_identity('imu'):
             r = self.rotations['imu']
             return replace(sample, accel_m_s2=r @ np.asarray(sample.accel_m_s2, dtype=float),
-                           gyro_rad_s=r @ np.asarray(sample.gyro_rad_s, dtype=float))
+                           gyro_rad_s=r @ np.asarray(sample.gyro_rad_s, dtype=float),
+                           accel_cov_m2_s4=_rotated(r, sample.accel_cov_m2_s4),
+                           gyro_cov_rad2_s2=_rotated(r, sample.gyro_cov_rad2_s2))
         if isinstance(sample, MagnetometerSample) and not self.is_identity('magnetometer'):
             r = self.rotations['magnetometer']
-            return replace(sample, field_T=r @ np.asarray(sample.field_T, dtype=float))
+            return replace(sample, field_T=r @ np.asarray(sample.field_T, dtype=float),
+                           field_cov_T2=_rotated(r, sample.field_cov_T2))
         return sample
+
+
+def _rotated(r: np.ndarray, covariance: np.ndarray | None) -> np.ndarray | None:
+    """Return ``R C R^T`` (a covariance from sensor axes to base_link), or None."""
+    return None if covariance is None else r @ covariance @ r.T
 
 
 class SampleConverter:
@@ -203,21 +212,27 @@ class SampleConverter:
         checked.
     joint_names
         The JointState entries holding q1 and q2.
+    use_covariance
+        Carry the messages' valid covariances in the samples
+        (``inputs.use_message_covariance``, :mod:`tethered_ukf.covariance`).
 
     """
 
     def __init__(self, mounting: Mounting, frames: Mapping[str, str],
-                 joint_names: Sequence[str] = ('tether_q1', 'tether_q2')) -> None:
+                 joint_names: Sequence[str] = ('tether_q1', 'tether_q2'),
+                 use_covariance: bool = False) -> None:
         self.mounting = mounting
         self.frames = dict(frames)
         self.joint_names = tuple(joint_names)
+        self.use_covariance = bool(use_covariance)
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> SampleConverter:
         """Build from the estimator's validated parameters (``mounting.*``, ``frames.*``)."""
         frames = ({s: values[f'frames.{s}'] for s in FRAME_SENSORS}
                   if values['frames.check_frame_ids'] else {})
-        return cls(Mounting.from_parameters(values), frames, values['encoder_joint_names'])
+        return cls(Mounting.from_parameters(values), frames, values['encoder_joint_names'],
+                   values['inputs.use_message_covariance'])
 
     def convert(self, estimator: Estimator, sensor: str, record: Any) -> Sample:
         """
@@ -255,4 +270,31 @@ class SampleConverter:
                                f'driver and the mounting (mounting.*); counted, not '
                                'rejected, warned once')
             estimator.counts[key] += 1
+        if self.use_covariance:
+            sample = self._with_covariance(estimator, sensor, record, sample)
         return self.mounting.apply(sample)
+
+    def _with_covariance(self, estimator: Estimator, sensor: str, record: Any,
+                         sample: Sample) -> Sample:
+        """Attach the message's valid covariances; count and warn once on a bad one."""
+        if sensor == 'imu':
+            fields = {'gyro_cov_rad2_s2': check_covariance(record.angular_velocity_covariance),
+                      'accel_cov_m2_s4': check_covariance(
+                          record.linear_acceleration_covariance)}
+        elif sensor == 'magnetometer':
+            fields = {'field_cov_T2': check_covariance(record.covariance)}
+        elif sensor == 'altimeter':
+            fields = {'variance_m2': check_variance(record.variance_m2)}
+        else:
+            return sample                   # JointState has no covariance field
+        bad = [name for name, (verdict, _) in fields.items() if verdict == INVALID]
+        if bad:
+            key = f'covariance_rejected.{sensor}'
+            if not estimator.counts[key]:
+                estimator.note(sample.stamp_s, 'warn',
+                               f'{sensor} message covariance not usable (non-finite, '
+                               'asymmetric or not positive definite): the configured noise '
+                               'is used; counted, warned once')
+            estimator.counts[key] += 1
+        used = {name: value for name, (verdict, value) in fields.items() if verdict == VALID}
+        return replace(sample, **used) if used else sample

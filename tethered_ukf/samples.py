@@ -25,6 +25,9 @@ class ImuSample:
     propagated to this sample carry it, since float seconds of a Unix time are only good
     to a quarter of a microsecond. ``held`` marks a stand-in for a sample that could not
     be used (:mod:`tethered_ukf.plausibility`): the last plausible values at its stamp.
+    ``accel_cov_m2_s4`` and ``gyro_cov_rad2_s2`` are the message's own per-sample noise
+    covariances (3x3, base_link axes) when ``inputs.use_message_covariance`` is on and the
+    message's are valid (:mod:`tethered_ukf.covariance`); None: the configured noise.
     """
 
     stamp_s: float
@@ -32,6 +35,8 @@ class ImuSample:
     gyro_rad_s: np.ndarray
     stamp_ns: int | None = None
     held: bool = False
+    accel_cov_m2_s4: np.ndarray | None = None
+    gyro_cov_rad2_s2: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -45,10 +50,16 @@ class EncoderSample:
 
 @dataclass(frozen=True)
 class MagnetometerSample:
-    """Magnetic field in the body frame, Tesla (paper eq. 51)."""
+    """
+    Magnetic field in the body frame, Tesla (paper eq. 51).
+
+    ``field_cov_T2``: the message's noise covariance (3x3, base_link axes, T^2) when used
+    and valid, else None (the configured noise).
+    """
 
     stamp_s: float
     field_T: np.ndarray
+    field_cov_T2: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -57,13 +68,15 @@ class AltimeterSample:
     Radar altimeter range q_alt (m), paper eq. 50.
 
     ``min_range_m``/``max_range_m`` are the sensor's limits (sensor_msgs/Range); a range
-    outside them is a no-return and is rejected.
+    outside them is a no-return and is rejected. ``variance_m2``: the message's variance
+    when used and valid, else None (the configured noise).
     """
 
     stamp_s: float
     range_m: float
     min_range_m: float = 0.0
     max_range_m: float = float('inf')
+    variance_m2: float | None = None
 
 
 @dataclass(frozen=True)
