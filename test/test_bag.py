@@ -236,8 +236,11 @@ def test_shipped_bags_are_what_the_command_makes(name, ideal):
     size = sum(f.stat().st_size for f in path.iterdir())
     assert 0.5e6 < size < 8e6
     with bag.BagReader(path) as reader:
-        assert reader.topics == TYPES
-        assert {t: reader.message_count(t) for t in TYPES} == {t: 50 * r for t, r in RATES.items()}
+        # Made again with /tf (the platform chain and the truth body at each tick) when
+        # simulated bags gained it; their other topics stayed bit-identical.
+        assert reader.topics == {**TYPES, '/tf': 'tf2_msgs/msg/TFMessage'}
+        assert {t: reader.message_count(t) for t in reader.topics} == {
+            **{t: 50 * r for t, r in RATES.items()}, '/tf': 2 * 50 * 100}
         meta = reader.custom_data
         errors = SensorErrors.from_named(reader.read('sim/truth/biases')[0].as_dict())
         imu = reader.arrays('imu/data')

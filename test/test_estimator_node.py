@@ -540,6 +540,9 @@ def test_a_switched_off_sensor_is_neither_subscribed_nor_awaited():
     (['-p', 'noise.gyro_rms_deg_s:=-1.0'], "parameter 'noise.gyro_rms_deg_s'"),
     (['-p', 'rate_hz:=100'], 'decimal point'),
     (['-p', 'platform_motion:=sometimes'], "one of 'known', 'unknown', 'auto'"),
+    # Here tf2_ros is not importable: the TF mounting is refused, not silently ignored.
+    (['-p', 'mounting.from_tf:=true'], "parameter 'mounting.from_tf' = True needs tf2_ros, "
+                                       'which is not importable'),
 ])
 def test_the_executable_refuses_bad_parameters_with_a_clear_error(args, message):
     import subprocess

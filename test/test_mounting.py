@@ -1,16 +1,19 @@
 """Sensor mounting: a rotated IMU and magnetometer, configured right and wrong; frame ids."""
 
+from dataclasses import replace
 import math
 
 import numpy as np
 import pytest
 from tethered_ukf import bag
 from tethered_ukf import quaternion as quat
+from tethered_ukf.bag.tf import tf_message, transform_from_message
 from tethered_ukf.commands.evaluate import simulate_seed
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, load_parameters
 from tethered_ukf.estimator import Estimator, EstimatorSettings
-from tethered_ukf.mounting import (Mounting, quaternion_from_rpy_deg, rotation_from_rpy_deg,
-                                   SampleConverter)
+from tethered_ukf.mounting import (Mounting, mounting_parameters_from_transforms,
+                                   quaternion_from_rpy_deg, rotation_from_rpy_deg,
+                                   SampleConverter, sensor_transforms)
 from tethered_ukf.replay import replay
 from tethered_ukf.report import score
 from tethered_ukf.samples import ImuSample, MagnetometerSample
@@ -158,3 +161,53 @@ def test_converter_passes_base_link_samples_unchanged():
     assert sample.stamp_s == pytest.approx(5.0)
     assert not est.counts and not est.pop_events()
     assert math.isclose(float(np.linalg.norm(sample.gyro_rad_s)), math.sqrt(14e-4))
+
+
+def tf_static_of(values):
+    """Return the sensors' /tf_static as a TransformStamped reader gets them (via CDR)."""
+    msg = tf_message(sensor_transforms(values, 5 * 10 ** 9))
+    data = bag.serialize(msg)
+    return [transform_from_message(t) for t in
+            bag.TYPESTORE.deserialize_cdr(data, 'tf2_msgs/msg/TFMessage').transforms]
+
+
+@pytest.mark.parametrize('imu_rpy, mag_rpy', [([10.0, -20.0, 30.0], [0.0, 0.0, 90.0]),
+                                              ([180.0, 0.0, 0.0], [180.0, 0.0, 0.0]),
+                                              ([0.0, 90.0, 0.0], [-45.0, 0.0, 0.0])])
+def test_mounting_from_tf_static_equals_the_parameter_path(imu_rpy, mag_rpy):
+    values = load_parameters(ESTIMATOR_PARAMS, overrides={
+        'mounting.imu_rpy_deg': imu_rpy, 'mounting.magnetometer_rpy_deg': mag_rpy,
+        'geometry.imu_from_com_m': [0.05, -0.02, 0.1]})
+    by_child = {t.child: t for t in tf_static_of(values)}
+    frame_ids = {s: values[f'frames.{s}'] for s in ('imu', 'magnetometer')}
+    got = mounting_parameters_from_transforms(
+        {s: by_child[f] for s, f in frame_ids.items()}, 'base_link', frame_ids)
+    assert set(got) == {'mounting.imu_rpy_deg', 'mounting.magnetometer_rpy_deg',
+                        'geometry.imu_from_com_m'}
+    np.testing.assert_allclose(got['geometry.imu_from_com_m'], [0.05, -0.02, 0.1], atol=1e-15)
+    from_tf = Mounting.from_parameters({**values, **got})
+    from_parameters = Mounting.from_parameters(values)
+    for sensor in ('imu', 'magnetometer'):
+        np.testing.assert_allclose(from_tf.rotations[sensor], from_parameters.rotations[sensor],
+                                   atol=1e-12)
+    # The samples the converter makes are the same to rounding.
+    imu = ImuSample(1.0, np.array([0.3, -0.2, 9.7]), np.array([0.01, -0.02, 0.03]))
+    a, b = from_tf.apply(imu), from_parameters.apply(imu)
+    np.testing.assert_allclose(a.accel_m_s2, b.accel_m_s2, atol=1e-12)
+    np.testing.assert_allclose(a.gyro_rad_s, b.gyro_rad_s, atol=1e-14)
+
+
+def test_mounting_from_tf_refuses_a_transform_it_cannot_use():
+    values = load_parameters(ESTIMATOR_PARAMS)
+    imu = next(t for t in tf_static_of(values) if t.child == 'imu_link')
+    ids = {'imu': 'imu_link'}
+    with pytest.raises(ValueError, match="'base_link' -> 'imu_link'"):
+        mounting_parameters_from_transforms({'imu': imu}, 'base_footprint', ids)
+    with pytest.raises(ValueError, match="is not 'base_link' -> 'imu_frd'"):
+        mounting_parameters_from_transforms({'imu': imu}, 'base_link', {'imu': 'imu_frd'})
+    half = replace(imu, rotation_wxyz=imu.rotation_wxyz * 0.5)
+    with pytest.raises(ValueError, match='norm 0.5, not 1'):
+        mounting_parameters_from_transforms({'imu': half}, 'base_link', ids)
+    nan = replace(imu, translation_m=np.array([np.nan, 0.0, 0.0]))
+    with pytest.raises(ValueError, match='non-finite'):
+        mounting_parameters_from_transforms({'imu': nan}, 'base_link', ids)

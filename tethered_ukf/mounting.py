@@ -14,6 +14,12 @@ fixed-axis roll about x, then pitch about y, then yaw about z, ``R = Rz(yaw) Ry(
 Rx(roll)``, and a vector in sensor axes is ``v_base = R v_sensor``. An FRD sensor is
 ``[180, 0, 0]``. The IMU's lever arm stays ``geometry.imu_from_com_m`` (base_link axes).
 
+From TF (``mounting.from_tf``, live with tf2_ros): :func:`mounting_parameters_from_transforms`
+turns the static transforms ``base_link -> <the messages' frame_id>`` into the very
+parameter values above (``mounting.<sensor>_rpy_deg`` and, for the IMU, the lever arm
+``geometry.imu_from_com_m``), so a TF-given mounting takes the parameters' path; the node
+only looks the transforms up (``tethered_ukf/nodes/estimator_node.py``).
+
 Frame ids: every input message's ``header.frame_id`` is compared with ``frames.<sensor>``
 (when ``frames.check_frame_ids`` is true). A mismatch does not reject the sample, since the
 configured mounting is what the estimator uses whatever the message says; it is counted
@@ -30,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from . import quaternion as quat
 from .bag.tf import Transform
 from .conversions import sample_from_record
 from .covariance import check_covariance, check_variance, INVALID, VALID
@@ -37,7 +44,8 @@ from .estimator import Estimator
 from .samples import ImuSample, MagnetometerSample, Sample
 
 __all__ = ['FRAME_SENSORS', 'MOUNTED_SENSORS', 'Mounting', 'SampleConverter',
-           'quaternion_from_rpy_deg', 'rotation_from_rpy_deg', 'sensor_transforms']
+           'mounting_parameters_from_transforms', 'quaternion_from_rpy_deg',
+           'rotation_from_rpy_deg', 'rpy_deg_from_rotation', 'sensor_transforms']
 
 #: Sensors whose vectors are rotated by a mounting (``mounting.<sensor>_rpy_deg``).
 MOUNTED_SENSORS = ('imu', 'magnetometer')
@@ -97,6 +105,77 @@ def quaternion_from_rpy_deg(rpy_deg: Sequence[float]) -> np.ndarray:
     q = np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
                   cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
     return q if q[0] >= 0 else -q
+
+
+def rpy_deg_from_rotation(rotation: np.ndarray) -> tuple[float, float, float]:
+    """
+    Return the roll, pitch, yaw (deg) of a rotation: the inverse of :func:`rotation_from_rpy_deg`.
+
+    At pitch +-90 deg (gimbal lock) the roll is 0 and the yaw carries the rest.
+    """
+    r = np.asarray(rotation, dtype=float)
+    pitch = math.asin(max(-1.0, min(1.0, -r[2, 0])))
+    if abs(r[2, 0]) < 1.0 - 1e-12:
+        roll = math.atan2(r[2, 1], r[2, 2])
+        yaw = math.atan2(r[1, 0], r[0, 0])
+    else:
+        roll = 0.0
+        yaw = math.atan2(-r[0, 1], r[1, 1])
+    return tuple(math.degrees(a) for a in (roll, pitch, yaw))
+
+
+def mounting_parameters_from_transforms(transforms: Mapping[str, Transform],
+                                        base_link: str,
+                                        frame_ids: Mapping[str, str]) -> dict[str, Any]:
+    """
+    Convert static transforms ``base_link -> sensor frame`` into the mounting parameters.
+
+    Parameters
+    ----------
+    transforms
+        Sensor (``imu``, ``magnetometer``) -> its transform (a TransformStamped read by
+        :func:`tethered_ukf.bag.tf.transform_from_message`): the sensor frame's origin in
+        base_link (m) and the rotation of its axes into base_link's.
+    base_link
+        ``frames.base_link``: every transform's parent.
+    frame_ids
+        Sensor -> the frame id its messages carry: every transform's child.
+
+    Returns
+    -------
+    dict
+        ``mounting.<sensor>_rpy_deg`` for each sensor given, and for the IMU
+        ``geometry.imu_from_com_m`` (the translation; base_link's origin is the centre of
+        mass). The magnetometer's translation is not used (a uniform field).
+
+    Raises
+    ------
+    ValueError
+        A transform with another parent or child, a non-finite entry, or a rotation
+        quaternion whose norm is not 1 (to 1e-3).
+
+    """
+    out: dict[str, Any] = {}
+    for sensor, t in transforms.items():
+        if sensor not in MOUNTED_SENSORS:
+            raise ValueError(f'no mounting for {sensor!r}; one of {", ".join(MOUNTED_SENSORS)}')
+        if t.parent != base_link or t.child != frame_ids[sensor]:
+            raise ValueError(f'{sensor}: the transform {t.parent!r} -> {t.child!r} is not '
+                             f'{base_link!r} -> {frame_ids[sensor]!r}')
+        q = np.asarray(t.rotation_wxyz, dtype=float)
+        translation = np.asarray(t.translation_m, dtype=float)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(translation))):
+            raise ValueError(f'{sensor}: the transform {t.parent} -> {t.child} has non-finite '
+                             'entries')
+        norm = float(np.linalg.norm(q))
+        if abs(norm - 1.0) > 1e-3:
+            raise ValueError(f'{sensor}: the transform {t.parent} -> {t.child} has a rotation '
+                             f'quaternion of norm {norm:.6g}, not 1')
+        rotation = quat.rotation_matrix(q / norm)
+        out[f'mounting.{sensor}_rpy_deg'] = list(rpy_deg_from_rotation(rotation))
+        if sensor == 'imu':
+            out['geometry.imu_from_com_m'] = translation.tolist()
+    return out
 
 
 def sensor_transforms(values: Mapping[str, Any], stamp_ns: int) -> list[Transform]:

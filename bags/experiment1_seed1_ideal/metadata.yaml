@@ -9,23 +9,26 @@ rosbag2_bagfile_information:
     tethered_ukf.sim.ideal_sensors: 'true'
     tethered_ukf.sim.parameters: "scenario: experiment1\nseed: 1\nideal_sensors: false\n\
       epoch_s: 1000.0\nreal_time_factor: 1.0\nwait_for_subscribers: 0\nloop: false\n\
-      physics_rate_hz: 1000\ncontroller_rate_hz: 100\nrates.imu_hz: 100\nrates.encoders_hz:
-      100\nrates.magnetometer_hz: 10\nrates.altimeter_hz: 10\nrates.platform_hz: 100\n\
-      rates.truth_hz: 100\nrates.biases_hz: 1\nframes.world: world\nframes.platform:
-      platform\nframes.anchor: tether_anchor\nframes.base_link: base_link\nframes.imu:
-      imu_link\nframes.magnetometer: magnetometer_link\nframes.altimeter: altimeter_link\n\
-      frames.encoders: base_link\ntopics.imu: imu/data\ntopics.encoders: tether/joint_states\n\
-      topics.magnetometer: magnetic_field\ntopics.altimeter: altimeter\ntopics.platform_odom:
-      platform/odom\ntopics.truth_odom: sim/truth/odom\ntopics.truth_tether: sim/truth/tether\n\
-      topics.truth_biases: sim/truth/biases\ntopics.clock: /clock\nencoder_joint_names:
-      [tether_q1, tether_q2]\nvehicle.mass_kg: 13.0\nvehicle.inertia_kg_m2: [0.45,
-      1.3, 1.1]\nvehicle.inertia_products_kg_m2: [0.0, 0.0, 0.0]\nvehicle.drag_linear_n_s_m:
+      command_timeout_s: 0.1\nphysics_rate_hz: 1000\ncontroller_rate_hz: 100\nrates.imu_hz:
+      100\nrates.encoders_hz: 100\nrates.magnetometer_hz: 10\nrates.altimeter_hz:
+      10\nrates.platform_hz: 100\nrates.truth_hz: 100\nrates.biases_hz: 1\nframes.world:
+      world\nframes.platform: platform\nframes.anchor: tether_anchor\nframes.base_link:
+      base_link\nframes.truth_base_link: base_link_truth\nframes.imu: imu_link\nframes.magnetometer:
+      magnetometer_link\nframes.altimeter: altimeter_link\nframes.encoders: base_link\n\
+      topics.imu: imu/data\ntopics.encoders: tether/joint_states\ntopics.magnetometer:
+      magnetic_field\ntopics.altimeter: altimeter\ntopics.platform_odom: platform/odom\n\
+      topics.truth_odom: sim/truth/odom\ntopics.truth_tether: sim/truth/tether\ntopics.truth_biases:
+      sim/truth/biases\ntopics.clock: /clock\ntopics.tether_command: tether_controller/command\n\
+      topics.command_flown: sim/closed_loop/flown\nencoder_joint_names: [tether_q1,
+      tether_q2]\nvehicle.mass_kg: 13.0\nvehicle.inertia_kg_m2: [0.45, 1.3, 1.1]\n\
+      vehicle.inertia_products_kg_m2: [0.0, 0.0, 0.0]\nvehicle.drag_linear_n_s_m:
       [0.5, 0.5, 1.0]\nvehicle.drag_quadratic_n_s2_m2: [0.25, 0.35, 0.6]\nvehicle.rotational_damping_n_m_s:
       [0.3, 0.3, 0.1]\nvehicle.thrust_time_constant_s: 0.05\nvehicle.torque_time_constant_s:
       0.03\nvehicle.thrust_max_n: 400.0\nvehicle.torque_max_n_m: [20.0, 20.0, 10.0]\n\
       geometry.com_above_joint_m: 0.3\ngeometry.imu_from_com_m: [0.05, 0.0, 0.1]\n\
       geometry.altimeter_from_joint_m: [0.25, 0.0, 0.05]\ngeometry.gravity_m_s2: 9.80665\n\
-      tether.tension_n: 40.0\ncontroller.enabled: true\ncontroller.position_bandwidth_rad_s:
+      mounting.imu_rpy_deg: [0.0, 0.0, 0.0]\nmounting.magnetometer_rpy_deg: [0.0,
+      0.0, 0.0]\ntether.tension_n: 40.0\ncontroller.enabled: true\ncontroller.position_bandwidth_rad_s:
       1.2\ncontroller.integral_limit_m_s2: 3.0\ncontroller.max_tilt_deg: 30.0\ncontroller.attitude_bandwidth_rad_s:
       10.0\ncontroller.yaw_bandwidth_rad_s: 4.0\ncontroller.attitude_damping: 0.8\n\
       controller.tether_feedforward: true\nnoise.accel_density_ug_rthz: 400.0\nnoise.gyro_rms_deg_s:
@@ -55,16 +58,17 @@ rosbag2_bagfile_information:
       0.0, encoder_noise_std_q1: 0.0, encoder_noise_std_q2: 0.0, altimeter_noise_std:
       0.0}\n"
     tethered_ukf.version: 0.1.0
+    tethered_ukf.written_by: simulate
   duration:
     nanoseconds: 49990000000
   files:
   - duration:
       nanoseconds: 49990000000
-    message_count: 26050
+    message_count: 36050
     path: experiment1_seed1_ideal.mcap
     starting_time:
       nanoseconds_since_epoch: 1000000000000
-  message_count: 26050
+  message_count: 36050
   relative_file_paths:
   - experiment1_seed1_ideal.mcap
   ros_distro: rosbags
@@ -256,4 +260,27 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+  - message_count: 10000
+    topic_metadata:
+      name: /tf
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 0
+          sec: 0
+        depth: 10
+        durability: volatile
+        history: keep_last
+        lifespan:
+          nsec: 0
+          sec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 0
+          sec: 0
+        reliability: reliable
+      serialization_format: cdr
+      type: tf2_msgs/msg/TFMessage
+      type_description_hash: 
+        RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087
   version: 9

@@ -69,12 +69,13 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from rclpy.parameter import parameter_value_to_python
 from std_srvs.srv import Trigger
 from tethered_ukf import bag
-from tethered_ukf.bag.tf import odometry_transforms, Transform
+from tethered_ukf.bag.tf import odometry_transforms, Transform, transform_from_message
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, validate_value
 from tethered_ukf.conversions import (estimate_messages, estimate_transforms, Frames,
                                       INPUT_TOPIC_PARAMETERS, INPUT_TYPES, OUTPUT_TYPES)
 from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings, MEASUREMENT_ROWS
-from tethered_ukf.mounting import SampleConverter, sensor_transforms
+from tethered_ukf.mounting import (MOUNTED_SENSORS, mounting_parameters_from_transforms,
+                                   SampleConverter, sensor_transforms)
 from tethered_ukf.nodes.common import (descriptor, message_class, node_arguments, node_parser,
                                        RELIABLE_QOS, run_program, sensor_qos, spin_node,
                                        StopSignals)
@@ -221,6 +222,7 @@ class EstimatorNode(LifecycleNode):
             for key, msgtype in OUTPUT_TYPES.items()}
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE_QOS)
         self.tf_broadcaster = self._start_tf()
+        self._tf_buffer = self._start_tf_mounting()
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetParameters, '~/set_state', self._on_set_state)
 
@@ -282,11 +284,84 @@ class EstimatorNode(LifecycleNode):
             self.get_logger().warning(f'publish_tf: tf2_ros is not importable ({exc}); no '
                                       'TF is broadcast (install ros-jazzy-tf2-ros-py)')
             return None
-        if self.values['publish_sensor_tf']:
+        # With mounting.from_tf the sensor frames are someone else's (a URDF): not sent.
+        if self.values['publish_sensor_tf'] and not self.values['mounting.from_tf']:
             self._tf_static = StaticTransformBroadcaster(self)
             self._tf_static.sendTransform([transform_stamped(t) for t in sensor_transforms(
                 self.values, self.get_clock().now().nanoseconds)])
         return TransformBroadcaster(self)
+
+    def _start_tf_mounting(self) -> Any:
+        """
+        With ``mounting.from_tf``: a tf2 buffer and listener for the sensors' mounting.
+
+        Raises
+        ------
+        tethered_ukf.config.ConfigError
+            tf2_ros is not importable (no ROS install: the PyPI wheels lack it).
+
+        """
+        #: Mounted sensors whose transform from base_link is still awaited.
+        self._tf_wanted = {s for s in MOUNTED_SENSORS if s in self.inputs} \
+            if self.values['mounting.from_tf'] else set()
+        self._tf_values: dict[str, Any] = {}
+        if not self._tf_wanted:
+            return None
+        try:
+            # Lazily, as for publish_tf: tf2_ros comes with a ROS install only.
+            from tf2_ros import Buffer, TransformListener
+        except ImportError as exc:
+            raise ConfigError(
+                f"parameter 'mounting.from_tf' = True needs tf2_ros, which is not importable "
+                f'({exc}): it comes with a ROS 2 install (ros-jazzy-tf2-ros-py), not with '
+                'pip; set mounting.from_tf false and give mounting.imu_rpy_deg, '
+                'mounting.magnetometer_rpy_deg and geometry.imu_from_com_m') from None
+        buffer = Buffer()
+        self._tf_listener = TransformListener(buffer, self)
+        self.get_logger().info(f'mounting.from_tf: waiting for /tf_static '
+                               f'{self.values["frames.base_link"]} -> the frame_id of '
+                               f'{", ".join(sorted(self._tf_wanted))}')
+        return buffer
+
+    def _mounting_known(self, sensor: str, frame_id: str) -> bool:
+        """
+        ``mounting.from_tf``: whether the mounting is known; look ``sensor``'s up if not.
+
+        Until every mounted sensor's transform has been found, their samples are rejected
+        (``mounting not in /tf_static yet``): the converter would rotate them by the
+        parameters. Then the mounting becomes the parameter values the transforms give
+        (:func:`tethered_ukf.mounting.mounting_parameters_from_transforms`), and the
+        estimator, which has had no IMU sample yet, is made again with them.
+        """
+        if sensor in self._tf_wanted:
+            base = self.values['frames.base_link']
+            try:
+                from rclpy.time import Time
+                msg = self._tf_buffer.lookup_transform(base, frame_id, Time())
+                self._tf_values.update(mounting_parameters_from_transforms(
+                    {sensor: transform_from_message(msg)}, base, {sensor: frame_id}))
+            except ValueError as exc:
+                self.est.reject(sensor, 'bad mounting transform')
+                if self.est.rejected[(sensor, 'bad mounting transform')] == 1:
+                    self.get_logger().warning(f'mounting.from_tf: {exc} (logged once)')
+                return False
+            except Exception:  # noqa: B902  tf2's Lookup/Connectivity/ExtrapolationException
+                self.est.reject(sensor, 'mounting not in /tf_static yet')
+                return False
+            self._tf_wanted.discard(sensor)
+            self.get_logger().info(
+                f'mounting.from_tf: {base} -> {frame_id}: '
+                + ', '.join(f'{k} {v}' for k, v in self._tf_values.items() if sensor in k
+                            or (sensor == 'imu' and k.startswith('geometry'))))
+            if not self._tf_wanted:
+                values = {**self.values, **self._tf_values}
+                self.values, self.settings = values, EstimatorSettings.from_parameters(values)
+                self._converter = SampleConverter.from_parameters(values)
+                self.est = Estimator(self.settings)
+        if self._tf_wanted:
+            self.est.reject(sensor, 'mounting not in /tf_static yet')
+            return False
+        return True
 
     # -- parameters ---------------------------------------------------------------------
     def _declare(self, spec: ParamSpec) -> Any:
@@ -348,6 +423,9 @@ class EstimatorNode(LifecycleNode):
             # The offline replay's deserialiser, and a quarter of rclpy's cost.
             record = bag.record_from_message(bag.TYPESTORE.deserialize_cdr(data, msgtype),
                                              msgtype)
+            if self._tf_wanted and sensor in MOUNTED_SENSORS \
+                    and not self._mounting_known(sensor, record.frame_id):
+                return
             sample = self._converter.convert(self.est, sensor, record)
         except bag.RecordError as exc:    # e.g. 'missing joint names'
             self.est.reject(sensor, exc.reason)
