@@ -144,3 +144,31 @@ def test_scenarios_the_controller_cannot_fly_are_refused():
         run_closed_loop(load_sim_parameters(), one, settings)
     with pytest.raises(ValueError, match='feedback must be one of estimate, truth'):
         run_closed_loop(load_sim_parameters(), scenario(1.0), settings, feedback='both')
+
+
+def test_replaying_command_stamps_flies_the_same_flight_or_the_delayed_one(runs):
+    base = runs[('estimate', 1)]
+    epoch_ns = int(round(load_sim_parameters()['epoch_s'] * 1e9))
+    steps = np.round(base.time_s * 1e9).astype(np.int64) + epoch_ns
+    stamps = [int(round(s * 1e9)) for s in base.series.stamp_s]
+    # The offline rule itself (the previous tick's estimate, trim before the first) as a
+    # record: the very same flight, bit for bit.
+    rule = {int(s): max((e for e in stamps if e < s), default=0) for s in steps}
+    same = run_closed_loop(load_sim_parameters(), scenario(), EstimatorSettings.load(
+        None, {'platform_motion': 'unknown'}), seed=1, command_stamps_ns=rule)
+    np.testing.assert_array_equal(same.inclination_rad, base.inclination_rad)
+    assert same.counts['held_steps'] == base.counts['held_steps']
+    assert 'schedule_missing' not in same.counts and 'schedule_substituted' not in same.counts
+    # Every command 60 ms old and 0.3 s of trim from 6 s (a stalled controller): a
+    # different flight, still flown on the estimates of those stamps.
+    late = {s: (0 if 6e9 <= s - epoch_ns < 6.3e9 else
+                max((e for e in stamps if e <= s - 60_000_000), default=0)) for s in rule}
+    delayed = run_closed_loop(load_sim_parameters(), scenario(), EstimatorSettings.load(
+        None, {'platform_motion': 'unknown'}), seed=1, command_stamps_ns=late)
+    assert delayed.counts['held_steps'] >= base.counts['held_steps'] + 30
+    assert np.max(np.abs(delayed.inclination_rad - base.inclination_rad)) > 1e-4
+    assert delayed.verticality['stable'] and np.all(delayed.feedback_age_s >= 0.06 - 1e-9)
+    with pytest.raises(ValueError, match='command_stamps_ns replays the commands of estimate'):
+        run_closed_loop(load_sim_parameters(), scenario(), EstimatorSettings.load(
+            None, {'platform_motion': 'unknown'}), seed=1, feedback='truth',
+            command_stamps_ns=rule)

@@ -176,3 +176,18 @@ def flown_record(path):
                  int(m.time_ref.sec) * 10 ** 9 + int(m.time_ref.nanosec))
                 for _, _, msgtype, data in reader.raw_messages([FLOWN])
                 for m in [bag.TYPESTORE.deserialize_cdr(data, msgtype)]]
+
+
+@pytest.mark.parametrize('names, message', [
+    ('[tether_q1, tether_q1, tether_q3]', 'names a joint twice'),
+    ('[tether_q1, tether_q2]', 'has 2 elements'),
+    ('[tether_q1, "", tether_q3]', 'is not a list of non-empty strings'),
+])
+def test_controller_node_refuses_bad_joint_names_with_a_clear_error(names, message):
+    import subprocess
+    import sys
+    result = subprocess.run([sys.executable, '-m', 'tethered_ukf.nodes.controller_node',
+                             '--ros-args', '-p', f'tether_joint_names:={names}'],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "parameter 'tether_joint_names'" in result.stderr
+    assert message in result.stderr and 'Traceback' not in result.stderr, result.stderr
