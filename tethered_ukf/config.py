@@ -30,10 +30,12 @@ import yaml
 __all__ = [
     'ConfigError',
     'ParamSpec',
+    'CONTROLLER_PARAMS',
     'ESTIMATOR_PARAMS',
     'GEOMETRY_PARAMS',
     'MOUNTING_PARAMS',
     'WMM_PARAMS',
+    'check_controller_parameters',
     'config_dir',
     'default_config_path',
     'flatten',
@@ -435,6 +437,17 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        "Compare each input message's frame_id with frames.<sensor>: a mismatch is counted "
        'and warned about once per sensor (the sample is still used)', read_only=True),
     *MOUNTING_PARAMS,
+    _p('mounting.from_tf', False,
+       'estimator_node: take the IMU and magnetometer mounting (rotation; the IMU lever arm '
+       "too) from /tf_static, base_link -> the message's frame_id, instead of mounting.* "
+       'and geometry.imu_from_com_m; needs tf2_ros (a Jazzy install), refused without it',
+       read_only=True),
+    _p('inputs.use_message_covariance', False,
+       "Take each sample's measurement noise from its message's covariance when valid "
+       '(Imu angular_velocity/linear_acceleration_covariance, MagneticField '
+       'magnetic_field_covariance, Range variance; JointState has none); -1 in element 0 '
+       'or all zeros: unknown, a non-finite or non-positive-definite one is rejected and '
+       'counted; both fall back to noise.*', read_only=True),
     _p('autostart', True,
        'estimator_node is a lifecycle node: configure and activate it at start (false: it '
        'waits, unconfigured, for ros2 lifecycle set ... configure, then activate)',
@@ -615,3 +628,28 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        low=1e-6, high=100.0),
     *WMM_PARAMS,
 )
+
+#: ``controller_node``'s parameters (README "Parameters").
+CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
+    _p('tether_joint_names', ['tether_q1', 'tether_q2', 'tether_q3'],
+       'JointState names of q1, q2 (rad) and q3 (m) in the tethered_ukf/tether estimates: '
+       "the estimator's encoder_joint_names and tether_length_joint_name; three distinct "
+       'names', length=3, read_only=True),
+)
+
+
+def check_controller_parameters(values: Mapping[str, Any], where: str = '') -> None:
+    """
+    Check what :func:`validate_value` cannot see alone in ``controller_node``'s parameters.
+
+    Raises
+    ------
+    ConfigError
+        ``tether_joint_names`` names one joint twice.
+
+    """
+    names = list(values['tether_joint_names'])
+    if len(set(names)) != len(names):
+        prefix = f'{where}: ' if where else ''
+        raise ConfigError(f"{prefix}parameter 'tether_joint_names' = {names!r} names a "
+                          'joint twice; q1, q2 and q3 need three distinct names')
