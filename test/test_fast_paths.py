@@ -107,3 +107,132 @@ def test_tangent_basis_in_floats_is_the_cross_product_basis(field):
     np.testing.assert_allclose(B, np.vstack((e1, np.cross(m, e1))), rtol=0, atol=1e-15)
     np.testing.assert_allclose(B @ B.T, np.eye(2), atol=1e-15)
     np.testing.assert_allclose(B @ m, 0.0, atol=1e-15)
+
+
+def _reference_transform(x, x_horizon, S, d, gyro_noise):
+    """The output transform as it was written before (all 39 points, vectorised)."""
+    from tethered_ukf import quaternion as quat
+    nx = model.NX
+    g = np.sqrt(nx)
+    X = np.empty((nx, 2 * nx + 2))
+    X[:, :2 * nx + 1] = x_horizon[:, None]
+    X[:, 1:nx + 1] += g * S
+    X[:, nx + 1:2 * nx + 1] -= g * S
+    X[:, -1] = x
+    q_points = quat.normalise(X[model.Q])
+    r = quat.rotation_matrix(q_points)
+    arm = X[2] * model.tether_direction_body(X[0], X[1])
+    arm[2] += d
+    position = np.einsum('mij,jm->im', r, arm)
+    v_body = np.einsum('mji,jm->im', r, X[model.V])
+    rotation = quat.to_rotation_vector(quat.multiply(q_points[:, :-1],
+                                                     quat.conjugate(x_horizon[model.Q])))
+    Z = np.vstack((position[:, :-1], rotation, v_body[:, :-1], -X[model.BG, :-1]))
+    wm = np.full(2 * nx + 1, 0.5 / nx)
+    wm[0] = 0.0
+    wc = wm.copy()
+    wc[0] = 2.0
+    z_mean = Z @ wm
+    z_mean[3:6] = 0.0
+    dZ = Z - z_mean[:, None]
+    C = (dZ * wc) @ dZ.T
+    twist = C[6:, 6:].copy()
+    twist[3:, 3:] += np.eye(3) * gyro_noise ** 2
+    q = q_points[:, -1]
+    return {'pose_covariance': C[:6, :6], 'twist_covariance': twist,
+            'position_enu_m': position[:, -1], 'velocity_body_m_s': v_body[:, -1],
+            'quaternion': q, 'euler_rad': quat.euler_from_quaternion(q),
+            'covariance': S @ S.T, 'tether_std': np.sqrt(np.diag(S @ S.T)[:3])}
+
+
+def _random_state(rng):
+    x = np.zeros(model.NX)
+    x[model.P] = [0.1, -0.2, 10.0] + 0.05 * rng.standard_normal(3)
+    x[model.V] = 0.3 * rng.standard_normal(3)
+    q = [0.9, 0.1, -0.3, 0.2] + 0.1 * rng.standard_normal(4)
+    x[model.Q] = q / np.linalg.norm(q)
+    x[model.BA.start:] = 1e-3 * rng.standard_normal(9)
+    return x
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_published_quantities_equal_the_full_39_point_transform(seed):
+    from tethered_ukf.outputs import describe
+    from tethered_ukf.samples import ImuSample
+    rng = np.random.default_rng(seed)
+    x_horizon = _random_state(rng)
+    x = x_horizon + 1e-3 * rng.standard_normal(model.NX)
+    A = rng.standard_normal((model.NX, model.NX)) * np.r_[[0.01] * 10, [1e-3] * 9]
+    S = np.linalg.cholesky(A @ A.T + 1e-8 * np.eye(model.NX))
+    if seed >= 4:
+        # a factor that is not triangular (none the filter makes): every point transformed
+        S = S @ np.linalg.qr(rng.standard_normal((model.NX, model.NX)))[0]
+    imu = ImuSample(12.5, np.array([0.1, 0.2, 9.8]), np.array([0.01, -0.02, 0.03]))
+    e = describe(x, x_horizon, S, imu, 0.3, 0.002, platform_known=False, sensors=(),
+                 innovation=None, nis={}, step_time_s=0.0)
+    ref = _reference_transform(x, x_horizon, S, 0.3, 0.002)
+    for key, value in ref.items():
+        scale = max(np.abs(value).max(), 1e-300)
+        assert np.abs(getattr(e, key) - value).max() <= 1e-13 * scale, key
+    np.testing.assert_array_equal(e.angular_rate_body_rad_s, imu.gyro_rad_s - x[model.BG])
+    np.testing.assert_array_equal(e.tether, x[:3])
+    assert e.stamp_ns == 12_500_000_000
+    # the estimate keeps its own copies: the filter's arrays may change after the tick
+    before = e.pose_covariance.copy()
+    S[:] = 0.0
+    x_horizon[:] = 0.0
+    assert e.covariance.any()
+    np.testing.assert_array_equal(e.pose_covariance, before)
+
+
+def test_euler_angles_in_floats_are_the_vectorised_ones_also_at_gimbal_lock():
+    from tethered_ukf import quaternion as quat
+    from tethered_ukf.outputs import _euler
+    rng = np.random.default_rng(5)
+    qs = list(rng.standard_normal((200, 4)))
+    half = np.sqrt(0.5)
+    qs += [np.array([half, 0.0, half, 0.0]), np.array([half, 0.0, -half, 0.0]),
+           np.array([0.5, 0.5, 0.5, -0.5]), np.array([1.0, 0.0, 0.0, 0.0])]
+    for q in qs:
+        q = q / np.linalg.norm(q)
+        np.testing.assert_allclose(_euler(q), quat.euler_from_quaternion(q), rtol=0,
+                                   atol=1e-15)
+
+
+def test_attitude_normalised_in_floats_is_quat_normalise():
+    from tethered_ukf import quaternion as quat
+    from tethered_ukf.estimator import _normalise_attitude
+    rng = np.random.default_rng(8)
+    for _ in range(500):
+        x = rng.standard_normal(model.NX)
+        expected = quat.normalise(x[model.Q])
+        _normalise_attitude(x)
+        # the same to the last bit with numpy's (4,) dot product order here (one ulp allowed
+        # for another build's order)
+        np.testing.assert_allclose(x[model.Q], expected, rtol=2.3e-16, atol=0)
+    with pytest.raises(ValueError, match='zero or non-finite'):
+        _normalise_attitude(np.zeros(model.NX))
+
+
+def test_output_chain_correction_is_the_rotation_and_shift_of_every_column():
+    from tethered_ukf import quaternion as quat
+    from tethered_ukf.outputs import OutputPredictor
+    from tethered_ukf.samples import ImuSample
+    rng = np.random.default_rng(2)
+    states = [_random_state(rng) for _ in range(6)]
+    imus = [ImuSample(1.0 + 0.01 * k, np.zeros(3), np.zeros(3)) for k in range(6)]
+    step = iter(states[1:])
+    predictor = OutputPredictor(lambda x, previous, imu: next(step))
+    assert np.array_equal(predictor.follow(states[0], imus[0], tuple(imus[1:])), states[-1])
+    # the horizon reaches the second sample with a corrected estimate of it
+    x_h = states[1] + 1e-3 * rng.standard_normal(model.NX)
+    x_h[model.Q] /= np.linalg.norm(x_h[model.Q])
+    out = predictor.follow(x_h, imus[1], tuple(imus[2:]))
+    # the code before: every column shifted by the error, its attitude rotated by it
+    chain = np.array(states[1:]).T
+    error = x_h - chain[:, 0]
+    rotation = quat.multiply(x_h[model.Q], quat.conjugate(chain[model.Q, 0]))
+    chain += error[:, None]
+    chain[model.Q] = quat.normalise(quat.multiply(rotation[:, None],
+                                                  chain[model.Q] - error[model.Q, None]))
+    np.testing.assert_allclose(out, chain[:, -1], rtol=0, atol=1e-14)

@@ -295,6 +295,9 @@ _FIELD_LIMITS_T = (5e-6, 5e-4)
 _PLATFORM_SPEED_LIMIT_M_S = 1000.0
 #: A sub-step shorter than this cannot be predicted over (samples of one instant).
 _MIN_STEP_S = 1e-6
+#: The platform velocity while the motion is unknown (read-only).
+_NO_PLATFORM_VELOCITY = np.zeros(3)
+_NO_PLATFORM_VELOCITY.flags.writeable = False
 
 
 class Estimator:
@@ -547,34 +550,45 @@ class Estimator:
     def _finite(*values: Any) -> bool:
         return all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in values)
 
+    @staticmethod
+    def _floats3(value: Any) -> list[float] | None:
+        """Return the three components of a vector as floats, or None if it is not (3,)."""
+        a = np.asarray(value, dtype=float)
+        return a.tolist() if a.shape == (3,) else None
+
     def _check_imu(self, s: ImuSample) -> str | None:
-        a, w = np.asarray(s.accel_m_s2, dtype=float), np.asarray(s.gyro_rad_s, dtype=float)
-        if a.shape != (3,) or w.shape != (3,):
+        # on floats: every IMU sample, where a dozen numpy calls on (3,) cost 15 us
+        a, w = self._floats3(s.accel_m_s2), self._floats3(s.gyro_rad_s)
+        if a is None or w is None:
             return 'wrong shape'
-        if not self._finite(a, w):
+        if not all(map(math.isfinite, a + w)):
             return 'non-finite'
         # A component beyond the limit is out of range before its norm could overflow.
-        if (np.abs(a).max() > _ACCEL_LIMIT_M_S2 or np.abs(w).max() > _GYRO_LIMIT_RAD_S
-                or np.linalg.norm(a) > _ACCEL_LIMIT_M_S2
-                or np.linalg.norm(w) > _GYRO_LIMIT_RAD_S):
+        if (max(map(abs, a)) > _ACCEL_LIMIT_M_S2 or max(map(abs, w)) > _GYRO_LIMIT_RAD_S
+                or math.hypot(*a) > _ACCEL_LIMIT_M_S2
+                or math.hypot(*w) > _GYRO_LIMIT_RAD_S):
             return 'out of range'
         return None
 
     def _check_encoders(self, s: EncoderSample) -> str | None:
-        if not self._finite(s.q1_rad, s.q2_rad):
+        try:
+            q1, q2 = float(s.q1_rad), float(s.q2_rad)
+        except (TypeError, ValueError):
+            return 'non-finite' if not self._finite(s.q1_rad, s.q2_rad) else 'wrong shape'
+        if not (math.isfinite(q1) and math.isfinite(q2)):
             return 'non-finite'
-        if abs(s.q1_rad) > math.pi or abs(s.q2_rad) >= 0.5 * math.pi:
+        if abs(q1) > math.pi or abs(q2) >= 0.5 * math.pi:
             return 'out of range'
         return None
 
     def _check_field(self, s: MagnetometerSample) -> str | None:
-        b = np.asarray(s.field_T, dtype=float)
-        if b.shape != (3,):
+        b = self._floats3(s.field_T)
+        if b is None:
             return 'wrong shape'
-        if not self._finite(b):
+        if not all(map(math.isfinite, b)):
             return 'non-finite'
-        if (np.abs(b).max() > _FIELD_LIMITS_T[1]
-                or not _FIELD_LIMITS_T[0] <= np.linalg.norm(b) <= _FIELD_LIMITS_T[1]):
+        if (max(map(abs, b)) > _FIELD_LIMITS_T[1]
+                or not _FIELD_LIMITS_T[0] <= math.hypot(*b) <= _FIELD_LIMITS_T[1]):
             return 'out of range'
         return None
 
@@ -619,7 +633,9 @@ class Estimator:
         """Return vS, qS of the latest platform sample when known, else zeros, identity."""
         if known and self._platform_sample is not None:
             return self._platform_sample.velocity_enu_m_s, self._platform_sample.quat, True
-        return np.zeros(3), quat.IDENTITY.copy(), False
+        # read-only constants: the models only read them, and the measurement inputs built
+        # on the same quaternion object are reused (fusion.measurement_parts)
+        return _NO_PLATFORM_VELOCITY, quat.IDENTITY, False
 
     # -- the filter -----------------------------------------------------------------------
     def tick(self) -> Estimate | None:
@@ -671,7 +687,7 @@ class Estimator:
                                        platform_velocity_enu_m_s=v_platform,
                                        platform_quat=q_platform)
         out = self._model.f_mean(x, u)
-        out[model.Q] = quat.normalise(out[model.Q])
+        _normalise_attitude(out)
         return out
 
     def _run_interval(self, interval: Interval) -> tuple[dict[str, float], Any] | None:
@@ -726,10 +742,10 @@ class Estimator:
                     ukf.commit(prediction)
                     self.counts['time_updates_only'] += 1
                 x = ukf.x.copy()
-                x[model.Q] = quat.normalise(x[model.Q])
+                _normalise_attitude(x)
                 self._limit_biases(x, imu.stamp_s)
                 ukf.x = x
-                if not np.all(np.isfinite(x)) or not np.all(np.isfinite(ukf.S)):
+                if not (np.isfinite(x).all() and np.isfinite(ukf.S).all()):
                     raise ValueError('non-finite state')
                 start = batch.end_s
         except (np.linalg.LinAlgError, ValueError) as exc:
@@ -810,7 +826,7 @@ class Estimator:
         """Hold the bias estimates within their limits (reported when they reach them)."""
         limits = self.settings.faults.bias_limits
         biases = x[model.BA.start:model.BM.stop]
-        if np.any(np.abs(biases) > limits):
+        if (np.abs(biases) > limits).any():
             x[model.BA.start:model.BM.stop] = np.clip(biases, -limits, limits)
             self.counts['bias_limited'] += 1
             self.integrity.hold('a bias estimate is at its limit', stamp_s)
@@ -918,6 +934,18 @@ class Estimator:
                     f'q1 {math.degrees(q1):.2f} deg, q2 '
                     f'{math.degrees(q2):.2f} deg, q3 {q3:.2f} m, yaw '
                     f'{math.degrees(quat.euler_from_quaternion(q)[2]):.1f} deg')
+
+
+def _normalise_attitude(x: np.ndarray) -> None:
+    """Scale the quaternion rows of a state to unit norm in place (quat.normalise's)."""
+    # in floats: once or twice a tick, where quat.normalise's numpy calls cost 10 us; the
+    # sum in the order of numpy's dot product of a (4,) (two lanes: 0 + 2, then 1 + 3), so
+    # that the result is quat.normalise's to the bit and the filter's path the same
+    qw, qx, qy, qz = x[model.Q].tolist()
+    n = math.sqrt((qw * qw + qy * qy) + (qx * qx + qz * qz))
+    if not (math.isfinite(n) and n > 0.0):
+        raise ValueError('cannot normalise a zero or non-finite quaternion')
+    x[model.Q] /= n
 
 
 def _start_attitude(accel_m_s2: np.ndarray, field_T: np.ndarray | None,

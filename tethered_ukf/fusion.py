@@ -85,6 +85,8 @@ def batches(start_s: float, end_s: float,
     before a repeated sensor; the last one ends at ``end_s``. An interval without aiding
     samples is one step without a measurement.
     """
+    if len({sensor for sensor, _ in samples}) == len(samples):
+        return [Batch(end_s, tuple(samples))]          # the usual case: one step
     groups: list[list[tuple[str, Sample]]] = [[]]
     for sensor, sample in samples:
         if any(s == sensor for s, _ in groups[-1]):
@@ -115,24 +117,42 @@ def measurement_parts(batch: Batch, start_s: float,
     it is not validated again on every step.
     """
     span = batch.end_s - start_s
+    inputs = _inputs_for(platform_quat)
     parts = {}
     for sensor, s in batch.samples:
         fraction = min(max((s.stamp_s - start_s) / span, 0.0), 1.0)
         if isinstance(s, EncoderSample):
-            part = MeasurementPart(sensor, fraction, model.MeasurementInput.trusted(
-                encoders=True, platform_quat=platform_quat), np.array([s.q1_rad, s.q2_rad]))
+            part = MeasurementPart(sensor, fraction, inputs[0], np.array([s.q1_rad, s.q2_rad]))
         elif isinstance(s, AltimeterSample):
-            part = MeasurementPart(sensor, fraction, model.MeasurementInput.trusted(
-                encoders=False, altimeter=True, platform_quat=platform_quat),
-                np.array([s.range_m]))
+            part = MeasurementPart(sensor, fraction, inputs[1], np.array([s.range_m]))
         elif isinstance(s, MagnetometerSample):
-            part = MeasurementPart(sensor, fraction, model.MeasurementInput.trusted(
-                encoders=False, magnetometer=True, platform_quat=platform_quat),
-                np.zeros(2), tangent_basis(s.field_T))
+            part = MeasurementPart(sensor, fraction, inputs[2], np.zeros(2),
+                                   tangent_basis(s.field_T))
         else:
             raise TypeError(f'not an aiding sample: {type(s).__name__}')
         parts[sensor] = part
+    if len(parts) == 1:
+        return list(parts.values())
     return [parts[s] for s in AIDING_SENSORS if s in parts]
+
+
+#: The measurement inputs of the latest platform quaternion object: (quaternion, inputs).
+_INPUTS: list = [None, ()]
+
+
+def _inputs_for(platform_quat: np.ndarray) -> tuple[model.MeasurementInput, ...]:
+    """Return the encoder, altimeter and magnetometer inputs of ``platform_quat``."""
+    # Built once per platform quaternion (the same object from step to step: the identity
+    # while the motion is unknown, the latest platform sample's while it is known), not
+    # once per sample; h only reads them.
+    if _INPUTS[0] is not platform_quat:
+        _INPUTS[:] = [platform_quat, (
+            model.MeasurementInput.trusted(encoders=True, platform_quat=platform_quat),
+            model.MeasurementInput.trusted(encoders=False, altimeter=True,
+                                           platform_quat=platform_quat),
+            model.MeasurementInput.trusted(encoders=False, magnetometer=True,
+                                           platform_quat=platform_quat))]
+    return _INPUTS[1]
 
 
 def stacked_h(tethered: model.TetheredHelicopterModel, prediction: Prediction,
@@ -144,6 +164,16 @@ def stacked_h(tethered: model.TetheredHelicopterModel, prediction: Prediction,
     (module notes); the magnetometer's in its tangent plane.
     """
     prior = prediction.prior
+
+    if len(parts) == 1:
+        (part,) = parts
+
+        def h_one(X: np.ndarray, N: np.ndarray, u: object) -> np.ndarray:
+            # one sensor (most steps): its rows as they are, without a stacking copy
+            Xm = X if part.fraction == 1.0 else prior + part.fraction * (X - prior)
+            Y = tethered.h(Xm, N, part.inputs)
+            return Y if part.basis is None else part.basis @ Y
+        return h_one
 
     def h(X: np.ndarray, N: np.ndarray, u: object) -> np.ndarray:
         rows = []

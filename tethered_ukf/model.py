@@ -761,7 +761,7 @@ class TetheredHelicopterModel:
         pu = getattr(u, 'process', u)
         prm = self.params
         (p1, p2, p3, v0, v1, v2, qw, qx, qy, qz, ba0, ba1, ba2, bg0, bg1, bg2, bm0, bm1,
-         bm2) = (float(c) for c in x)
+         bm2) = np.asarray(x, dtype=float).tolist()
         dt = pu.dt_s
         n2 = qw * qw + qx * qx + qy * qy + qz * qz
         if not n2 > 0.0:
@@ -774,12 +774,15 @@ class TetheredHelicopterModel:
         r20, r21, r22 = k * (qx * qz - qw * qy), k * (qy * qz + qw * qx), \
             1.0 - k * (qx * qx + qy * qy)
         acc, gyro = pu.accel_m_s2, pu.gyro_rad_s
-        a0, a1, a2 = float(acc[0]) - ba0, float(acc[1]) - ba1, float(acc[2]) - ba2  # eq. 41
-        w0, w1, w2 = float(gyro[0]) - bg0, float(gyro[1]) - bg1, float(gyro[2]) - bg2  # 42
+        # tolist(): Python floats of the float64 values, exactly, in one call
+        acc0, acc1, acc2 = np.asarray(acc, dtype=float).tolist()
+        gyro0, gyro1, gyro2 = np.asarray(gyro, dtype=float).tolist()
+        a0, a1, a2 = acc0 - ba0, acc1 - ba1, acc2 - ba2                          # eq. 41
+        w0, w1, w2 = gyro0 - bg0, gyro1 - bg1, gyro2 - bg2                       # eq. 42
         wd = (pu.angular_accel_rad_s2 if pu.angular_accel_rad_s2 is not None
               else (pu.gyro_rad_s - pu.gyro_prev_rad_s) / dt)
-        d0, d1, d2 = float(wd[0]), float(wd[1]), float(wd[2])
-        rx, ry, rz = (float(c) for c in prm.imu_from_com_m)
+        d0, d1, d2 = np.asarray(wd, dtype=float).tolist()
+        rx, ry, rz = prm.imu_from_com_m.tolist()
         # eq. 40: specific force at HO, ã - ω̇ × r - ω (ω·r) + r |ω|²
         w_dot_r = w0 * rx + w1 * ry + w2 * rz
         w_sq = w0 * w0 + w1 * w1 + w2 * w2
@@ -790,7 +793,8 @@ class TetheredHelicopterModel:
         vd1 = r10 * s0 + r11 * s1 + r12 * s2
         vd2 = r20 * s0 + r21 * s1 + r22 * s2 - prm.gravity_m_s2
         vp = pu.platform_velocity_enu_m_s
-        e0, e1, e2 = v0 - float(vp[0]), v1 - float(vp[1]), v2 - float(vp[2])
+        vp0, vp1, vp2 = np.asarray(vp, dtype=float).tolist()
+        e0, e1, e2 = v0 - vp0, v1 - vp1, v2 - vp2
         b0 = r00 * e0 + r10 * e1 + r20 * e2                                      # Rᵀ (v - vS)
         b1 = r01 * e0 + r11 * e1 + r21 * e2
         b2 = r02 * e0 + r12 * e1 + r22 * e2

@@ -23,7 +23,8 @@ exactly as the rotation vector of ``q_i q^-1`` (fixed ENU axes).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 import math
 
 import numpy as np
@@ -40,6 +41,52 @@ _OUTPUT_WM = np.full(2 * model.NX + 1, 0.5 / model.NX)
 _OUTPUT_WM[0] = 0.0
 _OUTPUT_WC = _OUTPUT_WM.copy()
 _OUTPUT_WC[0] = 2.0
+_GAMMA = math.sqrt(model.NX)
+#: The state rows the position, rotation and body velocity depend on (q1..q3, v, q): a
+#: posterior point that moves none of them (a bias column of the lower-triangular S) has
+#: the mean's values there, which are not computed again.
+_MOVING_ROWS = model.Q.stop
+#: (p ⊗ c)_i = sum_j M(c)[i, j] p_j: M(c) = _RIGHT_PRODUCT @ c (right multiplication by c).
+_RIGHT_PRODUCT = quat.HAMILTON.reshape(4, 4, 4)
+#: (p ⊗ q)_i = sum_k L(p)[i, k] q_k: L(p) = _LEFT_PRODUCT @ p (left multiplication by p).
+_LEFT_PRODUCT = _RIGHT_PRODUCT.transpose(0, 2, 1).copy()
+_CONJUGATE = np.array([1.0, -1.0, -1.0, -1.0])
+#: Twice the identity's entries of eq. 39's rows 0, 4, 8 (a (9, m) rotation matrix).
+_DIAGONAL_ROWS = [0, 4, 8]
+_GIMBAL_LOCK_COS = 1e-8
+
+
+def _euler(q: np.ndarray) -> np.ndarray:
+    """Return :func:`tethered_ukf.quaternion.euler_from_quaternion` of one (4,), in floats."""
+    # once per estimate: float arithmetic instead of a dozen numpy calls on one column
+    q0, q4, q5, q6 = q.tolist()
+    r23 = 2.0 * (q5 * q6 - q0 * q4)
+    r33 = q0 * q0 - q4 * q4 - q5 * q5 + q6 * q6
+    r13 = 2.0 * (q4 * q6 + q0 * q5)
+    roll = math.atan2(-r23, r33)
+    pitch = math.asin(min(max(r13, -1.0), 1.0))
+    yaw = math.atan2(-2.0 * (q4 * q5 - q0 * q6), q0 * q0 + q4 * q4 - q5 * q5 - q6 * q6)
+    if math.hypot(r23, r33) < _GIMBAL_LOCK_COS:
+        # gimbal lock: the whole rotation about the locked axis in roll (as there)
+        r21 = 2.0 * (q4 * q5 + q0 * q6)
+        r22 = q0 * q0 - q4 * q4 + q5 * q5 - q6 * q6
+        roll, yaw = math.atan2(float((r13 > 0.0) - (r13 < 0.0)) * r21, r22), 0.0
+    return np.array((roll, pitch, yaw))
+
+
+def _pose_and_body_velocity(x: np.ndarray,
+                            d: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the unit quaternion, the position of HO (eq. 2, ENU) and R^T v of a state."""
+    q0, q4, q5, q6 = x[model.Q].tolist()
+    n = math.sqrt(q0 * q0 + q4 * q4 + q5 * q5 + q6 * q6)
+    if not (math.isfinite(n) and n > 0.0):
+        raise ValueError('cannot normalise a zero or non-finite quaternion')
+    q = x[model.Q] / n
+    r = quat.rotation_matrix(q)
+    p1, p2, p3 = x[model.P].tolist()
+    s1, c1, s2, c2 = math.sin(p1), math.cos(p1), math.sin(p2), math.cos(p2)
+    arm = np.array((p3 * s2, p3 * (-s1 * c2), p3 * (c1 * c2) + d))
+    return q, r @ arm, r.T @ x[model.V]
 
 
 @dataclass(frozen=True)
@@ -47,34 +94,17 @@ class Estimate:
     """
     The estimate after one filter step, stamped with the IMU sample it was propagated to.
 
+    The published quantities derived from the state and the horizon's covariance factor
+    (all but the first block below) are computed when first read and kept: a consumer
+    that reads none of them (a tick whose estimate is not published) does not pay for
+    their unscented transform. Their values are the same whenever they are read.
+
     Attributes
     ----------
     stamp_s, stamp_ns
         Time of the data this describes, s, and as the IMU message's exact integer ns.
-    state, covariance
-        (19,) state ``[q1, q2, q3, v, q, ba, bg, bm]`` and its (19, 19) covariance.
-    tether, tether_std
-        ``[q1 (rad), q2 (rad), q3 (m)]`` and their standard deviations.
-    position_enu_m
-        p_PS->HO, the centre of mass relative to the anchor, ENU axes.
-    quaternion
-        Unit body-to-ENU attitude ``[q0, q4, q5, q6]``.
-    euler_rad
-        roll, pitch, yaw by the paper's eqs. 54-56.
-    pose_covariance
-        (6, 6) covariance of ``[position (m), rotation (rad)]``; the rotation is a small
-        rotation about the fixed ENU axes (the ``nav_msgs/Odometry`` convention), from the
-        filter's own posterior sigma points (an unscented transform, exact rotation
-        vectors, no linearisation).
-    velocity_enu_m_s, velocity_body_m_s
-        Velocity of HO (inertial, ENU) and the same vector in the body axes.
-    angular_rate_body_rad_s
-        Bias-corrected body rate of the latest IMU sample.
-    twist_covariance
-        (6, 6) covariance of ``[velocity_body, angular_rate_body]`` (the angular block
-        adds the gyroscope's white noise to the bias uncertainty).
-    accel_bias_m_s2, gyro_bias_rad_s, mag_bias_T
-        Bias estimates.
+    state
+        (19,) state ``[q1, q2, q3, v, q, ba, bg, bm]``.
     platform_known
         Whether platform motion was fed to this step.
     sensors
@@ -97,26 +127,41 @@ class Estimate:
         ``ok``, ``warn`` or ``error`` and why, from the integrity monitor
         (:mod:`tethered_ukf.integrity`): never ``ok`` while the innovations say the
         estimate is wrong.
+    horizon_state, sqrt_covariance
+        The horizon's mean (19,) and lower-triangular covariance factor (19, 19).
+    gyro_rad_s, com_above_joint_m, gyro_noise_rms_rad_s
+        The IMU sample's body rate, d, and the gyroscope noise added to the angular-rate
+        variance: what the published quantities are computed from.
+    covariance
+        (19, 19) covariance of the state (the horizon's).
+    tether, tether_std
+        ``[q1 (rad), q2 (rad), q3 (m)]`` and their standard deviations.
+    position_enu_m
+        p_PS->HO, the centre of mass relative to the anchor, ENU axes.
+    quaternion
+        Unit body-to-ENU attitude ``[q0, q4, q5, q6]``.
+    euler_rad
+        roll, pitch, yaw by the paper's eqs. 54-56.
+    pose_covariance
+        (6, 6) covariance of ``[position (m), rotation (rad)]``; the rotation is a small
+        rotation about the fixed ENU axes (the ``nav_msgs/Odometry`` convention), from the
+        filter's own posterior sigma points (an unscented transform, exact rotation
+        vectors, no linearisation).
+    velocity_enu_m_s, velocity_body_m_s
+        Velocity of HO (inertial, ENU) and the same vector in the body axes.
+    angular_rate_body_rad_s
+        Bias-corrected body rate of the latest IMU sample.
+    twist_covariance
+        (6, 6) covariance of ``[velocity_body, angular_rate_body]`` (the angular block
+        adds the gyroscope's white noise to the bias uncertainty).
+    accel_bias_m_s2, gyro_bias_rad_s, mag_bias_T
+        Bias estimates.
 
     """
 
     stamp_s: float
     stamp_ns: int
     state: np.ndarray
-    covariance: np.ndarray
-    tether: np.ndarray
-    tether_std: np.ndarray
-    position_enu_m: np.ndarray
-    quaternion: np.ndarray
-    euler_rad: np.ndarray
-    pose_covariance: np.ndarray
-    velocity_enu_m_s: np.ndarray
-    velocity_body_m_s: np.ndarray
-    angular_rate_body_rad_s: np.ndarray
-    twist_covariance: np.ndarray
-    accel_bias_m_s2: np.ndarray
-    gyro_bias_rad_s: np.ndarray
-    mag_bias_T: np.ndarray
     platform_known: bool
     sensors: tuple[str, ...]
     innovation: np.ndarray | None
@@ -126,12 +171,160 @@ class Estimate:
     initialising: bool = False
     health: str = 'ok'
     health_reasons: tuple[str, ...] = ()
+    horizon_state: np.ndarray = field(default=None, repr=False)
+    sqrt_covariance: np.ndarray = field(default=None, repr=False)
+    gyro_rad_s: np.ndarray = field(default=None, repr=False)
+    com_above_joint_m: float = 0.0
+    gyro_noise_rms_rad_s: float = 0.0
+
+    @cached_property
+    def covariance(self) -> np.ndarray:
+        """Return the (19, 19) covariance of the state."""
+        S = self.sqrt_covariance
+        return S @ S.T
+
+    @cached_property
+    def tether(self) -> np.ndarray:
+        """Return ``[q1 (rad), q2 (rad), q3 (m)]``."""
+        return self.state[model.P].copy()
+
+    @cached_property
+    def tether_std(self) -> np.ndarray:
+        """Return the standard deviations of q1, q2 (rad) and q3 (m)."""
+        return np.sqrt(np.diag(self.covariance)[model.P])
+
+    @cached_property
+    def _pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return _pose_and_body_velocity(self.state, self.com_above_joint_m)
+
+    @cached_property
+    def quaternion(self) -> np.ndarray:
+        """Return the unit body-to-ENU attitude ``[q0, q4, q5, q6]``."""
+        return self._pose[0]
+
+    @cached_property
+    def position_enu_m(self) -> np.ndarray:
+        """Return p_PS->HO, m, ENU axes."""
+        return self._pose[1]
+
+    @cached_property
+    def velocity_body_m_s(self) -> np.ndarray:
+        """Return the velocity of HO in the body axes, m/s."""
+        return self._pose[2]
+
+    @cached_property
+    def euler_rad(self) -> np.ndarray:
+        """Return roll, pitch, yaw, rad (eqs. 54-56)."""
+        return _euler(self.quaternion)
+
+    @cached_property
+    def velocity_enu_m_s(self) -> np.ndarray:
+        """Return the velocity of HO, ENU, m/s."""
+        return self.state[model.V].copy()
+
+    @cached_property
+    def angular_rate_body_rad_s(self) -> np.ndarray:
+        """Return the bias-corrected body rate of the latest IMU sample, rad/s."""
+        return np.asarray(self.gyro_rad_s) - self.state[model.BG]
+
+    @cached_property
+    def accel_bias_m_s2(self) -> np.ndarray:
+        """Return the accelerometer bias estimate, m/s^2."""
+        return self.state[model.BA].copy()
+
+    @cached_property
+    def gyro_bias_rad_s(self) -> np.ndarray:
+        """Return the gyroscope bias estimate, rad/s."""
+        return self.state[model.BG].copy()
+
+    @cached_property
+    def mag_bias_T(self) -> np.ndarray:
+        """Return the magnetometer bias estimate, T."""
+        return self.state[model.BM].copy()
+
+    @cached_property
+    def _covariances(self) -> tuple[np.ndarray, np.ndarray]:
+        return _published_covariances(self.horizon_state, self.sqrt_covariance,
+                                      self.com_above_joint_m, self.gyro_noise_rms_rad_s)
+
+    @cached_property
+    def pose_covariance(self) -> np.ndarray:
+        """Return the (6, 6) covariance of ``[position (m), rotation (rad)]``."""
+        return self._covariances[0]
+
+    @cached_property
+    def twist_covariance(self) -> np.ndarray:
+        """Return the (6, 6) covariance of ``[velocity_body, angular_rate_body]``."""
+        return self._covariances[1]
+
+
+def _published_covariances(x_horizon: np.ndarray, S: np.ndarray, com_above_joint_m: float,
+                           gyro_noise_rms_rad_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the pose and twist covariances: the unscented transform of the module notes.
+
+    Only the points of the columns of ``S`` that move q1..q3, v or q are transformed; the
+    others (the bias columns of the lower-triangular factor) have the mean's position,
+    rotation and body velocity, filled in from it.
+    """
+    nx = model.NX
+    g = _GAMMA
+    # columns of S that move the rows the transform reads (all, were S not triangular)
+    k = _MOVING_ROWS if not S[:_MOVING_ROWS, _MOVING_ROWS:].any() else nx
+    rows = _MOVING_ROWS
+    gS = g * S[:rows, :k]
+    X = np.empty((rows, 2 * k + 1))
+    X[:] = x_horizon[:rows, None]
+    X[:, 1:k + 1] += gS
+    X[:, k + 1:] -= gS
+    q = X[model.Q]
+    n2 = np.einsum('ij,ij->j', q, q)
+    if not (np.isfinite(n2) & (n2 > 0.0)).all():
+        raise ValueError('cannot normalise a zero or non-finite quaternion')
+    q = q / np.sqrt(n2)
+    r = quat.EQ39_QUADRATIC @ (q[:, None] * q[None]).reshape(16, -1)      # eq. 39, (9, m)
+    r *= 2.0
+    r[_DIAGONAL_ROWS] += 1.0
+    r = r.reshape(3, 3, -1)
+    s1, s2 = np.sin(X[0:2])
+    c1, c2 = np.cos(X[0:2])
+    arm = np.array((s2, -s1 * c2, c1 * c2))
+    arm *= X[2]
+    arm[2] += com_above_joint_m
+    moved = np.empty((9, 2 * k + 1))
+    moved[0:3] = np.einsum('ijm,jm->im', r, arm)                         # eq. 2, the d lever
+    # the rotation vector of q_i q^-1 (fixed ENU axes), q and -q alike
+    rq = (_RIGHT_PRODUCT @ quat.conjugate(x_horizon[model.Q])) @ q
+    rq = np.where(rq[0] < 0.0, -rq, rq)
+    s = np.sqrt(np.sum(rq[1:] * rq[1:], axis=0))
+    angle = 2.0 * np.arctan2(s, rq[0])
+    moved[3:6] = np.where(s > 0.0, angle / np.where(s > 0.0, s, 1.0),
+                          2.0 / np.where(rq[0] > 0.0, rq[0], 1.0)) * rq[1:]
+    moved[6:9] = np.einsum('jim,jm->im', r, X[model.V])
+    Z = np.empty((12, 2 * nx + 1))
+    Z[:9, :k + 1] = moved[:, :k + 1]
+    Z[:9, k + 1:nx + 1] = moved[:, :1]
+    Z[:9, nx + 1:nx + 1 + k] = moved[:, k + 1:]
+    Z[:9, nx + 1 + k:] = moved[:, :1]
+    gS_bg = g * S[model.BG]
+    Z[9:12] = -x_horizon[model.BG, None]
+    Z[9:12, 1:nx + 1] -= gS_bg
+    Z[9:12, nx + 1:] += gS_bg
+    z_mean = Z @ _OUTPUT_WM
+    z_mean[3:6] = 0.0                     # the rotation is measured from the mean
+    dZ = Z - z_mean[:, None]
+    C = (dZ * _OUTPUT_WC) @ dZ.T
+    twist_cov = C[6:, 6:].copy()
+    twist_cov[[3, 4, 5], [3, 4, 5]] += gyro_noise_rms_rad_s ** 2
+    return C[:6, :6], twist_cov
 
 
 def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample,
              com_above_joint_m: float, gyro_noise_rms_rad_s: float, **fields) -> Estimate:
     """
     Turn a state into an :class:`Estimate` (see the module notes).
+
+    The arrays are copied: the estimate keeps its values whatever the filter does next.
 
     Parameters
     ----------
@@ -149,48 +342,12 @@ def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample
         The remaining :class:`Estimate` fields (``platform_known``, ``sensors``, ...).
 
     """
-    nx = model.NX
-    g = math.sqrt(nx)
-    # The 2 nx + 1 posterior points and, as one more column, the published state: the
-    # same vectorised transform gives the published position and body velocity.
-    X = np.empty((nx, 2 * nx + 2))
-    X[:, :2 * nx + 1] = x_horizon[:, None]
-    X[:, 1:nx + 1] += g * S
-    X[:, nx + 1:2 * nx + 1] -= g * S
-    X[:, -1] = x
-    q_points = quat.normalise(X[model.Q])
-    r = quat.rotation_matrix(q_points)                      # (m, 3, 3)
-    arm = X[model.P.stop - 1] * model.tether_direction_body(X[0], X[1])
-    arm[2] += com_above_joint_m
-    position_points = np.einsum('mij,jm->im', r, arm)     # eq. 2 with the d lever
-    v_body_points = np.einsum('mji,jm->im', r, X[model.V])
-    rotation = quat.to_rotation_vector(quat.multiply(q_points[:, :-1],
-                                                     quat.conjugate(x_horizon[model.Q])))
-    Z = np.empty((12, 2 * nx + 1))
-    Z[0:3] = position_points[:, :-1]
-    Z[3:6] = rotation
-    Z[6:9] = v_body_points[:, :-1]
-    Z[9:12] = -X[model.BG, :-1]
-    z_mean = Z @ _OUTPUT_WM
-    z_mean[3:6] = 0.0                     # the rotation is measured from the mean
-    dZ = Z - z_mean[:, None]
-    C = (dZ * _OUTPUT_WC) @ dZ.T
-    twist_cov = C[6:, 6:].copy()
-    twist_cov[3:, 3:] += np.eye(3) * gyro_noise_rms_rad_s ** 2
-    P = S @ S.T
-    q = q_points[:, -1].copy()
     return Estimate(
         stamp_s=imu.stamp_s,
         stamp_ns=imu.stamp_ns if imu.stamp_ns is not None else round(imu.stamp_s * 1e9),
-        state=x.copy(), covariance=P,
-        tether=x[model.P].copy(), tether_std=np.sqrt(np.diag(P)[model.P]),
-        position_enu_m=position_points[:, -1].copy(),
-        quaternion=q, euler_rad=quat.euler_from_quaternion(q),
-        pose_covariance=C[:6, :6], velocity_enu_m_s=x[model.V].copy(),
-        velocity_body_m_s=v_body_points[:, -1].copy(),
-        angular_rate_body_rad_s=np.asarray(imu.gyro_rad_s) - x[model.BG],
-        twist_covariance=twist_cov, accel_bias_m_s2=x[model.BA].copy(),
-        gyro_bias_rad_s=x[model.BG].copy(), mag_bias_T=x[model.BM].copy(), **fields)
+        state=x.copy(), horizon_state=x_horizon.copy(), sqrt_covariance=S.copy(),
+        gyro_rad_s=np.array(imu.gyro_rad_s, dtype=float), com_above_joint_m=com_above_joint_m,
+        gyro_noise_rms_rad_s=gyro_noise_rms_rad_s, **fields)
 
 
 Propagate = Callable[[np.ndarray, ImuSample, ImuSample], np.ndarray]
@@ -214,8 +371,11 @@ class OutputPredictor:
     def clear(self) -> None:
         """Forget the chain (after a reset)."""
         self._stamps: list[float] = []
-        # (19, n): the chain's states as columns, oldest first (a few columns: the lag)
-        self._chain = np.empty((model.NX, 0))
+        # the chain's states as the first len(_stamps) columns, oldest first (a few: the
+        # lag), in a buffer that grows only when the lag holds more samples than it has room
+        self._chain = np.empty((model.NX, 16))
+        # the correction's linear map (identity but for the attitude block, _correct)
+        self._map = np.eye(model.NX)
         self._last_imu: ImuSample | None = None
 
     def follow(self, x_horizon: np.ndarray, horizon_imu: ImuSample,
@@ -238,30 +398,50 @@ class OutputPredictor:
         old = 0
         while old < len(stamps) and stamps[old] < t_h:
             old += 1
+        chain = self._chain
         if old:
             del stamps[:old]
-            self._chain = self._chain[:, old:]
+            n = len(stamps)
+            chain[:, :n] = chain[:, old:old + n]
         if not stamps or stamps[0] != t_h:
             # No chain through the horizon (start, reset): build it from the horizon.
-            self._stamps = stamps = [t_h]
-            self._chain = x_horizon[:, None].copy()
+            stamps[:] = [t_h]
+            chain[:, 0] = x_horizon
             self._last_imu = horizon_imu
         else:
-            self._correct(x_horizon)
+            self._correct(x_horizon, len(stamps))
         for imu in pending:
             if imu.stamp_s > stamps[-1]:
-                x = self._propagate(self._chain[:, -1], self._last_imu, imu)
-                self._chain = np.column_stack((self._chain, x))
+                n = len(stamps)
+                if n == chain.shape[1]:
+                    grown = np.empty((model.NX, 2 * n))
+                    grown[:, :n] = chain
+                    chain = self._chain = grown
+                chain[:, n] = self._propagate(chain[:, n - 1], self._last_imu, imu)
                 stamps.append(imu.stamp_s)
                 self._last_imu = imu
-        return self._chain[:, -1].copy()
+        return chain[:, len(stamps) - 1].copy()
 
-    def _correct(self, x_horizon: np.ndarray) -> None:
+    def _correct(self, x_horizon: np.ndarray, n: int) -> None:
         """Shift the chain by the horizon's correction at its first stamp."""
-        chain = self._chain.copy()                             # (19, n)
+        chain = self._chain[:, :n]                             # (19, n), a view
+        # rotation = q_h ⊗ conj(q_chain0), in floats; every column's q becomes rotation ⊗ q
+        # and the other rows move by the error: one (19, 19) map of the chain
+        hw, hx, hy, hz = x_horizon[model.Q].tolist()
+        cw, cx, cy, cz = chain[model.Q, 0].tolist()
+        cx, cy, cz = -cx, -cy, -cz
+        rw = hw * cw - hx * cx - hy * cy - hz * cz
+        rx = hw * cx + hx * cw + hy * cz - hz * cy
+        ry = hw * cy - hx * cz + hy * cw + hz * cx
+        rz = hw * cz + hx * cy - hy * cx + hz * cw
         error = x_horizon - chain[:, 0]
-        rotation = quat.multiply(x_horizon[model.Q], quat.conjugate(chain[model.Q, 0]))
-        chain += error[:, None]
-        chain[model.Q] = quat.normalise(quat.multiply(rotation[:, None], chain[model.Q]
-                                                      - error[model.Q, None]))
-        self._chain = chain
+        error[model.Q] = 0.0
+        M = self._map
+        M[model.Q, model.Q] = ((rw, -rx, -ry, -rz), (rx, rw, -rz, ry), (ry, rz, rw, -rx),
+                               (rz, -ry, rx, rw))
+        chain[:] = M @ chain + error[:, None]
+        q = chain[model.Q]
+        n2 = np.einsum('ij,ij->j', q, q)
+        if not (n2.min() > 0.0 and n2.max() < math.inf):
+            raise ValueError('cannot normalise a zero or non-finite quaternion')
+        q /= np.sqrt(n2)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import replace
+import math
 
 import numpy as np
 
@@ -70,8 +71,11 @@ class ImuPlausibility:
 
     def _plausible(self, reference: ImuSample, sample: ImuSample) -> bool:
         dt = max(sample.stamp_s - reference.stamp_s, 1e-6)
-        dw = np.linalg.norm(np.asarray(sample.gyro_rad_s) - np.asarray(reference.gyro_rad_s))
-        da = np.linalg.norm(np.asarray(sample.accel_m_s2) - np.asarray(reference.accel_m_s2))
+        # in floats (every IMU sample: numpy's norm on (3,) costs ten times the arithmetic)
+        w1, w0 = np.asarray(sample.gyro_rad_s).tolist(), np.asarray(reference.gyro_rad_s).tolist()
+        a1, a0 = np.asarray(sample.accel_m_s2).tolist(), np.asarray(reference.accel_m_s2).tolist()
+        dw = math.hypot(w1[0] - w0[0], w1[1] - w0[1], w1[2] - w0[2])
+        da = math.hypot(a1[0] - a0[0], a1[1] - a0[1], a1[2] - a0[2])
         return dw <= self.max_angular_accel_rad_s2 * dt and da <= self.max_accel_step_m_s2
 
     def hold(self, sample: ImuSample, max_age_s: float) -> ImuSample | None:
@@ -139,7 +143,7 @@ class StuckSensor:
 
     def reset(self) -> None:
         """Forget the stream (a new time base)."""
-        self._value: np.ndarray | None = None
+        self._value: tuple[float, ...] | None = None
         self._since_s = 0.0
         self._run = 0
         self._changed: deque[bool] = deque(maxlen=self.HISTORY)
@@ -151,8 +155,9 @@ class StuckSensor:
 
         Returns None for a believable sample, else the time its value has not changed, s.
         """
-        value = np.asarray(value, dtype=float)
-        if self._value is None or not np.array_equal(value, self._value):
+        # a tuple of floats: comparing it costs a tenth of np.array_equal (every sample)
+        value = tuple(np.asarray(value, dtype=float).reshape(-1).tolist())
+        if self._value is None or value != self._value:
             self._changed.extend([False] * min(self._run, self.HISTORY))
             self._changed.append(self._value is not None)
             self._value, self._since_s, self._run = value, stamp_s, 0

@@ -50,6 +50,8 @@ _HAMILTON = np.array([
     [[0, 0, 1, 0], [0, 0, 0, -1], [1, 0, 0, 0], [0, 1, 0, 0]],
     [[0, 0, 0, 1], [0, 0, 1, 0], [0, -1, 0, 0], [1, 0, 0, 0]],
 ], dtype=float).reshape(4, 16)
+#: The table of the Hamilton product, ``HAMILTON[i, 4 j + k]`` (for the output transform).
+HAMILTON = _HAMILTON
 
 
 def _eq39_table() -> np.ndarray:
