@@ -110,7 +110,7 @@ def test_tangent_basis_in_floats_is_the_cross_product_basis(field):
 
 
 def _reference_transform(x, x_horizon, S, d, gyro_noise):
-    """The output transform as it was written before (all 39 points, vectorised)."""
+    """Return the output transform as it was written before (all 39 points, vectorised)."""
     from tethered_ukf import quaternion as quat
     nx = model.NX
     g = np.sqrt(nx)

@@ -35,13 +35,14 @@ import numpy as np
 
 from . import bag
 from . import quaternion as quat
+from .bag import cdr
 from .bag.tf import Transform
 from .estimator import Estimate
 from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSample,
                       PlatformSample, Sample)
 
 __all__ = ['INPUT_TOPIC_PARAMETERS', 'INPUT_TYPES', 'OUTPUT_TYPES', 'TETHER_NAMES', 'Frames',
-           'estimate_messages', 'estimate_transforms', 'sample_from_record']
+           'estimate_cdr', 'estimate_messages', 'estimate_transforms', 'sample_from_record']
 
 #: Estimator input -> its message type.
 INPUT_TYPES: dict[str, str] = {
@@ -166,6 +167,29 @@ def estimate_messages(estimate: Estimate, frames: Frames = Frames()) -> dict[str
     tether_std = bag.vector3_stamped_message(stamp_ns, frames.base_link, estimate.tether_std)
     return {'odom': odom, 'pose': pose, 'tether': tether, 'pose_with_covariance': pose_cov,
             'tether_std': tether_std}
+
+
+def estimate_cdr(estimate: Estimate, frames: Frames = Frames()) -> dict[str, bytes]:
+    """
+    Return the CDR of :func:`estimate_messages`, byte for byte, without the message objects.
+
+    What the replay writes (:mod:`tethered_ukf.bag.cdr`: building and serialising the five
+    messages with ``rosbags`` cost 60 µs an estimate).
+    """
+    stamp_ns = estimate.stamp_ns
+    position, q, pose_cov = estimate.position_enu_m, estimate.quaternion, \
+        estimate.pose_covariance
+    return {
+        'odom': cdr.odometry_cdr(stamp_ns, frames.anchor, frames.base_link, position, q,
+                                 estimate.velocity_body_m_s, estimate.angular_rate_body_rad_s,
+                                 pose_cov, estimate.twist_covariance),
+        'pose': cdr.pose_stamped_cdr(stamp_ns, frames.anchor, position, q),
+        'tether': cdr.joint_state_cdr(stamp_ns, frames.base_link, frames.tether_names,
+                                      estimate.tether, effort=estimate.tether_std),
+        'pose_with_covariance': cdr.pose_with_covariance_stamped_cdr(
+            stamp_ns, frames.anchor, position, q, pose_cov),
+        'tether_std': cdr.vector3_stamped_cdr(stamp_ns, frames.base_link, estimate.tether_std),
+    }
 
 
 def estimate_transforms(estimate: Estimate, frames: Frames = Frames()) -> list[Transform]:

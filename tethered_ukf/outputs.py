@@ -51,8 +51,6 @@ _RIGHT_PRODUCT = quat.HAMILTON.reshape(4, 4, 4)
 #: (p ⊗ q)_i = sum_k L(p)[i, k] q_k: L(p) = _LEFT_PRODUCT @ p (left multiplication by p).
 _LEFT_PRODUCT = _RIGHT_PRODUCT.transpose(0, 2, 1).copy()
 _CONJUGATE = np.array([1.0, -1.0, -1.0, -1.0])
-#: Twice the identity's entries of eq. 39's rows 0, 4, 8 (a (9, m) rotation matrix).
-_DIAGONAL_ROWS = [0, 4, 8]
 _GIMBAL_LOCK_COS = 1e-8
 
 
@@ -77,16 +75,29 @@ def _euler(q: np.ndarray) -> np.ndarray:
 def _pose_and_body_velocity(x: np.ndarray,
                             d: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return the unit quaternion, the position of HO (eq. 2, ENU) and R^T v of a state."""
-    q0, q4, q5, q6 = x[model.Q].tolist()
-    n = math.sqrt(q0 * q0 + q4 * q4 + q5 * q5 + q6 * q6)
+    # in floats (once per estimate); the sums in the order of the vectorised code's
+    p1, p2, p3, v0, v1, v2, q0, q4, q5, q6 = x[:model.Q.stop].tolist()
+    n = math.sqrt(((q0 * q0 + q4 * q4) + q5 * q5) + q6 * q6)
     if not (math.isfinite(n) and n > 0.0):
         raise ValueError('cannot normalise a zero or non-finite quaternion')
-    q = x[model.Q] / n
-    r = quat.rotation_matrix(q)
-    p1, p2, p3 = x[model.P].tolist()
+    q0, q4, q5, q6 = q0 / n, q4 / n, q5 / n, q6 / n
+    # eq. 39
+    r00 = 1.0 + 2.0 * (-q5 * q5 - q6 * q6)
+    r01 = 2.0 * (q4 * q5 - q0 * q6)
+    r02 = 2.0 * (q4 * q6 + q0 * q5)
+    r10 = 2.0 * (q4 * q5 + q0 * q6)
+    r11 = 1.0 + 2.0 * (-q4 * q4 - q6 * q6)
+    r12 = 2.0 * (q5 * q6 - q0 * q4)
+    r20 = 2.0 * (q4 * q6 - q0 * q5)
+    r21 = 2.0 * (q5 * q6 + q0 * q4)
+    r22 = 1.0 + 2.0 * (-q4 * q4 - q5 * q5)
     s1, c1, s2, c2 = math.sin(p1), math.cos(p1), math.sin(p2), math.cos(p2)
-    arm = np.array((p3 * s2, p3 * (-s1 * c2), p3 * (c1 * c2) + d))
-    return q, r @ arm, r.T @ x[model.V]
+    a0, a1, a2 = p3 * s2, p3 * (-s1 * c2), p3 * (c1 * c2) + d
+    return (np.array((q0, q4, q5, q6)),
+            np.array((r00 * a0 + r01 * a1 + r02 * a2, r10 * a0 + r11 * a1 + r12 * a2,
+                      r20 * a0 + r21 * a1 + r22 * a2)),
+            np.array((r00 * v0 + r10 * v1 + r20 * v2, r01 * v0 + r11 * v1 + r21 * v2,
+                      r02 * v0 + r12 * v1 + r22 * v2)))
 
 
 @dataclass(frozen=True)
@@ -269,22 +280,22 @@ def _published_covariances(x_horizon: np.ndarray, S: np.ndarray, com_above_joint
     """
     nx = model.NX
     g = _GAMMA
-    # columns of S that move the rows the transform reads (all, were S not triangular)
-    k = _MOVING_ROWS if not S[:_MOVING_ROWS, _MOVING_ROWS:].any() else nx
     rows = _MOVING_ROWS
+    # columns of S that move the rows the transform reads (all, were S not triangular)
+    k = rows if not np.count_nonzero(S[:rows, rows:]) else nx
     gS = g * S[:rows, :k]
     X = np.empty((rows, 2 * k + 1))
     X[:] = x_horizon[:rows, None]
     X[:, 1:k + 1] += gS
     X[:, k + 1:] -= gS
     q = X[model.Q]
-    n2 = np.einsum('ij,ij->j', q, q)
-    if not (np.isfinite(n2) & (n2 > 0.0)).all():
+    n2 = ((q[0] * q[0] + q[1] * q[1]) + q[2] * q[2]) + q[3] * q[3]
+    if not (n2.min() > 0.0 and n2.max() < math.inf):
         raise ValueError('cannot normalise a zero or non-finite quaternion')
     q = q / np.sqrt(n2)
     r = quat.EQ39_QUADRATIC @ (q[:, None] * q[None]).reshape(16, -1)      # eq. 39, (9, m)
     r *= 2.0
-    r[_DIAGONAL_ROWS] += 1.0
+    r[0::4] += 1.0
     r = r.reshape(3, 3, -1)
     s1, s2 = np.sin(X[0:2])
     c1, c2 = np.cos(X[0:2])
@@ -292,15 +303,22 @@ def _published_covariances(x_horizon: np.ndarray, S: np.ndarray, com_above_joint
     arm *= X[2]
     arm[2] += com_above_joint_m
     moved = np.empty((9, 2 * k + 1))
-    moved[0:3] = np.einsum('ijm,jm->im', r, arm)                         # eq. 2, the d lever
+    moved[0:3] = (r * arm).sum(axis=1)                                   # eq. 2, the d lever
+    moved[6:9] = (r * X[model.V, None]).sum(axis=0)                      # R^T v
     # the rotation vector of q_i q^-1 (fixed ENU axes), q and -q alike
     rq = (_RIGHT_PRODUCT @ quat.conjugate(x_horizon[model.Q])) @ q
-    rq = np.where(rq[0] < 0.0, -rq, rq)
-    s = np.sqrt(np.sum(rq[1:] * rq[1:], axis=0))
+    negative = rq[0] < 0.0
+    if negative.any():
+        rq[:, negative] *= -1.0
+    v = rq[1:]
+    s = np.sqrt((v[0] * v[0] + v[1] * v[1]) + v[2] * v[2])
     angle = 2.0 * np.arctan2(s, rq[0])
-    moved[3:6] = np.where(s > 0.0, angle / np.where(s > 0.0, s, 1.0),
-                          2.0 / np.where(rq[0] > 0.0, rq[0], 1.0)) * rq[1:]
-    moved[6:9] = np.einsum('jim,jm->im', r, X[model.V])
+    if s.all():
+        moved[3:6] = (angle / s) * v
+    else:
+        # angle / s -> 2 / q0 as s -> 0
+        moved[3:6] = np.where(s > 0.0, angle / np.where(s > 0.0, s, 1.0),
+                              2.0 / np.where(rq[0] > 0.0, rq[0], 1.0)) * v
     Z = np.empty((12, 2 * nx + 1))
     Z[:9, :k + 1] = moved[:, :k + 1]
     Z[:9, k + 1:nx + 1] = moved[:, :1]
@@ -315,7 +333,7 @@ def _published_covariances(x_horizon: np.ndarray, S: np.ndarray, com_above_joint
     dZ = Z - z_mean[:, None]
     C = (dZ * _OUTPUT_WC) @ dZ.T
     twist_cov = C[6:, 6:].copy()
-    twist_cov[[3, 4, 5], [3, 4, 5]] += gyro_noise_rms_rad_s ** 2
+    twist_cov.reshape(-1)[21::7] += gyro_noise_rms_rad_s ** 2         # rows/columns 3..5
     return C[:6, :6], twist_cov
 
 

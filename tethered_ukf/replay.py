@@ -34,7 +34,7 @@ from threadpoolctl import threadpool_limits
 from . import bag
 from . import quaternion as quat
 from .bag.tf import odometry_transforms, TfWriter
-from .conversions import (estimate_messages, estimate_transforms, Frames,
+from .conversions import (estimate_cdr, estimate_transforms, Frames,
                           INPUT_TOPIC_PARAMETERS, INPUT_TYPES, OUTPUT_TYPES)
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
 from .evaluation import EstimateSeries, SeriesRecorder, TruthSeries
@@ -256,8 +256,8 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                     if estimates is not None:
                         estimates.append(e)
                     if writer is not None:
-                        for key, msg in estimate_messages(e, frames).items():
-                            writer.write(outputs[key], e.stamp_ns, msg)
+                        for key, data in estimate_cdr(e, frames).items():
+                            writer.write(outputs[key], e.stamp_ns, data)
                         for topic_out, stamp_ns, msg in diagnostics.estimate(e, est):
                             writer.write(topic_out, stamp_ns, msg)
                         tf.write(estimate_transforms(e, frames))

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from . import bag
+from .bag import cdr
 from .estimator import Estimate, Estimator, EstimatorSettings, FaultSettings
 from .fusion import AIDING_SENSORS, MEASUREMENT_ROWS
 from .integrity import LEVELS
@@ -136,12 +137,13 @@ class ReplayDiagnostics:
         for s in fused:
             self._nis[s].append(float(e.nis[s]))
         if fused:
-            out.append((NIS_TOPIC, e.stamp_ns, bag.joint_state_message(
+            # as CDR (the bytes of bag.joint_state_message's, tethered_ukf.bag.cdr)
+            out.append((NIS_TOPIC, e.stamp_ns, cdr.joint_state_cdr(
                 e.stamp_ns, self._frame, fused, [e.nis[s] for s in fused],
                 effort=[MEASUREMENT_ROWS[s] for s in fused])))
             rows = [r for s in fused for r in INNOVATION_ROWS[s]]
             if e.innovation is not None and len(e.innovation) == len(rows):
-                out.append((INNOVATION_TOPIC, e.stamp_ns, bag.joint_state_message(
+                out.append((INNOVATION_TOPIC, e.stamp_ns, cdr.joint_state_cdr(
                     e.stamp_ns, self._frame, rows, e.innovation)))
         return out
 

@@ -21,6 +21,7 @@ from rosbags.interfaces import Connection, Qos
 import yaml
 
 from .arrays import _concatenate, _stack, TopicArrays
+from .cdr import decode_record, same_definitions
 from .errors import BagError, RecordError
 from .messages import topic_name, TYPESTORE
 from .records import _CONVERTERS, Record, record_from_cdr
@@ -268,14 +269,21 @@ class BagReader:
             self.require(topics)
             names = [topic_name(t) for t in topics]
         connections = [c for t in names for c in self._connections[t]]
+        # The fixed-layout decoder where the bag defines the type as Jazzy does (rosbags'
+        # generic one costs 25 us a message); whatever it does not take, rosbags decodes.
+        typestore = getattr(self._reader, 'typestore', TYPESTORE)
+        fast = {id(c): same_definitions(typestore, c.msgtype) for c in connections}
         ordinal: dict[tuple[str, int], int] = {}
         for connection, log_time, raw in self._messages(connections):
             topic, log_time = topic_name(connection.topic), int(log_time)
-            try:
-                record = record_from_cdr(raw, connection.msgtype, self._reader.deserialize)
-            except RecordError as exc:
-                self._skip(topic, exc.reason, log_time, ordinal, exc)
-                continue
+            record = decode_record(raw, connection.msgtype) if fast[id(connection)] else None
+            if record is None:
+                try:
+                    record = record_from_cdr(raw, connection.msgtype,
+                                             self._reader.deserialize)
+                except RecordError as exc:
+                    self._skip(topic, exc.reason, log_time, ordinal, exc)
+                    continue
             yield topic, log_time, record
 
     def _skip(self, topic: str, reason: str, log_time: int,

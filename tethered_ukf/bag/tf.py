@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .cdr import tf_cdr
 from .messages import _header, _quaternion, _vector3, TYPESTORE
 from .records import OdometryRecord
 from .writer import BagWriter
@@ -130,7 +131,8 @@ class TfWriter:
         """Write one ``/tf`` message of ``transforms`` (log time: the first stamp)."""
         if transforms:
             stamp = transforms[0].stamp_ns if log_ns is None else log_ns
-            self._writer.write(TF_TOPIC, stamp, tf_message(transforms))
+            # the CDR of tf_message(transforms), written directly (tethered_ukf.bag.cdr)
+            self._writer.write(TF_TOPIC, stamp, tf_cdr(transforms))
 
     def write_static(self, transforms: Sequence[Transform], log_ns: int) -> None:
         """Write the one ``/tf_static`` message (latched: a late subscriber still gets it)."""

@@ -1,0 +1,335 @@
+"""
+Hand-written CDR of the fixed-layout messages a replay reads and writes, byte for byte.
+
+``rosbags`` (de)serialises any message through generated code and message objects: about
+25 µs a message here, for the 26 000 input and 45 000 output messages of a 50 s replay
+most of its time outside the filter. The messages the replay handles have fixed layouts
+(a header, a few strings, runs of float64), so they are read and written here with
+``struct`` and one ``numpy`` buffer per run of doubles, in the encoding ``rosbag2`` and
+``rosbags`` use: XCDR1 little endian, the 4-byte encapsulation header ``00 01 00 00``, each
+primitive aligned to its size from the end of that header, strings as a uint32 length
+with the terminating NUL, sequences as a uint32 count (an empty sequence of doubles is
+not aligned). ``test/test_bag_cdr.py`` checks them against ``rosbags`` on the shipped bags
+and on edge cases.
+
+Decoding is a fast path only: :func:`decode_record` returns None for anything it does not
+take as exactly the Jazzy layout (big-endian data, a short or over-long buffer, a string
+without its NUL or not UTF-8, a count that does not fit), and the caller then decodes
+with ``rosbags`` as before, so a damaged message is judged exactly as it was. It is used
+only for connections whose message definitions are the Jazzy ones
+(:func:`same_definitions`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from functools import lru_cache
+import struct
+from typing import Any
+
+import numpy as np
+
+from .messages import IMU, JOINT_STATE, MAGNETIC_FIELD, ODOMETRY, RANGE, TYPESTORE
+from .records import (ImuRecord, JointStateRecord, MagneticFieldRecord, OdometryRecord,
+                      RangeRecord, Record)
+
+__all__ = ['decode_record', 'joint_state_cdr', 'odometry_cdr', 'pose_stamped_cdr',
+           'pose_with_covariance_stamped_cdr', 'same_definitions', 'tf_cdr',
+           'vector3_stamped_cdr']
+
+_LE = b'\x00\x01'
+_ENCAPSULATION = b'\x00\x01\x00\x00'
+_NS = 1_000_000_000
+_U32 = struct.Struct('<I')
+_TIME = struct.Struct('<iI')
+_RANGE = struct.Struct('<5f')         # Range after its radiation type: five float32
+_PADDING = (b'', b'\0', b'\0\0', b'\0\0\0', b'\0' * 4, b'\0' * 5, b'\0' * 6, b'\0' * 7)
+_EMPTY = np.empty(0)
+
+
+# -- decoding -----------------------------------------------------------------------------
+def _string(raw: bytes, pos: int) -> tuple[str, int]:
+    """Read the string whose length is at ``pos`` (aligned); return it and the end."""
+    (size,) = _U32.unpack_from(raw, pos)
+    end = pos + 4 + size
+    # rosbags' checks: a terminating NUL inside the buffer, UTF-8
+    if size < 1 or end > len(raw) or raw[end - 1] != 0:
+        raise ValueError('bad string')
+    return raw[pos + 4:end - 1].decode(), end
+
+
+def _align(pos: int, n: int) -> int:
+    # offsets count from the end of the 4-byte encapsulation header
+    return pos + (-(pos - 4) % n)
+
+
+def _header(raw: bytes) -> tuple[int, str, int]:
+    """Return the header's stamp (ns), frame id and the end of the header."""
+    sec, nanosec = _TIME.unpack_from(raw, 4)
+    frame, pos = _string(raw, 12)
+    return sec * _NS + nanosec, frame, pos
+
+
+def _doubles(raw: bytes, pos: int, count: int) -> tuple[np.ndarray, int]:
+    pos = _align(pos, 8)
+    end = pos + 8 * count
+    if end > len(raw):
+        raise ValueError('short buffer')
+    return np.frombuffer(raw, dtype='<f8', count=count, offset=pos), end
+
+
+def _finish(raw: bytes, pos: int) -> None:
+    # rosbags accepts up to 3 bytes of padding after the last field
+    if len(raw) - pos > 3:
+        raise ValueError('trailing bytes')
+
+
+def _imu(raw: bytes) -> ImuRecord:
+    stamp, frame, pos = _header(raw)
+    v, pos = _doubles(raw, pos, 37)
+    _finish(raw, pos)
+    orientation = None if v[4] == -1.0 else v[[3, 0, 1, 2]]
+    return ImuRecord(stamp, frame, v[13:16].copy(), v[25:28].copy(), orientation,
+                     v[16:25].reshape(3, 3), v[28:37].reshape(3, 3))
+
+
+def _sequence_doubles(raw: bytes, pos: int) -> tuple[np.ndarray, int]:
+    pos = _align(pos, 4)
+    (count,) = _U32.unpack_from(raw, pos)
+    pos += 4
+    if not count:
+        return _EMPTY, pos
+    return _doubles(raw, pos, count)
+
+
+def _joint_state(raw: bytes) -> JointStateRecord:
+    stamp, frame, pos = _header(raw)
+    pos = _align(pos, 4)
+    (count,) = _U32.unpack_from(raw, pos)
+    pos += 4
+    if pos + 5 * count > len(raw):
+        raise ValueError('bad sequence')
+    names = []
+    for _ in range(count):
+        name, pos = _string(raw, _align(pos, 4))
+        names.append(name)
+    position, pos = _sequence_doubles(raw, pos)
+    velocity, pos = _sequence_doubles(raw, pos)
+    effort, pos = _sequence_doubles(raw, pos)
+    _finish(raw, pos)
+    for values in (position, velocity, effort):
+        if values.size not in (0, count):
+            raise ValueError('inconsistent')      # rosbags' path words the error
+    return JointStateRecord(stamp, frame, tuple(names), position, velocity, effort)
+
+
+def _magnetic_field(raw: bytes) -> MagneticFieldRecord:
+    stamp, frame, pos = _header(raw)
+    v, pos = _doubles(raw, pos, 12)
+    _finish(raw, pos)
+    return MagneticFieldRecord(stamp, frame, v[0:3].copy(), v[3:12].reshape(3, 3))
+
+
+def _range(raw: bytes) -> RangeRecord:
+    stamp, frame, pos = _header(raw)
+    radiation = raw[pos]
+    pos = _align(pos + 1, 4)
+    fov, low, high, value, variance = _RANGE.unpack_from(raw, pos)
+    pos += 20
+    _finish(raw, pos)
+    return RangeRecord(stamp, frame, value, low, high, fov, variance, radiation)
+
+
+def _odometry(raw: bytes) -> OdometryRecord:
+    stamp, frame, pos = _header(raw)
+    child, pos = _string(raw, _align(pos, 4))
+    v, pos = _doubles(raw, pos, 85)
+    _finish(raw, pos)
+    return OdometryRecord(stamp, frame, child, v[0:3].copy(), v[[6, 3, 4, 5]],
+                          v[43:46].copy(), v[46:49].copy(), v[7:43].reshape(6, 6),
+                          v[49:85].reshape(6, 6))
+
+
+_DECODERS: dict[str, Callable[[bytes], Record]] = {
+    IMU: _imu, JOINT_STATE: _joint_state, MAGNETIC_FIELD: _magnetic_field, RANGE: _range,
+    ODOMETRY: _odometry}
+
+
+def decode_record(raw: bytes | memoryview, msgtype: str) -> Record | None:
+    """
+    Decode one stored message of a fixed-layout Jazzy type into its record, or None.
+
+    None means: not decoded here (another type, another encoding, or bytes that are not
+    exactly the layout); decode it with ``rosbags`` (:func:`~tethered_ukf.bag.
+    record_from_cdr`), which gives the same record or says what is wrong with it.
+    """
+    decoder = _DECODERS.get(msgtype)
+    if decoder is None or len(raw) < 16 or raw[:2] != _LE:
+        return None
+    try:
+        return decoder(bytes(raw) if isinstance(raw, memoryview) else raw)
+    except (struct.error, UnicodeDecodeError, ValueError, IndexError):
+        return None
+
+
+def same_definitions(typestore: Any, msgtype: str) -> bool:
+    """Whether ``typestore`` defines ``msgtype`` and every type in it as Jazzy does."""
+    if msgtype not in _DECODERS:
+        return False
+    try:
+        pending, seen = [msgtype], set()
+        while pending:
+            name = pending.pop()
+            if name in seen:
+                continue
+            seen.add(name)
+            mine = typestore.fielddefs[name]
+            if mine[1] != TYPESTORE.fielddefs[name][1]:         # the fields, in order
+                return False
+            pending.extend(_referenced(mine))
+    except (AttributeError, KeyError, TypeError):
+        return False
+    return True
+
+
+def _referenced(fielddef: Any) -> Iterable[str]:
+    """Yield the message types a rosbags field definition refers to."""
+    from rosbags.interfaces import Nodetype
+
+    stack = [desc for _, desc in fielddef[1]]
+    while stack:
+        kind, value = stack.pop()
+        if kind == Nodetype.NAME:
+            yield value
+        elif kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+            stack.append(value[0])
+
+
+# -- encoding -----------------------------------------------------------------------------
+@lru_cache(maxsize=256)
+def _string_bytes(text: str) -> bytes:
+    """Return the CDR string (length, bytes, NUL) of a frame id or name, encoded once."""
+    data = text.encode()
+    return _U32.pack(len(data) + 1) + data + b'\0'
+
+
+def _start(stamp_ns: int, frame_id: str) -> tuple[list[bytes], int]:
+    """Start a stamped message with its header; return the parts and the data offset."""
+    sec, nanosec = divmod(int(stamp_ns), _NS)
+    frame = _string_bytes(frame_id)
+    return [_ENCAPSULATION + _TIME.pack(sec, nanosec) + frame], 8 + len(frame)
+
+
+def _append_string(parts: list[bytes], n: int, text: str) -> int:
+    data = _string_bytes(text)
+    parts.append(_PADDING[-n % 4] + data)
+    return n + (-n % 4) + len(data)
+
+
+def _append_doubles(parts: list[bytes], n: int, values: np.ndarray, size: int) -> int:
+    """Append ``size`` float64 (aligned); a run of another length is refused."""
+    if values.size != size:
+        raise ValueError(f'expected {size} values, got {values.size}')
+    parts.append(_PADDING[-n % 8])
+    parts.append(values.astype('<f8', copy=False).tobytes())
+    return n + (-n % 8) + 8 * size
+
+
+def _rows(value: Any) -> np.ndarray:
+    """Return a vector or matrix as one row-major run of float64."""
+    return np.asarray(value, dtype=float).reshape(-1)
+
+
+def _quaternion_xyzw(wxyz: Any) -> tuple[np.ndarray, np.ndarray]:
+    q = _rows(wxyz)
+    return q[1:], q[:1]
+
+
+def _covariance(value: Any) -> np.ndarray:
+    """Return a 6x6 covariance, given as 6x6, 36 values or its 6 diagonal entries."""
+    a = _rows(value)
+    return np.diag(a).reshape(-1) if a.size == 6 else a
+
+
+def odometry_cdr(stamp_ns: int, frame_id: str, child_frame_id: str, position_m: Any,
+                 orientation_wxyz: Any, linear_velocity_m_s: Any,
+                 angular_velocity_rad_s: Any, pose_covariance: Any,
+                 twist_covariance: Any) -> bytes:
+    """Return the CDR of :func:`~tethered_ukf.bag.odometry_message` of the same values."""
+    parts, n = _start(stamp_ns, frame_id)
+    n = _append_string(parts, n, child_frame_id)
+    _append_doubles(parts, n, np.concatenate((
+        _rows(position_m), *_quaternion_xyzw(orientation_wxyz), _covariance(pose_covariance),
+        _rows(linear_velocity_m_s), _rows(angular_velocity_rad_s),
+        _covariance(twist_covariance))), 85)
+    return b''.join(parts)
+
+
+def pose_stamped_cdr(stamp_ns: int, frame_id: str, position_m: Any,
+                     orientation_wxyz: Any) -> bytes:
+    """Return the CDR of :func:`~tethered_ukf.bag.pose_stamped_message`."""
+    parts, n = _start(stamp_ns, frame_id)
+    _append_doubles(parts, n, np.concatenate((_rows(position_m),
+                                              *_quaternion_xyzw(orientation_wxyz))), 7)
+    return b''.join(parts)
+
+
+def pose_with_covariance_stamped_cdr(stamp_ns: int, frame_id: str, position_m: Any,
+                                     orientation_wxyz: Any, covariance: Any) -> bytes:
+    """Return the CDR of :func:`~tethered_ukf.bag.pose_with_covariance_stamped_message`."""
+    parts, n = _start(stamp_ns, frame_id)
+    _append_doubles(parts, n, np.concatenate((_rows(position_m),
+                                              *_quaternion_xyzw(orientation_wxyz),
+                                              _covariance(covariance))), 43)
+    return b''.join(parts)
+
+
+def vector3_stamped_cdr(stamp_ns: int, frame_id: str, vector: Any) -> bytes:
+    """Return the CDR of :func:`~tethered_ukf.bag.vector3_stamped_message`."""
+    parts, n = _start(stamp_ns, frame_id)
+    _append_doubles(parts, n, _rows(vector), 3)
+    return b''.join(parts)
+
+
+def joint_state_cdr(stamp_ns: int, frame_id: str, names: Sequence[str], position: Any,
+                    velocity: Any = (), effort: Any = ()) -> bytes:
+    """
+    Return the CDR of :func:`~tethered_ukf.bag.joint_state_message` of the same values.
+
+    Raises
+    ------
+    ValueError
+        An array that has neither one value per name nor (velocity, effort) none.
+
+    """
+    parts, n = _start(stamp_ns, frame_id)
+    pad = _PADDING[-n % 4]
+    parts.append(pad + _U32.pack(len(names)))
+    n += len(pad) + 4
+    for name in names:
+        n = _append_string(parts, n, name)
+    for what, values in (('position', position), ('velocity', velocity), ('effort', effort)):
+        a = _rows(values)
+        if a.size not in (0, len(names)) or (what == 'position' and a.size != len(names)):
+            raise ValueError(f'joint state {what} has {a.size} values for {len(names)} names')
+        pad = _PADDING[-n % 4]
+        parts.append(pad + _U32.pack(a.size))
+        n += len(pad) + 4
+        if a.size:
+            n = _append_doubles(parts, n, a, a.size)
+    return b''.join(parts)
+
+
+def tf_cdr(transforms: Sequence[Any]) -> bytes:
+    """Return the CDR of :func:`~tethered_ukf.bag.tf.tf_message` of the same transforms."""
+    parts = [_ENCAPSULATION + _U32.pack(len(transforms))]
+    n = 4
+    for t in transforms:
+        sec, nanosec = divmod(int(t.stamp_ns), _NS)
+        frame = _string_bytes(t.parent)
+        parts.append(_PADDING[-n % 4] + _TIME.pack(sec, nanosec) + frame)
+        n += (-n % 4) + 8 + len(frame)
+        n = _append_string(parts, n, t.child)
+        n = _append_doubles(parts, n, np.concatenate((
+            _rows(t.translation_m), *_quaternion_xyzw(t.rotation_wxyz))), 7)
+    return b''.join(parts)
