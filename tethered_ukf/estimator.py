@@ -488,9 +488,10 @@ class Estimator:
         elif isinstance(sample, PlatformSample):
             sensor, reason = 'platform', self._check_platform(sample)
             if reason is None:
+                q = np.array(sample.quat, dtype=float)
+                _normalise_attitude(q, slice(0, 4))
                 sample = PlatformSample(sample.stamp_s,
-                                        np.asarray(sample.velocity_enu_m_s, dtype=float),
-                                        quat.normalise(np.asarray(sample.quat, dtype=float)))
+                                        np.asarray(sample.velocity_enu_m_s, dtype=float), q)
         else:
             raise TypeError(f'not a sensor sample: {type(sample).__name__}')
         if sensor in self.settings.switched_off:
@@ -604,11 +605,13 @@ class Estimator:
         v, q = np.asarray(s.velocity_enu_m_s, dtype=float), np.asarray(s.quat, dtype=float)
         if v.shape != (3,) or q.shape != (4,):
             return 'wrong shape'
-        if not self._finite(v, q):
+        # in floats, like the other checks (every platform sample)
+        vs, qs = v.tolist(), q.tolist()
+        if not all(map(math.isfinite, vs + qs)):
             return 'non-finite'
-        if np.abs(q).max() > 1.5 or not 0.5 <= np.linalg.norm(q) <= 1.5:
+        if max(map(abs, qs)) > 1.5 or not 0.5 <= math.sqrt(sum(c * c for c in qs)) <= 1.5:
             return 'not a unit quaternion'
-        if np.abs(v).max() > _PLATFORM_SPEED_LIMIT_M_S:
+        if max(map(abs, vs)) > _PLATFORM_SPEED_LIMIT_M_S:
             return 'out of range'
         return None
 
@@ -936,16 +939,16 @@ class Estimator:
                     f'{math.degrees(quat.euler_from_quaternion(q)[2]):.1f} deg')
 
 
-def _normalise_attitude(x: np.ndarray) -> None:
-    """Scale the quaternion rows of a state to unit norm in place (quat.normalise's)."""
+def _normalise_attitude(x: np.ndarray, rows: slice = model.Q) -> None:
+    """Scale the quaternion ``x[rows]`` (a state's) to unit norm in place (quat.normalise)."""
     # in floats: once or twice a tick, where quat.normalise's numpy calls cost 10 us; the
     # sum in the order of numpy's dot product of a (4,) (two lanes: 0 + 2, then 1 + 3), so
     # that the result is quat.normalise's to the bit and the filter's path the same
-    qw, qx, qy, qz = x[model.Q].tolist()
+    qw, qx, qy, qz = x[rows].tolist()
     n = math.sqrt((qw * qw + qy * qy) + (qx * qx + qz * qz))
     if not (math.isfinite(n) and n > 0.0):
         raise ValueError('cannot normalise a zero or non-finite quaternion')
-    x[model.Q] /= n
+    x[rows] /= n
 
 
 def _start_attitude(accel_m_s2: np.ndarray, field_T: np.ndarray | None,

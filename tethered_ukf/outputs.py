@@ -48,9 +48,6 @@ _GAMMA = math.sqrt(model.NX)
 _MOVING_ROWS = model.Q.stop
 #: (p ⊗ c)_i = sum_j M(c)[i, j] p_j: M(c) = _RIGHT_PRODUCT @ c (right multiplication by c).
 _RIGHT_PRODUCT = quat.HAMILTON.reshape(4, 4, 4)
-#: (p ⊗ q)_i = sum_k L(p)[i, k] q_k: L(p) = _LEFT_PRODUCT @ p (left multiplication by p).
-_LEFT_PRODUCT = _RIGHT_PRODUCT.transpose(0, 2, 1).copy()
-_CONJUGATE = np.array([1.0, -1.0, -1.0, -1.0])
 _GIMBAL_LOCK_COS = 1e-8
 
 
@@ -371,9 +368,32 @@ def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample
 Propagate = Callable[[np.ndarray, ImuSample, ImuSample], np.ndarray]
 
 
+def _product(p: tuple[float, ...], q: tuple[float, ...]) -> tuple[float, ...]:
+    """Return the Hamilton product ``p ⊗ q`` of two quaternions given as floats."""
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return (pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw)
+
+
+def _unit(q: tuple[float, ...]) -> tuple[float, ...]:
+    w, x, y, z = q
+    n = math.sqrt(((w * w + x * x) + y * y) + z * z)
+    if not (math.isfinite(n) and n > 0.0):
+        raise ValueError('cannot normalise a zero or non-finite quaternion')
+    return (w / n, x / n, y / n, z / n)
+
+
 class OutputPredictor:
     """
     The horizon's mean carried forward to the newest IMU sample (see the module notes).
+
+    Each correction shifts every state of the chain by the same error and turns every
+    attitude by the same rotation, so the chain is kept in the frame of the corrections
+    so far: a column stores ``x - E`` and ``G^-1 ⊗ q``, where ``E`` sums the errors and
+    ``G`` composes the rotations, and reads back as ``stored + E`` and ``G ⊗ stored``
+    (normalised). A correction then updates ``E`` and ``G`` alone instead of every column:
+    the same chain, to rounding (the normalisations of the eager form only rescale).
 
     Parameters
     ----------
@@ -389,12 +409,24 @@ class OutputPredictor:
     def clear(self) -> None:
         """Forget the chain (after a reset)."""
         self._stamps: list[float] = []
-        # the chain's states as the first len(_stamps) columns, oldest first (a few: the
-        # lag), in a buffer that grows only when the lag holds more samples than it has room
-        self._chain = np.empty((model.NX, 16))
-        # the correction's linear map (identity but for the attitude block, _correct)
-        self._map = np.eye(model.NX)
+        # the chain's columns in the corrections' frame, oldest first (a few: the lag), in
+        # a buffer that grows only when the lag holds more samples than it has room for
+        self._stored = np.empty((model.NX, 16))
+        self._shift = np.zeros(model.NX)           # E; its attitude rows stay zero
+        self._turn = (1.0, 0.0, 0.0, 0.0)          # G
         self._last_imu: ImuSample | None = None
+
+    def _state(self, j: int) -> np.ndarray:
+        """Return column ``j`` of the chain."""
+        x = self._stored[:, j] + self._shift
+        x[model.Q] = _unit(_product(self._turn, tuple(x[model.Q].tolist())))
+        return x
+
+    def _store(self, j: int, x: np.ndarray) -> None:
+        column = self._stored[:, j]
+        np.subtract(x, self._shift, out=column)
+        w, qx, qy, qz = self._turn
+        column[model.Q] = _product((w, -qx, -qy, -qz), tuple(x[model.Q].tolist()))
 
     def follow(self, x_horizon: np.ndarray, horizon_imu: ImuSample,
                pending: tuple[ImuSample, ...]) -> np.ndarray:
@@ -416,50 +448,39 @@ class OutputPredictor:
         old = 0
         while old < len(stamps) and stamps[old] < t_h:
             old += 1
-        chain = self._chain
+        stored = self._stored
         if old:
             del stamps[:old]
             n = len(stamps)
-            chain[:, :n] = chain[:, old:old + n]
+            stored[:, :n] = stored[:, old:old + n]
         if not stamps or stamps[0] != t_h:
             # No chain through the horizon (start, reset): build it from the horizon.
             stamps[:] = [t_h]
-            chain[:, 0] = x_horizon
+            self._shift[:] = 0.0
+            self._turn = (1.0, 0.0, 0.0, 0.0)
+            self._store(0, x_horizon)
             self._last_imu = horizon_imu
         else:
-            self._correct(x_horizon, len(stamps))
+            # the correction at the chain's first stamp: the error and the rotation that
+            # take its state to the horizon's
+            head = self._state(0)
+            error = x_horizon - head
+            error[model.Q] = 0.0
+            self._shift += error
+            hw, hx, hy, hz = head[model.Q].tolist()
+            rotation = _product(tuple(x_horizon[model.Q].tolist()), (hw, -hx, -hy, -hz))
+            self._turn = _unit(_product(rotation, self._turn))
+        x = None
         for imu in pending:
             if imu.stamp_s > stamps[-1]:
                 n = len(stamps)
-                if n == chain.shape[1]:
+                if n == stored.shape[1]:
                     grown = np.empty((model.NX, 2 * n))
-                    grown[:, :n] = chain
-                    chain = self._chain = grown
-                chain[:, n] = self._propagate(chain[:, n - 1], self._last_imu, imu)
+                    grown[:, :n] = stored
+                    stored = self._stored = grown
+                x = self._propagate(self._state(n - 1) if x is None else x, self._last_imu,
+                                    imu)
+                self._store(n, x)
                 stamps.append(imu.stamp_s)
                 self._last_imu = imu
-        return chain[:, len(stamps) - 1].copy()
-
-    def _correct(self, x_horizon: np.ndarray, n: int) -> None:
-        """Shift the chain by the horizon's correction at its first stamp."""
-        chain = self._chain[:, :n]                             # (19, n), a view
-        # rotation = q_h ⊗ conj(q_chain0), in floats; every column's q becomes rotation ⊗ q
-        # and the other rows move by the error: one (19, 19) map of the chain
-        hw, hx, hy, hz = x_horizon[model.Q].tolist()
-        cw, cx, cy, cz = chain[model.Q, 0].tolist()
-        cx, cy, cz = -cx, -cy, -cz
-        rw = hw * cw - hx * cx - hy * cy - hz * cz
-        rx = hw * cx + hx * cw + hy * cz - hz * cy
-        ry = hw * cy - hx * cz + hy * cw + hz * cx
-        rz = hw * cz + hx * cy - hy * cx + hz * cw
-        error = x_horizon - chain[:, 0]
-        error[model.Q] = 0.0
-        M = self._map
-        M[model.Q, model.Q] = ((rw, -rx, -ry, -rz), (rx, rw, -rz, ry), (ry, rz, rw, -rx),
-                               (rz, -ry, rx, rw))
-        chain[:] = M @ chain + error[:, None]
-        q = chain[model.Q]
-        n2 = np.einsum('ij,ij->j', q, q)
-        if not (n2.min() > 0.0 and n2.max() < math.inf):
-            raise ValueError('cannot normalise a zero or non-finite quaternion')
-        q /= np.sqrt(n2)
+        return self._state(len(stamps) - 1) if x is None else x.copy()

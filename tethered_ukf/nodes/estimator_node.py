@@ -69,9 +69,10 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from rclpy.parameter import parameter_value_to_python
 from std_srvs.srv import Trigger
 from tethered_ukf import bag
+from tethered_ukf.bag.cdr import decode_record
 from tethered_ukf.bag.tf import odometry_transforms, Transform
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, ParamSpec, validate_value
-from tethered_ukf.conversions import (estimate_messages, estimate_transforms, Frames,
+from tethered_ukf.conversions import (estimate_cdr, estimate_transforms, Frames,
                                       INPUT_TOPIC_PARAMETERS, INPUT_TYPES, OUTPUT_TYPES)
 from tethered_ukf.estimator import Estimate, Estimator, EstimatorSettings, MEASUREMENT_ROWS
 from tethered_ukf.mounting import SampleConverter, sensor_transforms
@@ -345,9 +346,12 @@ class EstimatorNode(LifecycleNode):
             self.est.reject(sensor, 'inactive')
             return
         try:
-            # The offline replay's deserialiser, and a quarter of rclpy's cost.
-            record = bag.record_from_message(bag.TYPESTORE.deserialize_cdr(data, msgtype),
-                                             msgtype)
+            # The offline replay's deserialisers: the fixed-layout one (tethered_ukf.bag.cdr),
+            # and rosbags' (a quarter of rclpy's cost) for what that one declines.
+            record = decode_record(data, msgtype)
+            if record is None:
+                record = bag.record_from_message(bag.TYPESTORE.deserialize_cdr(data, msgtype),
+                                                 msgtype)
             sample = self._converter.convert(self.est, sensor, record)
         except bag.RecordError as exc:    # e.g. 'missing joint names'
             self.est.reject(sensor, exc.reason)
@@ -387,8 +391,9 @@ class EstimatorNode(LifecycleNode):
 
     def _publish(self, estimate: Estimate, received_s: float) -> None:
         # The messages carry the IMU message's exact integer stamp (Estimate.stamp_ns).
-        for key, msg in estimate_messages(estimate, self.frames).items():
-            self._outputs[key].publish(bag.serialize(msg))
+        # as CDR bytes: those of bag.serialize(estimate_messages(...)), without the messages
+        for key, data in estimate_cdr(estimate, self.frames).items():
+            self._outputs[key].publish(data)
         if self.tf_broadcaster is not None:
             self.tf_broadcaster.sendTransform(
                 [transform_stamped(t) for t in estimate_transforms(estimate, self.frames)])
