@@ -27,7 +27,8 @@ def test_bench_reports_every_figure():
     assert set(KEYS) <= set(report)
     for figures in report['results'].values():
         assert 0.0 < figures['median_ms'] <= figures['p99_ms'] <= figures['max_ms']
-    for key in ('tick_enc_us', 'tick_full_us', 'step_enc_us', 'step_full_us'):
+    for key in ('tick_enc_us', 'tick_full_us', 'step_enc_us', 'step_full_us',
+                'tick_published_enc_us', 'tick_published_full_us'):
         assert 0.0 < report[key]['median'] <= report[key]['p99']
     # the figures are the results' in another unit
     assert report['tick_enc_us']['median'] == pytest.approx(

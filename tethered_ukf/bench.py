@@ -6,8 +6,10 @@ It times, with BLAS held to one thread (as the node runs it), on the same model 
 * one ``SquareRootUKF.step`` of the 19-state tethered model with the encoders alone
   (the paper's 100 Hz step) and with every sensor (the 10 Hz step);
 * one ``Estimator.tick`` (the step plus the output predictor, the integrity monitor and
-  the published quantities with their covariances), separately for the ticks that fused
-  the encoders alone and those that fused every sensor;
+  the estimate, whose published covariances are computed when first read), separately
+  for the ticks that fused the encoders alone and those that fused every sensor; and the
+  tick with the CDR bytes of its published messages (what the node pays per IMU sample:
+  the unscented transform of the pose and twist covariances is in it);
 * the same model stepped by filterpy 2.0's ``UnscentedKalmanFilter`` (a Python peer, a
   benchmark-only dependency: ``pip install filterpy==2.0.0``, in the ``test`` extra);
 * the offline replay of the shipped bag, decoding and writing included (real-time factor);
@@ -167,10 +169,15 @@ def _tick_figures(settings: Any, repeats: int) -> dict[str, dict[str, float]]:
     from .estimator import Estimator
     from .samples import AltimeterSample, EncoderSample, ImuSample, MagnetometerSample
 
+    from .conversions import estimate_cdr
+
     x0, enc, _, y_full = _hover_inputs(settings)
     est = Estimator(settings)
     field = quat.rotate_inverse(x0[model.Q], settings.model.earth_field_enu_T)
     every, enc_only, full = [], [], []
+    # the tick and the bytes of its published messages, what the node pays per IMU sample
+    # (the published covariances are computed when first read: estimate_cdr reads them)
+    published: dict[bool, list[float]] = {False: [], True: []}
     warmup = 100
     for k in range(10 * ((repeats + warmup) // 9 + 1)):
         t = 1000.0 + 0.01 * k
@@ -184,13 +191,18 @@ def _tick_figures(settings: Any, repeats: int) -> dict[str, dict[str, float]]:
         elapsed = time.perf_counter() - start
         if k < warmup or e is None:
             continue
+        estimate_cdr(e)
+        total = time.perf_counter() - start
         every.append(elapsed)
         # the sensors the filter fused in this tick (the horizon lags the newest sample)
-        (full if 'magnetometer' in e.sensors else enc_only).append(elapsed)
+        fused_all = 'magnetometer' in e.sensors
+        (full if fused_all else enc_only).append(elapsed)
+        published[fused_all].append(total)
         if len(enc_only) >= repeats and len(full) >= max(repeats // 9, 1):
             break
     return {'estimator_tick': _stats(every), 'tick_100hz': _stats(enc_only),
-            'tick_10hz': _stats(full)}
+            'tick_10hz': _stats(full), 'tick_published_100hz': _stats(published[False]),
+            'tick_published_10hz': _stats(published[True])}
 
 
 def measure(repeats: int = 2000, filterpy_repeats: int | None = None
@@ -264,6 +276,8 @@ def summary(results: dict[str, dict[str, float]], replay_s: dict[str, float] | N
     return {
         'step_enc_us': _us(results['step_100hz']), 'step_full_us': _us(results['step_10hz']),
         'tick_enc_us': _us(results['tick_100hz']), 'tick_full_us': _us(results['tick_10hz']),
+        'tick_published_enc_us': _us(results.get('tick_published_100hz')),
+        'tick_published_full_us': _us(results.get('tick_published_10hz')),
         'filterpy_step_us': _us(fp100), 'filterpy_step_full_us': _us(fp10),
         # the same work: one filter step of the same model, ours against filterpy's
         'ratio_vs_filterpy': _ratio(fp100, results['step_100hz']),
@@ -307,6 +321,8 @@ def run(args: argparse.Namespace) -> int:
             ('step_10hz', 'ukf.step, all sensors (10 Hz)'),
             ('tick_100hz', 'Estimator.tick, encoders'),
             ('tick_10hz', 'Estimator.tick, all sensors'),
+            ('tick_published_100hz', 'tick + its messages, encoders'),
+            ('tick_published_10hz', 'tick + its messages, all sensors'),
             ('filterpy_100hz', 'filterpy UKF, encoders'),
             ('filterpy_10hz', 'filterpy UKF, all sensors'))
     for name, label in rows:
