@@ -214,13 +214,15 @@ def test_attitude_normalised_in_floats_is_quat_normalise():
         _normalise_attitude(np.zeros(model.NX))
 
 
-def test_output_chain_correction_is_the_rotation_and_shift_of_every_column():
+@pytest.mark.parametrize('columns', [6, 40])
+def test_output_chain_correction_is_the_rotation_and_shift_of_every_column(columns):
     from tethered_ukf import quaternion as quat
     from tethered_ukf.outputs import OutputPredictor
     from tethered_ukf.samples import ImuSample
     rng = np.random.default_rng(2)
-    states = [_random_state(rng) for _ in range(6)]
-    imus = [ImuSample(1.0 + 0.01 * k, np.zeros(3), np.zeros(3)) for k in range(6)]
+    # 40 columns: more than the chain's first buffer holds (a long fusion lag)
+    states = [_random_state(rng) for _ in range(columns)]
+    imus = [ImuSample(1.0 + 0.01 * k, np.zeros(3), np.zeros(3)) for k in range(columns)]
     step = iter(states[1:])
     predictor = OutputPredictor(lambda x, previous, imu: next(step))
     assert np.array_equal(predictor.follow(states[0], imus[0], tuple(imus[1:])), states[-1])
@@ -232,6 +234,17 @@ def test_output_chain_correction_is_the_rotation_and_shift_of_every_column():
     chain = np.array(states[1:]).T
     error = x_h - chain[:, 0]
     rotation = quat.multiply(x_h[model.Q], quat.conjugate(chain[model.Q, 0]))
+    chain += error[:, None]
+    chain[model.Q] = quat.normalise(quat.multiply(rotation[:, None],
+                                                  chain[model.Q] - error[model.Q, None]))
+    np.testing.assert_allclose(out, chain[:, -1], rtol=0, atol=1e-14)
+    # and a second correction acts on the corrected chain, as the eager code's did
+    x_h2 = chain[:, 1] + 1e-3 * rng.standard_normal(model.NX)
+    x_h2[model.Q] /= np.linalg.norm(x_h2[model.Q])
+    out = predictor.follow(x_h2, imus[2], tuple(imus[3:]))
+    chain = chain[:, 1:]
+    error = x_h2 - chain[:, 0]
+    rotation = quat.multiply(x_h2[model.Q], quat.conjugate(chain[model.Q, 0]))
     chain += error[:, None]
     chain[model.Q] = quat.normalise(quat.multiply(rotation[:, None],
                                                   chain[model.Q] - error[model.Q, None]))

@@ -123,7 +123,8 @@ class Estimate:
         innovation squared per sensor fused in this tick (the magnetometer's in its 2-D
         tangent plane, see :mod:`tethered_ukf.fusion`).
     step_time_s
-        Wall time of this tick: the filter steps it ran and this estimate's computation.
+        Wall time of this tick: the filter steps it ran, the output predictor and the
+        integrity monitor (not the published quantities computed when first read).
     fusion_stamp_s
         Time of the fusion horizon the filter had reached (``stamp_s`` minus the lag):
         the estimate is that state carried forward to ``stamp_s`` by the IMU samples in
