@@ -297,9 +297,11 @@ _FIELD_LIMITS_T = (5e-6, 5e-4)
 _PLATFORM_SPEED_LIMIT_M_S = 1000.0
 #: A sub-step shorter than this cannot be predicted over (samples of one instant).
 _MIN_STEP_S = 1e-6
-#: The platform velocity while the motion is unknown (read-only).
+#: The platform velocity and attitude while the motion is unknown. Never written, but left
+#: writable: the compiled step (tethered_ukf.srukf_kernel) is typed for writable arrays and
+#: declines read-only ones to the numpy path.
 _NO_PLATFORM_VELOCITY = np.zeros(3)
-_NO_PLATFORM_VELOCITY.flags.writeable = False
+_NO_PLATFORM_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 class Estimator:
@@ -684,7 +686,7 @@ class Estimator:
             return self._platform_sample.velocity_enu_m_s, self._platform_sample.quat, True
         # read-only constants: the models only read them, and the measurement inputs built
         # on the same quaternion object are reused (fusion.measurement_parts)
-        return _NO_PLATFORM_VELOCITY, quat.IDENTITY, False
+        return _NO_PLATFORM_VELOCITY, _NO_PLATFORM_QUAT, False
 
     # -- the filter -----------------------------------------------------------------------
     def tick(self) -> Estimate | None:

@@ -168,20 +168,19 @@ def stacked_h(tethered: model.TetheredHelicopterModel, prediction: Prediction,
     if len(parts) == 1:
         (part,) = parts
 
-        def h_one(X: np.ndarray, N: np.ndarray, u: object) -> np.ndarray:
+        def h(X: np.ndarray, N: np.ndarray, u: object) -> np.ndarray:
             # one sensor (most steps): its rows as they are, without a stacking copy
             Xm = X if part.fraction == 1.0 else prior + part.fraction * (X - prior)
             Y = tethered.h(Xm, N, part.inputs)
             return Y if part.basis is None else part.basis @ Y
-        return h_one
-
-    def h(X: np.ndarray, N: np.ndarray, u: object) -> np.ndarray:
-        rows = []
-        for part in parts:
-            Xm = X if part.fraction == 1.0 else prior + part.fraction * (X - prior)
-            Y = tethered.h(Xm, N, part.inputs)
-            rows.append(Y if part.basis is None else part.basis @ Y)
-        return np.vstack(rows)
+    else:
+        def h(X: np.ndarray, N: np.ndarray, u: object) -> np.ndarray:
+            rows = []
+            for part in parts:
+                Xm = X if part.fraction == 1.0 else prior + part.fraction * (X - prior)
+                Y = tethered.h(Xm, N, part.inputs)
+                rows.append(Y if part.basis is None else part.basis @ Y)
+            return np.vstack(rows)
     # what the compiled kernel reads to compute the same rows (tethered_ukf.srukf_kernel)
     h.tethered, h.prediction, h.parts = tethered, prediction, parts
     return h
