@@ -23,7 +23,8 @@ import math
 import re
 
 import numpy as np
-from scipy.stats import chi2
+# chi² quantiles from scipy.special: scipy.stats costs a replay 0.8 s of imports
+from scipy.special import chdtri
 
 from . import model
 from . import quaternion as quat
@@ -431,7 +432,8 @@ def _nees_rows(x: np.ndarray, P: np.ndarray, truth: TruthSeries,
 
 def nees_band(runs: int, dim: int = NEES_DIM, confidence: float = 0.95) -> tuple[float, float]:
     """Two-sided band of the NEES averaged over ``runs`` independent runs."""
-    lo, hi = chi2.ppf([(1 - confidence) / 2, (1 + confidence) / 2], dim * runs)
+    # the chi² quantile q is chdtri(dof, 1 - q)
+    lo, hi = chdtri(dim * runs, [(1 + confidence) / 2, (1 - confidence) / 2])
     return float(lo / runs), float(hi / runs)
 
 

@@ -24,7 +24,8 @@ from typing import Any
 
 import matplotlib
 import numpy as np
-from scipy.stats import chi2
+# chi² quantiles from scipy.special: scipy.stats costs a replay 0.8 s of imports
+from scipy.special import chdtri
 
 from . import model
 from . import quaternion as quat
@@ -360,7 +361,7 @@ def _nis_figure(result: ReplayResult, window_s: float, nis_warn: float,
                     ha='center', va='center')
             continue
         tt, nis = t[rows], s.nis[rows, SENSORS.index(sensor)]
-        lo, hi = chi2.ppf([0.025, 0.975], dof)
+        lo, hi = chdtri(dof, [0.975, 0.025])    # the 2.5 % and 97.5 % quantiles
         ax.plot(tt, nis, '.', markersize=1.5, color='tab:blue', label='NIS, one measurement')
         ax.plot(tt, _running_mean(tt, nis, window_s), color='tab:red', linewidth=1.0,
                 label=f'mean over {window_s:g} s (mean of the run {nis.mean():.2f})')
