@@ -21,11 +21,14 @@ error-state Riccati recursion along the TRUE trajectory:
   drawn encoder, altimeter and magnetometer noise; each measurement is whitened by the SVD
   of ``L_k diag(σ)``, so the direction's two informative components are kept and its
   singular third is dropped;
-* the prior, matching how the filter starts (:mod:`tethered_ukf.initialisation`): the
-  velocity known (at rest, to 1 mm/s), the tilt from the first accelerometer sample read
-  as gravity plus bias, the first encoder, altimeter and magnetometer samples, and a
-  Gaussian prior on each bias with the variance of the uniform draw of the simulator,
-  ``(k σ)² / 3`` for biases uniform in ``[-k σ, k σ]``.
+* the prior, the filter's own start (:func:`tethered_ukf.initialisation.initial_state`):
+  the first state is the initialisation map of the first accelerometer sample (read as
+  gravity plus bias), magnetometer (TRIAD's heading), altimeter and encoder samples and of
+  the bias estimates, linearised at the truth, ``P0 = J C Jᵀ`` with ``C`` the drawn noise
+  of those samples and a Gaussian prior on each bias with the variance of the uniform draw
+  of the simulator, ``(k σ)² / 3`` for biases uniform in ``[-k σ, k σ]``; the velocity
+  known (at rest, to 1 mm/s). It is the information the filter starts from: TRIAD leaves
+  the magnetometer's small information on the tilt unused, and so does the bound.
 
 :func:`riccati` gives the filtering bound ``P(k|k)``, :func:`rts_smoother` the smoothing
 bound ``P(k|N)`` (Rauch-Tung-Striebel pass). The bound on each published variable (q1, q2,
@@ -54,6 +57,7 @@ import numpy as np
 
 from . import model
 from . import quaternion as quat
+from .initialisation import FirstSamples, start_inputs_covariance, start_jacobian, StartNoise
 
 __all__ = ['BOUND_KEYS', 'ERROR_SIZE', 'Bound', 'FilterTuning', 'Trajectory', 'bias_prior_std',
            'difference', 'lagged_covariances', 'pcrb', 'retract', 'riccati', 'rts_smoother',
@@ -225,13 +229,31 @@ def _measurement_rows(m: model.TetheredHelicopterModel, x: np.ndarray,
     return T @ H, T @ L
 
 
-def _accelerometer_rows(x: np.ndarray, gravity_m_s2: float, std: np.ndarray) -> np.ndarray:
-    """Whitened Jacobian of the first accelerometer sample read as ``R(q)ᵀ g e3 + ba``."""
-    X = _state_columns(x)
-    up = np.array([0.0, 0.0, gravity_m_s2])
-    y = quat.rotate_inverse(quat.normalise(X[model.Q]), up) + X[model.BA]
-    H = (y[:, :ERROR_SIZE] - y[:, ERROR_SIZE:]) / (2.0 * _STEP)
-    return H / std[:, np.newaxis]
+def _start_prior(m: model.TetheredHelicopterModel, t: Trajectory, noise: StartNoise,
+                 bias_std: np.ndarray, velocity_std: np.ndarray) -> np.ndarray:
+    """
+    Return the (18, 18) covariance of the filter's first state, as the filter makes it.
+
+    :func:`tethered_ukf.initialisation.initial_state`'s construction in the error state:
+    the first state is the initialisation map of the first (noise-free, true) accelerometer,
+    magnetometer, altimeter and encoder samples and of the true biases, linearised there;
+    ``noise`` is the measurements' and ``bias_std`` the biases'. The estimator initialises
+    at its first IMU sample (all sensors sample at 0 s in the simulator): one accelerometer
+    sample. The velocity, which the map does not set, gets ``velocity_std``.
+    """
+    x = t.state[0]
+    R = quat.rotation_matrix(x[model.Q])
+    mu = model.MeasurementInput(altimeter=True, encoders=False,
+                                platform_quat=t.platform_quat[0])
+    range_m = float(m.h(x, None, mu)[0])
+    first = FirstSamples(R.T @ np.array([0.0, 0.0, t.params.gravity_m_s2]) + x[model.BA],
+                         1, float(x[0]), float(x[1]),
+                         R.T @ t.params.earth_field_enu_T + x[model.BM], range_m,
+                         t.platform_velocity_enu_m_s[0], t.platform_quat[0])
+    _, J = start_jacobian(first, x[model.BA.start:], t.params, difference)
+    P0 = J @ start_inputs_covariance(first, noise, np.diag(bias_std ** 2)) @ J.T
+    P0[3:6, 3:6] += np.diag(velocity_std ** 2)
+    return 0.5 * (P0 + P0.T)
 
 
 def _output_jacobians(states: np.ndarray) -> np.ndarray:
@@ -461,18 +483,12 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
         if mu.size:
             rows[k] = _measurement_rows(m, t.state[k], mu, t.measurement_std)
             H[k] = _whiten(*rows[k], t.measurement_std)
-    # The prior: biases from their draw, velocity known, tilt from the first accelerometer
-    # sample; the first encoder, altimeter and magnetometer samples are H[0].
-    info = np.zeros((n, n))
-    info[9:, 9:] = np.diag(1.0 / t.bias_prior_std ** 2)
-    info[3:6, 3:6] = np.eye(3) / _VELOCITY_PRIOR_STD ** 2
-    A = _accelerometer_rows(t.state[0], params.gravity_m_s2, t.accel_std_m_s2)
-    info += A.T @ A
-    if H[0] is not None:
-        # in the information form: without them the prior has no q1, q2, q3 or yaw
-        info += H[0].T @ H[0]
-        H[0] = None
-    P0 = np.linalg.inv(info)
+    # The prior: the filter's first state made of the first samples, with the drawn noise
+    # and the biases' draw; the velocity known (at rest). The first samples are in it.
+    P0 = _start_prior(m, t, StartNoise(t.accel_std_m_s2, t.measurement_std[3:6],
+                                       float(t.measurement_std[2]), t.measurement_std[0:2]),
+                      t.bias_prior_std, np.full(3, _VELOCITY_PRIOR_STD))
+    H[0] = None
     filtered, predicted = riccati(P0, F, Q, H)
     smoothed = rts_smoother(filtered, predicted, F)
     E = _output_jacobians(t.state) * _UNIT[np.newaxis, :, np.newaxis]
@@ -487,7 +503,12 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
         triples = [None if r is None else
                    (r[0], (r[1] * t.measurement_std ** 2) @ r[1].T,
                     (r[1] * tuning.measurement_noise_std ** 2) @ r[1].T) for r in rows]
-        tuned = variances(tuned_filter(P0, F, Q, Qa, triples, np.diag(tuning.initial_std ** 2)))
+        # the filter's own start: the same construction with the noise it assumes
+        sn, rate_hz = tuning.measurement_noise_std, 1.0 / float(t.time_s[1] - t.time_s[0])
+        assumed = StartNoise(tuning.process_noise_std[model.NA] * math.sqrt(rate_hz),
+                             sn[3:6], float(sn[2]), sn[0:2])
+        P0a = _start_prior(m, t, assumed, tuning.initial_std[9:], tuning.initial_std[3:6])
+        tuned = variances(tuned_filter(P0, F, Q, Qa, triples, P0a))
     return Bound(time_s=t.time_s, filtering=variances(filtered),
                  smoothing=variances(smoothed), lagged=lagged, tuned=tuned)
 

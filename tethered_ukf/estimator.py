@@ -37,11 +37,9 @@ inert regulariser that keeps ``S`` non-singular without biasing any estimate. Pr
 it out instead would make ``S`` singular. ``test_estimator`` checks with NEES that this
 keeps the filter consistent.
 
-Initialisation: at the horizon, from the first measurements
-(:mod:`tethered_ukf.initialisation`), with the diagonal initial covariance of the
-``initial.*`` parameters. The quaternion block is ``(sigma_att / 2)^2 I_4``: a small
-rotation ``dtheta`` moves the quaternion by ``dtheta / 2``, and the isotropic block gives
-the norm direction the same variance.
+Initialisation: at the horizon, from the first measurements, with the covariance of the
+initialisation map; after a backward jump of the stamps, from the pre-jump state when the
+first samples confirm it (:mod:`tethered_ukf.initialisation`).
 
 Robustness: a sample that is non-finite, outside the sensor's range, a duplicate, late
 (older than the horizon), stamped implausibly far ahead of the IMU, or an IMU sample out
@@ -65,6 +63,7 @@ from typing import Any
 import numpy as np
 
 from . import fusion
+from . import initialisation as init
 from . import model
 from . import quaternion as quat
 from .config import ESTIMATOR_PARAMS, load_parameters
@@ -384,6 +383,8 @@ class Estimator:
         self._gated_sample: dict[str, Sample] = {}
         self._carried_biases: tuple[np.ndarray, np.ndarray] | None = None
         self._given_state: tuple[np.ndarray, np.ndarray] | None = None
+        self._warm: init.WarmStart | None = None
+        self._warm_refused: str | None = None
         self.integrity.clear()
         if reason != 'start':
             self.counts['resets'] += 1
@@ -528,6 +529,7 @@ class Estimator:
     def _time_jump(self, jump: TimeJump) -> None:
         self.counts['time_jumps'] += 1
         direction = 'forward' if jump.jump_s > 0 else 'back'
+        newest = self._latest['imu']
         self._latest = dict.fromkeys(self.SENSORS)
         self._latest['imu'] = jump.samples[-1]
         self._recent = {}
@@ -540,8 +542,17 @@ class Estimator:
         # (and their covariance) into the next initialisation, whose tilt and yaw they
         # correct, instead of learning them again (0.7 deg of yaw for 28 s and more).
         carried = self._bias_estimate()
+        ukf, old = self._ukf, self._filter_imu
         self.reset(f'IMU stamps jumped {direction} by {abs(jump.jump_s):.3f} s')
         self._carried_biases = carried
+        s = self.settings
+        needed = [x for x in _AIDING if x not in s.switched_off]
+        if ukf is not None and newest is not None and jump.jump_s < 0.0:
+            # The clock went back, the vehicle perhaps not: the pre-jump filter is a
+            # candidate prior over the real gap (the lag not yet fused plus one IMU period
+            # when the stream went on, at most the largest gap that is not a jump).
+            gap = min(newest.stamp_s - old.stamp_s + 1.0 / s.rate_hz, s.max_imu_gap_s)
+            self._warm = init.WarmStart(ukf, gap, self._model, s.faults.nis_gate, needed)
 
     @staticmethod
     def _finite(*values: Any) -> bool:
@@ -686,8 +697,7 @@ class Estimator:
         for sensor, sample in aiding:
             self._recent[sensor] = sample
         if self._ukf is None:
-            self._accel_window.append(np.asarray(imu.accel_m_s2, dtype=float))
-            self._initialise(imu)
+            self._initialise(imu, aiding)
             return None
         previous = self._filter_imu
         dt = imu.stamp_s - previous.stamp_s
@@ -860,80 +870,65 @@ class Estimator:
         self.integrity.hold(message, imu.stamp_s)
         self._event(imu.stamp_s, 'warn', message)
 
-    def _initialise(self, imu: ImuSample) -> None:
-        first = self._recent
-        given = self._given_state
-        needed = [] if given is not None else [
-            x for x in ('encoders', 'magnetometer', 'altimeter')
-            if x not in self.settings.switched_off]
-        if self.settings.platform_motion == 'known' and self._platform_sample is None:
+    def _initialise(self, imu: ImuSample, aiding: list) -> None:
+        given, s = self._given_state, self.settings
+        if not imu.held:        # a held sample (a jump's first ones) is not a measurement
+            self._accel_window.append(np.asarray(imu.accel_m_s2, dtype=float))
+        if self._warm is not None and not self._warm_step(imu, aiding):
+            return
+        needed = () if given is not None else [x for x in _AIDING if x not in s.switched_off]
+        if s.platform_motion == 'known' and self._platform_sample is None \
+                or any(x not in self._recent for x in needed) or not self._accel_window:
             self.counts['ticks_waiting_for_sensors'] += 1
             return
-        if any(s not in first for s in needed):
-            self.counts['ticks_waiting_for_sensors'] += 1
-            return
-        prm = self.settings.model
         v_platform, q_platform, known = self._platform(imu.stamp_s)
-        carried = self._carried_biases
-        biases = carried[0] if carried is not None else np.zeros(9)
-        if given is not None:       # set_state: the given tether state and attitude
-            (q1, q2, q3), q = given
-            self._given_state = None
-        else:
-            enc, mag, alt = (first['encoders'], first.get('magnetometer'),
-                             first.get('altimeter'))
-            q1, q2 = enc.q1_rad, enc.q2_rad
-            accel = (np.mean(self._accel_window, axis=0) if self._accel_window
-                     else imu.accel_m_s2)
-            try:
-                q = _start_attitude(accel - biases[:3], None if mag is None else
-                                    mag.field_T - biases[6:], prm.earth_field_enu_T,
-                                    self.settings.initial_yaw_rad)
-                q3 = self.settings.initial_tether_length_m if alt is None else \
-                    tether_length_from_altimeter(alt.range_m, q1, q2, q, q_platform, prm)
-            except ValueError as exc:
-                self.counts['initialisation_failures'] += 1
-                self._event(imu.stamp_s, 'warn', f'cannot initialise yet: {exc}')
-                return
-        x0 = np.zeros(model.NX)
-        x0[model.P] = [q1, q2, q3]
-        x0[model.V] = v_platform
-        x0[model.Q] = q
-        s = self.settings
-        S0 = np.diag(s.initial_std)
-        if carried is not None:
-            x0[model.BA.start:model.BM.stop] = biases
-            S0[model.BA.start:, model.BA.start:] = np.linalg.cholesky(carried[1])
+        try:
+            x0, S0 = init.cold_start(s, self._accel_window, self._recent, given,
+                                     self._carried_biases, v_platform, q_platform)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            self.counts['initialisation_failures'] += 1
+            self._event(imu.stamp_s, 'warn', f'cannot initialise yet: {exc}')
+            return
+        how = 'from the state set' if given is not None else 'cold start' + (
+            '' if self._warm_refused is None else
+            f': the pre-jump state was refused, {self._warm_refused}')
+        self._given_state = None
+        if self._carried_biases is not None:
             self._carried_biases = None
             self.counts['biases_carried'] += 1
         self._sv_known = known
-        self._ukf = SquareRootUKF(x0, S0, self._process_noise(known),
-                                  np.diag(s.measurement_noise_std), s.alpha, s.beta, s.kappa)
-        self._filter_imu = imu
-        self._initialised_s = imu.stamp_s
+        self._start(SquareRootUKF(x0, S0, self._process_noise(known),
+                                  np.diag(s.measurement_noise_std), s.alpha, s.beta, s.kappa),
+                    imu, how)
+
+    def _start(self, ukf: SquareRootUKF, imu: ImuSample, how: str) -> None:
+        """Run ``ukf`` from ``imu`` on, flagged as initialising, and say how it started."""
+        self._ukf, self._filter_imu, self._initialised_s = ukf, imu, imu.stamp_s
+        self._warm = None
         self.integrity.start(imu.stamp_s)
         self.counts['initialisations'] += 1
+        x = ukf.x
         self._event(imu.stamp_s, 'info',
-                    f'initialised{" from the state set" if given is not None else ""}: '
-                    f'q1 {math.degrees(q1):.2f} deg, q2 '
-                    f'{math.degrees(q2):.2f} deg, q3 {q3:.2f} m, yaw '
-                    f'{math.degrees(quat.euler_from_quaternion(q)[2]):.1f} deg')
+                    f'initialised ({how}): q1 {math.degrees(x[0]):.2f} deg, q2 '
+                    f'{math.degrees(x[1]):.2f} deg, q3 {x[2]:.2f} m, yaw '
+                    f'{math.degrees(quat.euler_from_quaternion(x[model.Q])[2]):.1f} deg')
 
-
-def _start_attitude(accel_m_s2: np.ndarray, field_T: np.ndarray | None,
-                    field_enu_T: np.ndarray, yaw_rad: float) -> np.ndarray:
-    """Return the first attitude: TRIAD, or without a field, gravity's tilt and ``yaw_rad``."""
-    if field_T is not None:
-        return attitude_from_gravity_and_field(accel_m_s2, field_T, field_enu_T)
-    # Any body vector off gravity gives TRIAD's tilt; turns about the vertical (which leave
-    # the tilt exact) then set the yaw of eq. 56 (each leaves an error of second order in
-    # the tilt: a few turns make it exact).
-    a = np.asarray(accel_m_s2, dtype=float)
-    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
-    q = attitude_from_gravity_and_field(a, helper, helper)
-    for _ in range(4):
-        turn = 0.5 * ((yaw_rad - quat.euler_from_quaternion(q)[2] + math.pi) % (2 * math.pi)
-                      - math.pi)
-        q = quat.normalise(quat.multiply(np.array([math.cos(turn), 0.0, 0.0,
-                                                   math.sin(turn)]), q))
-    return q
+    def _warm_step(self, imu: ImuSample, aiding: list) -> bool:
+        """Advance the warm start's candidate; return whether to go on to a cold start."""
+        v_platform, q_platform, known = self._platform(imu.stamp_s)
+        agreed = self._warm.step(imu, aiding, v_platform, q_platform)
+        if agreed is None:
+            self.counts['ticks_waiting_for_sensors'] += 1
+            return False
+        if not agreed:
+            self._warm_refused = self._warm.refused
+            self._warm = None
+            return True
+        ukf = self._warm.ukf
+        ukf.Sv = self._process_noise(known)
+        self._sv_known = known
+        self._carried_biases = None
+        self.counts['warm_starts'] += 1
+        self._start(ukf, imu, 'warm start from the pre-jump state, which the first '
+                    f'samples confirm: {self._warm.describe()}')
+        return False

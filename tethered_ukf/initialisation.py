@@ -9,18 +9,55 @@ The filter's first state, from the first measurements.
 * Tether length q3 by inverting the altimeter equation (eqs. 49-50), which is affine in
   q3: ``q_alt s3_z = q3 (R c3_H) . s3 + (R r_PH->PA) . s3``.
 * Velocity: the platform's when known (a hovering helicopter moves with the anchor only
-  through the tether, so this is the best guess), zero otherwise; biases zero.
+  through the tether, so this is the best guess), zero otherwise; biases zero, or those a
+  reset carried over.
+
+The initial covariance (:func:`initial_state`) is that of this map, not a diagonal guess.
+The first state is a function ``x0 = g(z)`` of the first measurements and the bias
+estimates, ``z = [accel (3), field (3), range, q1, q2, biases (9)]``: the tilt error is
+the accelerometer's noise minus its bias error over g, the yaw error the magnetometer's
+(and its bias's) through TRIAD, q3's the altimeter's through q1, q2 and the tilt. So
+``P0 = J C Jᵀ`` with ``J = ∂g/∂z`` by central differences of the functions below and ``C``
+the noise of what was measured (the accelerometer's per-sample variance over the number
+of samples averaged) and the biases' covariance (``initial.*`` or the one a reset
+carried); the states the map does not set get their ``initial.*`` variances: the
+velocity, and the yaw or q3 without the magnetometer or the altimeter. The tilt and the
+accelerometer bias start fully correlated, as they are, and the filter need not learn it.
+
+Warm start (:class:`WarmStart`): after a jump of the IMU stamps the pre-jump filter, its
+covariance grown by the process noise of the real gap, is a candidate prior: it is the
+same vehicle if the clock only moved. It runs on the new stamps and must predict the first
+encoder, altimeter and magnetometer samples within their innovation gates; then the
+estimator continues from it, otherwise (a bag looped back to another flight) it starts
+cold from the map above.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+import math
+from typing import Any
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from . import fusion
+from . import model
 from . import quaternion as quat
 from .model import ModelParameters, tether_direction_body
+from .samples import ImuSample, Sample
+from .srukf import SquareRootUKF
 
-__all__ = ['attitude_from_gravity_and_field', 'tether_length_from_altimeter']
+__all__ = ['FirstSamples', 'StartNoise', 'WarmStart', 'attitude_from_gravity_and_field',
+           'cold_start', 'initial_state', 'start_attitude', 'start_inputs_covariance',
+           'start_jacobian', 'start_state', 'tether_length_from_altimeter']
+
+#: Central-difference steps of the inputs ``z`` of :func:`start_state`: accelerometer
+#: (m/s^2), field (T), range (m), encoders (rad), biases; about 1e-5 of each one's noise.
+_Z_STEP = np.array([1e-5] * 3 + [1e-11] * 3 + [1e-6] + [1e-7] * 2
+                   + [1e-5] * 3 + [1e-8] * 3 + [1e-11] * 3)
+Z_SIZE = 18
 
 
 def attitude_from_gravity_and_field(accel_body_m_s2: np.ndarray, field_body_T: np.ndarray,
@@ -77,3 +114,329 @@ def tether_length_from_altimeter(range_m: float, q1_rad: float, q2_rad: float,
         raise ValueError(f'the altimeter range {range_m:.3f} m gives a tether length '
                          f'{q3:.3f} m, which is not positive')
     return q3
+
+
+def start_attitude(accel_m_s2: np.ndarray, field_T: np.ndarray | None,
+                   field_enu_T: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """Return the first attitude: TRIAD, or without a field, gravity's tilt and ``yaw_rad``."""
+    if field_T is not None:
+        return attitude_from_gravity_and_field(accel_m_s2, field_T, field_enu_T)
+    # Any body vector off gravity gives TRIAD's tilt; turns about the vertical (which leave
+    # the tilt exact) then set the yaw of eq. 56 (each leaves an error of second order in
+    # the tilt: a few turns make it exact).
+    a = np.asarray(accel_m_s2, dtype=float)
+    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
+    q = attitude_from_gravity_and_field(a, helper, helper)
+    for _ in range(4):
+        turn = 0.5 * ((yaw_rad - quat.euler_from_quaternion(q)[2] + math.pi) % (2 * math.pi)
+                      - math.pi)
+        q = quat.normalise(quat.multiply(np.array([math.cos(turn), 0.0, 0.0,
+                                                   math.sin(turn)]), q))
+    return q
+
+
+@dataclass(frozen=True)
+class FirstSamples:
+    """
+    What the first state is made of.
+
+    Attributes
+    ----------
+    accel_m_s2
+        (3,) mean of the accelerometer samples averaged, m/s^2.
+    accel_count
+        How many were averaged.
+    q1_rad, q2_rad
+        The encoder sample.
+    field_T
+        (3,) the magnetometer sample, or None (no magnetometer: the yaw is ``yaw_rad``).
+    range_m
+        The altimeter sample, or None (no altimeter: q3 is ``length_m``).
+    platform_velocity_enu_m_s, platform_quat
+        vS (the first velocity) and qS (the altimeter's plane).
+    yaw_rad, length_m
+        The yaw and q3 without a magnetometer or an altimeter.
+
+    """
+
+    accel_m_s2: np.ndarray
+    accel_count: int
+    q1_rad: float
+    q2_rad: float
+    field_T: np.ndarray | None
+    range_m: float | None
+    platform_velocity_enu_m_s: np.ndarray
+    platform_quat: np.ndarray
+    yaw_rad: float = 0.0
+    length_m: float = 10.0
+
+    def z(self, biases: np.ndarray) -> np.ndarray:
+        """Return the inputs ``z`` (18,) of :func:`start_state` (zeros for absent sensors)."""
+        return np.concatenate((self.accel_m_s2,
+                               np.zeros(3) if self.field_T is None else self.field_T,
+                               [0.0 if self.range_m is None else self.range_m],
+                               [self.q1_rad, self.q2_rad], biases))
+
+
+@dataclass(frozen=True)
+class StartNoise:
+    """Per-sample noise std of the first measurements: m/s^2, T, m, rad (each (3,)/(1,)/(2,))."""
+
+    accel_m_s2: np.ndarray
+    field_T: np.ndarray
+    range_m: float
+    encoders_rad: np.ndarray
+
+    @classmethod
+    def from_settings(cls, settings: Any) -> StartNoise:
+        """Take the noise an :class:`tethered_ukf.estimator.EstimatorSettings` assumes."""
+        sn = np.asarray(settings.measurement_noise_std, dtype=float)
+        # the model's accelerometer noise is a density: per-sample std = density / sqrt(dt)
+        accel = np.asarray(settings.process_noise_std, dtype=float)[model.NA] \
+            * math.sqrt(settings.rate_hz)
+        return cls(accel, sn[3:6], float(sn[2]), sn[0:2])
+
+
+def start_state(first: FirstSamples, z: np.ndarray, params: ModelParameters) -> np.ndarray:
+    """
+    Return the first state (19,) from the inputs ``z`` (see :meth:`FirstSamples.z`).
+
+    Raises ``ValueError`` when the attitude or the tether length cannot be found.
+    """
+    accel, field_T, range_m = z[0:3], z[3:6], float(z[6])
+    biases = z[9:18]
+    q = start_attitude(accel - biases[:3], None if first.field_T is None else
+                       field_T - biases[6:], params.earth_field_enu_T, first.yaw_rad)
+    q1, q2 = float(z[7]), float(z[8])
+    q3 = first.length_m if first.range_m is None else tether_length_from_altimeter(
+        range_m, q1, q2, q, first.platform_quat, params)
+    x0 = np.zeros(model.NX)
+    x0[model.P] = [q1, q2, q3]
+    x0[model.V] = first.platform_velocity_enu_m_s
+    x0[model.Q] = q
+    x0[model.BA.start:model.BM.stop] = biases
+    return x0
+
+
+def _state_difference(X: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``X - x`` column by column, each quaternion on ``x``'s side of the sphere."""
+    d = X - x[:, np.newaxis]
+    flip = x[model.Q] @ X[model.Q] < 0.0
+    d[model.Q, flip] = -X[model.Q][:, flip] - x[model.Q, np.newaxis]
+    return d
+
+
+def start_jacobian(first: FirstSamples, biases: np.ndarray, params: ModelParameters,
+                   difference: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return ``x0`` and ``J = ∂x0/∂z`` by central differences of :func:`start_state`.
+
+    Parameters
+    ----------
+    first, biases
+        The samples and the bias estimates (9,) to linearise at.
+    params
+        The geometry and the Earth field.
+    difference
+        ``difference(X, x)``: the columns of ``X`` minus ``x`` in the coordinates of the
+        Jacobian's rows (default the state's, the quaternion's sign aligned; the bound
+        passes its error state's).
+
+    """
+    z = first.z(np.asarray(biases, dtype=float))
+    x0 = start_state(first, z, params)
+    plus = np.column_stack([start_state(first, z + h * e, params)
+                            for h, e in zip(_Z_STEP, np.eye(Z_SIZE))])
+    minus = np.column_stack([start_state(first, z - h * e, params)
+                             for h, e in zip(_Z_STEP, np.eye(Z_SIZE))])
+    diff = difference or _state_difference
+    return x0, (diff(plus, x0) - diff(minus, x0)) / (2.0 * _Z_STEP)
+
+
+def start_inputs_covariance(first: FirstSamples, noise: StartNoise,
+                            bias_covariance: np.ndarray) -> np.ndarray:
+    """Return the (18, 18) covariance of ``z``: the averaged noise and the biases'."""
+    var = np.concatenate((np.asarray(noise.accel_m_s2, dtype=float) ** 2
+                          / max(first.accel_count, 1) * np.ones(3),
+                          np.asarray(noise.field_T, dtype=float) ** 2 * np.ones(3),
+                          [noise.range_m ** 2], np.asarray(noise.encoders_rad) ** 2
+                          * np.ones(2)))
+    C = np.zeros((Z_SIZE, Z_SIZE))
+    C[:9, :9] = np.diag(var)
+    C[9:, 9:] = bias_covariance
+    return C
+
+
+def initial_state(first: FirstSamples, biases: np.ndarray, bias_covariance: np.ndarray,
+                  noise: StartNoise, params: ModelParameters,
+                  initial_std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the first state ``x0`` (19,) and the lower Cholesky factor ``S0`` of its covariance.
+
+    ``P0 = J C Jᵀ`` (module notes) plus the ``initial_std`` variances of what the map does
+    not set: the velocity, the yaw without a field, q3 without a range, and the
+    quaternion's norm direction, which is unobservable and undriven (the estimator's
+    notes: it keeps the variance ``(initial_std[Q] )^2`` it started with).
+
+    Raises ``ValueError`` when the attitude or the tether length cannot be found.
+    """
+    x0, J = start_jacobian(first, biases, params)
+    P = J @ start_inputs_covariance(first, noise, bias_covariance) @ J.T
+    std = np.asarray(initial_std, dtype=float)
+    P[model.V, model.V] += np.diag(std[model.V] ** 2)
+    q = x0[model.Q]
+    half = std[model.Q][0]          # the quaternion's std is half the rotation's
+    P[model.Q, model.Q] += half ** 2 * np.outer(q, q)
+    if first.field_T is None:
+        # a rotation dpsi about the vertical moves q by 0.5 [0, 0, 0, dpsi] ⊗ q
+        u = 0.5 * quat.multiply(np.array([0.0, 0.0, 0.0, 1.0]), q)
+        P[model.Q, model.Q] += (2.0 * half) ** 2 * np.outer(u, u)
+    if first.range_m is None:
+        P[2, 2] += std[2] ** 2
+    return x0, np.linalg.cholesky(0.5 * (P + P.T))
+
+
+def cold_start(settings: Any, accel_window: Sequence[np.ndarray], recent: Mapping[str, Sample],
+               given: tuple[np.ndarray, np.ndarray] | None,
+               carried: tuple[np.ndarray, np.ndarray] | None, platform_velocity_enu_m_s:
+               np.ndarray, platform_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the estimator's first ``x0`` and ``S0`` from its first samples.
+
+    Parameters
+    ----------
+    settings
+        The :class:`tethered_ukf.estimator.EstimatorSettings`.
+    accel_window
+        The accelerometer samples to average (m/s^2), at least one.
+    recent
+        Sensor -> its latest sample: the encoders', and the magnetometer's and the
+        altimeter's unless they are switched off.
+    given
+        ``([q1, q2, q3], quaternion)`` of ``set_state``, or None; then it sets those, with
+        the diagonal ``initial.*`` covariance.
+    carried
+        The bias estimates and their (9, 9) covariance a reset carried, or None (zero,
+        ``initial.*``).
+    platform_velocity_enu_m_s, platform_quat
+        vS (the first velocity) and qS.
+
+    Raises
+    ------
+    ValueError
+        The attitude or the tether length cannot be found.
+
+    """
+    s = settings
+    biases, bias_cov = carried if carried is not None else (
+        np.zeros(9), np.diag(s.initial_std[model.BA.start:] ** 2))
+    if given is not None:
+        (q1, q2, q3), q = given
+        S0 = np.diag(s.initial_std)
+        S0[model.BA.start:, model.BA.start:] = np.linalg.cholesky(bias_cov)
+        return np.concatenate(([q1, q2, q3], platform_velocity_enu_m_s, q, biases)), S0
+    enc, mag, alt = recent['encoders'], recent.get('magnetometer'), recent.get('altimeter')
+    first = FirstSamples(np.mean(accel_window, axis=0), len(accel_window), enc.q1_rad,
+                         enc.q2_rad, None if mag is None else np.asarray(mag.field_T, float),
+                         None if alt is None else alt.range_m,
+                         np.asarray(platform_velocity_enu_m_s, dtype=float), platform_quat,
+                         s.initial_yaw_rad, s.initial_tether_length_m)
+    return initial_state(first, biases, bias_cov, StartNoise.from_settings(s), s.model,
+                         s.initial_std)
+
+
+class WarmStart:
+    """
+    The pre-jump filter as a candidate prior after a jump of the IMU stamps (module notes).
+
+    Parameters
+    ----------
+    ukf
+        The filter as it was before the jump (it is advanced here, not copied).
+    gap_s
+        The real time from its last step to the first sample of the new stamps, s: the
+        fusion lag plus one IMU period when the stream continued, at most the configured
+        largest IMU gap. Its process noise grows the covariance (the first prediction).
+    tethered
+        The process and observation models.
+    gates
+        Sensor -> χ² gate of its NIS (the estimator's ``gating.*``).
+    needed
+        The aiding sensors each of which must agree once.
+
+    """
+
+    def __init__(self, ukf: SquareRootUKF, gap_s: float, tethered: model.TetheredHelicopterModel,
+                 gates: Mapping[str, float], needed: Sequence[str]) -> None:
+        self.ukf = ukf
+        self.gap_s = float(gap_s)
+        self._model = tethered
+        self._gates = dict(gates)
+        self._waiting = set(needed)
+        self._previous: ImuSample | None = None
+        #: Sensor -> NIS of its first sample against the candidate.
+        self.nis: dict[str, float] = {}
+        #: Why the candidate was refused, once it was.
+        self.refused: str | None = None
+
+    def step(self, imu: ImuSample, aiding: Sequence[tuple[str, Sample]],
+             platform_velocity_enu_m_s: np.ndarray, platform_quat: np.ndarray) -> bool | None:
+        """
+        Advance the candidate over one IMU interval and judge its aiding samples.
+
+        Each sample within its gate is fused (the candidate stays the best estimate of the
+        same vehicle); one beyond it refuses the candidate. Returns True once every needed
+        sensor agreed, False when refused, None while undecided.
+        """
+        previous = self._previous
+        dt = self.gap_s if previous is None else imu.stamp_s - previous.stamp_s
+        start = imu.stamp_s - dt
+        ukf = self.ukf
+        try:
+            for batch in fusion.batches(start, imu.stamp_s, aiding):
+                if batch.end_s - start < 1e-6:
+                    continue
+                process = model.ProcessInput.trusted(
+                    accel_m_s2=imu.accel_m_s2, gyro_rad_s=imu.gyro_rad_s,
+                    gyro_prev_rad_s=(imu if previous is None else previous).gyro_rad_s,
+                    dt_s=batch.end_s - start, platform_velocity_enu_m_s=platform_velocity_enu_m_s,
+                    platform_quat=platform_quat)
+                prediction = ukf.predict(self._model.f, process)
+                parts = fusion.measurement_parts(batch, start, platform_quat)
+                if not parts:
+                    ukf.commit(prediction)
+                    start = batch.end_s
+                    continue
+                mp = ukf.predict_measurement(prediction,
+                                             fusion.stacked_h(self._model, prediction, parts))
+                y = np.concatenate([p.y for p in parts])
+                row = 0
+                for part in parts:
+                    size = fusion.MEASUREMENT_ROWS[part.sensor]
+                    value = mp.nis(y, slice(row, row + size))
+                    row += size
+                    gate = self._gates.get(part.sensor, 0.0)
+                    self.nis.setdefault(part.sensor, value)
+                    if not gate > 0.0:
+                        self.refused = f'no innovation gate for the {part.sensor}'
+                    elif value > gate:
+                        self.refused = (f'the {part.sensor} NIS {value:.3g} against it exceeds '
+                                        f'the gate {gate:g}')
+                    if self.refused is not None:
+                        return False
+                    self._waiting.discard(part.sensor)
+                ukf.update(mp, y)
+                start = batch.end_s
+                x = ukf.x.copy()
+                x[model.Q] = quat.normalise(x[model.Q])
+                ukf.x = x
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            self.refused = f'it failed: {exc}'
+            return False
+        self._previous = imu
+        return not self._waiting or None
+
+    def describe(self) -> str:
+        """Return the NIS of each sensor's first sample, for the event."""
+        return ', '.join(f'{s} NIS {v:.2f}' for s, v in self.nis.items())
