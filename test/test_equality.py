@@ -7,7 +7,9 @@ start of experiment 1's moves) as the estimator computed them before its numpy p
 rewritten (commit 5999688: Cholesky downdate by Python hyperbolic rotations, ``scipy.linalg``
 QR and solves, the output transform unchanged). Regenerate it only for a deliberate change
 of the estimates: ``python test/test_equality.py --write`` (the file here was written so
-by the code of commit 5999688, from ``git archive 5999688``).
+by the code of commit 5999688, from ``git archive 5999688``; rewritten with ``--write``
+when the initial covariance became that of the initialisation map, branch ``init``, whose
+estimates move by a deliberate change of the start, not of the numerics).
 """
 
 from pathlib import Path
