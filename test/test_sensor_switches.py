@@ -8,7 +8,8 @@ import pytest
 from tethered_ukf import bag
 from tethered_ukf import quaternion as quat
 from tethered_ukf.cli import main as cli_main
-from tethered_ukf.estimator import _start_attitude, Estimator, EstimatorSettings
+from tethered_ukf.estimator import Estimator, EstimatorSettings
+from tethered_ukf.initialisation import start_attitude
 from tethered_ukf.replay import replay
 from tethered_ukf.report import score
 from tethered_ukf.samples import MagnetometerSample
@@ -69,7 +70,7 @@ def test_a_switched_off_magnetometer_is_ignored_uncounted():
 def test_without_a_field_the_start_keeps_the_tilt_and_takes_the_yaw():
     truth = quat.quaternion_from_euler(0.05, -0.03, 0.4)
     specific_force = quat.rotate(quat.conjugate(truth), np.array([0.0, 0.0, 9.81]))
-    q = _start_attitude(specific_force, None, None, math.radians(-30.0))
+    q = start_attitude(specific_force, None, None, math.radians(-30.0))
     # gravity is explained exactly, and the yaw of eq. 56 is the one given
     np.testing.assert_allclose(quat.rotate(quat.conjugate(q), np.array([0.0, 0.0, 9.81])),
                                specific_force, atol=1e-12)

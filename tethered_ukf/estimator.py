@@ -889,9 +889,9 @@ class Estimator:
             self.counts['initialisation_failures'] += 1
             self._event(imu.stamp_s, 'warn', f'cannot initialise yet: {exc}')
             return
-        how = 'from the state set' if given is not None else 'cold start' + (
+        how = 'from the state set' if given is not None else '(cold start' + (
             '' if self._warm_refused is None else
-            f': the pre-jump state was refused, {self._warm_refused}')
+            f': the pre-jump state was refused, {self._warm_refused}') + ')'
         self._given_state = None
         if self._carried_biases is not None:
             self._carried_biases = None
@@ -909,7 +909,7 @@ class Estimator:
         self.counts['initialisations'] += 1
         x = ukf.x
         self._event(imu.stamp_s, 'info',
-                    f'initialised ({how}): q1 {math.degrees(x[0]):.2f} deg, q2 '
+                    f'initialised {how}: q1 {math.degrees(x[0]):.2f} deg, q2 '
                     f'{math.degrees(x[1]):.2f} deg, q3 {x[2]:.2f} m, yaw '
                     f'{math.degrees(quat.euler_from_quaternion(x[model.Q])[2]):.1f} deg')
 
@@ -929,6 +929,6 @@ class Estimator:
         self._sv_known = known
         self._carried_biases = None
         self.counts['warm_starts'] += 1
-        self._start(ukf, imu, 'warm start from the pre-jump state, which the first '
-                    f'samples confirm: {self._warm.describe()}')
+        self._start(ukf, imu, '(warm start from the pre-jump state, which the first '
+                    f'samples confirm: {self._warm.describe()})')
         return False
