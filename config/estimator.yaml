@@ -102,7 +102,9 @@
       encoders_s: 0.25             # (a frozen driver or counter); 0: no check
       altimeter_s: 0.0             # a radar altimeter at hover repeats its centimetre
       magnetometer_s: 1.0
-    initial:                       # initial standard deviations (diagonal covariance)
+    initial:                       # sigmas of the start: the velocity's and the biases' (the
+                                   # rest follows from the first samples' noise,
+                                   # tethered_ukf/initialisation.py), all of set_state's
       tether_angle_deg: 2.0
       tether_length_m: 0.5
       velocity_m_s: 0.5

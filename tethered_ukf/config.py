@@ -545,7 +545,9 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        low=0.0, high=10.0, read_only=True),
     _p('ukf.kappa', 0.0, 'Secondary scaling parameter', low=-30.0, high=100.0,
        read_only=True),
-    # Initial standard deviations of the state (the initial covariance, diagonal).
+    # Initial standard deviations of the state: the velocity's and the biases' at a start
+    # (the rest is the initialisation map's, tethered_ukf/initialisation.py), all of a
+    # set_state, the yaw's without the magnetometer and q3's without the altimeter.
     # Fault handling (README "Faults"): innovation gates, lock-out resets, IMU and bias
     # plausibility, the integrity monitor.
     *(_p(f'gating.{sensor}_nis_gate', 25.0,
