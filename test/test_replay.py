@@ -29,11 +29,12 @@ SHIPPED = ROOT / 'bags' / 'experiment1_seed1'
 SHIPPED_IDEAL = ROOT / 'bags' / 'experiment1_seed1_ideal'
 
 #: RMS of `tethered-ukf replay bags/experiment1_seed1 --platform MODE` (README, bags/README).
+#: Since the initial covariance is the initialisation map's (tethered_ukf/initialisation.py).
 DOCUMENTED = {
-    'known': {'q1_deg': 0.0294885, 'q2_deg': 0.0461975, 'q3_m': 0.0141102,
-              'roll_deg': 0.165299, 'pitch_deg': 0.146482, 'yaw_deg': 0.292905},
-    'unknown': {'q1_deg': 0.0844885, 'q2_deg': 0.136693, 'q3_m': 0.0369467,
-                'roll_deg': 0.200845, 'pitch_deg': 0.408175, 'yaw_deg': 0.323425},
+    'known': {'q1_deg': 0.0284998, 'q2_deg': 0.0443661, 'q3_m': 0.0133163,
+              'roll_deg': 0.15459, 'pitch_deg': 0.123067, 'yaw_deg': 0.338093},
+    'unknown': {'q1_deg': 0.0845349, 'q2_deg': 0.136036, 'q3_m': 0.0368002,
+                'roll_deg': 0.293375, 'pitch_deg': 0.396647, 'yaw_deg': 0.215208},
 }
 #: Estimates missing at the start: the horizon runs the default fusion lag behind the IMU.
 LAG_SAMPLES = round(EstimatorSettings.load().fusion_lag_s * 100)

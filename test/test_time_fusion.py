@@ -125,8 +125,10 @@ def test_synchronous_ideal_sensors_meet_the_bounds_after_settling(ideal):
     rms = settled_rms(ideal)
     for key, bound in BOUNDS.items():
         assert rms[key] <= bound, (key, rms[key])
-    # The settling time is needed for q3 alone: its whole-run RMS is above the bound.
-    assert rms_errors(ideal.series, ideal.truth)['q3_m'] > BOUNDS['q3_m']
+    # The settling time was needed for q3 alone while the filter started with q3
+    # independent of the tilt; started with the initialisation map's covariance, its
+    # whole-run RMS is inside the bound too (1.1 mm).
+    assert rms_errors(ideal.series, ideal.truth)['q3_m'] <= BOUNDS['q3_m']
 
 
 @pytest.mark.parametrize('phase_ms', sorted(PHASES_MS))
