@@ -54,9 +54,16 @@ def test_seville_s_field_at_trondheim_is_an_error_the_diagnostics_name(flight):
                  'wmm.latitude_deg': 37.41, 'wmm.longitude_deg': -5.99, 'wmm.altitude_m': 0.0,
                  'wmm.decimal_year': 2012.5}
     summary = score(replay(flight, EstimatorSettings.load(CONFIG, overrides)))
-    assert summary['rms']['yaw_deg'] > 3.0 and summary['rms']['roll_deg'] > 1.0
+    # the yaw pays (5.3 deg); the roll no longer (0.25 deg, above 1 deg while the filter
+    # started with a 5 deg tilt sigma that the wrong field's inclination then pulled)
+    assert summary['rms']['yaw_deg'] > 3.0
     assert summary['health']['error'] > 0.05
-    assert summary['nis']['magnetometer']['mean'] > 4.0
+    # its tilt known to the accelerometer's noise, the filter gates every magnetometer
+    # sample (before: fused with a mean NIS above 4) and says so
+    assert 'magnetometer' not in summary['nis']
+    # (on 2985 of the 2994 estimates of the 30 s)
+    assert summary['health']['reasons']['magnetometer: # rejected by the innovation gate'] \
+        > 2500
 
 
 def test_the_frd_imu_left_unconfigured_never_initialises(flight, capsys):
