@@ -563,7 +563,6 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'numpy (never loads numba), or auto (numba when importable); the environment '
        'variable TETHERED_UKF_KERNEL overrides it (tethered_ukf/srukf_kernel.py)',
        choices=('auto', 'numpy', 'numba'), read_only=True),
-    # Initial standard deviations of the state (the initial covariance, diagonal).
     # Fault handling (README "Faults"): innovation gates, lock-out resets, IMU and bias
     # plausibility, the integrity monitor.
     *(_p(f'gating.{sensor}_nis_gate', 25.0,
@@ -614,6 +613,9 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
          'until it changes (counted, WARN); 0 turns the check off', 's', low=0.0,
          high=600.0)
       for sensor, stuck in (('encoders', 0.25), ('altimeter', 0.0), ('magnetometer', 1.0))),
+    # Initial standard deviations of the state: the velocity's and the biases' at a start
+    # (the rest is the initialisation map's, tethered_ukf/initialisation.py), all of a
+    # set_state, the yaw's without the magnetometer and q3's without the altimeter.
     _p('initial.tether_angle_deg', 2.0, 'Initial sigma of q1, q2', 'deg', low=1e-3, high=90.0),
     _p('initial.tether_length_m', 0.5, 'Initial sigma of q3', 'm', low=1e-4, high=100.0),
     _p('initial.velocity_m_s', 0.5, 'Initial sigma of each velocity component', 'm/s',
