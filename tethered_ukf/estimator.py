@@ -959,7 +959,7 @@ class Estimator:
         v_platform, q_platform, known = self._platform(imu.stamp_s)
         try:
             x0, S0 = init.cold_start(s, self._accel_window, self._recent, given,
-                                     self._carried_biases, v_platform, q_platform)
+                                     self._carried_biases, v_platform, q_platform, imu)
         except (ValueError, np.linalg.LinAlgError) as exc:
             self.counts['initialisation_failures'] += 1
             self._event(imu.stamp_s, 'warn', f'cannot initialise yet: {exc}')
@@ -1020,4 +1020,3 @@ def _normalise_attitude(x: np.ndarray, rows: slice = model.Q) -> None:
     if not (math.isfinite(n) and n > 0.0):
         raise ValueError('cannot normalise a zero or non-finite quaternion')
     x[rows] /= n
-

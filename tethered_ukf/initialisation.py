@@ -35,7 +35,7 @@ cold from the map above.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 from typing import Any
 
@@ -180,12 +180,30 @@ class FirstSamples:
 
 @dataclass(frozen=True)
 class StartNoise:
-    """Per-sample noise std of the first measurements: m/s^2, T, m, rad (each (3,)/(1,)/(2,))."""
+    """
+    Per-sample noise std of the first measurements: m/s^2, T, m, rad (each (3,)/(1,)/(2,)).
+
+    ``accel_cov_m2_s4`` and ``field_cov_T2``: full (3, 3) per-sample covariances that replace
+    the accelerometer's and the magnetometer's stds when the messages gave their own
+    (``inputs.use_message_covariance``); None: the stds.
+    """
 
     accel_m_s2: np.ndarray
     field_T: np.ndarray
     range_m: float
     encoders_rad: np.ndarray
+    accel_cov_m2_s4: np.ndarray | None = None
+    field_cov_T2: np.ndarray | None = None
+
+    def with_messages(self, imu: Any, magnetometer: Any, altimeter: Any) -> StartNoise:
+        """Return this noise with the first samples' own covariances where they carry one."""
+        accel = getattr(imu, 'accel_cov_m2_s4', None)
+        field = getattr(magnetometer, 'field_cov_T2', None)
+        variance = getattr(altimeter, 'variance_m2', None)
+        if accel is None and field is None and variance is None:
+            return self
+        return replace(self, accel_cov_m2_s4=accel, field_cov_T2=field,
+                       range_m=self.range_m if variance is None else math.sqrt(variance))
 
     @classmethod
     def from_settings(cls, settings: Any) -> StartNoise:
@@ -264,6 +282,10 @@ def start_inputs_covariance(first: FirstSamples, noise: StartNoise,
                           * np.ones(2)))
     C = np.zeros((Z_SIZE, Z_SIZE))
     C[:9, :9] = np.diag(var)
+    if noise.accel_cov_m2_s4 is not None:
+        C[0:3, 0:3] = np.asarray(noise.accel_cov_m2_s4) / max(first.accel_count, 1)
+    if noise.field_cov_T2 is not None:
+        C[3:6, 3:6] = noise.field_cov_T2
     C[9:, 9:] = bias_covariance
     return C
 
@@ -300,7 +322,8 @@ def initial_state(first: FirstSamples, biases: np.ndarray, bias_covariance: np.n
 def cold_start(settings: Any, accel_window: Sequence[np.ndarray], recent: Mapping[str, Sample],
                given: tuple[np.ndarray, np.ndarray] | None,
                carried: tuple[np.ndarray, np.ndarray] | None, platform_velocity_enu_m_s:
-               np.ndarray, platform_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+               np.ndarray, platform_quat: np.ndarray,
+               imu: Any = None) -> tuple[np.ndarray, np.ndarray]:
     """
     Return the estimator's first ``x0`` and ``S0`` from its first samples.
 
@@ -321,6 +344,10 @@ def cold_start(settings: Any, accel_window: Sequence[np.ndarray], recent: Mappin
         ``initial.*``).
     platform_velocity_enu_m_s, platform_quat
         vS (the first velocity) and qS.
+    imu
+        The IMU sample of the start: its accelerometer covariance, and the magnetometer's
+        and the altimeter's in ``recent``, replace the configured noise where the messages
+        gave their own (``inputs.use_message_covariance``).
 
     Raises
     ------
@@ -342,8 +369,8 @@ def cold_start(settings: Any, accel_window: Sequence[np.ndarray], recent: Mappin
                          None if alt is None else alt.range_m,
                          np.asarray(platform_velocity_enu_m_s, dtype=float), platform_quat,
                          s.initial_yaw_rad, s.initial_tether_length_m)
-    return initial_state(first, biases, bias_cov, StartNoise.from_settings(s), s.model,
-                         s.initial_std)
+    noise = StartNoise.from_settings(s).with_messages(imu, mag, alt)
+    return initial_state(first, biases, bias_cov, noise, s.model, s.initial_std)
 
 
 class WarmStart:
