@@ -406,7 +406,7 @@ class FilterTuning:
 
     @classmethod
     def from_settings(cls, settings: Any) -> FilterTuning:
-        """Take the tuning of :class:`tethered_ukf.estimator.EstimatorSettings` (known mode)."""
+        """Take the tuning of :class:`tethered_ukf.settings.EstimatorSettings` (known mode)."""
         init = np.asarray(settings.initial_std, dtype=float)
         # the quaternion block's std is half the attitude's (estimator notes)
         error = np.concatenate((init[0:6], np.full(3, 2.0 * init[6]), init[10:19]))

@@ -207,7 +207,7 @@ class StartNoise:
 
     @classmethod
     def from_settings(cls, settings: Any) -> StartNoise:
-        """Take the noise an :class:`tethered_ukf.estimator.EstimatorSettings` assumes."""
+        """Take the noise an :class:`tethered_ukf.settings.EstimatorSettings` assumes."""
         sn = np.asarray(settings.measurement_noise_std, dtype=float)
         # the model's accelerometer noise is a density: per-sample std = density / sqrt(dt)
         accel = np.asarray(settings.process_noise_std, dtype=float)[model.NA] \
@@ -330,7 +330,7 @@ def cold_start(settings: Any, accel_window: Sequence[np.ndarray], recent: Mappin
     Parameters
     ----------
     settings
-        The :class:`tethered_ukf.estimator.EstimatorSettings`.
+        The :class:`tethered_ukf.settings.EstimatorSettings`.
     accel_window
         The accelerometer samples to average (m/s^2), at least one.
     recent
