@@ -65,6 +65,7 @@ from . import initialisation as init
 from . import model
 from . import quaternion as quat
 from . import srukf_kernel
+from . import validation
 from .fusion import MEASUREMENT_ROWS
 from .horizon import FusionHorizon, Interval, TimeJump
 from .initialisation import attitude_from_gravity_and_field, tether_length_from_altimeter
@@ -81,9 +82,6 @@ from .srukf import SquareRootUKF
 __all__ = ['Estimate', 'Estimator', 'EstimatorSettings', 'Event', 'FaultSettings',
            'MEASUREMENT_ROWS']
 
-_G0 = 9.80665
-_DEG = math.pi / 180.0
-
 
 @dataclass(frozen=True)
 class Event:
@@ -94,12 +92,6 @@ class Event:
     message: str
 
 
-#: Plausibility limits of raw samples (beyond any sensor of this class: 16 g, 2000 deg/s).
-_ACCEL_LIMIT_M_S2 = 16.0 * _G0
-_GYRO_LIMIT_RAD_S = 2000.0 * _DEG
-_FIELD_LIMITS_T = (5e-6, 5e-4)
-#: A platform faster than this (a ship, a truck: tens of m/s) is a corrupt message.
-_PLATFORM_SPEED_LIMIT_M_S = 1000.0
 #: A sub-step shorter than this cannot be predicted over (samples of one instant).
 _MIN_STEP_S = 1e-6
 #: The platform velocity and attitude while the motion is unknown. Never written, but left
@@ -333,15 +325,15 @@ class Estimator:
         :attr:`rejected`. Returns whether the sample was accepted.
         """
         if isinstance(sample, ImuSample):
-            sensor, reason = 'imu', self._check_imu(sample)
+            sensor, reason = 'imu', validation.check_imu(sample)
         elif isinstance(sample, EncoderSample):
-            sensor, reason = 'encoders', self._check_encoders(sample)
+            sensor, reason = 'encoders', validation.check_encoders(sample)
         elif isinstance(sample, MagnetometerSample):
-            sensor, reason = 'magnetometer', self._check_field(sample)
+            sensor, reason = 'magnetometer', validation.check_field(sample)
         elif isinstance(sample, AltimeterSample):
-            sensor, reason = 'altimeter', self._check_range(sample)
+            sensor, reason = 'altimeter', validation.check_range(sample)
         elif isinstance(sample, PlatformSample):
-            sensor, reason = 'platform', self._check_platform(sample)
+            sensor, reason = 'platform', validation.check_platform(sample)
             if reason is None:
                 q = np.array(sample.quat, dtype=float)
                 _normalise_attitude(q, slice(0, 4))
@@ -411,74 +403,6 @@ class Estimator:
             # when the stream went on, at most the largest gap that is not a jump).
             gap = min(newest.stamp_s - old.stamp_s + 1.0 / s.rate_hz, s.max_imu_gap_s)
             self._warm = init.WarmStart(ukf, gap, self._model, s.faults.nis_gate, needed)
-
-    @staticmethod
-    def _finite(*values: Any) -> bool:
-        return all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in values)
-
-    @staticmethod
-    def _floats3(value: Any) -> list[float] | None:
-        """Return the three components of a vector as floats, or None if it is not (3,)."""
-        a = np.asarray(value, dtype=float)
-        return a.tolist() if a.shape == (3,) else None
-
-    def _check_imu(self, s: ImuSample) -> str | None:
-        # on floats: every IMU sample, where a dozen numpy calls on (3,) cost 15 us
-        a, w = self._floats3(s.accel_m_s2), self._floats3(s.gyro_rad_s)
-        if a is None or w is None:
-            return 'wrong shape'
-        if not all(map(math.isfinite, a + w)):
-            return 'non-finite'
-        # A component beyond the limit is out of range before its norm could overflow.
-        if (max(map(abs, a)) > _ACCEL_LIMIT_M_S2 or max(map(abs, w)) > _GYRO_LIMIT_RAD_S
-                or math.hypot(*a) > _ACCEL_LIMIT_M_S2
-                or math.hypot(*w) > _GYRO_LIMIT_RAD_S):
-            return 'out of range'
-        return None
-
-    def _check_encoders(self, s: EncoderSample) -> str | None:
-        try:
-            q1, q2 = float(s.q1_rad), float(s.q2_rad)
-        except (TypeError, ValueError):
-            return 'non-finite' if not self._finite(s.q1_rad, s.q2_rad) else 'wrong shape'
-        if not (math.isfinite(q1) and math.isfinite(q2)):
-            return 'non-finite'
-        if abs(q1) > math.pi or abs(q2) >= 0.5 * math.pi:
-            return 'out of range'
-        return None
-
-    def _check_field(self, s: MagnetometerSample) -> str | None:
-        b = self._floats3(s.field_T)
-        if b is None:
-            return 'wrong shape'
-        if not all(map(math.isfinite, b)):
-            return 'non-finite'
-        if (max(map(abs, b)) > _FIELD_LIMITS_T[1]
-                or not _FIELD_LIMITS_T[0] <= math.hypot(*b) <= _FIELD_LIMITS_T[1]):
-            return 'out of range'
-        return None
-
-    def _check_range(self, s: AltimeterSample) -> str | None:
-        if math.isnan(s.range_m):
-            return 'non-finite'
-        # +-inf is REP-117's "no return" (too close, or nothing in range): out of range.
-        if not (max(s.min_range_m, 0.0) <= s.range_m <= s.max_range_m) or s.range_m <= 0.0:
-            return 'out of range'
-        return None
-
-    def _check_platform(self, s: PlatformSample) -> str | None:
-        v, q = np.asarray(s.velocity_enu_m_s, dtype=float), np.asarray(s.quat, dtype=float)
-        if v.shape != (3,) or q.shape != (4,):
-            return 'wrong shape'
-        # in floats, like the other checks (every platform sample)
-        vs, qs = v.tolist(), q.tolist()
-        if not all(map(math.isfinite, vs + qs)):
-            return 'non-finite'
-        if max(map(abs, qs)) > 1.5 or not 0.5 <= math.sqrt(sum(c * c for c in qs)) <= 1.5:
-            return 'not a unit quaternion'
-        if max(map(abs, vs)) > _PLATFORM_SPEED_LIMIT_M_S:
-            return 'out of range'
-        return None
 
     # -- platform motion ------------------------------------------------------------------
     def _platform(self, stamp_s: float) -> tuple[np.ndarray, np.ndarray, bool]:
