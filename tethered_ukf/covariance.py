@@ -21,7 +21,7 @@ positive definite (Cholesky fails) is *rejected*: the configured noise is used, 
 converter counts it and warns once per sensor (``tethered_ukf/mounting.py``). A valid
 covariance is rotated into base_link with the sensor's mounting (``R C R^T``) and carried
 in the sample; the estimator builds that fusion's noise factor from it
-(:mod:`tethered_ukf.estimator`).
+(:mod:`tethered_ukf.noise`).
 """
 
 from __future__ import annotations

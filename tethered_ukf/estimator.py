@@ -63,6 +63,7 @@ import numpy as np
 from . import fusion
 from . import initialisation as init
 from . import model
+from . import noise
 from . import quaternion as quat
 from . import srukf_kernel
 from . import validation
@@ -160,63 +161,13 @@ class Estimator:
         """Adopt the noise of ``settings`` (run-time change); the state is kept."""
         self.settings = settings
         if self._ukf is not None:
-            self._ukf.Sv = self._process_noise(self._sv_known)
-            self._ukf.Sn = np.diag(settings.measurement_noise_std)
-
-    def _process_noise(self, platform_known: bool) -> np.ndarray:
-        s = self.settings
-        return np.diag(s.process_noise_std if platform_known
-                       else s.process_noise_std_unknown_platform)
-
-    def _held_process_noise(self, dt_s: float) -> np.ndarray:
-        """Sv for a held IMU sample: its values were not measured (per-sample std)."""
-        f, std = self.settings.faults, np.diag(self._process_noise(self._sv_known)).copy()
-        # density = per-sample std * sqrt(dt) (tethered_ukf.model's noise convention)
-        std[model.NA] = np.maximum(std[model.NA], f.held_accel_std_m_s2 * math.sqrt(dt_s))
-        std[model.NG] = np.maximum(std[model.NG], f.held_gyro_std_rad_s * math.sqrt(dt_s))
-        return np.diag(std)
-
-    def _message_process_noise(self, imu: ImuSample, known: bool) -> np.ndarray | None:
-        """
-        Return Sv from an IMU sample's own covariances, or None (the configured noise).
-
-        A per-sample covariance ``C`` is the density covariance ``C / rate`` (the model's
-        noise convention, as ``noise.gyro_rms_deg_s`` is converted); with the platform
-        motion unknown the accelerometer block keeps the platform's density added.
-        """
-        accel, gyro = imu.accel_cov_m2_s4, imu.gyro_cov_rad2_s2
-        if accel is None and gyro is None:
-            return None
-        s = self.settings
-        sv = self._process_noise(known)
-        if accel is not None:
-            extra = (s.process_noise_std_unknown_platform[model.NA] ** 2
-                     - s.process_noise_std[model.NA] ** 2) if not known else np.zeros(3)
-            sv[model.NA, model.NA] = np.linalg.cholesky(accel / s.rate_hz + np.diag(extra))
-        if gyro is not None:
-            sv[model.NG, model.NG] = np.linalg.cholesky(gyro / s.rate_hz)
-        return sv
-
-    def _message_measurement_noise(self, batch: fusion.Batch) -> np.ndarray | None:
-        """Return Sn from a batch's samples' own covariances, or None (the configured)."""
-        sn = None
-        for _, sample in batch.samples:
-            field = getattr(sample, 'field_cov_T2', None)
-            variance = getattr(sample, 'variance_m2', None)
-            if field is None and variance is None:
-                continue
-            if sn is None:
-                sn = np.diag(self.settings.measurement_noise_std)
-            if field is not None:
-                sn[model.N_MAG, model.N_MAG] = np.linalg.cholesky(field)
-            else:
-                sn[model.N_ALT, model.N_ALT] = math.sqrt(variance)
-        return sn
+            self._ukf.Sv = noise.process_noise(self.settings, self._sv_known)
+            self._ukf.Sn = noise.measurement_noise(settings)
 
     def _use_process_noise(self, platform_known: bool) -> None:
         """Switch Sv when the platform motion becomes known or unknown."""
         if platform_known != self._sv_known:
-            self._ukf.Sv = self._process_noise(platform_known)
+            self._ukf.Sv = noise.process_noise(self.settings, platform_known)
             self._sv_known = platform_known
 
     def reset(self, reason: str = 'requested') -> None:
@@ -507,10 +458,10 @@ class Estimator:
         steps = fusion.batches(start, imu.stamp_s, aiding)
         if len(steps) > 1:
             self.counts['split_steps'] += len(steps) - 1
-        ukf = self._ukf
-        own_sv = None if imu.held else self._message_process_noise(imu, known)
+        ukf, s = self._ukf, self.settings
+        own_sv = None if imu.held else noise.message_process_noise(s, imu, known)
         if imu.held:
-            ukf.Sv = self._held_process_noise(dt)
+            ukf.Sv = noise.held_process_noise(s, self._sv_known, dt)
         elif own_sv is not None:
             ukf.Sv = own_sv
         try:
@@ -519,7 +470,7 @@ class Estimator:
                     for sensor, _ in batch.samples:
                         self.rejected[(sensor, 'superseded (same instant)')] += 1
                     continue
-                own_sn = self._message_measurement_noise(batch)
+                own_sn = noise.message_measurement_noise(s, batch)
                 if own_sn is not None:
                     ukf.Sn = own_sn
                 process = model.ProcessInput.trusted(
@@ -539,7 +490,7 @@ class Estimator:
                     ukf.commit(prediction)
                     self.counts['time_updates_only'] += 1
                 if own_sn is not None:
-                    ukf.Sn = np.diag(self.settings.measurement_noise_std)
+                    ukf.Sn = noise.measurement_noise(s)
                 x = ukf.x.copy()
                 _normalise_attitude(x)
                 self._limit_biases(x, imu.stamp_s)
@@ -552,7 +503,7 @@ class Estimator:
             self.reset(f'filter failure: {exc}')
             return None
         if imu.held or own_sv is not None:
-            ukf.Sv = self._process_noise(self._sv_known)
+            ukf.Sv = noise.process_noise(s, self._sv_known)
         self.counts['steps'] += 1
         self._filter_imu = imu
         for sensor, since in list(self._gated_since.items()):
@@ -702,8 +653,8 @@ class Estimator:
             self._carried_biases = None
             self.counts['biases_carried'] += 1
         self._sv_known = known
-        self._start(SquareRootUKF(x0, S0, self._process_noise(known),
-                                  np.diag(s.measurement_noise_std), s.alpha, s.beta, s.kappa),
+        self._start(SquareRootUKF(x0, S0, noise.process_noise(s, known),
+                                  noise.measurement_noise(s), s.alpha, s.beta, s.kappa),
                     imu, how)
 
     def _start(self, ukf: SquareRootUKF, imu: ImuSample, how: str) -> None:
@@ -731,7 +682,7 @@ class Estimator:
             self._warm = None
             return True
         ukf = self._warm.ukf
-        ukf.Sv = self._process_noise(known)
+        ukf.Sv = noise.process_noise(self.settings, known)
         self._sv_known = known
         self._carried_biases = None
         self.counts['warm_starts'] += 1

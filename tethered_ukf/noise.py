@@ -1,0 +1,96 @@
+"""
+The SR-UKF's noise factors: the process noise ``Sv`` and measurement noise ``Sn`` of a step.
+
+Square roots of the covariances, in the units of :mod:`tethered_ukf.model` (process noise
+as densities: m/s^2/sqrt(Hz), rad/s/sqrt(Hz), bias walks per sqrt(s); measurement noise
+in rad, m, T), built from :class:`tethered_ukf.settings.EstimatorSettings`:
+
+* :func:`process_noise`: the configured ``Sv``, with the platform's acceleration added to
+  the accelerometer rows while the platform motion is unknown (README "The filter",
+  ``noise.platform_accel_density_m_s2_rthz``);
+* :func:`held_process_noise`: ``Sv`` for a held IMU sample, whose values were not
+  measured (``imu.held_*_std``, README "Faults");
+* :func:`message_process_noise`, :func:`message_measurement_noise`: ``Sv`` and ``Sn``
+  from the samples' own covariances, when ``inputs.use_message_covariance`` put them in
+  the samples (README "Input covariances"; the messages' covariances are checked in
+  :mod:`tethered_ukf.covariance`);
+* :func:`measurement_noise`: the configured ``Sn``.
+
+:class:`tethered_ukf.estimator.Estimator` chooses one per step. Imports no rclpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import model
+from .fusion import Batch
+from .samples import ImuSample
+from .settings import EstimatorSettings
+
+__all__ = ['held_process_noise', 'measurement_noise', 'message_measurement_noise',
+           'message_process_noise', 'process_noise']
+
+
+def process_noise(settings: EstimatorSettings, platform_known: bool) -> np.ndarray:
+    """Return the configured Sv (15, 15), for the platform motion known or unknown."""
+    s = settings
+    return np.diag(s.process_noise_std if platform_known
+                   else s.process_noise_std_unknown_platform)
+
+
+def measurement_noise(settings: EstimatorSettings) -> np.ndarray:
+    """Return the configured Sn (6, 6): encoders rad, altimeter m, magnetometer T."""
+    return np.diag(settings.measurement_noise_std)
+
+
+def held_process_noise(settings: EstimatorSettings, platform_known: bool,
+                       dt_s: float) -> np.ndarray:
+    """Return Sv for a held IMU sample over ``dt_s`` s: its values were not measured."""
+    f, std = settings.faults, np.diag(process_noise(settings, platform_known)).copy()
+    # density = per-sample std * sqrt(dt) (tethered_ukf.model's noise convention)
+    std[model.NA] = np.maximum(std[model.NA], f.held_accel_std_m_s2 * math.sqrt(dt_s))
+    std[model.NG] = np.maximum(std[model.NG], f.held_gyro_std_rad_s * math.sqrt(dt_s))
+    return np.diag(std)
+
+
+def message_process_noise(settings: EstimatorSettings, imu: ImuSample,
+                          known: bool) -> np.ndarray | None:
+    """
+    Return Sv from an IMU sample's own covariances, or None (the configured noise).
+
+    A per-sample covariance ``C`` is the density covariance ``C / rate`` (the model's
+    noise convention, as ``noise.gyro_rms_deg_s`` is converted); with the platform
+    motion unknown the accelerometer block keeps the platform's density added.
+    """
+    accel, gyro = imu.accel_cov_m2_s4, imu.gyro_cov_rad2_s2
+    if accel is None and gyro is None:
+        return None
+    s = settings
+    sv = process_noise(settings, known)
+    if accel is not None:
+        extra = (s.process_noise_std_unknown_platform[model.NA] ** 2
+                 - s.process_noise_std[model.NA] ** 2) if not known else np.zeros(3)
+        sv[model.NA, model.NA] = np.linalg.cholesky(accel / s.rate_hz + np.diag(extra))
+    if gyro is not None:
+        sv[model.NG, model.NG] = np.linalg.cholesky(gyro / s.rate_hz)
+    return sv
+
+
+def message_measurement_noise(settings: EstimatorSettings, batch: Batch) -> np.ndarray | None:
+    """Return Sn from a batch's samples' own covariances, or None (the configured)."""
+    sn = None
+    for _, sample in batch.samples:
+        field = getattr(sample, 'field_cov_T2', None)
+        variance = getattr(sample, 'variance_m2', None)
+        if field is None and variance is None:
+            continue
+        if sn is None:
+            sn = measurement_noise(settings)
+        if field is not None:
+            sn[model.N_MAG, model.N_MAG] = np.linalg.cholesky(field)
+        else:
+            sn[model.N_ALT, model.N_ALT] = math.sqrt(variance)
+    return sn
