@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from . import fusion
+from . import gating
 from . import initialisation as init
 from . import model
 from . import noise
@@ -68,8 +69,8 @@ from . import quaternion as quat
 from . import srukf_kernel
 from . import validation
 from .fusion import MEASUREMENT_ROWS
+from .gating import InnovationGates
 from .horizon import FusionHorizon, Interval, TimeJump
-from .initialisation import attitude_from_gravity_and_field, tether_length_from_altimeter
 from .integrity import IntegrityMonitor
 from .outputs import describe, Estimate, OutputPredictor
 from .plausibility import ImuPlausibility, StuckSensor
@@ -152,6 +153,7 @@ class Estimator:
                                           f.implausible_confirm)
         self.integrity = IntegrityMonitor(f.window_s, f.nis_warn, f.nis_error, {
             s: t for s, t in f.stale_s.items() if s not in settings.switched_off})
+        self._gates = InnovationGates(self.integrity, self.rejected)
         # Across resets (a stuck sensor must not initialise the filter), not time jumps.
         self._stuck = {sensor: StuckSensor(f.stuck_s[sensor]) for sensor in AIDING}
         self.reset('start')
@@ -179,8 +181,7 @@ class Estimator:
         self._accel_window: deque[np.ndarray] = deque(maxlen=20)
         self._output.clear()
         self._last_estimate = None
-        self._gated_since: dict[str, float] = {}
-        self._gated_sample: dict[str, Sample] = {}
+        self._gates.clear()
         self._carried_biases: tuple[np.ndarray, np.ndarray] | None = None
         self._given_state: tuple[np.ndarray, np.ndarray] | None = None
         self._warm: init.WarmStart | None = None
@@ -482,7 +483,8 @@ class Estimator:
                 parts = fusion.measurement_parts(batch, start, q_platform)
                 mp = None
                 if parts:
-                    mp, parts = self._gate(prediction, parts, batch, imu, nis)
+                    mp, parts = self._gates.gate(ukf, self._model, prediction, parts, batch,
+                                                 s.faults.nis_gate, nis)
                 if mp is not None:
                     ukf.update(mp, np.concatenate([p.y for p in parts]))
                     innovation = ukf.innovation.copy()
@@ -493,7 +495,9 @@ class Estimator:
                     ukf.Sn = noise.measurement_noise(s)
                 x = ukf.x.copy()
                 _normalise_attitude(x)
-                self._limit_biases(x, imu.stamp_s)
+                if gating.limit_biases(x, s.faults.bias_limits):
+                    self.counts['bias_limited'] += 1
+                    self.integrity.hold('a bias estimate is at its limit', imu.stamp_s)
                 ukf.x = x
                 if not (np.isfinite(x).all() and np.isfinite(ukf.S).all()):
                     raise ValueError('non-finite state')
@@ -506,10 +510,21 @@ class Estimator:
             ukf.Sv = noise.process_noise(s, self._sv_known)
         self.counts['steps'] += 1
         self._filter_imu = imu
-        for sensor, since in list(self._gated_since.items()):
-            if imu.stamp_s - since > self.settings.faults.reset_after_s[sensor]:
-                self._reset_observed(sensor, imu)
+        for sensor in self._gates.locked_out(imu.stamp_s, s.faults.reset_after_s):
+            self._reset_observed(sensor, imu)
         return nis, innovation
+
+    def _reset_observed(self, sensor: str, imu: ImuSample) -> None:
+        """Reset the states ``sensor`` observes to its gated-out sample (gating.reset_observed)."""
+        sample = self._gates.release(sensor)
+        _, q_platform, _ = self._platform_inputs(bool(self._platform_known))
+        if not gating.reset_observed(self._ukf, sensor, sample, imu.accel_m_s2, q_platform,
+                                     self.settings):
+            return
+        self.counts[f'{sensor}_resets'] += 1
+        message = f'{sensor} gated out for too long: the states it observes reset to it'
+        self.integrity.hold(message, imu.stamp_s)
+        self._event(imu.stamp_s, 'warn', message)
 
     def _is_stuck(self, sensor: str, sample: Sample) -> bool:
         """Judge a released sample in stamp order; a stuck one is counted and reported."""
@@ -527,104 +542,12 @@ class Estimator:
                             'refused until it changes', sample.stamp_s)
         return True
 
-    def _gate(self, prediction: Any, parts: list, batch: fusion.Batch, imu: ImuSample,
-              nis: dict[str, float]) -> tuple[Any, list]:
-        """
-        Predict ``parts``, drop those beyond their innovation gate; return what to fuse.
-
-        Each sensor's NIS is judged in its own rows of the stacked prediction; a gated
-        sensor is counted, reported to the integrity monitor and left out (the prediction
-        is made again without it). Returns ``(prediction, parts)`` or ``(None, [])``.
-        """
-        ukf, gates = self._ukf, self.settings.faults.nis_gate
-        mp = ukf.predict_measurement(prediction, fusion.stacked_h(self._model, prediction,
-                                                                  parts))
-        y = np.concatenate([p.y for p in parts])
-        kept, row = [], 0
-        for part in parts:
-            size = MEASUREMENT_ROWS[part.sensor]
-            value = mp.nis(y, slice(row, row + size))
-            row += size
-            sample = next(s for n, s in batch.samples if n == part.sensor)
-            stamp = sample.stamp_s
-            gate = gates[part.sensor]
-            fused = not (gate > 0.0 and value > gate)
-            self.integrity.predicted(part.sensor, stamp, value / size, fused)
-            if fused:
-                nis[part.sensor] = value
-                kept.append(part)
-                self._gated_since.pop(part.sensor, None)
-            else:
-                self.rejected[(part.sensor, 'innovation gate')] += 1
-                self._gated_since.setdefault(part.sensor, stamp)
-                self._gated_sample[part.sensor] = sample
-        if len(kept) == len(parts):
-            return mp, parts
-        if not kept:
-            return None, []
-        return ukf.predict_measurement(prediction, fusion.stacked_h(self._model, prediction,
-                                                                    kept)), kept
-
     def _bias_estimate(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Return the running filter's biases and their covariance, or None."""
         if self._ukf is None:
             return None
         rows = slice(model.BA.start, model.BM.stop)
         return self._ukf.x[rows].copy(), self._ukf.P[rows, rows].copy()
-
-    def _limit_biases(self, x: np.ndarray, stamp_s: float) -> None:
-        """Hold the bias estimates within their limits (reported when they reach them)."""
-        limits = self.settings.faults.bias_limits
-        biases = x[model.BA.start:model.BM.stop]
-        if (np.abs(biases) > limits).any():
-            x[model.BA.start:model.BM.stop] = np.clip(biases, -limits, limits)
-            self.counts['bias_limited'] += 1
-            self.integrity.hold('a bias estimate is at its limit', stamp_s)
-
-    def _reset_observed(self, sensor: str, imu: ImuSample) -> None:
-        """
-        Reset the states ``sensor`` observes to its latest (gated-out) measurement.
-
-        Encoders: q1, q2. Altimeter: q3 (eqs. 49-50 inverted). Magnetometer: yaw (the
-        tilt kept) and the magnetometer bias. The other states and their correlations with
-        the reset ones are dropped; the reset block gets its initial covariance.
-        """
-        sample = self._gated_sample.pop(sensor)
-        self._gated_since.pop(sensor, None)
-        ukf, s = self._ukf, self.settings
-        x = ukf.x.copy()
-        if sensor == 'encoders':
-            rows = np.r_[model.P][:2]
-            x[rows] = [sample.q1_rad, sample.q2_rad]
-        elif sensor == 'altimeter':
-            rows = np.array([2])
-            _, q_platform, _ = self._platform_inputs(bool(self._platform_known))
-            try:
-                x[2] = tether_length_from_altimeter(sample.range_m, x[0], x[1], x[model.Q],
-                                                    q_platform, s.model)
-            except ValueError:
-                return
-        else:
-            rows = np.r_[np.r_[model.Q], np.r_[model.BM]]
-            try:
-                q = attitude_from_gravity_and_field(imu.accel_m_s2, sample.field_T,
-                                                    s.model.earth_field_enu_T)
-            except ValueError:
-                return
-            roll, pitch, _ = quat.euler_from_quaternion(x[model.Q])
-            x[model.Q] = quat.quaternion_from_euler(roll, pitch,
-                                                    quat.euler_from_quaternion(q)[2])
-            x[model.BM] = 0.0
-        P = ukf.P
-        P[rows, :] = 0.0
-        P[:, rows] = 0.0
-        P[rows, rows] = s.initial_std[rows] ** 2
-        ukf.x = x
-        ukf.S = np.linalg.cholesky(P)
-        self.counts[f'{sensor}_resets'] += 1
-        message = f'{sensor} gated out for too long: the states it observes reset to it'
-        self.integrity.hold(message, imu.stamp_s)
-        self._event(imu.stamp_s, 'warn', message)
 
     def _initialise(self, imu: ImuSample, aiding: list) -> None:
         given, s = self._given_state, self.settings

@@ -1,0 +1,178 @@
+"""
+Innovation gates, the lock-out resets they lead to, and the bias limits.
+
+The fault handling of the measurement update (README "Faults", parameters ``gating.*``
+and ``limits.*``), kept apart from the filter's control flow as PX4's EKF2 keeps its
+control, fusion and reset logic in separate files:
+
+* :class:`InnovationGates`: each aiding sensor's NIS is judged against its chi^2 gate
+  (``gating.<sensor>_nis_gate``, 0: off) in its own rows of the stacked measurement
+  prediction; a gated sensor is counted (``innovation gate``), reported to the integrity
+  monitor (:mod:`tethered_ukf.integrity`) and left out of the update. The gates remember
+  since when, and with which sample, each sensor has been gated out;
+* :func:`reset_observed`: a sensor gated out for longer than
+  ``gating.<sensor>_reset_after_s`` resets the states it observes to its latest sample
+  (encoders: q1, q2; altimeter: q3; magnetometer: yaw and the magnetometer bias), so no
+  gate locks the filter out for good;
+* :func:`limit_biases`: the bias estimates held within ``limits.*``.
+
+:class:`tethered_ukf.estimator.Estimator` calls these in each step and does the counting
+of resets and the events. Imports no rclpy.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from . import fusion
+from . import model
+from . import quaternion as quat
+from .fusion import MEASUREMENT_ROWS
+from .initialisation import attitude_from_gravity_and_field, tether_length_from_altimeter
+from .integrity import IntegrityMonitor
+from .samples import Sample
+from .settings import EstimatorSettings
+from .srukf import SquareRootUKF
+
+__all__ = ['InnovationGates', 'limit_biases', 'reset_observed']
+
+
+class InnovationGates:
+    """
+    The aiding sensors' innovation gates and how long each has been gated out.
+
+    Parameters
+    ----------
+    integrity
+        The monitor every judged NIS is reported to.
+    rejected
+        The estimator's rejection counter (``rejected[(sensor, reason)]``), counted into.
+
+    """
+
+    def __init__(self, integrity: IntegrityMonitor, rejected: Counter[tuple[str, str]]) -> None:
+        self._integrity = integrity
+        self._rejected = rejected
+        # sensor -> stamp (s) of its first gated sample since it was last fused, and its
+        # latest gated sample: what a lock-out resets the states it observes to
+        self._since: dict[str, float] = {}
+        self._sample: dict[str, Sample] = {}
+
+    def clear(self) -> None:
+        """Forget the lock-outs (a filter reset)."""
+        self._since = {}
+        self._sample = {}
+
+    def gate(self, ukf: SquareRootUKF, tethered: model.TetheredHelicopterModel,
+             prediction: Any, parts: list, batch: fusion.Batch,
+             nis_gate: Mapping[str, float], nis: dict[str, float]) -> tuple[Any, list]:
+        """
+        Predict ``parts``, drop those beyond their innovation gate; return what to fuse.
+
+        Each sensor's NIS is judged in its own rows of the stacked prediction; a gated
+        sensor is counted, reported to the integrity monitor and left out (the prediction
+        is made again without it). The NIS of each fused sensor is written to ``nis``.
+        Returns ``(prediction, parts)`` or ``(None, [])``.
+        """
+        gates = nis_gate
+        mp = ukf.predict_measurement(prediction, fusion.stacked_h(tethered, prediction,
+                                                                  parts))
+        y = np.concatenate([p.y for p in parts])
+        kept, row = [], 0
+        for part in parts:
+            size = MEASUREMENT_ROWS[part.sensor]
+            value = mp.nis(y, slice(row, row + size))
+            row += size
+            sample = next(s for n, s in batch.samples if n == part.sensor)
+            stamp = sample.stamp_s
+            gate = gates[part.sensor]
+            fused = not (gate > 0.0 and value > gate)
+            self._integrity.predicted(part.sensor, stamp, value / size, fused)
+            if fused:
+                nis[part.sensor] = value
+                kept.append(part)
+                self._since.pop(part.sensor, None)
+            else:
+                self._rejected[(part.sensor, 'innovation gate')] += 1
+                self._since.setdefault(part.sensor, stamp)
+                self._sample[part.sensor] = sample
+        if len(kept) == len(parts):
+            return mp, parts
+        if not kept:
+            return None, []
+        return ukf.predict_measurement(prediction, fusion.stacked_h(tethered, prediction,
+                                                                    kept)), kept
+
+    def locked_out(self, stamp_s: float, reset_after_s: Mapping[str, float]) -> list[str]:
+        """Return the sensors gated out for longer than their ``reset_after_s`` at ``stamp_s``."""
+        return [sensor for sensor, since in self._since.items()
+                if stamp_s - since > reset_after_s[sensor]]
+
+    def release(self, sensor: str) -> Sample:
+        """Return the latest gated sample of ``sensor`` and end its lock-out."""
+        sample = self._sample.pop(sensor)
+        self._since.pop(sensor, None)
+        return sample
+
+
+def limit_biases(x: np.ndarray, limits: np.ndarray) -> bool:
+    """
+    Hold the bias estimates of the state ``x`` within ``limits``, in place.
+
+    ``limits`` (9,) are the accelerometer (m/s^2), gyroscope (rad/s) and magnetometer (T)
+    biases' largest magnitudes (``FaultSettings.bias_limits``). Returns whether a bias was
+    beyond them (the caller counts and reports it).
+    """
+    biases = x[model.BA.start:model.BM.stop]
+    if (np.abs(biases) > limits).any():
+        x[model.BA.start:model.BM.stop] = np.clip(biases, -limits, limits)
+        return True
+    return False
+
+
+def reset_observed(ukf: SquareRootUKF, sensor: str, sample: Sample, accel_m_s2: Any,
+                   q_platform: np.ndarray, settings: EstimatorSettings) -> bool:
+    """
+    Reset the states ``sensor`` observes to its latest (gated-out) measurement.
+
+    Encoders: q1, q2. Altimeter: q3 (eqs. 49-50 inverted, with the platform attitude
+    ``q_platform``). Magnetometer: yaw (the tilt kept; the attitude from the IMU sample's
+    ``accel_m_s2`` and the field) and the magnetometer bias. The other states and their
+    correlations with the reset ones are dropped; the reset block gets its initial
+    covariance (``settings.initial_std``). ``ukf`` is changed in place; returns False,
+    and leaves it unchanged, when the sample cannot be inverted.
+    """
+    s = settings
+    x = ukf.x.copy()
+    if sensor == 'encoders':
+        rows = np.r_[model.P][:2]
+        x[rows] = [sample.q1_rad, sample.q2_rad]
+    elif sensor == 'altimeter':
+        rows = np.array([2])
+        try:
+            x[2] = tether_length_from_altimeter(sample.range_m, x[0], x[1], x[model.Q],
+                                                q_platform, s.model)
+        except ValueError:
+            return False
+    else:
+        rows = np.r_[np.r_[model.Q], np.r_[model.BM]]
+        try:
+            q = attitude_from_gravity_and_field(accel_m_s2, sample.field_T,
+                                                s.model.earth_field_enu_T)
+        except ValueError:
+            return False
+        roll, pitch, _ = quat.euler_from_quaternion(x[model.Q])
+        x[model.Q] = quat.quaternion_from_euler(roll, pitch,
+                                                quat.euler_from_quaternion(q)[2])
+        x[model.BM] = 0.0
+    P = ukf.P
+    P[rows, :] = 0.0
+    P[:, rows] = 0.0
+    P[rows, rows] = s.initial_std[rows] ** 2
+    ukf.x = x
+    ukf.S = np.linalg.cholesky(P)
+    return True
