@@ -48,6 +48,15 @@ to the caller. A filter failure (lost positive definiteness, non-finite state) o
 confirmed jump of the IMU stamps (an outage longer than ``max_imu_gap_s``, a bag loop, a
 restarted simulator) reinitialises the filter; each reset is counted and reported as an
 event, so the estimate is never lost silently.
+
+The estimator runs the steps; their parts live in modules of their own:
+:mod:`tethered_ukf.settings` (:class:`EstimatorSettings`, :class:`FaultSettings`,
+re-exported here), :mod:`tethered_ukf.validation` (the raw-sample checks),
+:mod:`tethered_ukf.plausibility` (held IMU samples, stuck sensors),
+:mod:`tethered_ukf.noise` (each step's ``Sv`` and ``Sn``), :mod:`tethered_ukf.gating`
+(innovation gates, lock-out resets, bias limits), :mod:`tethered_ukf.initialisation`,
+:mod:`tethered_ukf.horizon`, :mod:`tethered_ukf.fusion`, :mod:`tethered_ukf.integrity`
+and :mod:`tethered_ukf.outputs` (README "Timing", "Faults", "The filter").
 """
 
 from __future__ import annotations
