@@ -305,14 +305,16 @@ def test_the_parameter_is_validated(tmp_path):
     assert EstimatorSettings.load().kernel == 'auto'
 
 
-def test_without_numba_the_step_falls_back_to_numpy_with_one_log_line():
-    # a process where numba cannot be imported (as on a machine without the fast extra)
+@pytest.mark.parametrize('mode', ['numba', 'auto'])
+def test_without_numba_the_step_falls_back_to_numpy_with_one_log_line(mode):
+    # a process where numba cannot be imported (as on a machine without the fast extra);
+    # in the default mode too, where nothing configures logging (Python prints warnings)
     code = '\n'.join((
         'import sys', "sys.modules['numba'] = None",
         'import numpy as np',
         'from tethered_ukf import srukf_kernel',
         'from tethered_ukf.estimator import Estimator, EstimatorSettings',
-        "est = Estimator(EstimatorSettings.load(overrides={'ukf.kernel': 'numba'}))",
+        f"est = Estimator(EstimatorSettings.load(overrides={{'ukf.kernel': '{mode}'}}))",
         'k = est.kernel',
         "print(k.ready, k.failed is not None, srukf_kernel.describe(k), sep='|')",
     ))

@@ -103,8 +103,6 @@ class Event:
     message: str
 
 
-#: A sub-step shorter than this cannot be predicted over (samples of one instant).
-_MIN_STEP_S = 1e-6
 #: The platform velocity and attitude while the motion is unknown. Never written, but left
 #: writable: the compiled step (tethered_ukf.srukf_kernel) is typed for writable arrays and
 #: declines read-only ones to the numpy path.
@@ -386,7 +384,7 @@ class Estimator:
         """Return vS, qS of the latest platform sample when known, else zeros, identity."""
         if known and self._platform_sample is not None:
             return self._platform_sample.velocity_enu_m_s, self._platform_sample.quat, True
-        # read-only constants: the models only read them, and the measurement inputs built
+        # constants (never written): the models only read them, and the measurement inputs built
         # on the same quaternion object are reused (fusion.measurement_parts)
         return _NO_PLATFORM_VELOCITY, _NO_PLATFORM_QUAT, False
 
@@ -476,7 +474,7 @@ class Estimator:
             ukf.Sv = own_sv
         try:
             for batch in steps:
-                if batch.end_s - start < _MIN_STEP_S:
+                if batch.end_s - start < fusion.MIN_STEP_S:
                     for sensor, _ in batch.samples:
                         self.rejected[(sensor, 'superseded (same instant)')] += 1
                     continue

@@ -42,14 +42,16 @@ from . import model
 from .samples import AltimeterSample, EncoderSample, MagnetometerSample, Sample
 from .srukf import Prediction
 
-__all__ = ['AIDING_SENSORS', 'Batch', 'MEASUREMENT_ROWS', 'MeasurementPart', 'batches',
-           'measurement_parts', 'stacked_h', 'tangent_basis']
+__all__ = ['AIDING_SENSORS', 'Batch', 'MEASUREMENT_ROWS', 'MIN_STEP_S', 'MeasurementPart',
+           'batches', 'measurement_parts', 'stacked_h', 'tangent_basis']
 
 #: The aiding sensors, in the order of their rows in a stacked measurement.
 AIDING_SENSORS = ('encoders', 'altimeter', 'magnetometer')
 #: Rows of each sensor in the measurement vector (the magnetometer in its tangent plane),
 #: which are also the degrees of freedom of its NIS.
 MEASUREMENT_ROWS = {'encoders': 2, 'altimeter': 1, 'magnetometer': 2}
+#: A sub-step shorter than this cannot be predicted over (samples of one instant), s.
+MIN_STEP_S = 1e-6
 
 
 def tangent_basis(field: np.ndarray) -> np.ndarray:

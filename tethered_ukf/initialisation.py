@@ -420,15 +420,19 @@ class WarmStart:
         dt = self.gap_s if previous is None else imu.stamp_s - previous.stamp_s
         start = imu.stamp_s - dt
         ukf = self.ukf
+        gyro_prev = np.asarray((imu if previous is None else previous).gyro_rad_s, dtype=float)
+        # the whole interval's angular acceleration, also for a split sub-step (as the
+        # estimator's steps: model.ProcessInput)
+        angular_accel = (np.asarray(imu.gyro_rad_s, dtype=float) - gyro_prev) / dt
         try:
             for batch in fusion.batches(start, imu.stamp_s, aiding):
-                if batch.end_s - start < 1e-6:
+                if batch.end_s - start < fusion.MIN_STEP_S:
                     continue
                 process = model.ProcessInput.trusted(
                     accel_m_s2=imu.accel_m_s2, gyro_rad_s=imu.gyro_rad_s,
-                    gyro_prev_rad_s=(imu if previous is None else previous).gyro_rad_s,
-                    dt_s=batch.end_s - start, platform_velocity_enu_m_s=platform_velocity_enu_m_s,
-                    platform_quat=platform_quat)
+                    gyro_prev_rad_s=gyro_prev, dt_s=batch.end_s - start,
+                    platform_velocity_enu_m_s=platform_velocity_enu_m_s,
+                    platform_quat=platform_quat, angular_accel_rad_s2=angular_accel)
                 prediction = ukf.predict(self._model.f, process)
                 parts = fusion.measurement_parts(batch, start, platform_quat)
                 if not parts:

@@ -101,9 +101,10 @@ class Kernel:
             from . import srukf_numba
         except Exception as exc:  # noqa: B902 - any failure of an optional compile: numpy
             self.failed = f'{type(exc).__name__}: {exc}'.splitlines()[0][:300]
-            level = logging.WARNING if self._required else logging.INFO
-            _log.log(level, 'tethered_ukf: the numba kernel is unavailable (%s); the SR-UKF '
-                     'runs its numpy path', self.failed)
+            # WARNING in both modes: nothing configures this logger, and Python prints
+            # nothing below WARNING; a user who installed numba must hear it is unused
+            _log.warning('tethered_ukf: the numba kernel is unavailable (%s); the SR-UKF '
+                         'runs its numpy path', self.failed)
         else:
             self._code = srukf_numba
             self.ready = True

@@ -362,7 +362,12 @@ class EstimatorNode(LifecycleNode):
                 values = {**self.values, **self._tf_values}
                 self.values, self.settings = values, EstimatorSettings.from_parameters(values)
                 self._converter = SampleConverter.from_parameters(values)
-                self.est = Estimator(self.settings)
+                # Made again with the TF's mounting; its rejections so far carried over (the
+                # diagnostics count them), and the compiled step awaited no longer than at
+                # start, never for a whole compile inside this callback.
+                waited = self.est
+                self.est = Estimator(self.settings, kernel_wait_s=KERNEL_WAIT_S)
+                self.est.rejected.update(waited.rejected)
         if self._tf_wanted:
             self.est.reject(sensor, 'mounting not in /tf_static yet')
             return False
