@@ -68,7 +68,7 @@ def test_the_loop_holds_the_tether_vertical_on_the_estimate_and_on_the_truth(run
         # about 3.1 deg (11 deg if the helicopter stayed put); it is back under 1 deg 2.6 s
         # after the move's start. On the estimate, the controller flies the estimate's
         # error: the inclination it sees is off by the attitude error (a tilt error that an
-        # accelerometer bias cancels, up to 1.9 deg in these 5 s of hover while the biases
+        # accelerometer bias cancels, up to 1.4 deg in these 5 s of hover while the biases
         # are still unobserved), and the move, which the filter does not know of, inclines
         # the tether by about 9 deg.
         final = np.degrees(r.inclination_rad[-1])
