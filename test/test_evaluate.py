@@ -136,3 +136,16 @@ def test_experiment2_closed_loop_json_and_figures(capsys, tmp_path):
     assert names == ['fig5_tether.png', 'fig6_attitude.png', 'fig_tether_inclination.png']
     assert summary['plots'] == [str(tmp_path / n) for n in names[:2]] + [
         str(tmp_path / names[2])]
+
+
+def test_experiment2_figures_mark_the_platform_move(capsys, tmp_path):
+    # 5.5 s: the first move (5 s) and the yaw step with it are in the run, as markers
+    assert main(['evaluate', '--scenario', 'experiment2', '--seeds', '1', '--jobs', '1',
+                 '--duration', '5.5', '--feedback', 'estimate', '--json', '--plots',
+                 str(tmp_path)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary['modes']['unknown']['verticality']['move_times_s'] == [5.0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        'fig5_tether.png', 'fig6_attitude.png', 'fig_tether_inclination.png']
+    assert all((tmp_path / n).stat().st_size > 10_000 for n in ('fig5_tether.png',
+                                                                  'fig6_attitude.png'))

@@ -50,7 +50,8 @@ def _inclination_figure(results: Mapping[str, ClosedLoopResult],
 
 
 def closed_loop_figures(results: Mapping[str, ClosedLoopResult],
-                        out_dir: str | os.PathLike, prefix: str = '') -> list[Path]:
+                        out_dir: str | os.PathLike, prefix: str = '',
+                        markers: Sequence[plots.Marker] | None = None) -> list[Path]:
     """
     Write Figs. 5 and 6 (if flown on the estimate) and the inclination figure.
 
@@ -62,6 +63,9 @@ def closed_loop_figures(results: Mapping[str, ClosedLoopResult],
         Directory for the PNG files (created).
     prefix
         Prepended to the file names.
+    markers
+        The scenario's moves in words (:func:`tethered_ukf.plots.scenario_markers`) for
+        Figs. 5 and 6; None: the platform moves, unnamed.
 
     Returns
     -------
@@ -73,14 +77,16 @@ def closed_loop_figures(results: Mapping[str, ClosedLoopResult],
     out.mkdir(parents=True, exist_ok=True)
     first = next(iter(results.values()))
     events = first.verticality['move_times_s']
+    if markers is None:
+        markers = tuple((float(t), 'platform move') for t in events)
     figures = []
     if 'estimate' in results:
         flown = {'unknown': results['estimate'].as_replay_result()}
         figures += [('fig5_tether.png', plots._figure(
-                        flown, 'tether', events,
+                        flown, 'tether', markers,
                         'Experiment 2 on the estimate: tether angles q1, q2 and length q3')),
                     ('fig6_attitude.png', plots._figure(
-                        flown, 'attitude', events,
+                        flown, 'attitude', markers,
                         'Experiment 2 on the estimate: roll, pitch and yaw'))]
     figures.append(('fig_tether_inclination.png', _inclination_figure(results, events)))
     written = []

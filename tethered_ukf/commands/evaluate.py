@@ -211,7 +211,9 @@ def closed_loop_seed(scenario: str, seed: int, config: str | None, ideal: bool,
             results[feedback] = r
     if plots:
         from ..closed_loop_plots import closed_loop_figures
-        out['plots'] = [str(p) for p in closed_loop_figures(results, plots)]
+        from ..plots import scenario_markers
+        markers = scenario_markers(load_scenario_parameters(scenario, length))
+        out['plots'] = [str(p) for p in closed_loop_figures(results, plots, markers=markers)]
     return out
 
 
