@@ -34,16 +34,13 @@ PUBLISHED = ('position_enu_m', 'quaternion', 'euler_rad', 'velocity_body_m_s',
              'angular_rate_body_rad_s')
 
 
-def run_estimator(duration_s: float = DURATION_S) -> dict[str, np.ndarray]:
-    """Feed the first ``duration_s`` of the shipped bag; return the estimates as arrays."""
-    settings = EstimatorSettings.load()
-    topics = input_topics(settings)
-    by_topic = {t: s for s, t in topics.items()}
+def bag_estimates(settings: EstimatorSettings, duration_s: float = DURATION_S
+                  ) -> tuple[Estimator, list]:
+    """Feed the first ``duration_s`` of the shipped bag; return the estimator and estimates."""
+    by_topic = {t: s for s, t in input_topics(settings).items()}
     joint_names = settings.parameters['encoder_joint_names']
     est = Estimator(settings)
-    stamps, states, covariances, pose, twist = [], [], [], [], []
-    published = {k: [] for k in PUBLISHED}
-    count = 0
+    estimates = []
     with bag.BagReader(BAG) as reader:
         # the replay's choice of inputs (tethered_ukf/replay.py)
         wanted = {t: m for t, m in reader.topics.items() if t in by_topic
@@ -54,18 +51,26 @@ def run_estimator(duration_s: float = DURATION_S) -> dict[str, np.ndarray]:
                 break
             sensor = by_topic[topic]
             e = feed(est, sensor, sample_from_record(sensor, record, joint_names))
-            if e is None:
-                continue
-            if count % COVARIANCE_EVERY == 0:
-                covariances.append(e.covariance)
-                pose.append(e.pose_covariance)
-                twist.append(e.twist_covariance)
-            if count % STATE_EVERY == 0:
-                stamps.append(e.stamp_s)
-                states.append(e.state)
-                for k in PUBLISHED:
-                    published[k].append(getattr(e, k))
-            count += 1
+            if e is not None:
+                estimates.append(e)
+    return est, estimates
+
+
+def run_estimator(duration_s: float = DURATION_S) -> dict[str, np.ndarray]:
+    """Return the estimates of :func:`bag_estimates` (default settings) as arrays."""
+    _, estimates = bag_estimates(EstimatorSettings.load(), duration_s)
+    stamps, states, covariances, pose, twist = [], [], [], [], []
+    published = {k: [] for k in PUBLISHED}
+    for count, e in enumerate(estimates):
+        if count % COVARIANCE_EVERY == 0:
+            covariances.append(e.covariance)
+            pose.append(e.pose_covariance)
+            twist.append(e.twist_covariance)
+        if count % STATE_EVERY == 0:
+            stamps.append(e.stamp_s)
+            states.append(e.state)
+            for k in PUBLISHED:
+                published[k].append(getattr(e, k))
     return {'stamp_s': np.array(stamps), 'state': np.array(states),
             'covariance': np.array(covariances), 'pose_covariance': np.array(pose),
             'twist_covariance': np.array(twist), **{k: np.array(v) for k, v in published.items()}}

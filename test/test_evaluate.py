@@ -147,5 +147,5 @@ def test_experiment2_figures_mark_the_platform_move(capsys, tmp_path):
     assert summary['modes']['unknown']['verticality']['move_times_s'] == [5.0]
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         'fig5_tether.png', 'fig6_attitude.png', 'fig_tether_inclination.png']
-    assert all((tmp_path / n).stat().st_size > 10_000 for n in ('fig5_tether.png',
-                                                                  'fig6_attitude.png'))
+    figures = ('fig5_tether.png', 'fig6_attitude.png')
+    assert all((tmp_path / n).stat().st_size > 10_000 for n in figures)

@@ -16,15 +16,12 @@ import sys
 
 import numpy as np
 import pytest
-from test_equality import BAG, PUBLISHED
-from tethered_ukf import bag, fusion, model, srukf_kernel
+from test_equality import bag_estimates as run_bag, PUBLISHED
+from tethered_ukf import fusion, model, srukf_kernel
 from tethered_ukf import quaternion as quat
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, load_parameters
-from tethered_ukf.conversions import sample_from_record
 from tethered_ukf.estimator import Estimator, EstimatorSettings
-from tethered_ukf.replay import input_topics
 from tethered_ukf.samples import AltimeterSample, EncoderSample, MagnetometerSample
-from tethered_ukf.scheduling import feed
 from tethered_ukf.srukf import DowndateError, SquareRootUKF
 
 pytest.importorskip('numba', reason='numba is not installed (the fast extra)')
@@ -183,26 +180,6 @@ def test_a_negative_zeroth_weight_takes_the_downdate_of_eq_18_on_both_paths(kern
         assert numpy_ukf.Wc[0] == pytest.approx(-0.25)
         compare_step(numpy_ukf, kernel_ukf, tethered.f, lambda p: tethered.h, u, y)
     assert kernel.served - served == 6 * 3
-
-
-def run_bag(settings, duration_s=15.0):
-    """Feed the first ``duration_s`` of the shipped bag; return the estimator and estimates."""
-    by_topic = {t: s for s, t in input_topics(settings).items()}
-    joint_names = settings.parameters['encoder_joint_names']
-    est = Estimator(settings)
-    estimates = []
-    with bag.BagReader(BAG) as reader:
-        wanted = {t: m for t, m in reader.topics.items() if t in by_topic
-                  and (by_topic[t] != 'platform' or settings.platform_motion != 'unknown')}
-        end_ns = reader.start_ns + int(duration_s * 1e9)
-        for topic, log_ns, record in reader.records(wanted):
-            if log_ns > end_ns:
-                break
-            sensor = by_topic[topic]
-            e = feed(est, sensor, sample_from_record(sensor, record, joint_names))
-            if e is not None:
-                estimates.append(e)
-    return est, estimates
 
 
 @pytest.mark.parametrize('platform_motion', ['known', 'unknown'])
