@@ -49,9 +49,12 @@ def test_streamed_euler_sigmas_settle_and_match_the_covariances(untruthful):
     full = EstimateSeries.from_estimates(result.estimates)
     sigma_deg = np.degrees(result.series.euler_std_rad)
     np.testing.assert_allclose(sigma_deg, np.degrees(full.euler_std_rad), rtol=1e-12)
-    # initial attitude sigma 5 deg (config/estimator.yaml), a fraction of it at 10 s:
-    # tilt from gravity, yaw from the magnetometer.
-    assert sigma_deg[0] == pytest.approx([5.0, 5.0, 5.0], rel=0.15)
+    # the start's sigmas are the initialisation map's: the tilt from gravity as good as
+    # the accelerometer bias allows (initial.accel_bias_m_s2 0.1 over g: 0.58 deg; measured
+    # 0.62), the yaw from the magnetometer through that tilt and its bias (2.4 deg); a
+    # fraction of them at 10 s.
+    assert sigma_deg[0][:2] == pytest.approx([np.degrees(0.1 / 9.81)] * 2, rel=0.15)
+    assert 1.0 < sigma_deg[0][2] < 5.0
     assert np.all(sigma_deg[-1] < 1.0) and np.all(sigma_deg[-1] > 0.01)
 
 
