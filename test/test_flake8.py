@@ -12,14 +12,25 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-from ament_flake8.main import main_with_errors
+import json
+import subprocess
+import sys
+
 import pytest
+
+_FLAKE8 = ('import json; from ament_flake8.main import main_with_errors; '
+           'rc, errors = main_with_errors(argv=[]); print(json.dumps([rc, errors]))')
 
 
 @pytest.mark.flake8
 @pytest.mark.linter
 def test_flake8():
-    rc, errors = main_with_errors(argv=[])
+    # In a fresh process: flake8 forks its checkers, and a fork of a test process where
+    # rclpy and Fast DDS have run can crash in the child and hang the pool.
+    done = subprocess.run([sys.executable, '-c', _FLAKE8], capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr
+    rc, errors = json.loads(done.stdout.strip().splitlines()[-1])
     assert rc == 0, \
         'Found %d code style errors / warnings:\n' % len(errors) + \
         '\n'.join(errors)

@@ -127,8 +127,9 @@ def test_every_topic_arrives_at_its_rate(tmp_path, listener):
     for topic, (_, _, rate) in wanted.items():
         got = ears.received[topic]
         expected = int(duration * rate)
-        # Subscribers can match a little after the start: allow a few early losses.
-        assert 0.85 * expected <= len(got) <= expected, (topic, len(got))
+        # Subscribers can match a little after the start: allow a few early losses (one
+        # of the 4 messages of a 1 Hz topic).
+        assert min(0.85 * expected, expected - 1) <= len(got) <= expected, (topic, len(got))
         stamps = np.array([s for _, s, _ in got])
         assert stamps[0] >= 1000 * 10 ** 9
         if len(stamps) > 2:
