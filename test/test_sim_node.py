@@ -201,6 +201,33 @@ def test_loop_restarts_the_scenario_with_stamps_that_keep_increasing(tmp_path, l
     assert (steps > 0).all() and (steps % 10 ** 7 == 0).all() and np.median(steps) == 10 ** 7
 
 
+def answer_clock(ears, commands, process, epoch_ns, height_at):
+    """
+    Answer each /clock with a controller command until ``process`` ends, as a controller.
+
+    ``height_at(t, first)`` gives the commanded PH height (m) at ``t`` s from the epoch, or
+    None for no command; ``first``: no command was sent yet. Return the stamps sent.
+    """
+    from nav_msgs.msg import Odometry
+    sent = []
+
+    def running():
+        got = ears.received['/clock']
+        if got and not (sent and sent[-1] == got[-1][1]):
+            stamp = got[-1][1]
+            z = height_at((stamp - epoch_ns) * 1e-9, not sent)
+            if z is not None:
+                msg = Odometry()
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10 ** 9)
+                msg.header.frame_id, msg.child_frame_id = 'tether_anchor', 'base_link'
+                msg.pose.pose.orientation.w = 1.0
+                msg.pose.pose.position.z = z
+                commands.publish(msg)
+                sent.append(stamp)
+        return process.poll() is None
+    ears.spin_while(running, 120.0)
+    return sent
+
 def test_closed_loop_holds_trim_until_the_first_command_then_flies_on_them(tmp_path, listener):
     from nav_msgs.msg import Odometry
     scenario = tmp_path / 'closed.yaml'
@@ -213,30 +240,10 @@ def test_closed_loop_holds_trim_until_the_first_command_then_flies_on_them(tmp_p
     # It waits for this IMU subscriber and for the command publisher.
     process = start('-p', f'scenario:={scenario}', '-p', 'real_time_factor:=1.0',
                     '-p', 'wait_for_subscribers:=1')
-    sent = []
-
-    def command():
-        """Answer each /clock: nothing before 1 s, the trim input, PH 1 m low from 2 s."""
-        got = ears.received['/clock']
-        if not got or (sent and sent[-1] == got[-1][1]):
-            return
-        stamp = got[-1][1]
-        t = (stamp - epoch_ns) * 1e-9
-        if t < 1.0:
-            return
-        msg = Odometry()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10 ** 9)
-        msg.header.frame_id, msg.child_frame_id = 'tether_anchor', 'base_link'
-        msg.pose.pose.orientation.w = 1.0
-        # The first is not a state: counted and not flown.
-        msg.pose.pose.position.z = float('nan') if not sent else 10.0 if t < 2.0 else 9.0
-        commands.publish(msg)
-        sent.append(stamp)
-
-    def running():
-        command()
-        return process.poll() is None
-    ears.spin_while(running, 120.0)
+    # Nothing before 1 s; the first is not a state (counted and not flown); the trim
+    # input, then PH 1 m low from 2 s.
+    sent = answer_clock(ears, commands, process, epoch_ns, lambda t, first: (
+        None if t < 1.0 else float('nan') if first else 10.0 if t < 2.0 else 9.0))
     ears.spin_while(lambda: True, 0.5)
     status, _, err = finish(process)
     assert status == 0, err
@@ -277,28 +284,9 @@ def test_closed_loop_falls_back_to_trim_when_the_commands_stop_and_flies_again(t
     # on a loaded machine (what it asserts is in simulated time).
     process = start('-p', f'scenario:={scenario}', '-p', 'real_time_factor:=0.5',
                     '-p', 'wait_for_subscribers:=1', '-p', 'command_timeout_s:=0.1')
-    sent = []
-
-    def command():
-        """Answer each /clock from 0.5 s on, except from 1.2 s to 2 s: the controller stops."""
-        got = ears.received['/clock']
-        if not got or (sent and sent[-1] == got[-1][1]):
-            return
-        stamp = got[-1][1]
-        t = (stamp - epoch_ns) * 1e-9
-        if t < 0.5 or 1.2 <= t < 2.0:
-            return
-        msg = Odometry()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10 ** 9)
-        msg.pose.pose.orientation.w = 1.0
-        msg.pose.pose.position.z = 10.0
-        commands.publish(msg)
-        sent.append(stamp)
-
-    def running():
-        command()
-        return process.poll() is None
-    ears.spin_while(running, 120.0)
+    # From 0.5 s on, except from 1.2 s to 2 s: the controller stops.
+    answer_clock(ears, commands, process, epoch_ns,
+                 lambda t, first: None if t < 0.5 or 1.2 <= t < 2.0 else 10.0)
     ears.spin_while(lambda: len(ears.received['/sim/closed_loop/flown']) < 301, 5.0)
     status, _, err = finish(process)
     assert status == 0, err
