@@ -228,6 +228,7 @@ def answer_clock(ears, commands, process, epoch_ns, height_at):
     ears.spin_while(running, 120.0)
     return sent
 
+
 def test_closed_loop_holds_trim_until_the_first_command_then_flies_on_them(tmp_path, listener):
     from nav_msgs.msg import Odometry
     scenario = tmp_path / 'closed.yaml'
