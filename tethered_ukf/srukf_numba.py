@@ -57,6 +57,15 @@ NOT_POSITIVE = 4
 PRM_SIZE = 11
 
 
+@numba.njit(inline='always', **_JIT)
+def _rotation(qw: float, qx: float, qy: float, qz: float,
+              k: float) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """Return R(q) row by row (eq. 39) of a quaternion of any norm, given k = 2 / |q|^2."""
+    return (1.0 - k * (qy * qy + qz * qz), k * (qx * qy - qw * qz), k * (qx * qz + qw * qy),
+            k * (qx * qy + qw * qz), 1.0 - k * (qx * qx + qz * qz), k * (qy * qz - qw * qx),
+            k * (qx * qz - qw * qy), k * (qy * qz + qw * qx), 1.0 - k * (qx * qx + qy * qy))
+
+
 @numba.njit(**_JIT)
 def _dot(a: np.ndarray, i: int, b: np.ndarray, r: int, start: int, stop: int) -> float:
     """Return ``a[i, start:stop] . b[r, start:stop]``, four partial sums."""
@@ -302,15 +311,7 @@ def _propagate(chi: np.ndarray, X: np.ndarray, centre: np.ndarray, prm: np.ndarr
         if not n2 > 0.0:
             return ZERO_QUATERNION
         k = 2.0 / n2                                                             # eq. 39
-        r00 = 1.0 - k * (qy * qy + qz * qz)
-        r01 = k * (qx * qy - qw * qz)
-        r02 = k * (qx * qz + qw * qy)
-        r10 = k * (qx * qy + qw * qz)
-        r11 = 1.0 - k * (qx * qx + qz * qz)
-        r12 = k * (qy * qz - qw * qx)
-        r20 = k * (qx * qz - qw * qy)
-        r21 = k * (qy * qz + qw * qx)
-        r22 = 1.0 - k * (qx * qx + qy * qy)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(qw, qx, qy, qz, k)
         a0 = (accel[0] - chi[10, j]) - chi[19, j] * inv_sqrt_dt                  # eq. 41
         a1 = (accel[1] - chi[11, j]) - chi[20, j] * inv_sqrt_dt
         a2 = (accel[2] - chi[12, j]) - chi[21, j] * inv_sqrt_dt
@@ -447,15 +448,7 @@ def measure(points, prior, noise, dX, parts, platform_quat, basis, ny, Wm, Wc, s
             if not n2 > 0.0:
                 return np.empty(0), np.empty((0, 0)), np.empty((0, 0)), ZERO_QUATERNION
             k = 2.0 / n2                                                         # eq. 39
-            r00 = 1.0 - k * (qy * qy + qz * qz)
-            r01 = k * (qx * qy - qw * qz)
-            r02 = k * (qx * qz + qw * qy)
-            r10 = k * (qx * qy + qw * qz)
-            r11 = 1.0 - k * (qx * qx + qz * qz)
-            r12 = k * (qy * qz - qw * qx)
-            r20 = k * (qx * qz - qw * qy)
-            r21 = k * (qy * qz + qw * qx)
-            r22 = 1.0 - k * (qx * qx + qy * qy)
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(qw, qx, qy, qz, k)
             if kind == 1:
                 sn1, cs1, sn2, cs2 = math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2)
                 h0 = q3 * sn2 + prm[4]
