@@ -81,13 +81,12 @@ class Kernel:
 
     """
 
-    def __init__(self, required: bool = False) -> None:
+    def __init__(self) -> None:
         self.ready = False
         self.failed: str | None = None
         self.load_s: float | None = None
         self.served = 0
         self.declined = 0
-        self._required = required
         self._code: Any = None
         self._done = threading.Event()
         self._prm: dict[int, tuple[model.ModelParameters, np.ndarray]] = {}
@@ -260,7 +259,8 @@ def _record(cls: type, **fields: Any) -> Any:
     return record
 
 
-_KERNELS: dict[bool, Kernel] = {}
+#: The process's one kernel, made when a mode first asks for it.
+_KERNEL: Kernel | None = None
 _LOCK = threading.Lock()
 
 
@@ -274,11 +274,11 @@ def kernel_for(mode: str) -> Kernel | None:
     mode = mode_from_environment(mode)
     if mode == 'numpy':
         return None
+    global _KERNEL
     with _LOCK:
-        kernel = _KERNELS.get(mode == 'numba')
-        if kernel is None:
-            kernel = _KERNELS[mode == 'numba'] = Kernel(required=mode == 'numba')
-    return kernel
+        if _KERNEL is None:
+            _KERNEL = Kernel()          # auto and numba load the same code, warn alike
+    return _KERNEL
 
 
 def describe(kernel: Kernel | None) -> str:
