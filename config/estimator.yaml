@@ -116,6 +116,8 @@
       accel_bias_m_s2: 0.1
       gyro_bias_deg_s: 0.2
       mag_bias_ut: 1.0
+      accel_window_s: 0.5          # a cold start averages the accelerometer this long
+      acceleration_m_s2: 0.2       # the vehicle's own mean acceleration over that window
     wmm:                           # B0 for eq. 51: Seville, WMM2010, as in the paper
       model: WMM2010
       latitude_deg: 37.41

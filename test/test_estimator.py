@@ -116,7 +116,9 @@ def test_ideal_sensors_converge_to_the_truth(settings):
     e = estimates[-1]
     assert est.counts['initialisations'] == 1 and est.counts['resets'] == 0
     # one per IMU sample once the horizon, a fusion lag behind, initialised the filter
-    assert len(estimates) == 3000 - round(settings.fusion_lag_s * 100)
+    # from its first start window of accelerometer samples
+    assert len(estimates) == 3000 - round(settings.fusion_lag_s * 100) \
+        - (settings.start_window_samples - 1)
     np.testing.assert_allclose(e.tether[:2], [hover.q1, hover.q2], atol=math.radians(0.005))
     # q3 is seen only by the 0.1 m altimeter at 10 Hz: after 30 s the filter itself claims
     # a few mm, and the error from the initial transient is inside that.
@@ -154,9 +156,10 @@ def test_noisy_hover_is_accurate_and_the_covariance_honest(settings):
 
 def test_ten_hertz_sensors_join_only_when_new(settings):
     hover = Hover(settings, ideal=True)
-    est, estimates = run(settings, hover, 1.0)
+    # the filter starts at 0.49 s (its 50-sample window) and fuses up to 1.44 s
+    est, estimates = run(settings, hover, 1.5)
     with_mag = [e for e in estimates[1:] if 'magnetometer' in e.sensors]
-    assert len(with_mag) == 9                     # one per new 10 Hz sample after the first
+    assert len(with_mag) == 10                    # one per new 10 Hz sample, 0.5-1.4 s
     assert all(e.sensors == ('encoders',) for e in estimates[1:] if e not in with_mag)
     assert all(set(e.nis) == set(e.sensors) for e in estimates[1:])
 
@@ -171,7 +174,8 @@ def test_real_elapsed_time_is_used(settings):
         hover.feed(est, k)
         est.tick()
     e = est.last_estimate
-    assert 480 < est.counts['steps'] < 520
+    # 510 samples; the first 50 (1 s of them) fill the start's window, 2-3 are the lag
+    assert 450 < est.counts['steps'] < 465
     yaw_truth = hover.rotation(998).as_euler('XYZ')[2]
     # A nominal 0.01 s step would integrate half the rotation: 15 deg/s of error.
     assert abs(math.degrees(e.euler_rad[2] - yaw_truth)) < 0.05
@@ -183,8 +187,8 @@ def test_spinning_hover_with_lever_arm_is_tracked(settings):
     hover = Hover(settings, seed=5, yaw_rate_deg_s=20.0)
     _, estimates = run(settings, hover, 20.0)
     errors = []
-    for k, e in enumerate(estimates[-500:], start=len(estimates) - 500):
-        rot, q1, q2, _ = hover.truth(k)
+    for e in estimates[-500:]:
+        rot, q1, q2, _ = hover.truth(round((e.stamp_s - hover.t0) * 100))
         errors.append(np.r_[np.degrees(e.tether[:2] - [q1, q2]), e.tether[2] - hover.q3])
     rms = np.sqrt(np.mean(np.array(errors) ** 2, axis=0))
     assert rms[0] < 0.15 and rms[1] < 0.15 and rms[2] < 0.06, rms
@@ -237,7 +241,7 @@ def test_auto_platform_mode_switches_and_reports(settings):
         if k < 100:
             est.add(PlatformSample(t, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
         e = est.tick()
-        if k == 50:
+        if k == 80:
             assert e.platform_known
     assert not est.last_estimate.platform_known
     messages = [ev.message for ev in est.pop_events()]

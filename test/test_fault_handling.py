@@ -17,7 +17,7 @@ from tethered_ukf.samples import ImuSample
 from tethered_ukf.scheduling import feed
 
 SHIPPED = default_config_path('x').parent.parent / 'bags' / 'experiment1_seed1'
-SECONDS = 15.0
+SECONDS = 17.0
 T0 = 1000.0
 
 
@@ -147,10 +147,10 @@ def test_tether_slack_is_gated_for_its_duration_and_reported(flight):
     assert levels(estimates, between(t, 8.1, 12.0)) <= {'warn', 'error'}
     assert levels(estimates, between(t, 8.2, 12.0)) == {'error'}
     # Within 2x the clean run's error (RMS per variable) from 1 s after the slack ends (the
-    # integrity window, plus the fusion lag by which the health trails the estimate).
-    # Plus 0.01 deg (m): yaw 0.234 deg against a clean 0.115 deg, where 2x the clean
-    # run's error is a tenth of a degree.
-    after = between(t, 13.1, 15.0)
+    # integrity window, plus the fusion lag by which the health trails the estimate) to
+    # 5 s after it (the fault suite's recovery bound). Plus 0.01 deg (m): yaw 0.24 deg
+    # against a clean 0.17 deg.
+    after = between(t, 13.1, 17.0)
     rms = np.sqrt(np.mean(error[after] ** 2, axis=0))
     assert np.all(rms <= 2.0 * np.sqrt(np.mean(clean[after] ** 2, axis=0)) + 0.01)
     assert levels(estimates, after) == {'ok'}
@@ -209,7 +209,8 @@ def test_a_backward_time_jump_resets_cleanly_and_estimation_resumes(flight):
     clean = {round(e.stamp_s, 3): e for e in run(flight)[1]}
     assert est.counts['time_jumps'] == 1 and est.counts['initialisations'] == 2
     assert est.counts['warm_starts'] == 1 and est.counts['biases_carried'] == 0
-    assert est.last_estimate is not None and est.last_estimate.stamp_s < T0 + 5.1
+    assert est.last_estimate is not None \
+        and est.last_estimate.stamp_s < T0 + SECONDS - 10.0 + 0.1
     stamps = np.array([e.stamp_s for e in estimates])
     after = estimates[np.flatnonzero(np.diff(stamps) < 0)[0] + 1:]
     assert after[0].stamp_s < T0 + 0.2 and after[0].initialising
@@ -240,17 +241,22 @@ def test_a_bag_that_loops_back_to_another_flight_starts_cold(flight):
     assert est.counts['time_jumps'] == 1 and est.counts['initialisations'] == 2
     assert est.counts['warm_starts'] == 0 and est.counts['biases_carried'] == 1
     info = [ev.message for ev in est.pop_events() if ev.message.startswith('initialised')]
-    assert info[-1].startswith('initialised (cold start: the pre-jump state was refused, '
-                               'the encoders NIS')
+    assert info[-1].startswith('initialised (cold start, 50 accelerometer samples averaged: '
+                               'the pre-jump state was refused, the encoders NIS')
     second = np.flatnonzero(np.diff(t) < 0)[0] + 1
-    assert t[second] < 0.2
-    # from 1 s to 5 s after the cold start no worse than over the flight's own start (RMS
-    # q1, q2, q3, yaw: 0.028 / 0.070 / 0.005 / 0.29 against 0.037 / 0.072 / 0.007 / 0.78;
-    # the jump's first, held IMU samples, the other flight's, do not set the tilt)
+    # the cold start's 50 accelerometer samples (0.49 s), then the fusion lag
+    assert t[second] < 0.49 + 0.05 + 0.05
+    # over the same instants of the same data, 1.6-4.9 s, no worse than the flight's own
+    # start (RMS q1, q2, q3, yaw: 0.043 / 0.060 / 0.005 / 0.34 deg (m) against 0.045 /
+    # 0.059 / 0.008 / 0.72; the jump's first, held IMU samples, the other flight's, do not
+    # set the tilt)
+    rows = np.arange(len(t))
+    same = between(t, 1.6, 4.9)
 
-    def rms(rows):
-        return np.sqrt(np.mean(error[rows] ** 2, axis=0))
-    assert np.all(rms(slice(second + 100, second + 500)) <= 1.1 * rms(slice(100, 500)))
+    def rms(mask):
+        return np.sqrt(np.mean(error[mask] ** 2, axis=0))
+    restart, own = rms(same & (rows >= second)), rms(same & (rows < second))
+    assert np.all(restart <= 1.1 * own), (restart, own)
 
 
 def test_imu_plausibility_accepts_a_real_step_after_confirmation():

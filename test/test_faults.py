@@ -248,7 +248,8 @@ def test_evaluate_faults_json_end_to_end(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out['seeds'] == [1] and out['duration_s'] == 9.0
     (clean,) = out['clean']
-    assert clean['estimates'] == 900 - round(SETTINGS.fusion_lag_s * 100)
+    assert clean['estimates'] == 900 - round(SETTINGS.fusion_lag_s * 100) \
+        - (SETTINGS.start_window_samples - 1)
     assert 0.0 < clean['rms']['q1'] < 1.0 and 0.0 < clean['rms']['q3'] < 0.2
     faults = {f['name']: f for f in out['faults']}
     assert list(faults) == ['gyro_spike', 'encoder_dropout']

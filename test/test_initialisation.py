@@ -15,6 +15,7 @@ from tethered_ukf import initialisation as init
 from tethered_ukf import model
 from tethered_ukf import quaternion as quat
 from tethered_ukf.estimator import EstimatorSettings
+from tethered_ukf.samples import ImuSample
 
 G = 9.80665
 DRAWS = 4000
@@ -65,7 +66,9 @@ def test_the_initial_covariance_is_that_of_the_initialisation(settings, count):
     errors = np.empty((DRAWS, model.NX))
     bias = rng.multivariate_normal(np.zeros(9), bias_cov, size=DRAWS)
     for i in range(DRAWS):
-        a = accel + bias[i, :3] + (noise.accel_m_s2 * rng.standard_normal((count, 3))).mean(0)
+        # the vehicle's own mean acceleration over the window reads as a tilt
+        a = accel + bias[i, :3] + (noise.accel_m_s2 * rng.standard_normal((count, 3))).mean(0) \
+            + noise.acceleration_m_s2 * rng.standard_normal(3)
         m = field + bias[i, 6:] + noise.field_T * rng.standard_normal(3)
         q1, q2 = x_true[:2] + noise.encoders_rad * rng.standard_normal(2)
         drawn = init.FirstSamples(a, count, q1, q2, m,
@@ -90,7 +93,8 @@ def test_the_initial_covariance_is_that_of_the_initialisation(settings, count):
     assert np.max(np.abs(corr_s - corr_p)) < 0.07
     # the tilt is the accelerometer bias over g: the canonical correlations of the tilt
     # (the quaternion's x, y) with the x, y accelerometer biases are about sigma_b /
-    # sqrt(sigma_b^2 + sigma_n^2 / count), 0.93 for one sample and 0.996 for 20, not 0
+    # sqrt(sigma_b^2 + sigma_n^2 / count + sigma_a^2), with sigma_a the vehicle's mean
+    # acceleration (initial.acceleration_m_s2, 0.2): 0.44 for one sample or 20, not 0
     t = [keep.tolist().index(i) for i in (7, 8)]
     b = [keep.tolist().index(i) for i in (10, 11)]
     rho = []
@@ -98,8 +102,11 @@ def test_the_initial_covariance_is_that_of_the_initialisation(settings, count):
         Wt = np.linalg.inv(np.linalg.cholesky(C[np.ix_(t, t)]))
         Wb = np.linalg.inv(np.linalg.cholesky(C[np.ix_(b, b)]))
         rho.append(np.linalg.svd(Wt @ C[np.ix_(t, b)] @ Wb.T, compute_uv=False))
-    expected = 0.1 / math.hypot(0.1, noise.accel_m_s2[0] / math.sqrt(count))
-    assert rho[1] == pytest.approx(rho[0], abs=0.006)
+    assert noise.acceleration_m_s2 == 0.2
+    expected = 0.1 / math.hypot(0.1, noise.accel_m_s2[0] / math.sqrt(count),
+                                noise.acceleration_m_s2)
+    # a canonical correlation's standard error is about (1 - rho^2) / sqrt(draws)
+    assert rho[1] == pytest.approx(rho[0], abs=3.0 * (1.0 - expected ** 2) / math.sqrt(DRAWS))
     assert rho[1] == pytest.approx([expected, expected], abs=0.015)
 
 
@@ -118,3 +125,79 @@ def test_without_magnetometer_and_altimeter_the_yaw_and_q3_keep_their_initial_si
     u /= np.linalg.norm(u)
     yaw_std = 2.0 * math.sqrt(u @ P0[model.Q, model.Q] @ u)
     assert yaw_std == pytest.approx(2.0 * settings.initial_std[model.Q][0], rel=0.01)
+
+
+def test_the_window_turns_each_sample_into_the_last_ones_axes():
+    # A body coning at up to 30 deg/s for 0.5 s: its gravity reading turns by up to 8 deg.
+    # In the last sample's axes every sample must read the same specific force.
+    from scipy.spatial.transform import Rotation
+    rate_hz, n = 100.0, 50
+    t = np.arange(n) / rate_hz
+    w = np.column_stack((np.radians(30.0) * np.cos(2.0 * t), np.radians(20.0) * np.sin(3.0 * t),
+                         np.full(n, np.radians(10.0))))
+    # the body's attitude by the same trapezoid, on a 100x finer grid (the truth)
+    fine = 100
+    R = [Rotation.identity()]
+    for k in range(n - 1):
+        for j in range(fine):
+            s = (j + 0.5) / fine
+            turn = ((1 - s) * w[k] + s * w[k + 1]) / rate_hz / fine
+            R.append(R[-1] * Rotation.from_rotvec(turn))
+    fine_R, R = R, R[::fine]
+    gravity = np.array([0.0, 0.0, G])
+    samples = [ImuSample(t[k], R[k].inv().apply(gravity), w[k]) for k in range(n)]
+    window = init.accel_window(samples)
+    expected = R[-1].inv().apply(gravity)
+    # the trapezoid's second-order error against the finer truth: well under 1e-3 m/s^2
+    assert np.allclose(window.mean_m_s2, expected, atol=2e-3)
+    assert np.max(np.abs(window.scatter_m2_s4)) < 1e-5
+    # without the gyro the mean is off by the turn: about 0.5 m/s^2 (3 deg)
+    plain = np.mean([s.accel_m_s2 for s in samples], axis=0)
+    assert np.linalg.norm(plain - expected) > 0.3
+    assert window.count == n
+    # a gyro bias is taken out of the rates: a biased gyro gives the same mean
+    biased = [ImuSample(s.stamp_s, s.accel_m_s2, s.gyro_rad_s + 0.01) for s in samples]
+    assert np.allclose(init.accel_window(biased, np.full(3, 0.01)).mean_m_s2,
+                       window.mean_m_s2, atol=1e-12)
+    # a field sample between two IMU samples (a magnetometer's, older than the start)
+    field = np.array([0.0, 23e-6, -41e-6])
+    tau = t[30] + 0.5 / rate_hz
+    read = fine_R[30 * fine + fine // 2].inv().apply(field)
+    assert np.allclose(window.to_last(tau, read), R[-1].inv().apply(field), atol=1e-8)
+    assert np.linalg.norm(read - R[-1].inv().apply(field)) > 1e-6   # it did turn
+    assert np.allclose(window.to_last(t[-1] + 0.1, read), read)      # ahead: as it is
+    with pytest.raises(ValueError, match='no accelerometer samples'):
+        init.accel_window([])
+
+
+def test_a_start_takes_the_scatter_where_it_exceeds_the_noise(settings):
+    noise = init.StartNoise.from_settings(settings)
+    configured = np.diag(noise.accel_m_s2 ** 2)
+    rng = np.random.default_rng(3)
+    # calm samples: the configured noise, unchanged but for the sampling spread of 50
+    calm = noise.accel_m_s2 * rng.standard_normal((50, 3))
+    cov, ratio = noise.accel_per_sample(np.cov(calm.T))
+    assert 1.0 <= ratio < 2.0
+    assert np.all(np.diag(cov) >= np.diag(configured) - 1e-18)
+    assert np.allclose(np.sqrt(np.diag(cov)), noise.accel_m_s2, rtol=0.45)
+    # vibration along x and y of 0.85 m/s^2 rms (config/hard_vibration.yaml): taken
+    shaken = calm + np.column_stack((0.85 * np.sqrt(2.0) * np.sin(np.arange(50) * 1.7),
+                                     0.85 * np.sqrt(2.0) * np.cos(np.arange(50) * 1.7),
+                                     np.zeros(50)))
+    cov, ratio = noise.accel_per_sample(np.cov(shaken.T))
+    assert ratio > init_ratio_floor(noise)
+    assert np.sqrt(cov[0, 0]) == pytest.approx(0.85, rel=0.1)
+    assert np.sqrt(cov[2, 2]) == pytest.approx(noise.accel_m_s2[2], rel=0.45)
+    # the covariance is the scatter's along its large directions, PSD everywhere
+    assert np.all(np.linalg.eigvalsh(cov) > 0.0)
+    # and the start's covariance of the mean: the per-sample over N plus the acceleration
+    first = init.FirstSamples(np.array([0.0, 0.0, G]), 50, 0.0, 0.0, None, None, np.zeros(3),
+                              quat.IDENTITY.copy(), accel_scatter_m2_s4=np.cov(shaken.T))
+    C = init.start_inputs_covariance(first, noise, np.eye(9))
+    assert np.allclose(C[0:3, 0:3], cov / 50 + 0.2 ** 2 * np.eye(3), rtol=1e-12)
+    assert init.accel_sample_covariance(configured, None) == (configured, 1.0)
+
+
+def init_ratio_floor(noise):
+    """Return half the variance ratio of 0.85 m/s^2 of vibration to the configured noise."""
+    return 0.5 * (0.85 / noise.accel_m_s2[0]) ** 2

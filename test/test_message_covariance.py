@@ -98,7 +98,8 @@ def test_messages_true_covariance_overrides_a_wrong_configured_noise(noisy_bag):
     wrong = score(replay(noisy_bag, settings()))
     result = replay(noisy_bag, settings(**{'inputs.use_message_covariance': True}))
     told = score(result)
-    assert told['estimates'] == right['estimates'] > int(DURATION_S * 100) - 10
+    # one estimate per IMU sample after the start's window (0.49 s) and the lag
+    assert told['estimates'] == right['estimates'] > int(DURATION_S * 100) - 60
     for key, value in right['rms'].items():
         # the same noise, reached through a Cholesky factor instead of a diagonal
         assert told['rms'][key] == pytest.approx(value, rel=1e-6, abs=1e-9), key

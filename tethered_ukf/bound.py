@@ -283,16 +283,19 @@ def _altimeter_platform_gain(m: model.TetheredHelicopterModel, x: np.ndarray,
 
 
 def _start_prior(m: model.TetheredHelicopterModel, t: Trajectory, noise: StartNoise,
-                 bias_std: np.ndarray, velocity_std: np.ndarray) -> np.ndarray:
+                 bias_std: np.ndarray, velocity_std: np.ndarray,
+                 accel_count: int = 1) -> np.ndarray:
     """
     Return the (18, 18) covariance of the filter's first state, as the filter makes it.
 
     :func:`tethered_ukf.initialisation.initial_state`'s construction in the error state:
     the first state is the initialisation map of the first (noise-free, true) accelerometer,
     magnetometer, altimeter and encoder samples and of the true biases, linearised there;
-    ``noise`` is the measurements' and ``bias_std`` the biases'. The estimator initialises
-    at its first IMU sample (all sensors sample at 0 s in the simulator): one accelerometer
-    sample. The velocity, which the map does not set, gets ``velocity_std``.
+    ``noise`` is the measurements' and ``bias_std`` the biases'; the accelerometer is the
+    mean of ``accel_count`` samples (the estimator's ``initial.accel_window_s``), given
+    here to the prior at the first step (the bound's start, which the filter's is not
+    later than by more than that window). The velocity, which the map does not set, gets
+    ``velocity_std``.
     """
     x = t.state[0]
     R = quat.rotation_matrix(x[model.Q])
@@ -300,7 +303,7 @@ def _start_prior(m: model.TetheredHelicopterModel, t: Trajectory, noise: StartNo
                                 platform_quat=t.platform_quat[0])
     range_m = float(m.h(x, None, mu)[0])
     first = FirstSamples(R.T @ np.array([0.0, 0.0, t.params.gravity_m_s2]) + x[model.BA],
-                         1, float(x[0]), float(x[1]),
+                         accel_count, float(x[0]), float(x[1]),
                          R.T @ t.params.earth_field_enu_T + x[model.BM], range_m,
                          t.platform_velocity_enu_m_s[0], t.platform_quat[0])
     _, J = start_jacobian(first, x[model.BA.start:], t.params, difference)
@@ -397,12 +400,17 @@ class FilterTuning:
         (6,) encoders (rad), altimeter (m), magnetometer (T).
     initial_std
         (18,) of the error state.
+    start_window_samples, start_acceleration_m_s2
+        The start's accelerometer average and the vehicle acceleration it allows for
+        (:class:`tethered_ukf.settings.EstimatorSettings`).
 
     """
 
     process_noise_std: np.ndarray
     measurement_noise_std: np.ndarray
     initial_std: np.ndarray
+    start_window_samples: int = 1
+    start_acceleration_m_s2: float = 0.0
 
     @classmethod
     def from_settings(cls, settings: Any) -> FilterTuning:
@@ -411,7 +419,9 @@ class FilterTuning:
         # the quaternion block's std is half the attitude's (estimator notes)
         error = np.concatenate((init[0:6], np.full(3, 2.0 * init[6]), init[10:19]))
         return cls(np.asarray(settings.process_noise_std, dtype=float),
-                   np.asarray(settings.measurement_noise_std, dtype=float), error)
+                   np.asarray(settings.measurement_noise_std, dtype=float), error,
+                   int(settings.start_window_samples),
+                   float(settings.start_acceleration_m_s2))
 
 
 def tuned_filter(P0: np.ndarray, F: np.ndarray, Q: np.ndarray, Q_assumed: np.ndarray,
@@ -505,7 +515,9 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
         (:attr:`Bound.lagged`).
     tuning
         With one, also the mean squared error of the linearised filter of this tuning
-        (:attr:`Bound.tuned`, :func:`tuned_filter`).
+        (:attr:`Bound.tuned`, :func:`tuned_filter`); the prior then averages the
+        accelerometer over the tuning's start window, as that filter's start does (without
+        one: over one sample).
 
     Returns
     -------
@@ -550,9 +562,11 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
             H[k] = _whiten(*rows[k], std_k)
     # The prior: the filter's first state made of the first samples, with the drawn noise
     # and the biases' draw; the velocity known (at rest). The first samples are in it.
+    # The true noise and no vehicle acceleration: the simulator starts in trim, at rest.
+    samples = 1 if tuning is None else tuning.start_window_samples
     P0 = _start_prior(m, t, StartNoise(t.accel_std_m_s2, t.measurement_std[3:6],
                                        float(t.measurement_std[2]), t.measurement_std[0:2]),
-                      t.bias_prior_std, np.full(3, _VELOCITY_PRIOR_STD))
+                      t.bias_prior_std, np.full(3, _VELOCITY_PRIOR_STD), samples)
     # Sampled after the IMU (realistic timing) the first samples come a step later: the
     # filter starts from them there; they are in the prior, not fused again.
     first = max((int(np.argmax(a)) for a in (t.encoders, t.altimeter, t.magnetometer)
@@ -577,8 +591,10 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
         # the filter's own start: the same construction with the noise it assumes
         sn, rate_hz = tuning.measurement_noise_std, 1.0 / float(t.time_s[1] - t.time_s[0])
         assumed = StartNoise(tuning.process_noise_std[model.NA] * math.sqrt(rate_hz),
-                             sn[3:6], float(sn[2]), sn[0:2])
-        P0a = _start_prior(m, t, assumed, tuning.initial_std[9:], tuning.initial_std[3:6])
+                             sn[3:6], float(sn[2]), sn[0:2],
+                             acceleration_m_s2=tuning.start_acceleration_m_s2)
+        P0a = _start_prior(m, t, assumed, tuning.initial_std[9:], tuning.initial_std[3:6],
+                           samples)
         tuned = variances(tuned_filter(P0, F, Q, Qa, triples, P0a))
     return Bound(time_s=t.time_s, filtering=variances(filtered),
                  smoothing=variances(smoothed), lagged=lagged, tuned=tuned)

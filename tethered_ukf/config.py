@@ -628,6 +628,17 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        low=1e-6, high=100.0),
     _p('initial.mag_bias_ut', 1.0, 'Initial sigma of each magnetometer bias', 'uT',
        low=1e-6, high=100.0),
+    # The start's tilt rests on the accelerometer's mean over this window (each sample
+    # turned into the last one's axes by the gyro), its scatter checked against the noise.
+    _p('initial.accel_window_s', 0.5,
+       'A cold start averages the accelerometer over this long (it waits for it): its '
+       'noise and rotor vibration average down; 0 takes one sample (a change applies '
+       'from the next reset)', 's', low=0.0,
+       high=10.0),
+    _p('initial.acceleration_m_s2', 0.2,
+       "Sigma of each component of the vehicle's own mean acceleration over the start's "
+       'window, which the accelerometer cannot tell from a tilt (a gusty hover: about '
+       '0.15-0.2; a calm one: 0.01)', 'm/s^2', low=0.0, high=20.0),
     *WMM_PARAMS,
 )
 

@@ -103,6 +103,9 @@ class Event:
     message: str
 
 
+#: A start whose accelerometer scatters more than this variance ratio to its configured
+#: noise (3x its std; calm samples stay below about 1.5) is reported (initialisation notes).
+START_SCATTER_WARN = 9.0
 #: The platform velocity and attitude while the motion is unknown. Never written, but left
 #: writable: the compiled step (tethered_ukf.srukf_kernel) is typed for writable arrays and
 #: declines read-only ones to the numpy path.
@@ -185,7 +188,7 @@ class Estimator:
         self._sv_known = True
         self._filter_imu: ImuSample | None = None
         self._initialised_s: float | None = None
-        self._accel_window: deque[np.ndarray] = deque(maxlen=20)
+        self._accel_window: deque[ImuSample] = deque(maxlen=self.settings.start_window_samples)
         self._output.clear()
         self._last_estimate = None
         self._gates.clear()
@@ -558,24 +561,28 @@ class Estimator:
 
     def _initialise(self, imu: ImuSample, aiding: list) -> None:
         given, s = self._given_state, self.settings
+        window = self._accel_window
         if not imu.held:        # a held sample (a jump's first ones) is not a measurement
-            self._accel_window.append(np.asarray(imu.accel_m_s2, dtype=float))
+            window.append(imu)
         if self._warm is not None and not self._warm_step(imu, aiding):
             return
         needed = () if given is not None else [x for x in AIDING if x not in s.switched_off]
         if s.platform_motion == 'known' and self._platform_sample is None \
-                or any(x not in self._recent for x in needed) or not self._accel_window:
+                or any(x not in self._recent for x in needed) \
+                or given is None and len(window) < window.maxlen \
+                or not window:
             self.counts['ticks_waiting_for_sensors'] += 1
             return
         v_platform, q_platform, known = self._platform(imu.stamp_s)
         try:
-            x0, S0 = init.cold_start(s, self._accel_window, self._recent, given,
-                                     self._carried_biases, v_platform, q_platform, imu)
+            x0, S0, scatter = init.cold_start(s, window, self._recent, given,
+                                              self._carried_biases, v_platform, q_platform, imu)
         except (ValueError, np.linalg.LinAlgError) as exc:
             self.counts['initialisation_failures'] += 1
             self._event(imu.stamp_s, 'warn', f'cannot initialise yet: {exc}')
             return
-        how = 'from the state set' if given is not None else '(cold start' + (
+        how = 'from the state set' if given is not None else (
+            f'(cold start, {len(window)} accelerometer samples averaged') + (
             '' if self._warm_refused is None else
             f': the pre-jump state was refused, {self._warm_refused}') + ')'
         self._given_state = None
@@ -583,6 +590,13 @@ class Estimator:
             self._carried_biases = None
             self.counts['biases_carried'] += 1
         self._sv_known = known
+        if scatter > START_SCATTER_WARN:
+            self.counts['start_accel_scatter_high'] += 1
+            self._event(imu.stamp_s, 'warn',
+                        f'the accelerometer scattered {math.sqrt(scatter):.1f}x its configured '
+                        f'noise over the {len(window)} samples of the start (vibration or '
+                        'motion): the start takes the scatter; check noise.accel_density_ug_rthz'
+                        ' and the IMU mounting dampers')
         self._start(SquareRootUKF(x0, S0, noise.process_noise(s, known),
                                   noise.measurement_noise(s), s.alpha, s.beta, s.kappa),
                     imu, how)

@@ -5,6 +5,9 @@ The filter's first state, from the first measurements.
   the specific force ``R(q)^T [0, 0, g]`` (thrust and tether tension balance gravity), the
   magnetometer ``R(q)^T B0`` plus its (unknown, here zero) bias. Gravity is trusted fully
   (it fixes roll and pitch); the field only fixes the heading.
+  The accelerometer is the mean over ``initial.accel_window_s`` (:func:`accel_window`):
+  each sample turned into the last one's body axes by the gyro, so that its noise and
+  rotor vibration average down while the body turns.
 * Tether angles q1, q2 straight from the encoders (eqs. 47-48).
 * Tether length q3 by inverting the altimeter equation (eqs. 49-50), which is affine in
   q3: ``q_alt s3_z = q3 (R c3_H) . s3 + (R r_PH->PA) . s3``.
@@ -18,11 +21,22 @@ estimates, ``z = [accel (3), field (3), range, q1, q2, biases (9)]``: the tilt e
 the accelerometer's noise minus its bias error over g, the yaw error the magnetometer's
 (and its bias's) through TRIAD, q3's the altimeter's through q1, q2 and the tilt. So
 ``P0 = J C Jᵀ`` with ``J = ∂g/∂z`` by central differences of the functions below and ``C``
-the noise of what was measured (the accelerometer's per-sample variance over the number
-of samples averaged) and the biases' covariance (``initial.*`` or the one a reset
-carried); the states the map does not set get their ``initial.*`` variances: the
+the noise of what was measured and the biases' covariance (``initial.*`` or the one a
+reset carried); the states the map does not set get their ``initial.*`` variances: the
 velocity, and the yaw or q3 without the magnetometer or the altimeter. The tilt and the
 accelerometer bias start fully correlated, as they are, and the filter need not learn it.
+
+The accelerometer's part of ``C`` is what makes the start honest
+(:func:`start_inputs_covariance`). The mean of N samples has the per-sample covariance
+over N, the per-sample covariance being the configured noise or, where the samples
+scatter more (rotor vibration, a buffeted start), their own scatter
+(:func:`accel_sample_covariance`): a start on a vibrating airframe is as uncertain as
+its samples say. And the mean holds the vehicle's own mean acceleration over the window,
+which no accelerometer tells from a tilt (a horizontal 0.2 m/s^2 reads as a 1.2 deg
+tilt): ``initial.acceleration_m_s2`` is its standard deviation per component, added in
+full (it does not average down). Without these two terms a start in gusts or with rotor
+vibration was 10-60 sigma wrong with innovations that looked normal, the tilt error
+absorbed into the accelerometer bias for tens of seconds.
 
 Warm start (:class:`WarmStart`): after a jump of the IMU stamps the pre-jump filter, its
 covariance grown by the process noise of the real gap, is a candidate prior: it is the
@@ -40,6 +54,7 @@ import math
 from typing import Any
 
 import numpy as np
+from scipy.linalg import eigh, solve_triangular
 from scipy.spatial.transform import Rotation
 
 from . import fusion
@@ -49,9 +64,10 @@ from .model import ModelParameters, tether_direction_body
 from .samples import ImuSample, Sample
 from .srukf import SquareRootUKF
 
-__all__ = ['FirstSamples', 'StartNoise', 'WarmStart', 'attitude_from_gravity_and_field',
-           'cold_start', 'initial_state', 'start_attitude', 'start_inputs_covariance',
-           'start_jacobian', 'start_state', 'tether_length_from_altimeter']
+__all__ = ['AccelWindow', 'FirstSamples', 'StartNoise', 'WarmStart', 'accel_sample_covariance',
+           'accel_window', 'attitude_from_gravity_and_field', 'cold_start', 'initial_state',
+           'start_attitude', 'start_inputs_covariance', 'start_jacobian', 'start_state',
+           'tether_length_from_altimeter']
 
 #: Central-difference steps of the inputs ``z`` of :func:`start_state`: accelerometer
 #: (m/s^2), field (T), range (m), encoders (rad), biases; about 1e-5 of each one's noise.
@@ -136,6 +152,107 @@ def start_attitude(accel_m_s2: np.ndarray, field_T: np.ndarray | None,
 
 
 @dataclass(frozen=True)
+class AccelWindow:
+    """
+    The accelerometer samples of a cold start, in the last sample's body axes.
+
+    Attributes
+    ----------
+    mean_m_s2
+        (3,) their mean, m/s^2.
+    count
+        How many there are.
+    scatter_m2_s4
+        (3, 3) their covariance about the mean (N - 1 in the denominator), m^2/s^4;
+        zeros for one sample.
+    stamps_s, turns
+        The samples' stamps and the rotations ``C_i`` into the last one's axes.
+    rates_rad_s
+        (N - 1, 3) the mean body rate over each interval, bias removed.
+
+    """
+
+    mean_m_s2: np.ndarray
+    count: int
+    scatter_m2_s4: np.ndarray
+    stamps_s: np.ndarray
+    turns: Rotation
+    rates_rad_s: np.ndarray
+
+    def to_last(self, stamp_s: float, vector: np.ndarray) -> np.ndarray:
+        """
+        Return a body-axes ``vector`` measured at ``stamp_s`` in the last sample's axes.
+
+        A magnetometer sample is up to a period older than the start (100 ms at 10 Hz:
+        3 deg of heading at 30 deg/s). Within the window the body turns at each
+        interval's mean rate; before it, at the first interval's; after the last sample
+        (a stamp ahead of the IMU) it is taken as at the last.
+        """
+        t = self.stamps_s
+        v = np.asarray(vector, dtype=float)
+        if len(t) < 2 or stamp_s >= t[-1]:
+            return v
+        k = min(max(int(np.searchsorted(t, stamp_s, side='right')) - 1, 0), len(t) - 2)
+        # C(stamp) = C_{k+1} exp(-w_k (t_{k+1} - stamp))
+        turn = Rotation.from_rotvec(-self.rates_rad_s[k] * (t[k + 1] - stamp_s))
+        return (self.turns[k + 1] * turn).apply(v)
+
+
+def accel_window(samples: Sequence[ImuSample],
+                 gyro_bias_rad_s: np.ndarray | None = None) -> AccelWindow:
+    """
+    Return the mean and the scatter of ``samples``' specific force in the last one's axes.
+
+    Between two samples the body turns by the interval's mean rate (the trapezoid of the
+    process model's eq. 40 attitude propagation), ``gyro_bias_rad_s`` removed: with
+    ``R_{i+1} = R_i exp([w_i dt_i]x)`` the sample ``f_i`` reads ``C_i f_i`` in the last
+    axes, ``C_i = C_{i+1} exp(-[w_i dt_i]x)``, ``C_last = I``. The mean is then
+    ``R_last^T (a + g)`` with ``a`` the vehicle's mean acceleration over the window.
+
+    Raises ``ValueError`` for no samples.
+    """
+    if not samples:
+        raise ValueError('no accelerometer samples to start from')
+    f = np.array([s.accel_m_s2 for s in samples], dtype=float)
+    stamps = np.array([s.stamp_s for s in samples], dtype=float)
+    bias = np.zeros(3) if gyro_bias_rad_s is None else np.asarray(gyro_bias_rad_s, float)
+    w = np.array([s.gyro_rad_s for s in samples], dtype=float) - bias
+    rates = 0.5 * (w[:-1] + w[1:])
+    steps = Rotation.from_rotvec(-rates * np.diff(stamps)[:, np.newaxis]) \
+        if len(samples) > 1 else None
+    C = [Rotation.identity()]
+    for k in range(len(samples) - 2, -1, -1):     # once per start: N compositions
+        C.append(C[-1] * steps[k])
+    turns = Rotation.concatenate(C[::-1])
+    f = turns.apply(f).reshape(-1, 3)
+    mean = f.mean(axis=0)
+    scatter = np.cov(f.T) if len(f) > 1 else np.zeros((3, 3))
+    return AccelWindow(mean, len(f), scatter, stamps, turns, rates)
+
+
+def accel_sample_covariance(configured_m2_s4: np.ndarray, scatter_m2_s4: np.ndarray | None
+                            ) -> tuple[np.ndarray, float]:
+    """
+    Return the per-sample covariance a start takes and the scatter's largest variance ratio.
+
+    The configured covariance where the samples scatter less, their scatter along the
+    directions where they scatter more: in the configured noise's whitened axes
+    (``W = L^-1 S L^-T``, ``L Lᵀ`` the configured) each eigenvalue of ``W`` below 1 is
+    raised to 1. The ratio is ``W``'s largest eigenvalue (1 without a scatter): rotor
+    vibration of 0.85 m/s^2 rms on a configured 0.039 gives about 500.
+    """
+    configured = np.asarray(configured_m2_s4, dtype=float)
+    if scatter_m2_s4 is None or not np.any(scatter_m2_s4):
+        return configured, 1.0
+    L = np.linalg.cholesky(configured)
+    half = solve_triangular(L, np.asarray(scatter_m2_s4, dtype=float), lower=True)
+    W = solve_triangular(L, half.T, lower=True)
+    lam, V = eigh(0.5 * (W + W.T))
+    LV = L @ V
+    return (LV * np.maximum(lam, 1.0)) @ LV.T, float(lam[-1])
+
+
+@dataclass(frozen=True)
 class FirstSamples:
     """
     What the first state is made of.
@@ -146,6 +263,8 @@ class FirstSamples:
         (3,) mean of the accelerometer samples averaged, m/s^2.
     accel_count
         How many were averaged.
+    accel_scatter_m2_s4
+        (3, 3) their scatter (:class:`AccelWindow`), or None (taken as the noise).
     q1_rad, q2_rad
         The encoder sample.
     field_T
@@ -169,6 +288,7 @@ class FirstSamples:
     platform_quat: np.ndarray
     yaw_rad: float = 0.0
     length_m: float = 10.0
+    accel_scatter_m2_s4: np.ndarray | None = None
 
     def z(self, biases: np.ndarray) -> np.ndarray:
         """Return the inputs ``z`` (18,) of :func:`start_state` (zeros for absent sensors)."""
@@ -185,7 +305,9 @@ class StartNoise:
 
     ``accel_cov_m2_s4`` and ``field_cov_T2``: full (3, 3) per-sample covariances that replace
     the accelerometer's and the magnetometer's stds when the messages gave their own
-    (``inputs.use_message_covariance``); None: the stds.
+    (``inputs.use_message_covariance``); None: the stds. ``acceleration_m_s2``: the std of
+    each component of the vehicle's own mean acceleration over the start's window
+    (``initial.acceleration_m_s2``).
     """
 
     accel_m_s2: np.ndarray
@@ -194,6 +316,7 @@ class StartNoise:
     encoders_rad: np.ndarray
     accel_cov_m2_s4: np.ndarray | None = None
     field_cov_T2: np.ndarray | None = None
+    acceleration_m_s2: float = 0.0
 
     def with_messages(self, imu: Any, magnetometer: Any, altimeter: Any) -> StartNoise:
         """Return this noise with the first samples' own covariances where they carry one."""
@@ -212,7 +335,15 @@ class StartNoise:
         # the model's accelerometer noise is a density: per-sample std = density / sqrt(dt)
         accel = np.asarray(settings.process_noise_std, dtype=float)[model.NA] \
             * math.sqrt(settings.rate_hz)
-        return cls(accel, sn[3:6], float(sn[2]), sn[0:2])
+        return cls(accel, sn[3:6], float(sn[2]), sn[0:2],
+                   acceleration_m_s2=float(getattr(settings, 'start_acceleration_m_s2', 0.0)))
+
+    def accel_per_sample(self, scatter_m2_s4: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, float]:
+        """Return the accelerometer's per-sample covariance and ratio against a scatter."""
+        configured = (np.diag(np.asarray(self.accel_m_s2, dtype=float) ** 2 * np.ones(3))
+                      if self.accel_cov_m2_s4 is None else self.accel_cov_m2_s4)
+        return accel_sample_covariance(configured, scatter_m2_s4)
 
 
 def start_state(first: FirstSamples, z: np.ndarray, params: ModelParameters) -> np.ndarray:
@@ -274,16 +405,23 @@ def start_jacobian(first: FirstSamples, biases: np.ndarray, params: ModelParamet
 
 def start_inputs_covariance(first: FirstSamples, noise: StartNoise,
                             bias_covariance: np.ndarray) -> np.ndarray:
-    """Return the (18, 18) covariance of ``z``: the averaged noise and the biases'."""
-    var = np.concatenate((np.asarray(noise.accel_m_s2, dtype=float) ** 2
-                          / max(first.accel_count, 1) * np.ones(3),
+    """
+    Return the (18, 18) covariance of ``z``: the measurements' and the biases'.
+
+    The accelerometer's block is the per-sample covariance (the noise, or the samples'
+    larger scatter: :func:`accel_sample_covariance`) over the number averaged, plus
+    ``noise.acceleration_m_s2`` squared for the vehicle's own mean acceleration (module
+    notes).
+    """
+    var = np.concatenate((np.zeros(3),
                           np.asarray(noise.field_T, dtype=float) ** 2 * np.ones(3),
                           [noise.range_m ** 2], np.asarray(noise.encoders_rad) ** 2
                           * np.ones(2)))
     C = np.zeros((Z_SIZE, Z_SIZE))
     C[:9, :9] = np.diag(var)
-    if noise.accel_cov_m2_s4 is not None:
-        C[0:3, 0:3] = np.asarray(noise.accel_cov_m2_s4) / max(first.accel_count, 1)
+    per_sample, _ = noise.accel_per_sample(first.accel_scatter_m2_s4)
+    C[0:3, 0:3] = per_sample / max(first.accel_count, 1) \
+        + noise.acceleration_m_s2 ** 2 * np.eye(3)
     if noise.field_cov_T2 is not None:
         C[3:6, 3:6] = noise.field_cov_T2
     C[9:, 9:] = bias_covariance
@@ -319,20 +457,25 @@ def initial_state(first: FirstSamples, biases: np.ndarray, bias_covariance: np.n
     return x0, np.linalg.cholesky(0.5 * (P + P.T))
 
 
-def cold_start(settings: Any, accel_window: Sequence[np.ndarray], recent: Mapping[str, Sample],
+def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, Sample],
                given: tuple[np.ndarray, np.ndarray] | None,
                carried: tuple[np.ndarray, np.ndarray] | None, platform_velocity_enu_m_s:
                np.ndarray, platform_quat: np.ndarray,
-               imu: Any = None) -> tuple[np.ndarray, np.ndarray]:
+               imu: Any = None) -> tuple[np.ndarray, np.ndarray, float]:
     """
-    Return the estimator's first ``x0`` and ``S0`` from its first samples.
+    Return the estimator's first ``x0``, ``S0`` and the accelerometer's scatter ratio.
+
+    The ratio is the largest variance ratio of the window's scatter to the configured
+    noise (:func:`accel_sample_covariance`; 1 for a given state or one sample): the
+    caller reports a start on a vibrating or moving airframe.
 
     Parameters
     ----------
     settings
         The :class:`tethered_ukf.settings.EstimatorSettings`.
-    accel_window
-        The accelerometer samples to average (m/s^2), at least one.
+    window
+        The IMU samples to average the accelerometer over (:func:`accel_window`), the
+        last one the start's, at least one.
     recent
         Sensor -> its latest sample: the encoders', and the magnetometer's and the
         altimeter's unless they are switched off.
@@ -362,15 +505,18 @@ def cold_start(settings: Any, accel_window: Sequence[np.ndarray], recent: Mappin
         (q1, q2, q3), q = given
         S0 = np.diag(s.initial_std)
         S0[model.BA.start:, model.BA.start:] = np.linalg.cholesky(bias_cov)
-        return np.concatenate(([q1, q2, q3], platform_velocity_enu_m_s, q, biases)), S0
+        return (np.concatenate(([q1, q2, q3], platform_velocity_enu_m_s, q, biases)), S0,
+                1.0)
     enc, mag, alt = recent['encoders'], recent.get('magnetometer'), recent.get('altimeter')
-    first = FirstSamples(np.mean(accel_window, axis=0), len(accel_window), enc.q1_rad,
-                         enc.q2_rad, None if mag is None else np.asarray(mag.field_T, float),
+    accel = accel_window(window, biases[3:6])
+    first = FirstSamples(accel.mean_m_s2, accel.count, enc.q1_rad, enc.q2_rad,
+                         None if mag is None else accel.to_last(mag.stamp_s, mag.field_T),
                          None if alt is None else alt.range_m,
                          np.asarray(platform_velocity_enu_m_s, dtype=float), platform_quat,
-                         s.initial_yaw_rad, s.initial_tether_length_m)
+                         s.initial_yaw_rad, s.initial_tether_length_m, accel.scatter_m2_s4)
     noise = StartNoise.from_settings(s).with_messages(imu, mag, alt)
-    return initial_state(first, biases, bias_cov, noise, s.model, s.initial_std)
+    x0, S0 = initial_state(first, biases, bias_cov, noise, s.model, s.initial_std)
+    return x0, S0, noise.accel_per_sample(accel.scatter_m2_s4)[1]
 
 
 class WarmStart:

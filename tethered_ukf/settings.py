@@ -162,6 +162,8 @@ class EstimatorSettings:
     switched_off: frozenset[str] = frozenset()
     initial_yaw_rad: float = 0.0
     initial_tether_length_m: float = 10.0
+    start_window_samples: int = 1
+    start_acceleration_m_s2: float = 0.0
     parameters: Mapping[str, Any] = field(default_factory=dict)
     kernel: str = 'auto'
 
@@ -217,6 +219,8 @@ class EstimatorSettings:
                        if not used),
                    initial_yaw_rad=v['without_mag.initial_yaw_deg'] * _DEG,
                    initial_tether_length_m=v['without_altimeter.initial_tether_length_m'],
+                   start_window_samples=max(1, round(v['initial.accel_window_s'] * rate)),
+                   start_acceleration_m_s2=v['initial.acceleration_m_s2'],
                    parameters=dict(values), kernel=v['ukf.kernel'])
 
     @classmethod
