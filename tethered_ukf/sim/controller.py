@@ -26,7 +26,8 @@ import numpy as np
 
 from tethered_ukf.sim.physics import rotation_matrix, VehicleParams
 
-__all__ = ['ControllerInput', 'ControllerParams', 'HoverController']
+__all__ = ['ControllerInput', 'ControllerParams', 'HoverController', 'tether_moment',
+           'wanted_rotation']
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,36 @@ class HoverController:
         """Clear the position integrator."""
         self._integral[:] = 0.0
 
+    def preset(self, accel_m_s2: np.ndarray) -> np.ndarray:
+        """
+        Start the position integrator holding an acceleration: the trim in wind.
+
+        At zero position error and zero velocity the next :meth:`update` then asks for
+        ``m (accel + g n3)`` (plus the tether feed-forward), so a vehicle started in trim
+        (:meth:`tethered_ukf.sim.simulator.Simulation.trim`) is commanded that very trim
+        instead of winding the integrator up from zero against the drag.
+
+        The integrator is clipped to ``integral_limit_m_s2 / ki`` per axis, as
+        :meth:`update` clips it: a trim that needs more than ``integral_limit_m_s2`` on an
+        axis is held only up to it, and the vehicle starts with that much of a transient.
+        (The shipped gusty scenario needs at most 1.8 m/s² of the 3 m/s² limit on its
+        five seeds.)
+
+        Parameters
+        ----------
+        accel_m_s2
+            ``(3,)`` acceleration the integral term should give, world ENU, m/s².
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(3,)`` the acceleration it gives, after the clip, m/s².
+
+        """
+        limit = self.params.integral_limit_m_s2 / self._ki
+        self._integral = np.clip(np.asarray(accel_m_s2, dtype=float) / self._ki, -limit, limit)
+        return self._ki * self._integral
+
     def update(self, feedback: ControllerInput, position_ref_m: np.ndarray,
                yaw_ref_rad: float) -> tuple[float, np.ndarray]:
         """
@@ -159,21 +190,69 @@ class HoverController:
             force[:2] *= max_horizontal / horizontal
 
         rot = rotation_matrix(feedback.quaternion)
-        h3_wanted = force / np.linalg.norm(force)
-        heading = np.array([math.cos(yaw_ref_rad), math.sin(yaw_ref_rad), 0.0])
-        h2_wanted = np.cross(h3_wanted, heading)
-        h2_wanted /= np.linalg.norm(h2_wanted)
-        h1_wanted = np.cross(h2_wanted, h3_wanted)
-        rot_wanted = np.column_stack([h1_wanted, h2_wanted, h3_wanted])
+        rot_wanted = wanted_rotation(force / np.linalg.norm(force), yaw_ref_rad)
         e = 0.5 * (rot_wanted.T @ rot - rot.T @ rot_wanted)
         e_rot = np.array([e[2, 1], e[0, 2], e[1, 0]])
         w = feedback.rates_rad_s
         inertia = veh.inertia_kg_m2
         torque = -self._k_att * e_rot - self._k_rate * w + np.cross(w, inertia @ w)
         if tether is not None:
-            # The tether pulls PH (d below HO) with -TC c3: cancel its moment about HO.
-            f_body = rot.T @ (-veh.tension_n * tether)
-            d = veh.com_above_joint_m
-            torque -= np.array([d * f_body[1], -d * f_body[0], 0.0])
+            torque -= tether_moment(veh, rot, tether)
         thrust = float(force @ rot[:, 2])
         return thrust, torque
+
+
+def wanted_rotation(h3_wanted: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """
+    Attitude with a given thrust direction and heading: the attitude loop's target.
+
+    ``h2 = h3 x heading / |h3 x heading|`` and ``h1 = h2 x h3``, with the heading
+    ``[cos yaw, sin yaw, 0]``: h1 is the heading tilted into the plane normal to h3.
+
+    Parameters
+    ----------
+    h3_wanted
+        Unit thrust direction, world ENU.
+    yaw_rad
+        Heading of h1 from east about n3, rad.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(3, 3)`` body-to-world rotation ``[h1 h2 h3]``.
+
+    """
+    heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+    h2_wanted = np.cross(h3_wanted, heading)
+    h2_wanted /= np.linalg.norm(h2_wanted)
+    h1_wanted = np.cross(h2_wanted, h3_wanted)
+    return np.column_stack([h1_wanted, h2_wanted, h3_wanted])
+
+
+def tether_moment(vehicle: VehicleParams, rot: np.ndarray,
+                  tether_direction: np.ndarray) -> np.ndarray:
+    """
+    Moment of the tether about HO, body axes, N m.
+
+    The tether pulls PH, ``d`` below HO along h3, with ``-TC c3``: ``(-d e3) x f_body =
+    (d f_y, -d f_x, 0)``, as :mod:`tethered_ukf.sim.physics` applies it. The controller's
+    feed-forward subtracts it from its torque.
+
+    Parameters
+    ----------
+    vehicle
+        Tension TC and joint offset d.
+    rot
+        ``(3, 3)`` body-to-world rotation.
+    tether_direction
+        Unit vector from PS to PH, world ENU.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(3,)`` N m.
+
+    """
+    f_body = rot.T @ (-vehicle.tension_n * tether_direction)
+    d = vehicle.com_above_joint_m
+    return np.array([d * f_body[1], -d * f_body[0], 0.0])

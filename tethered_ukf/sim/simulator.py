@@ -41,6 +41,7 @@ from tethered_ukf.sim.platform_motion import PlatformState
 from tethered_ukf.sim.scenario import Scenario
 from tethered_ukf.sim.tether import tether_geometry, TetherGeometry
 from tethered_ukf.sim.timing import Samples, Schedule, SensorTiming
+from tethered_ukf.sim.trim import solve_trim, Trim
 from tethered_ukf.sim.vibration import PlatformOdometryNoise, VibrationParams, VibrationSource
 from tethered_ukf.sim.wind import Wind
 
@@ -240,25 +241,46 @@ class Simulation:
         """Return the simulated time the ticks cover, s (``n_ticks / tick rate``)."""
         return self.n_ticks / self.tick_rate_hz
 
+    def trim(self) -> Trim:
+        """
+        Return the trim at t=0 (:func:`~tethered_ukf.sim.trim.solve_trim`).
+
+        At rest relative to the anchor, the tether vertical at its initial length, at the
+        initial yaw, balanced in the air velocity of t=0 (the mean wind plus the gust
+        then): tilted into the wind, thrust and torques holding weight, tether and drag.
+        Level in calm air.
+        """
+        return solve_trim(self.dynamics, self.scenario.tether_length_m,
+                          self.scenario.initial_yaw_rad)
+
     def initial_state(self) -> list[float]:
         """
-        Trimmed hover: tether vertical at its initial length, level, at the initial yaw.
+        Trimmed in the wind of t=0: the physics state of :meth:`trim`.
+
+        In calm air (or without drag) the level hover: thrust ``m g + TC`` balances weight
+        and tether, torques zero.
 
         Returns
         -------
         list
-            The physics state; thrust ``m g + TC`` balances weight and tether.
+            The physics state.
 
         """
+        return self.trim().state()
+
+    def controller_trim_m_s2(self, trim: Trim) -> np.ndarray:
+        """
+        Return the acceleration the controller's integrator must hold for ``trim``, m/s².
+
+        The controller asks for ``m (a + g n3)`` plus, with feed-forward, ``TC n3`` (the
+        tether starts vertical); the trim's rotor force is ``m g n3 + TC n3 - D``. So
+        ``a = -D / m``, plus ``TC n3 / m`` without feed-forward (world ENU).
+        """
         v = self.vehicle
-        anchor = self.scenario.platform.position(0.0)
-        height = self.scenario.tether_length_m + v.com_above_joint_m
-        half = 0.5 * self.scenario.initial_yaw_rad
-        x = [0.0] * STATE_SIZE
-        x[0:3] = [anchor[0], anchor[1], anchor[2] + height]
-        x[6:10] = [math.cos(half), 0.0, 0.0, math.sin(half)]
-        x[THRUST] = v.mass_kg * v.gravity_m_s2 + v.tension_n
-        return x
+        accel = -trim.drag_n / v.mass_kg
+        if not self.controller_params.tether_feedforward:
+            accel = accel + np.array([0.0, 0.0, v.tension_n / v.mass_kg])
+        return accel
 
     def stream_count(self, stream: str) -> int:
         """Count the samples a stream takes over the whole run (dropped ones included)."""
@@ -318,7 +340,10 @@ class Simulation:
         controller = HoverController(self.controller_params, self.vehicle,
                                      self.controller_every / self.physics_rate_hz)
         feedback = self._feedback or self._truth_feedback
-        x = self.initial_state()
+        trim = self.trim()
+        x = trim.state()
+        # start holding the trim: no integrator wind-up against the drag of t=0
+        controller.preset(self.controller_trim_m_s2(trim))
         if self.scenario.reference == 'tether_vertical':
             reference = feedback(0.0, x).position_m
         else:
