@@ -277,7 +277,7 @@ class Simulation:
         ``a = -D / m``, plus ``TC n3 / m`` without feed-forward (world ENU).
         """
         v = self.vehicle
-        accel = -trim.drag_n / v.mass_kg
+        accel = 0.0 - trim.drag_n / v.mass_kg      # not a unary minus: calm air gives +0.0
         if not self.controller_params.tether_feedforward:
             accel = accel + np.array([0.0, 0.0, v.tension_n / v.mass_kg])
         return accel
