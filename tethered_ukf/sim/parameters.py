@@ -314,7 +314,8 @@ SCENARIO_PARAMS: tuple[ParamSpec, ...] = (
        'at its initial position relative to the anchor PS (tether vertical, constant '
        'length) while the platform moves', choices=('hold_position', 'tether_vertical')),
     _p('initial.tether_length_m', 10.0,
-       'Initial tether length q3 (the tether starts vertical, the helicopter level)', 'm',
+       'Initial tether length q3 (the tether starts vertical, the helicopter at rest in '
+       'trim for the wind of t=0: level in calm air)', 'm',
        low=0.5, high=1000.0),
     _p('initial.yaw_deg', 0.0, 'Initial yaw of the helicopter (h1 from east)', 'deg',
        low=-180.0, high=180.0),

@@ -340,10 +340,9 @@ class Simulation:
         controller = HoverController(self.controller_params, self.vehicle,
                                      self.controller_every / self.physics_rate_hz)
         feedback = self._feedback or self._truth_feedback
-        trim = self.trim()
-        x = trim.state()
+        x = self.initial_state()
         # start holding the trim: no integrator wind-up against the drag of t=0
-        controller.preset(self.controller_trim_m_s2(trim))
+        controller.preset(self.controller_trim_m_s2(self.trim()))
         if self.scenario.reference == 'tether_vertical':
             reference = feedback(0.0, x).position_m
         else:
