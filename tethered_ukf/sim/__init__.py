@@ -3,7 +3,8 @@ Simulator of the tethered helicopter: the ground truth for every evaluation of t
 
 Independent of the filter's process model: a 6-DOF rigid body with rotor thrust and
 torques through actuator lags, drag, optional wind, a constant-tension tether to a moving
-platform, a cascaded hover controller on the true state, and the paper's sensors.
+platform, a cascaded hover controller on the true state, and the paper's sensors. A run
+starts trimmed in the wind of t=0 (:mod:`tethered_ukf.sim.trim`).
 
 ``tethered-ukf simulate`` (:mod:`tethered_ukf.sim.command`) writes a run to a rosbag2
 bag; ``sim_node`` publishes it live. Both step the same :class:`Simulation`.

@@ -245,10 +245,9 @@ class Simulation:
         """
         Return the trim at t=0 (:func:`~tethered_ukf.sim.trim.solve_trim`).
 
-        At rest relative to the anchor, the tether vertical at its initial length, at the
-        initial yaw, balanced in the air velocity of t=0 (the mean wind plus the gust
-        then): tilted into the wind, thrust and torques holding weight, tether and drag.
-        Level in calm air.
+        At rest, the tether vertical at its initial length, at the initial yaw, balanced
+        in the air velocity of t=0 (the mean wind plus the gust then): tilted into the
+        wind, thrust and torques holding weight, tether and drag. Level in calm air.
         """
         return solve_trim(self.dynamics, self.scenario.tether_length_m,
                           self.scenario.initial_yaw_rad)
