@@ -29,12 +29,12 @@ SHIPPED = ROOT / 'bags' / 'experiment1_seed1'
 SHIPPED_IDEAL = ROOT / 'bags' / 'experiment1_seed1_ideal'
 
 #: RMS of `tethered-ukf replay bags/experiment1_seed1 --platform MODE` (README, bags/README).
-#: Since the initial covariance is the initialisation map's (tethered_ukf/initialisation.py).
+#: Since the start averages its accelerometer window (tethered_ukf/initialisation.py).
 DOCUMENTED = {
-    'known': {'q1_deg': 0.0284998, 'q2_deg': 0.0443661, 'q3_m': 0.0133163,
-              'roll_deg': 0.15459, 'pitch_deg': 0.123067, 'yaw_deg': 0.338093},
-    'unknown': {'q1_deg': 0.0845349, 'q2_deg': 0.136036, 'q3_m': 0.0368002,
-                'roll_deg': 0.293375, 'pitch_deg': 0.396647, 'yaw_deg': 0.215208},
+    'known': {'q1_deg': 0.0288318, 'q2_deg': 0.0481501, 'q3_m': 0.0137465,
+              'roll_deg': 0.175911, 'pitch_deg': 0.151382, 'yaw_deg': 0.318291},
+    'unknown': {'q1_deg': 0.0845556, 'q2_deg': 0.13709, 'q3_m': 0.0366543,
+                'roll_deg': 0.197726, 'pitch_deg': 0.385426, 'yaw_deg': 0.281439},
 }
 #: Estimates missing at the start: the filter starts at the last of its start window's
 #: samples, and the horizon runs the default fusion lag behind the IMU.
@@ -193,7 +193,8 @@ def test_cli_json_summary():
     done = run_cli('replay', SHIPPED, '--platform', 'unknown', '--json', '--no-out')
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
-    assert summary['estimates'] == 5000 - MISSING_AT_START and summary['platform_motion'] == 'unknown'
+    assert summary['estimates'] == 5000 - MISSING_AT_START
+    assert summary['platform_motion'] == 'unknown'
     assert summary['rms']['q3_m'] == pytest.approx(DOCUMENTED['unknown']['q3_m'], rel=1e-3)
     assert summary['output'] is None
     assert summary['speed'] > 1.0
