@@ -99,6 +99,7 @@
       window_s: 1.0
       nis_warn: 3.0                # mean NIS per degree of freedom over the window
       nis_error: 10.0
+      vibration_warn_ratio: 3.0    # WARN while the IMU shakes beyond 3x its noise.* settings
       encoders_stale_s: 0.5        # WARN when not fused for this long
       altimeter_stale_s: 1.0
       magnetometer_stale_s: 1.0

@@ -7,6 +7,7 @@ measurement noise and the biases are drawn, the real initialisation map is run o
 and the sample covariance of its error is compared with ``P0``.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -48,12 +49,14 @@ def projected(P, q):
     return T @ P @ T.T
 
 
-@pytest.mark.parametrize('count', [1, 20])
-def test_the_initial_covariance_is_that_of_the_initialisation(settings, count):
+@pytest.mark.parametrize('count, acceleration', [(1, 0.2), (20, 0.2), (1, 0.0), (20, 0.0)])
+def test_the_initial_covariance_is_that_of_the_initialisation(settings, count, acceleration):
     # A slightly tilted platform, and the accelerometer averaged over `count` samples.
     platform = quat.quaternion_from_euler(math.radians(2.0), 0.0, 0.0)
     x_true, accel, field, range_m = truth(settings, platform)
-    noise = init.StartNoise.from_settings(settings)
+    # the default vehicle acceleration, and none (where the averaging shows alone)
+    noise = dataclasses.replace(init.StartNoise.from_settings(settings),
+                                acceleration_m_s2=acceleration)
     # the bias prior of a reset: correlated, as the running filter leaves it
     A = np.diag(settings.initial_std[model.BA.start:])
     bias_cov = A @ (np.eye(9) + 0.3 * np.eye(9, k=6) + 0.3 * np.eye(9, k=-6)) @ A
@@ -94,7 +97,8 @@ def test_the_initial_covariance_is_that_of_the_initialisation(settings, count):
     # the tilt is the accelerometer bias over g: the canonical correlations of the tilt
     # (the quaternion's x, y) with the x, y accelerometer biases are about sigma_b /
     # sqrt(sigma_b^2 + sigma_n^2 / count + sigma_a^2), with sigma_a the vehicle's mean
-    # acceleration (initial.acceleration_m_s2, 0.2): 0.44 for one sample or 20, not 0
+    # acceleration (initial.acceleration_m_s2, 0.2): 0.44 for one sample or 20; without
+    # it 0.93 for one sample and 0.996 for 20; not 0
     t = [keep.tolist().index(i) for i in (7, 8)]
     b = [keep.tolist().index(i) for i in (10, 11)]
     rho = []
@@ -102,11 +106,13 @@ def test_the_initial_covariance_is_that_of_the_initialisation(settings, count):
         Wt = np.linalg.inv(np.linalg.cholesky(C[np.ix_(t, t)]))
         Wb = np.linalg.inv(np.linalg.cholesky(C[np.ix_(b, b)]))
         rho.append(np.linalg.svd(Wt @ C[np.ix_(t, b)] @ Wb.T, compute_uv=False))
-    assert noise.acceleration_m_s2 == 0.2
+    assert init.StartNoise.from_settings(settings).acceleration_m_s2 == 0.2
     expected = 0.1 / math.hypot(0.1, noise.accel_m_s2[0] / math.sqrt(count),
                                 noise.acceleration_m_s2)
-    # a canonical correlation's standard error is about (1 - rho^2) / sqrt(draws)
-    assert rho[1] == pytest.approx(rho[0], abs=3.0 * (1.0 - expected ** 2) / math.sqrt(DRAWS))
+    # a canonical correlation's standard error is about (1 - rho^2) / sqrt(draws); near 1
+    # the sample's own spread dominates (0.006 at 4000 draws)
+    assert rho[1] == pytest.approx(
+        rho[0], abs=max(0.006, 3.0 * (1.0 - expected ** 2) / math.sqrt(DRAWS)))
     assert rho[1] == pytest.approx([expected, expected], abs=0.015)
 
 
@@ -168,6 +174,36 @@ def test_the_window_turns_each_sample_into_the_last_ones_axes():
     assert np.allclose(window.to_last(t[-1] + 0.1, read), read)      # ahead: as it is
     with pytest.raises(ValueError, match='no accelerometer samples'):
         init.accel_window([])
+
+
+def test_to_last_is_exact_where_the_rate_is_the_trapezoids():
+    # A body whose rate is constant over each interval, at the mean of the gyro samples at
+    # its ends, turning about an axis that changes from one interval to the next: the
+    # window's rotations are then exact, and so is a vector's at any stamp (or the
+    # composition order, which does not commute here, is wrong).
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(11)
+    n, dt = 30, 0.01
+    r = rng.normal(0.0, 1.0, (n - 1, 3))                     # rad/s per interval
+    w = np.zeros((n, 3))
+    w[0] = rng.normal(0.0, 1.0, 3)
+    for k in range(n - 1):
+        w[k + 1] = 2.0 * r[k] - w[k]
+    R = [Rotation.identity()]
+    for k in range(n - 1):
+        R.append(R[-1] * Rotation.from_rotvec(r[k] * dt))
+    t = 5.0 + dt * np.arange(n)
+    samples = [ImuSample(t[k], R[k].inv().apply([0.0, 0.0, G]), w[k]) for k in range(n)]
+    window = init.accel_window(samples)
+    field = np.array([0.0, 23e-6, -41e-6])
+    expected = R[-1].inv().apply(field)
+    for tau, truth in ((t[7] + 0.3 * dt, R[7] * Rotation.from_rotvec(r[7] * 0.3 * dt)),
+                       (t[0] - 0.2, R[0] * Rotation.from_rotvec(-r[0] * 0.2))):
+        read = truth.inv().apply(field)
+        assert np.allclose(window.to_last(tau, read), expected, rtol=0.0, atol=1e-17)
+        assert np.linalg.norm(read - expected) > 1e-6           # it did turn
+    assert np.allclose(window.mean_m_s2, np.mean([R[-1].inv().apply([0.0, 0.0, G])] * n,
+                                                 axis=0), atol=1e-12)
 
 
 def test_a_start_takes_the_scatter_where_it_exceeds_the_noise(settings):

@@ -601,6 +601,10 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _p('integrity.nis_warn', 3.0,
        "WARN while a sensor's mean NIS per degree of freedom over the window exceeds this",
        low=1.0, high=1e6),
+    _p('integrity.vibration_warn_ratio', 3.0,
+       'WARN while the IMU noise measured from consecutive samples (rotor vibration) '
+       'exceeds this many times the configured noise.*: the estimate is overconfident; '
+       '0: off', low=0.0, high=1e4),
     _p('integrity.nis_error', 10.0,
        "ERROR while a sensor's mean NIS per degree of freedom over the window exceeds this",
        low=1.0, high=1e6),
@@ -631,9 +635,9 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     # The start's tilt rests on the accelerometer's mean over this window (each sample
     # turned into the last one's axes by the gyro), its scatter checked against the noise.
     _p('initial.accel_window_s', 0.5,
-       'A cold start averages the accelerometer over this long (it waits for it): its '
-       'noise and rotor vibration average down; 0 takes one sample (a change applies '
-       'from the next reset)', 's', low=0.0,
+       'A cold start averages this long of accelerometer samples at rate_hz (it waits '
+       'for them): their noise and rotor vibration average down; 0 takes one sample (a '
+       'change applies from the next reset)', 's', low=0.0,
        high=10.0),
     _p('initial.acceleration_m_s2', 0.2,
        "Sigma of each component of the vehicle's own mean acceleration over the start's "

@@ -87,6 +87,7 @@ from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSam
                       PlatformSample, Sample)
 from .settings import AIDING, EstimatorSettings, FaultSettings
 from .srukf import SquareRootUKF
+from .vibration_monitor import VibrationMonitor
 
 # EstimatorSettings and FaultSettings (tethered_ukf.settings) are re-exported: the callers'
 # and the docs' name for them.
@@ -164,6 +165,10 @@ class Estimator:
         self.integrity = IntegrityMonitor(f.window_s, f.nis_warn, f.nis_error, {
             s: t for s, t in f.stale_s.items() if s not in settings.switched_off})
         self._gates = InnovationGates(self.integrity, self.rejected)
+        # Across resets: the vibration is the airframe's, not the filter's.
+        self.vibration = VibrationMonitor(
+            init.StartNoise.from_settings(settings).accel_m_s2[0], settings.gyro_noise_rms_rad_s,
+            settings.rate_hz, f.window_s, f.vibration_warn_ratio)
         # Across resets (a stuck sensor must not initialise the filter), not time jumps.
         self._stuck = {sensor: StuckSensor(f.stuck_s[sensor]) for sensor in AIDING}
         self.reset('start')
@@ -336,6 +341,8 @@ class Estimator:
             return False
         self._latest[sensor] = sample
         self.accepted[sensor] += 1
+        if plausible:
+            self.vibration.add(sample)
         return True
 
     def _time_jump(self, jump: TimeJump) -> None:
@@ -418,7 +425,8 @@ class Estimator:
             return None
         ukf = self._ukf
         initialising = newest.stamp_s - self._initialised_s < self.settings.initialising_s
-        health = self.integrity.health(self._filter_imu.stamp_s, initialising)
+        health = self.integrity.health(self._filter_imu.stamp_s, initialising,
+                                       self.vibration.reason())
         x_out = self._output.follow(ukf.x, self._filter_imu, self.horizon.pending_imu())
         s = self.settings
         estimate = describe(
@@ -569,7 +577,7 @@ class Estimator:
         needed = () if given is not None else [x for x in AIDING if x not in s.switched_off]
         if s.platform_motion == 'known' and self._platform_sample is None \
                 or any(x not in self._recent for x in needed) \
-                or given is None and len(window) < window.maxlen \
+                or given is None and not self._cold_start_ready(imu, window, needed) \
                 or not window:
             self.counts['ticks_waiting_for_sensors'] += 1
             return
@@ -600,6 +608,22 @@ class Estimator:
         self._start(SquareRootUKF(x0, S0, noise.process_noise(s, known),
                                   noise.measurement_noise(s), s.alpha, s.beta, s.kappa),
                     imu, how)
+
+    def _cold_start_ready(self, imu: ImuSample, window: deque[ImuSample],
+                          needed: list[str]) -> bool:
+        """
+        Whether a cold start may be made at ``imu`` (initialisation notes).
+
+        Its window full; ``imu`` a real sample, the window's last (a held one's axes are
+        not the window's); and each aiding sample it is made of no older than ``imu`` by
+        more than that sensor's stale time, ``integrity.<sensor>_stale_s`` (a dead
+        magnetometer's last sample is not a heading after a reset).
+        """
+        if imu.held or len(window) < window.maxlen:
+            return False
+        limit = imu.stamp_s
+        stale = self.settings.faults.stale_s
+        return all(self._recent[x].stamp_s >= limit - stale.get(x, 0.0) for x in needed)
 
     def _start(self, ukf: SquareRootUKF, imu: ImuSample, how: str) -> None:
         """Run ``ukf`` from ``imu`` on, flagged as initialising, and say how it started."""

@@ -203,8 +203,8 @@ def accel_window(samples: Sequence[ImuSample],
     """
     Return the mean and the scatter of ``samples``' specific force in the last one's axes.
 
-    Between two samples the body turns by the interval's mean rate (the trapezoid of the
-    process model's eq. 40 attitude propagation), ``gyro_bias_rad_s`` removed: with
+    Between two samples the body turns by the interval's mean rate (a trapezoid; the
+    quaternion propagation of eq. 35 for that rate), ``gyro_bias_rad_s`` removed: with
     ``R_{i+1} = R_i exp([w_i dt_i]x)`` the sample ``f_i`` reads ``C_i f_i`` in the last
     axes, ``C_i = C_{i+1} exp(-[w_i dt_i]x)``, ``C_last = I``. The mean is then
     ``R_last^T (a + g)`` with ``a`` the vehicle's mean acceleration over the window.

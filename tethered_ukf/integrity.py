@@ -15,7 +15,9 @@ what the filter saw over the last ``integrity.window_s``:
 * held events: an implausible IMU sample, a bias at its limit, a lock-out reset (WARN for
   one window after it);
 * the first ``initialising_s`` after an initialisation (WARN: the biases are not observed
-  yet).
+  yet);
+* the IMU shaking more than its noise settings say (WARN, from
+  :mod:`tethered_ukf.vibration_monitor`).
 
 It returns to OK only when every window is consistent again. This is what the node's
 ``/diagnostics`` and the replay summary report (PX4 EKF2's innovation test ratios and
@@ -100,8 +102,8 @@ class IntegrityMonitor:
         """Report ``reason`` as a warning for one window from ``stamp_s``."""
         self._held[reason] = stamp_s
 
-    def health(self, stamp_s: float, initialising: bool) -> Health:
-        """Return the health at ``stamp_s`` (the filter's time)."""
+    def health(self, stamp_s: float, initialising: bool, also: str | None = None) -> Health:
+        """Return the health at ``stamp_s`` (the filter's time); ``also``: one more warning."""
         limit = stamp_s - self.window_s
         errors: list[str] = []
         warnings: list[str] = []
@@ -140,6 +142,8 @@ class IntegrityMonitor:
                 del self._held[reason]
             else:
                 warnings.append(reason)
+        if also is not None:
+            warnings.append(also)
         if initialising:
             warnings.append('initialising')
         level = 'error' if errors else 'warn' if warnings else 'ok'

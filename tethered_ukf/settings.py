@@ -57,6 +57,9 @@ class FaultSettings:
     stuck_s
         Sensor -> how long a bit-identical value is believable, s (0: not checked;
         :class:`tethered_ukf.plausibility.StuckSensor`).
+    vibration_warn_ratio
+        IMU noise measured over configured beyond which the estimate is flagged (0: off;
+        :mod:`tethered_ukf.vibration_monitor`).
 
     """
 
@@ -77,6 +80,7 @@ class FaultSettings:
         'encoders': 0.5, 'altimeter': 1.0, 'magnetometer': 1.0})
     stuck_s: Mapping[str, float] = field(default_factory=lambda: {
         'encoders': 0.25, 'altimeter': 0.0, 'magnetometer': 1.0})
+    vibration_warn_ratio: float = 3.0
 
     @classmethod
     def from_parameters(cls, v: Mapping[str, Any]) -> FaultSettings:
@@ -95,7 +99,8 @@ class FaultSettings:
             window_s=v['integrity.window_s'], nis_warn=v['integrity.nis_warn'],
             nis_error=v['integrity.nis_error'],
             stale_s={s: v[f'integrity.{s}_stale_s'] for s in AIDING},
-            stuck_s={s: v[f'stuck.{s}_s'] for s in AIDING})
+            stuck_s={s: v[f'stuck.{s}_s'] for s in AIDING},
+            vibration_warn_ratio=v['integrity.vibration_warn_ratio'])
 
 
 @dataclass(frozen=True)
