@@ -22,6 +22,7 @@ import yaml
 
 from .arrays import _concatenate, _stack, TopicArrays
 from .cdr import decode_record, same_definitions
+from .chunks import IndexedMcap
 from .errors import BagError, RecordError
 from .messages import topic_name, TYPESTORE
 from .records import _CONVERTERS, Record, record_from_cdr
@@ -135,6 +136,38 @@ class BagReader:
         self._connections: dict[str, list[Connection]] = {}
         for c in self._reader.connections:
             self._connections.setdefault(topic_name(c.topic), []).append(c)
+        self._indexed: IndexedMcap | None = None
+        self._channels: dict[int, Connection] = {}
+        if isinstance(self._reader, AnyReader) and len(mcaps) == 1 and \
+                self._listed_only(mcaps[0], has_metadata):
+            self._open_indexed(mcaps[0])
+
+    def _listed_only(self, mcap: Path, has_metadata: bool) -> bool:
+        """Whether ``rosbags`` reads ``mcap`` and nothing else (a file, or the one listed)."""
+        if self.path.is_file() or not has_metadata:
+            return self.path.is_file()
+        try:
+            with open(self.path / 'metadata.yaml', encoding='utf-8') as stream:
+                info = yaml.safe_load(stream)['rosbag2_bagfile_information']
+            return [str(f) for f in info.get('relative_file_paths') or ()] == [mcap.name]
+        except (OSError, KeyError, TypeError, AttributeError, yaml.YAMLError):
+            return False
+
+    def _open_indexed(self, mcap: Path) -> None:
+        """Read the messages chunk by chunk where each channel is one connection."""
+        try:
+            indexed = IndexedMcap(mcap)
+        except Exception:  # noqa: B902  no summary, or one mcap cannot parse: rosbags reads
+            return
+        channels = {}
+        for cid, (topic, msgtype) in indexed.channels.items():
+            matching = [c for c in self._connections.get(topic_name(topic), ())
+                        if c.msgtype == msgtype]
+            if len(matching) != 1:
+                indexed.close()
+                return
+            channels[cid] = matching[0]
+        self._indexed, self._channels = indexed, channels
 
     def _mcap_files(self, has_metadata: bool) -> list[Path]:
         """Return the bag's MCAP files that exist, in order (empty for sqlite3)."""
@@ -177,6 +210,8 @@ class BagReader:
 
     def close(self) -> None:
         """Close the bag."""
+        if self._indexed is not None:
+            self._indexed.close()
         self._reader.close()
 
     @property
@@ -303,7 +338,8 @@ class BagReader:
                   stop: int | None = None) -> Iterator[tuple[Connection, int, bytes]]:
         """Yield the storage's messages; a storage error ends them, noted in problems."""
         read = 0
-        iterator = self._reader.messages(connections=connections, start=start, stop=stop)
+        iterator = self._reader.messages(connections=connections, start=start, stop=stop) \
+            if self._indexed is None else self._indexed_messages(connections, start, stop)
         while True:
             try:
                 item = next(iterator)
@@ -316,6 +352,14 @@ class BagReader:
                 return
             read += 1
             yield item
+
+    def _indexed_messages(self, connections: Collection[Connection], start: int | None,
+                          stop: int | None) -> Iterator[tuple[Connection, int, bytes]]:
+        assert self._indexed is not None
+        wanted = {id(c) for c in connections}
+        by_channel = {cid: c for cid, c in self._channels.items() if id(c) in wanted}
+        for cid, log_time, data in self._indexed.messages(by_channel, start, stop):
+            yield by_channel[cid], log_time, data
 
     def raw_messages(self, topics: Mapping[str, str] | Iterable[str] | None = None, *,
                      start_ns: int | None = None, stop_ns: int | None = None
