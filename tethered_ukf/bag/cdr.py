@@ -291,6 +291,36 @@ def vector3_stamped_cdr(stamp_ns: int, frame_id: str, vector: Any) -> bytes:
     return b''.join(parts)
 
 
+@lru_cache(maxsize=256)
+def _joint_layout(frame_id: str, names: tuple[str, ...], sizes: tuple[int, int, int]
+                  ) -> tuple[bytes, bytes, bytes]:
+    """
+    Return the bytes before each of a JointState's three arrays, from the end of the stamp.
+
+    The frame id, the names and the counts, with their padding, as the parts of
+    :func:`joint_state_cdr` once were: laid out once per frame, names and sizes (the
+    replay writes three JointStates an estimate, 8 µs each joined part by part, 4 µs so).
+    """
+    parts, n = _start(0, frame_id)
+    parts[0] = parts[0][12:]           # without the encapsulation header and the stamp
+    pad = _PADDING[-n % 4]
+    parts.append(pad + _U32.pack(len(names)))
+    n += len(pad) + 4
+    for name in names:
+        n = _append_string(parts, n, name)
+    before = []
+    for size in sizes:
+        pad = _PADDING[-n % 4]
+        parts.append(pad + _U32.pack(size))
+        n += len(pad) + 4
+        if size:
+            parts.append(_PADDING[-n % 8])
+            n += (-n % 8) + 8 * size
+        before.append(b''.join(parts))
+        parts = []
+    return before[0], before[1], before[2]
+
+
 def joint_state_cdr(stamp_ns: int, frame_id: str, names: Sequence[str], position: Any,
                     velocity: Any = (), effort: Any = ()) -> bytes:
     """
@@ -302,22 +332,19 @@ def joint_state_cdr(stamp_ns: int, frame_id: str, names: Sequence[str], position
         An array that has neither one value per name nor (velocity, effort) none.
 
     """
-    parts, n = _start(stamp_ns, frame_id)
-    pad = _PADDING[-n % 4]
-    parts.append(pad + _U32.pack(len(names)))
-    n += len(pad) + 4
-    for name in names:
-        n = _append_string(parts, n, name)
+    arrays = []
     for what, values in (('position', position), ('velocity', velocity), ('effort', effort)):
         a = _rows(values)
         if a.size not in (0, len(names)) or (what == 'position' and a.size != len(names)):
             raise ValueError(f'joint state {what} has {a.size} values for {len(names)} names')
-        pad = _PADDING[-n % 4]
-        parts.append(pad + _U32.pack(a.size))
-        n += len(pad) + 4
-        if a.size:
-            n = _append_doubles(parts, n, a, a.size)
-    return b''.join(parts)
+        arrays.append(a)
+    sec, nanosec = divmod(int(stamp_ns), _NS)
+    before = _joint_layout(frame_id, tuple(names), (arrays[0].size, arrays[1].size,
+                                                    arrays[2].size))
+    return b''.join((_ENCAPSULATION, _TIME.pack(sec, nanosec), before[0],
+                     arrays[0].astype('<f8', copy=False).tobytes(), before[1],
+                     arrays[1].astype('<f8', copy=False).tobytes(), before[2],
+                     arrays[2].astype('<f8', copy=False).tobytes()))
 
 
 def tf_cdr(transforms: Sequence[Any]) -> bytes:
