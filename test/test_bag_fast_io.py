@@ -9,6 +9,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 
 from tethered_ukf import bag
 from tethered_ukf.bag import reader as reader_module, writer as writer_module
+from tethered_ukf.bag.cdr import decode_record
 from tethered_ukf.config import default_config_path
 from tethered_ukf.estimator import EstimatorSettings
 from tethered_ukf.replay import replay
@@ -211,3 +212,40 @@ def test_a_replay_writes_the_same_bag_with_rosbags_reading_and_writing(
                 [(v.key, v.value) for v in y.values if 'step time' not in v.key]
     assert counts['/tethered_ukf/odom'] == counts['/tethered_ukf/pose'] == fast.count
     assert counts['/imu/data'] == 800 and counts['/diagnostics'] >= 7
+
+
+def test_a_decoded_layout_is_reused_only_for_messages_of_that_layout():
+    """Messages of one type and size in turn: each decodes as rosbags decodes it."""
+    pairs = [   # each pair: one size, other strings or counts
+        bag.joint_state_message(1, 'base_link', ['a', 'b'], [1.0, 2.0], [3.0, 4.0]),
+        bag.joint_state_message(3, 'base_link', ['a', 'c'], [1.5, 2.5], [3.5, 4.5]),
+        bag.joint_state_message(4, 'base_lin_', ['a', 'b'], [1.0, 2.0], [3.0, 4.0]),
+        bag.joint_state_message(2, 'base_link', ['ab'], [5.0], [6.0], [7.0]),
+        bag.odometry_message(5, 'world', 'platform', [1, 2, 3], [1, 0, 0, 0], [4, 5, 6],
+                             [7, 8, 9]),
+        bag.odometry_message(6, 'world', 'platfore', [3, 2, 1], [0, 1, 0, 0], [6, 5, 4],
+                             [9, 8, 7], np.arange(6.0), np.arange(36.0)),
+        bag.imu_message(7, 'imu_link', [0.1, 0.2, 0.3], [0, 0, 9.8]),
+        bag.imu_message(8, 'imu_lin2', [0.3, 0.2, 0.1], [0, 9.8, 0],
+                        orientation_wxyz=[0, 1, 0, 0]),
+        bag.range_message(9, 'alt', 10.0, 0.2, 100.0),
+        bag.range_message(10, 'alu', -np.inf, 0.3, 90.0),
+        bag.magnetic_field_message(11, 'mag', [1e-5, 2e-5, 3e-5]),
+        bag.magnetic_field_message(12, 'maf', [3e-5, 2e-5, 1e-5], [1e-12] * 3),
+    ]
+    assert len({(m.__msgtype__, len(bag.serialize(m))) for m in pairs}) == 6
+    for _ in range(2):                  # the second time every layout is a known one
+        for msg in pairs:
+            data = bag.serialize(msg)
+            # against rosbags' deserialisation (the Range's float32 as stored)
+            assert_records_equal(decode_record(data, msg.__msgtype__),
+                                 bag.record_from_cdr(data, msg.__msgtype__))
+    # a velocity count past the layout's bytes that no longer fits: refused, as before
+    good = bag.serialize(pairs[0])
+    assert decode_record(good, bag.JOINT_STATE) is not None
+    at = len(good) - 4 - 16 - 4 - 4     # effort count, velocity doubles, padding, count
+    assert good[at:at + 4] == (2).to_bytes(4, 'little')
+    bad = good[:at] + (3).to_bytes(4, 'little') + good[at + 4:]
+    assert decode_record(bad, bag.JOINT_STATE) is None
+    with pytest.raises(bag.RecordError):
+        bag.record_from_cdr(bad, bag.JOINT_STATE)

@@ -25,7 +25,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from functools import lru_cache
 import struct
-from typing import Any
+from typing import Any, Union
 
 import numpy as np
 
@@ -84,75 +84,126 @@ def _finish(raw: bytes, pos: int) -> None:
         raise ValueError('trailing bytes')
 
 
-def _imu(raw: bytes) -> ImuRecord:
-    stamp, frame, pos = _header(raw)
-    v, pos = _doubles(raw, pos, 37)
-    _finish(raw, pos)
-    orientation = None if v[4] == -1.0 else v[[3, 0, 1, 2]]
-    return ImuRecord(stamp, frame, v[13:16].copy(), v[25:28].copy(), orientation,
-                     v[16:25].reshape(3, 3), v[28:37].reshape(3, 3))
+# Each decoder reads a message's strings and counts (its layout) and returns where they
+# end and a builder of the record from the bytes of any message of that layout: the values
+# sit at the same offsets, only the stamp and the values differ. decode_record keeps the
+# last layout of each type and size, and a message whose bytes from the stamp to there are
+# those of the layout's message is built directly, without reading its strings again
+# (4-9 µs of the 10-25 µs a message took).
+_Builder = Callable[[bytes], Union[Record, None]]
 
 
-def _sequence_doubles(raw: bytes, pos: int) -> tuple[np.ndarray, int]:
+def _imu(raw: bytes) -> tuple[int, _Builder]:
+    _, frame, start = _header(raw)
+    _, end = _doubles(raw, start, 37)
+    _finish(raw, end)
+    start = _align(start, 8)
+
+    def build(raw: bytes) -> ImuRecord:
+        v = np.frombuffer(raw, dtype='<f8', count=37, offset=start)
+        orientation = None if v[4] == -1.0 else v[[3, 0, 1, 2]]
+        return ImuRecord(_stamp(raw), frame, v[13:16].copy(), v[25:28].copy(), orientation,
+                         v[16:25].reshape(3, 3), v[28:37].reshape(3, 3))
+    return start, build
+
+
+def _stamp(raw: bytes) -> int:
+    sec, nanosec = _TIME.unpack_from(raw, 4)
+    return sec * _NS + nanosec
+
+
+def _sequence(raw: bytes, pos: int) -> tuple[int, int, int]:
+    """Return the count of a sequence of doubles at ``pos``, where they start and end."""
     pos = _align(pos, 4)
     (count,) = _U32.unpack_from(raw, pos)
-    pos += 4
-    if not count:
-        return _EMPTY, pos
-    return _doubles(raw, pos, count)
+    start = _align(pos + 4, 8) if count else pos + 4
+    end = start + 8 * count
+    if end > len(raw):
+        raise ValueError('short buffer')
+    return count, pos, start
 
 
-def _joint_state(raw: bytes) -> JointStateRecord:
-    stamp, frame, pos = _header(raw)
+def _joint_state(raw: bytes) -> tuple[int, _Builder]:
+    _, frame, pos = _header(raw)
     pos = _align(pos, 4)
     (count,) = _U32.unpack_from(raw, pos)
     pos += 4
     if pos + 5 * count > len(raw):
         raise ValueError('bad sequence')
-    names = []
+    names_list = []
     for _ in range(count):
         name, pos = _string(raw, _align(pos, 4))
-        names.append(name)
-    position, pos = _sequence_doubles(raw, pos)
-    velocity, pos = _sequence_doubles(raw, pos)
-    effort, pos = _sequence_doubles(raw, pos)
-    _finish(raw, pos)
-    for values in (position, velocity, effort):
-        if values.size not in (0, count):
+        names_list.append(name)
+    names = tuple(names_list)
+    runs = []
+    for _ in range(3):
+        n, at, start = _sequence(raw, pos)
+        if n not in (0, count):
             raise ValueError('inconsistent')      # rosbags' path words the error
-    return JointStateRecord(stamp, frame, tuple(names), position, velocity, effort)
-
-
-def _magnetic_field(raw: bytes) -> MagneticFieldRecord:
-    stamp, frame, pos = _header(raw)
-    v, pos = _doubles(raw, pos, 12)
+        runs.append((n, at, start))
+        pos = start + 8 * n
     _finish(raw, pos)
-    return MagneticFieldRecord(stamp, frame, v[0:3].copy(), v[3:12].reshape(3, 3))
+    (n_p, _, p_start), (n_v, v_at, v_start), (n_e, e_at, e_start) = runs
+
+    def values(raw: bytes, n: int, start: int) -> np.ndarray:
+        return np.frombuffer(raw, dtype='<f8', count=n, offset=start) if n else _EMPTY
+
+    def build(raw: bytes) -> JointStateRecord | None:
+        # the velocity and effort counts lie past the layout's bytes: checked here
+        if _U32.unpack_from(raw, v_at)[0] != n_v or _U32.unpack_from(raw, e_at)[0] != n_e:
+            return None
+        return JointStateRecord(_stamp(raw), frame, names, values(raw, n_p, p_start),
+                                values(raw, n_v, v_start), values(raw, n_e, e_start))
+    # the layout's bytes end with the position count
+    return runs[0][1] + 4, build
 
 
-def _range(raw: bytes) -> RangeRecord:
-    stamp, frame, pos = _header(raw)
-    radiation = raw[pos]
-    pos = _align(pos + 1, 4)
-    fov, low, high, value, variance = _RANGE.unpack_from(raw, pos)
-    pos += 20
-    _finish(raw, pos)
-    return RangeRecord(stamp, frame, value, low, high, fov, variance, radiation)
+def _magnetic_field(raw: bytes) -> tuple[int, _Builder]:
+    _, frame, start = _header(raw)
+    _, end = _doubles(raw, start, 12)
+    _finish(raw, end)
+    start = _align(start, 8)
+
+    def build(raw: bytes) -> MagneticFieldRecord:
+        v = np.frombuffer(raw, dtype='<f8', count=12, offset=start)
+        return MagneticFieldRecord(_stamp(raw), frame, v[0:3].copy(), v[3:12].reshape(3, 3))
+    return start, build
 
 
-def _odometry(raw: bytes) -> OdometryRecord:
-    stamp, frame, pos = _header(raw)
-    child, pos = _string(raw, _align(pos, 4))
-    v, pos = _doubles(raw, pos, 85)
-    _finish(raw, pos)
-    return OdometryRecord(stamp, frame, child, v[0:3].copy(), v[[6, 3, 4, 5]],
-                          v[43:46].copy(), v[46:49].copy(), v[7:43].reshape(6, 6),
-                          v[49:85].reshape(6, 6))
+def _range(raw: bytes) -> tuple[int, _Builder]:
+    _, frame, at = _header(raw)
+    start = _align(at + 1, 4)
+    _RANGE.unpack_from(raw, start)
+    _finish(raw, start + 20)
+
+    def build(raw: bytes) -> RangeRecord:
+        fov, low, high, value, variance = _RANGE.unpack_from(raw, start)
+        return RangeRecord(_stamp(raw), frame, value, low, high, fov, variance, raw[at])
+    return at, build
 
 
-_DECODERS: dict[str, Callable[[bytes], Record]] = {
+def _odometry(raw: bytes) -> tuple[int, _Builder]:
+    _, frame, pos = _header(raw)
+    child, start = _string(raw, _align(pos, 4))
+    _, end = _doubles(raw, start, 85)
+    _finish(raw, end)
+    start = _align(start, 8)
+
+    def build(raw: bytes) -> OdometryRecord:
+        v = np.frombuffer(raw, dtype='<f8', count=85, offset=start)
+        return OdometryRecord(_stamp(raw), frame, child, v[0:3].copy(), v[[6, 3, 4, 5]],
+                              v[43:46].copy(), v[46:49].copy(), v[7:43].reshape(6, 6),
+                              v[49:85].reshape(6, 6))
+    return start, build
+
+
+_DECODERS: dict[str, Callable[[bytes], tuple[int, _Builder]]] = {
     IMU: _imu, JOINT_STATE: _joint_state, MAGNETIC_FIELD: _magnetic_field, RANGE: _range,
     ODOMETRY: _odometry}
+#: (type, message size) -> the bytes from the stamp to the end of the last such message's
+#: layout, and its builder.
+_LAYOUTS: dict[tuple[str, int], tuple[bytes, _Builder]] = {}
+_MAX_LAYOUTS = 256
 
 
 def decode_record(raw: bytes | memoryview, msgtype: str) -> Record | None:
@@ -166,10 +217,23 @@ def decode_record(raw: bytes | memoryview, msgtype: str) -> Record | None:
     decoder = _DECODERS.get(msgtype)
     if decoder is None or len(raw) < 16 or raw[:2] != _LE:
         return None
+    if isinstance(raw, memoryview):
+        raw = bytes(raw)
+    key = (msgtype, len(raw))
+    known = _LAYOUTS.get(key)
+    if known is not None and raw.startswith(known[0], 12):
+        record = known[1](raw)
+        if record is not None:
+            return record
     try:
-        return decoder(bytes(raw) if isinstance(raw, memoryview) else raw)
+        end, build = decoder(raw)
+        record = build(raw)
     except (struct.error, UnicodeDecodeError, ValueError, IndexError):
         return None
+    if len(_LAYOUTS) >= _MAX_LAYOUTS:        # damaged or ever-changing messages
+        _LAYOUTS.clear()
+    _LAYOUTS[key] = (raw[12:end], build)
+    return record
 
 
 def same_definitions(typestore: Any, msgtype: str) -> bool:
