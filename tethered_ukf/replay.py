@@ -115,12 +115,23 @@ def read_truth(reader: bag.BagReader,
     """
     if not all(t in reader.topics for t in TRUTH_TOPICS.values()):
         return None
-    tether_ns, tether = _truth_rows(reader, TRUTH_TOPICS['tether'], bag.JOINT_STATE, 3,
-                                    lambda r: r.positions((*joint_names, _TETHER_NAMES[2])))
-    odom_ns, odom = _truth_rows(reader, TRUTH_TOPICS['odom'], bag.ODOMETRY, 7, lambda r: (
+    # One pass over the three topics (the bag's chunks read once, not once a topic).
+    tether_rows = _TruthRows(reader, TRUTH_TOPICS['tether'], 3,
+                             lambda r: r.positions((*joint_names, _TETHER_NAMES[2])))
+    odom_rows = _TruthRows(reader, TRUTH_TOPICS['odom'], 7, lambda r: (
         *r.orientation_wxyz, *r.linear_velocity_m_s))
-    # The constant drawn errors: the first message holds them all.
-    first = next(iter(reader.records({TRUTH_TOPICS['biases']: bag.JOINT_STATE})), None)
+    by_topic = {TRUTH_TOPICS['tether']: tether_rows, TRUTH_TOPICS['odom']: odom_rows}
+    first = None
+    for topic, _, record in reader.records({TRUTH_TOPICS['tether']: bag.JOINT_STATE,
+                                            TRUTH_TOPICS['odom']: bag.ODOMETRY,
+                                            TRUTH_TOPICS['biases']: bag.JOINT_STATE}):
+        if topic in by_topic:
+            by_topic[topic].add(record)
+        elif first is None:
+            # The constant drawn errors: the first message holds them all.
+            first = record
+    tether_ns, tether = tether_rows.arrays()
+    odom_ns, odom = odom_rows.arrays()
     if not len(tether_ns) or first is None:
         return None
     # Each tether sample with the odometry of its stamp (the last one, if repeated).
@@ -132,27 +143,34 @@ def read_truth(reader: bag.BagReader,
     o = order[pos[paired]]
     q = odom[o, :4]
     velocity_enu = quat.rotate(q.T, odom[o, 4:].T).T
-    bias = first[2].positions(_BIAS_NAMES)
+    bias = first.positions(_BIAS_NAMES)
     # The biases are constant: one row, broadcast (read-only) over the stamps.
     return TruthSeries(stamp_s=(tether_ns * 1e-9)[rows], tether=tether[rows], quaternion=q,
                        velocity_enu_m_s=velocity_enu,
                        biases=np.broadcast_to(bias, (len(rows), len(bias))))
 
 
-def _truth_rows(reader: bag.BagReader, topic: str, msgtype: str, width: int,
-                row: Callable[[Any], Any]) -> tuple[np.ndarray, np.ndarray]:
-    """Header stamps (int ns) and ``row(record)`` of every message of a topic."""
-    capacity = max(reader.message_count(topic), 1)
-    stamps, values = np.empty(capacity, dtype=np.int64), np.empty((capacity, width))
-    n = 0
-    for _, _, record in reader.records({topic: msgtype}):
-        if n == len(stamps):        # more messages than the bag's count said
-            stamps = np.concatenate((stamps, np.empty_like(stamps)))
-            values = np.concatenate((values, np.empty_like(values)))
-        stamps[n] = record.stamp_ns
-        values[n] = row(record)
-        n += 1
-    return stamps[:n], values[:n]
+class _TruthRows:
+    """Header stamps (int ns) and ``row(record)`` of one topic's messages, as they come."""
+
+    def __init__(self, reader: bag.BagReader, topic: str, width: int,
+                 row: Callable[[Any], Any]) -> None:
+        capacity = max(reader.message_count(topic), 1)
+        self.stamps = np.empty(capacity, dtype=np.int64)
+        self.values = np.empty((capacity, width))
+        self.row = row
+        self.n = 0
+
+    def add(self, record: Any) -> None:
+        if self.n == len(self.stamps):        # more messages than the bag's count said
+            self.stamps = np.concatenate((self.stamps, np.empty_like(self.stamps)))
+            self.values = np.concatenate((self.values, np.empty_like(self.values)))
+        self.stamps[self.n] = record.stamp_ns
+        self.values[self.n] = self.row(record)
+        self.n += 1
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.stamps[:self.n], self.values[:self.n]
 
 
 def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
