@@ -249,3 +249,48 @@ def test_a_decoded_layout_is_reused_only_for_messages_of_that_layout():
     assert decode_record(bad, bag.JOINT_STATE) is None
     with pytest.raises(bag.RecordError):
         bag.record_from_cdr(bad, bag.JOINT_STATE)
+
+
+@pytest.mark.parametrize('compression', ['lz4', 'zstd', ''])
+def test_a_bag_the_mcap_library_wrote_reads_as_rosbags_reads_it(tmp_path, compression):
+    """Small chunks with CRCs, as ros2's MCAP storage writes them; a bad CRC stops both."""
+    from mcap.writer import CompressionType, Writer as McapLibraryWriter
+
+    kind = {'lz4': CompressionType.LZ4, 'zstd': CompressionType.ZSTD,
+            '': CompressionType.NONE}[compression]
+    with bag.BagReader(SHIPPED) as reader:
+        connections = {t: cs[0] for t, cs in reader._connections.items()}
+        items = list(reader.raw_messages(stop_ns=reader.start_ns + 3 * 10 ** 9))
+    path = tmp_path / 'x.mcap'
+    with open(path, 'wb') as stream:
+        writer = McapLibraryWriter(stream, chunk_size=100_000, compression=kind,
+                                   enable_crcs=True)
+        writer.start('ros2', 'test')
+        channels = {}
+        for topic, c in connections.items():
+            schema = writer.register_schema(c.msgtype, 'ros2msg', c.msgdef.data.encode())
+            channels[topic] = writer.register_channel(topic, 'cdr', schema)
+        for i, (topic, log_ns, _, data) in enumerate(items):
+            writer.add_message(channels[topic], log_ns, data, log_ns, sequence=i)
+        writer.finish()
+    with bag.BagReader(path) as reader:
+        assert reader._indexed is not None and len(reader._indexed._chunks) > 5
+        assert list(reader.raw_messages()) == rosbags_read(path) == items
+        third = reader._indexed._chunks[2]
+    if compression:
+        return
+    # one byte of a message in the third chunk changed: its CRC no longer matches
+    data = bytearray(path.read_bytes())
+    data[third.chunk_start_offset + third.chunk_length - 10] ^= 0xFF
+    path.write_bytes(bytes(data))
+    expected = []
+    with pytest.raises(Exception, match='checksum'):
+        with AnyReader([path], default_typestore=bag.TYPESTORE) as rb:
+            for c, t, d in rb.messages():
+                expected.append((c.topic, t, c.msgtype, bytes(d)))
+    with bag.BagReader(path) as reader:
+        got = list(reader.raw_messages())
+        (line,) = reader.problems.damage
+    assert got == expected == items[:len(got)] and 0 < len(got) < len(items)
+    assert f'unreadable after {len(got)} messages (chunk at {third.chunk_start_offset}: ' \
+        'CRC mismatch)' in line
