@@ -77,7 +77,9 @@ def test_the_writer_writes_the_bytes_rosbags_writes(tmp_path, compress):
     with bag.BagWriter(tmp_path / 'a' / 'bag', TOPICS, compress=compress,
                        custom_data=custom) as writer:
         assert writer._appender is not None         # the record appender, not rosbags'
-        for topic, log_ns, data in items:
+        for i, (topic, log_ns, data) in enumerate(items):
+            if i % 11 == 0 and len(data) % 4 == 0:
+                data = memoryview(data).cast('I')   # counted in bytes, not in items
             writer.write(topic, log_ns, data)
     rosbags_write(tmp_path / 'b' / 'bag', TOPICS, items, compress, custom)
     mine, theirs = files(tmp_path / 'a' / 'bag'), files(tmp_path / 'b' / 'bag')

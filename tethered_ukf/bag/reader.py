@@ -146,12 +146,7 @@ class BagReader:
         """Whether ``rosbags`` reads ``mcap`` and nothing else (a file, or the one listed)."""
         if self.path.is_file() or not has_metadata:
             return self.path.is_file()
-        try:
-            with open(self.path / 'metadata.yaml', encoding='utf-8') as stream:
-                info = yaml.safe_load(stream)['rosbag2_bagfile_information']
-            return [str(f) for f in info.get('relative_file_paths') or ()] == [mcap.name]
-        except (OSError, KeyError, TypeError, AttributeError, yaml.YAMLError):
-            return False
+        return self._listed == [mcap.name]
 
     def _open_indexed(self, mcap: Path) -> None:
         """Read the messages chunk by chunk where each channel is one connection."""
@@ -171,6 +166,8 @@ class BagReader:
 
     def _mcap_files(self, has_metadata: bool) -> list[Path]:
         """Return the bag's MCAP files that exist, in order (empty for sqlite3)."""
+        #: The files metadata.yaml lists (empty: none, or no metadata.yaml).
+        self._listed: list[str] = []
         if self.path.is_file():
             return [self.path] if self.path.suffix == '.mcap' else []
         if not self.path.is_dir():
@@ -183,6 +180,7 @@ class BagReader:
                 listed = [str(f) for f in info.get('relative_file_paths') or ()]
             except (OSError, KeyError, TypeError, AttributeError, yaml.YAMLError):
                 listed = []
+            self._listed = listed
         if not listed:
             listed = sorted(p.name for p in self.path.glob('*.mcap'))
         return [self.path / f for f in listed
