@@ -24,7 +24,10 @@ import yaml
 DURATION_S = 10.0      # three MCAP chunks (rosbags closes one at 1 MiB uncompressed)
 BAD_IMU_INDEX = 200    # the IMU message made undecodable (t = 2.00 s)
 #: Estimates missing at the start: the horizon runs the default fusion lag behind the IMU.
-LAG_SAMPLES = round(EstimatorSettings.load().fusion_lag_s * 100)
+#: IMU samples without an estimate at the start: the filter starts at the last sample of
+#: its start window, and the horizon runs the fusion lag behind the IMU.
+MISSING = round(EstimatorSettings.load().fusion_lag_s * 100) \
+    + EstimatorSettings.load().start_window_samples - 1
 
 
 def settings():
@@ -51,7 +54,7 @@ def simulated(tmp_path_factory):
 def clean(simulated):
     """Replay the undamaged bag."""
     result = replay(simulated, settings(), keep_estimates=True)
-    assert len(result.estimates) == result.count == 1000 - LAG_SAMPLES and not result.problems
+    assert len(result.estimates) == result.count == 1000 - MISSING and not result.problems
     return result
 
 
@@ -108,19 +111,19 @@ def test_an_undecodable_imu_message_is_skipped_counted_and_the_replay_completes(
     assert code == 0
     assert summary['bag_problems'] == {'skipped': {'/imu/data: undecodable': 1},
                                        'skipped_total': 1, 'damage': []}
-    assert summary['estimates'] == 999 - LAG_SAMPLES
+    assert summary['estimates'] == 999 - MISSING
     assert warnings == ['tethered-ukf replay: warning: '
                         f'{damaged}: skipped 1 message: /imu/data undecodable x1']
     # Up to the lost sample the estimates are the undamaged replay's, and the output bag
     # holds every estimate.
     result = replay(damaged, settings())
-    before = BAD_IMU_INDEX - LAG_SAMPLES         # the estimates of the IMU samples before it
+    before = BAD_IMU_INDEX - MISSING         # the estimates of the IMU samples before it
     np.testing.assert_array_equal(result.series.state[:before], clean.series.state[:before])
     assert abs(result.series.state[-1] - clean.series.state[-1]).max() < 1e-3
     assert (out / 'metadata.yaml').is_file()
     with bag.BagReader(out) as reader:
         odom = reader.arrays('tethered_ukf/odom', bag.ODOMETRY)
-    assert len(odom) == 999 - LAG_SAMPLES
+    assert len(odom) == 999 - MISSING
     assert before not in (odom.stamp_ns - odom.stamp_ns[0]) // 10**7
 
 
@@ -152,7 +155,7 @@ def test_a_joint_state_with_fewer_positions_than_names_is_a_counted_rejection(
             joints[150].positions(['tether_q1', 'tether_q2'])
         assert caught.value.reason == 'no joint positions'
     code, summary, warnings, _ = run(capsys, damaged, '--no-out')
-    assert code == 0 and summary['estimates'] == 1000 - LAG_SAMPLES
+    assert code == 0 and summary['estimates'] == 1000 - MISSING
     if positions == 1:
         assert summary['bag_problems']['skipped'] == {
             '/tether/joint_states: inconsistent joint state': 1}
@@ -186,7 +189,7 @@ def test_a_cut_mcap_is_salvaged_up_to_its_last_whole_chunk(simulated, clean, tmp
     # One estimate per salvaged IMU sample, but for the fusion lag at the end (the
     # whole chunks of 1 MiB hold a few seconds of this bag each).
     assert imu > 200
-    assert summary['estimates'] == pytest.approx(imu - LAG_SAMPLES, abs=2)
+    assert summary['estimates'] == pytest.approx(imu - MISSING, abs=2)
     assert summary['rms']['q1_deg'] < 0.2
     # Every estimate but those of the last instants matches the undamaged replay.
     result = replay(damaged, settings())

@@ -32,7 +32,10 @@ TYPES = {'/imu/data': bag.IMU, '/tether/joint_states': bag.JOINT_STATE,
 SECONDS = 8.0
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 #: Estimates missing at the start: the horizon runs the default fusion lag behind the IMU.
-LAG_SAMPLES = round(EstimatorSettings.load().fusion_lag_s * 100)
+#: IMU samples without an estimate at the start: the filter starts at the last sample of
+#: its start window, and the horizon runs the fusion lag behind the IMU.
+MISSING = round(EstimatorSettings.load().fusion_lag_s * 100) \
+    + EstimatorSettings.load().start_window_samples - 1
 
 
 @pytest.fixture(scope='module')
@@ -94,7 +97,7 @@ def test_a_lagging_executor_still_gives_the_replay_estimates(flight):
             if pending[topic]:
                 deliver(pending[topic].popleft())
     expected = flight['replay'].estimates
-    assert len(out) == len(expected) == int(SECONDS * 100) - LAG_SAMPLES
+    assert len(out) == len(expected) == int(SECONDS * 100) - MISSING
     assert sum(n for (_, reason), n in est.rejected.items() if reason == 'late') == 0
     got, want = tethers(out), tethers(expected)
     np.testing.assert_array_equal(got[0], want[0])
@@ -187,7 +190,7 @@ def live(flight):
     harness = Harness()
     harness.play(flight['ticks'][:600])
     # tether_std is the last of each estimate's messages
-    harness.spin_until(lambda: len(harness.received['tether_std']) >= 600 - LAG_SAMPLES, 60.0)
+    harness.spin_until(lambda: len(harness.received['tether_std']) >= 600 - MISSING, 60.0)
     yield harness
     harness.close()
 
@@ -205,12 +208,12 @@ def test_one_estimate_per_imu_sample_with_consistent_stamps_frames_and_covarianc
     imu = [n for n, msgs in flight['ticks'][:600] if any(t == '/imu/data' for t, _, _ in msgs)]
     odom, pose, tether, pose_cov, tether_std = (
         live.received[k] for k in ('odom', 'pose', 'tether', 'pose_cov', 'tether_std'))
-    assert len(tether) == len(odom) == len(pose) == len(imu) - LAG_SAMPLES == 600 - LAG_SAMPLES
+    assert len(tether) == len(odom) == len(pose) == len(imu) - MISSING == 600 - MISSING
     assert len(pose_cov) == len(tether_std) == len(odom)
     stamps = [stamp_ns(m) for m in tether]
     # the data each estimate describes: every IMU sample once the horizon, a lag behind,
     # initialised the filter
-    assert stamps == imu[LAG_SAMPLES:]
+    assert stamps == imu[MISSING:]
     assert [stamp_ns(m) for m in odom] == stamps == [stamp_ns(m) for m in pose]
     assert set(np.diff(stamps)) == {10 ** 7}          # 100 Hz
     for o, p, j, pc, sd in zip(odom, pose, tether, pose_cov, tether_std):
@@ -440,9 +443,9 @@ def test_lifecycle_without_autostart_waits_for_configure_and_activate(flight):
         # configure made a new estimator: nothing of the inactive time is left
         assert not harness.node.est.rejected
         harness.play(flight['ticks'][100:300])
-        harness.spin_until(lambda: len(harness.received['tether_std']) >= 200 - LAG_SAMPLES,
+        harness.spin_until(lambda: len(harness.received['tether_std']) >= 200 - MISSING,
                            60.0)
-        assert len(harness.received['tether']) == 200 - LAG_SAMPLES
+        assert len(harness.received['tether']) == 200 - MISSING
     finally:
         harness.close()
 
@@ -459,9 +462,9 @@ def test_estimates_carry_their_imu_stamp_exactly_even_in_unix_time(flight):
     try:
         harness.play(ticks)
         assert harness.spin_until(
-            lambda: len(harness.received['tether']) >= 100 - LAG_SAMPLES, 60.0)
+            lambda: len(harness.received['tether']) >= 100 - MISSING, 60.0)
         stamps = [stamp_ns(m) for m in harness.received['tether']]
-        assert stamps == [n for n, _ in ticks[LAG_SAMPLES:]]
+        assert stamps == [n for n, _ in ticks[MISSING:]]
         assert [stamp_ns(m) for m in harness.received['odom']] == stamps
     finally:
         harness.close()
@@ -475,11 +478,11 @@ def test_stamps_from_another_clock_are_estimated_and_reported(flight):
     try:
         harness.play(flight['ticks'][:150])
         assert harness.spin_until(
-            lambda: len(harness.received['tether']) >= 150 - LAG_SAMPLES, 60.0)
+            lambda: len(harness.received['tether']) >= 150 - MISSING, 60.0)
         harness.play(flight['ticks'][150:300], period_s=0.01)
         assert harness.spin_until(
-            lambda: len(harness.received['tether']) >= 300 - LAG_SAMPLES, 60.0)
-        assert len(harness.received['tether']) == 300 - LAG_SAMPLES
+            lambda: len(harness.received['tether']) >= 300 - MISSING, 60.0)
+        assert len(harness.received['tether']) == 300 - MISSING
         assert any('from the node clock' in s.message and s.level == bytes([1])
                    for m in harness.received['diagnostics'] for s in m.status
                    if s.name.endswith('input /imu/data'))

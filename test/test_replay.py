@@ -38,7 +38,7 @@ DOCUMENTED = {
 }
 #: Estimates missing at the start: the filter starts at the last of its start window's
 #: samples, and the horizon runs the default fusion lag behind the IMU.
-MISSING_AT_START = round(EstimatorSettings.load().fusion_lag_s * 100) \
+MISSING = round(EstimatorSettings.load().fusion_lag_s * 100) \
     + EstimatorSettings.load().start_window_samples - 1
 
 
@@ -55,7 +55,7 @@ def shipped():
 @pytest.mark.parametrize('mode', ['known', 'unknown'])
 def test_shipped_bag_gives_the_documented_table(shipped, mode):
     result = shipped[mode]
-    assert result.count == 5000 - MISSING_AT_START and result.counts.get('resets', 0) == 0
+    assert result.count == 5000 - MISSING and result.counts.get('resets', 0) == 0
     rms = rms_errors(result.series, result.truth)
     for key in RMS_KEYS:
         assert rms[key] == pytest.approx(DOCUMENTED[mode][key], rel=1e-3), key
@@ -120,7 +120,7 @@ def test_streamed_scores_are_those_of_the_full_covariances(shipped, mode):
     """The replay's NEES, taken estimate by estimate, is the whole-run one of its Estimates."""
     result = shipped[mode]
     full = EstimateSeries.from_estimates(result.estimates)
-    assert full.covariance.shape == (5000 - MISSING_AT_START, 19, 19)
+    assert full.covariance.shape == (5000 - MISSING, 19, 19)
     assert result.series.covariance is None
     stamps, streamed = nees(result.series, result.truth)
     full_stamps, values = nees(full, result.truth)
@@ -170,10 +170,10 @@ def test_output_bag_holds_the_estimates(shipped, written):
                                  '/tf': 'tf2_msgs/msg/TFMessage',
                                  '/tf_static': 'tf2_msgs/msg/TFMessage'}
         for topic in outputs:
-            assert reader.message_count(topic) == 5000 - MISSING_AT_START
+            assert reader.message_count(topic) == 5000 - MISSING
         tether = reader.read('/tethered_ukf/tether')
         odom = reader.read('/tethered_ukf/odom')
-    assert result.count == 5000 - MISSING_AT_START
+    assert result.count == 5000 - MISSING
     # The written run is the shipped fixture's, bit for bit (test_replay_is_deterministic).
     e = shipped['known'].estimates[1234]
     assert tether[1234].stamp_ns == round(e.stamp_s * 1e9)
@@ -193,14 +193,14 @@ def test_cli_json_summary():
     done = run_cli('replay', SHIPPED, '--platform', 'unknown', '--json', '--no-out')
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
-    assert summary['estimates'] == 5000 - MISSING_AT_START
+    assert summary['estimates'] == 5000 - MISSING
     assert summary['platform_motion'] == 'unknown'
     assert summary['rms']['q3_m'] == pytest.approx(DOCUMENTED['unknown']['q3_m'], rel=1e-3)
     assert summary['output'] is None
     assert summary['speed'] > 1.0
     # The integrity monitor: WARN over the first initialising_s (3 s) only, never ERROR.
     health = summary['health']
-    assert health['warn'] == pytest.approx(295 / (5000 - MISSING_AT_START), abs=1e-4)
+    assert health['warn'] == pytest.approx(295 / (5000 - MISSING), abs=1e-4)
     assert health['error'] == 0.0 and health['reasons'] == {'initialising': 295}
 
 
@@ -208,7 +208,7 @@ def test_cli_set_overrides_an_estimator_parameter():
     # A 0.2 s horizon: 20 IMU samples stay in it at the end of the bag, not 5.
     done = run_cli('replay', SHIPPED, '--set', 'timing.fusion_lag_s=0.2', '--json', '--no-out')
     assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout)['estimates'] == 5000 - 20 - (MISSING_AT_START - 5)
+    assert json.loads(done.stdout)['estimates'] == 5000 - 20 - (MISSING - 5)
     done = run_cli('replay', SHIPPED, '--set', 'timing.fusion_lag=0.2', '--no-out')
     assert done.returncode == 2
     assert ("--set/--platform: unknown parameter 'timing.fusion_lag' (did you mean "
@@ -247,7 +247,7 @@ def test_sqlite3_bags_replay_too(short_scenario, tmp_path):
                      '2', '--out', str(out), '--storage', 'sqlite3', '--quiet']) == 0
     assert any(p.suffix == '.db3' for p in out.iterdir())
     result = replay(out, settings('known'))
-    assert result.count == 500 - MISSING_AT_START
+    assert result.count == 500 - MISSING
     rms = rms_errors(result.series, result.truth)
     assert rms['q1_deg'] < 0.2 and rms['q3_m'] < 0.1
 

@@ -24,7 +24,10 @@ SHORT_S, LONG_S = 20.0, 200.0
 #: the kept arrays take about 10 MB; the old replay grew by some 400 MB.
 GROWTH_LIMIT_MB = 40.0
 #: Estimates missing at the start: the horizon runs the default fusion lag behind the IMU.
-LAG_SAMPLES = round(EstimatorSettings.load().fusion_lag_s * 100)
+#: IMU samples without an estimate at the start: the filter starts at the last sample of
+#: its start window, and the horizon runs the fusion lag behind the IMU.
+MISSING = round(EstimatorSettings.load().fusion_lag_s * 100) \
+    + EstimatorSettings.load().start_window_samples - 1
 
 CHILD = r"""
 import json, re, sys
@@ -59,7 +62,7 @@ def test_peak_memory_is_flat_in_the_bag_length(tmp_path):
     short, long = runs[SHORT_S], runs[LONG_S]
     for duration, run in runs.items():
         # The whole flight was replayed and scored against its truth.
-        assert run['estimates'] == round(duration * 100) - LAG_SAMPLES, run
+        assert run['estimates'] == round(duration * 100) - MISSING, run
         assert not run['kept_estimates']
         assert 1.0 < run['nees'] < 40.0 and run['q3_m'] < 0.05, run
     growth_mb = (long['peak_kb'] - short['peak_kb']) / 1024
