@@ -234,8 +234,9 @@ def test_an_interrupted_replay_leaves_a_readable_output_bag(simulated, clean, tm
     with bag.BagReader(out) as reader:
         assert not reader.problems
         tether = reader.arrays('tethered_ukf/tether', bag.JOINT_STATE)
-    # 2000 of 320 input messages a second: 6.25 s of estimates, each the clean replay's.
-    assert 600 <= len(tether) <= 630
+    # 2000 of 320 input messages a second: 6.25 s, less the start's, of estimates, each
+    # the clean replay's
+    assert 600 - MISSING <= len(tether) <= 630 - MISSING
     stamps = np.array([e.stamp_ns for e in clean.estimates[:len(tether)]])
     np.testing.assert_array_equal(tether.stamp_ns, stamps)
     np.testing.assert_allclose(tether['position'][:, 2],

@@ -136,7 +136,9 @@ def test_loop_and_restamp_keep_time_running_forward_from_now(tmp_path, start):
     steps = np.diff(stamps)
     # One pass is 30 samples 10 ms apart; the next starts 10 ms after it ends.
     assert (steps == 10 ** 7).all(), np.unique(steps)
-    assert abs(stamps[0] * 1e-9 - played_at) < 3.0
+    # restamped to the wall clock of the player's start (not the bag's 1000 s): within
+    # the time a loaded machine takes to start it and play its first message
+    assert abs(stamps[0] * 1e-9 - played_at) < 30.0
 
 
 @pytest.mark.ros

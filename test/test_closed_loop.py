@@ -94,9 +94,9 @@ def test_the_controller_flies_on_estimates_from_the_past_only(runs):
         # (The simulator also asks for its reference once at t = 0: one more call.)
         assert len(r.feedback_age_s) + r.counts['held_steps'] == round(DURATION_S * 100) + 1
         assert r.feedback_age_s == pytest.approx(0.01, abs=1e-9)
-        # Before the first estimate (the filter starts at the horizon, 50 ms behind the
-        # first samples), the trim was held.
-        assert 3 <= r.counts['held_steps'] <= 20
+        # Before the first estimate (the filter starts at its 50th IMU sample, 0.49 s, at
+        # the horizon, 50 ms behind the newest samples), the trim was held.
+        assert 50 <= r.counts['held_steps'] <= 70
         assert runs[('truth', seed)].feedback_age_s.size == 0
 
 
@@ -113,7 +113,8 @@ def test_a_run_is_deterministic_per_seed_and_its_estimates_serve_a_client():
                         keep_estimates=True)
     b = fly('estimate', 3, 1.0)
     assert b.estimates is None and len(a.estimates) == len(a.series)
-    assert len(a.series) > 90 and np.array_equal(a.series.state, b.series.state)
+    # one estimate a tick after the start's 0.49 s window and the 50 ms lag
+    assert len(a.series) > 40 and np.array_equal(a.series.state, b.series.state)
     assert np.array_equal(a.truth.tether, b.truth.tether)
     c = fly('estimate', 4, 1.0)
     assert not np.array_equal(a.truth.tether, c.truth.tether)

@@ -366,29 +366,93 @@ def test_stuck_sensor_check_judges_only_a_sensor_that_was_changing():
 
 
 def test_a_nan_burst_is_bridged_with_the_noise_of_unmeasured_samples(flight):
-    # 50 NaN IMU samples (0.5 s) at 8 s: held (the last plausible values stand in), with
-    # imu.held_*_std as their noise, so the covariance covers what the hold misses.
-    clean = run(flight)[3]
+    # 50 NaN IMU samples (0.5 s) at 8 s: held (the last plausible values stand in), their
+    # noise growing with the hold as a held value drifts from the truth, so the covariance
+    # covers what the hold misses.
+    clean_est, clean_estimates, clean_t, clean = run(flight)
 
     def change(sensor, s):
         if sensor == 'imu' and T0 + 8.0 <= s.stamp_s < T0 + 8.5 - 1e-6:
             return replace(s, gyro_rad_s=np.full(3, np.nan))
         return s
 
-    sigma = {}
-    for name, std in (('held', {}), ('as measured', {'imu.held_gyro_std_rad_s': 1e-6,
-                                                     'imu.held_accel_std_m_s2': 1e-6})):
-        est, estimates, t, error = run(flight, change, **std)
-        assert est.counts['imu_samples_held'] == 50 and est.counts.get('resets', 0) == 0
-        assert est.rejected[('imu', 'non-finite (held)')] == 50
-        assert levels(estimates, between(t, 8.1, 8.5)) == {'warn'}
-        # the attitude's sigma (rad) at the end of the hold
-        end = np.flatnonzero(t >= 8.5)[0]
-        sigma[name] = np.sqrt(np.diag(estimates[end].pose_covariance)[3:])
-        if name == 'held':
-            after = between(t, 10.5, 15.0)
-            rms = np.sqrt(np.mean(error[after] ** 2, axis=0))
-            assert np.all(rms <= 1.5 * np.sqrt(np.mean(clean[after] ** 2, axis=0)))
-    # 0.01 rad/s per held sample over 50 samples adds 0.04 deg in quadrature to 0.43 deg:
-    # small (the hold is a small error in a hover), but the hold is never more certain.
-    assert np.all(sigma['held'] > sigma['as measured'] * 1.002)
+    est, estimates, t, error = run(flight, change)
+    assert est.counts['imu_samples_held'] == 50 and est.counts.get('resets', 0) == 0
+    assert est.rejected[('imu', 'non-finite (held)')] == 50
+    assert levels(estimates, between(t, 8.1, 8.5)) == {'warn'}
+    after = between(t, 10.5, 15.0)
+    rms = np.sqrt(np.mean(error[after] ** 2, axis=0))
+    assert np.all(rms <= 1.5 * np.sqrt(np.mean(clean[after] ** 2, axis=0)))
+    # the attitude's sigma (rad) at the end of the hold, against the measured samples':
+    # imu.held_angular_accel_rad_s2 (0.05) x 0.5^2 / 2 = 0.36 deg of drift in quadrature
+    # (more where the vehicle moved more before it), of which the encoders fused at 8.5 s
+    # take some: at least half its variance is left
+    end, clean_end = np.flatnonzero(t >= 8.5)[0], np.flatnonzero(clean_t >= 8.5)[0]
+    held = np.sqrt(np.diag(estimates[end].pose_covariance)[3:])
+    measured = np.sqrt(np.diag(clean_estimates[clean_end].pose_covariance)[3:])
+    drift = 0.05 * 0.5 ** 2 / 2.0
+    assert np.all(held[:2] ** 2 >= measured[:2] ** 2 + 0.5 * drift ** 2), (held, measured)
+    assert np.all(held > measured)
+
+
+def test_the_motion_level_is_the_vehicles_not_the_noise():
+    # 0.3 rad/s^2 rms of angular acceleration (a 0.5 Hz swing) and sensor noise at its
+    # setting: the noise is taken out, the swing read; the noise alone reads near 0
+    from tethered_ukf.plausibility import MotionLevel
+    rng = np.random.default_rng(5)
+    gyro_std, accel_std = math.radians(0.05), 0.0392
+    omega = 2 * math.pi * 0.5
+    amplitude = 0.3 * math.sqrt(2.0) / omega          # rate amplitude for 0.3 rms accel
+    swing, still = MotionLevel(gyro_std, accel_std), MotionLevel(gyro_std, accel_std)
+    for k in range(2000):
+        t = 0.01 * k
+        w = amplitude * math.sin(omega * t) * np.ones(3)
+        a = np.array([0.0, 0.0, 9.8]) + 0.5 * math.sqrt(2.0) / omega * math.sin(omega * t)
+        noise_w, noise_a = gyro_std * rng.standard_normal(3), accel_std * rng.standard_normal(3)
+        swing.add(ImuSample(t, a + noise_a, w + noise_w))
+        still.add(ImuSample(t, np.array([0.0, 0.0, 9.8]) + noise_a, noise_w))
+    assert swing.angular_accel_rad_s2 == pytest.approx(0.3, rel=0.2)
+    assert swing.jerk_m_s3 == pytest.approx(0.5, rel=0.25)
+    assert still.angular_accel_rad_s2 < 0.03 and still.jerk_m_s3 < 0.05
+
+
+def test_a_held_values_noise_grows_as_its_drift():
+    # density alpha tau^1.5: the attitude's variance after a hold tau is alpha^2 tau^4 / 4
+    from tethered_ukf import model, noise
+    settings = EstimatorSettings.load()
+    dt, alpha, jerk = 0.01, 0.2, 0.7
+    var_att = var_vel = 0.0
+    for k in range(1, 51):
+        std = np.diag(noise.held_process_noise(settings, True, dt, k * dt, alpha, jerk))
+        var_att += std[model.NG][0] ** 2 * dt
+        var_vel += std[model.NA][0] ** 2 * dt
+    # the sum of tau^3 dt over 50 steps against the integral tau^4 / 4: 4 % above
+    assert math.sqrt(var_att) == pytest.approx(alpha * 0.5 ** 2 / 2.0, rel=0.05)
+    assert math.sqrt(var_vel) == pytest.approx(jerk * 0.5 ** 2 / 2.0, rel=0.05)
+    # the floor of a short hold (a spike) and the configured least drift
+    first = np.diag(noise.held_process_noise(settings, True, dt, dt))
+    assert first[model.NG][0] == pytest.approx(math.hypot(
+        0.01 * math.sqrt(dt), settings.faults.held_angular_accel_rad_s2 * dt ** 1.5))
+
+
+def test_a_nan_burst_in_gusts_is_not_confidently_wrong():
+    # 0.5 s of NaN IMU samples while gusts move the helicopter: its held values drift by
+    # the vehicle's own motion, and the covariance grows with that (before: a constant
+    # held noise, 1.9 deg off with 0.4 deg of sigma, 7.7 s OK beyond 3 sigma, never
+    # recovered on seeds 1-3)
+    import json
+    from tethered_ukf.cli import main as cli_main
+    import io
+    import contextlib
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert cli_main(['evaluate', '--faults', '--scenario', 'hard_gusts', '--json',
+                         '--fault', 'imu_nan_burst', '--duration', '16', '--fault-start', '8',
+                         '--seeds', '3-3', '--jobs', '1']) == 0
+    (fault,) = json.loads(out.getvalue())['faults']
+    (run,) = fault['per_seed']
+    assert fault['name'] == 'imu_nan_burst' and run['injection']['changed'] == {
+        '/imu/data': 50}
+    assert run['ok_beyond_3sigma_s'] == 0.0
+    assert run['recovery_s'] is not None and run['recovery_s'] < 5.0
+    assert run['meets_targets']['all']

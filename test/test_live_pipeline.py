@@ -44,6 +44,8 @@ INPUTS = ['imu/data', 'tether/joint_states', 'magnetic_field', 'altimeter', 'pla
 TOLERANCE = {'q1_deg': 0.01, 'q2_deg': 0.01, 'q3_m': 0.05, 'attitude_deg': 0.2}
 #: ... and the one at all but 1 % of the stamps.
 CLOSE = {'q3_m': 0.002, 'attitude_deg': 0.01}
+#: The start's window, less one (the filter starts at its last sample).
+WINDOW = EstimatorSettings.load().start_window_samples - 1
 
 
 def estimator(start, *extra, env=None):
@@ -76,17 +78,19 @@ def test_sim_node_estimator_node_and_recorder_track_the_truth_at_100_hz(tmp_path
     stop(recorder)
     assert time.monotonic() - started < 10.0
     assert 'Traceback' not in node_err, node_err
-    # one estimate per IMU sample once the horizon, a fusion lag (5 samples) behind, started
-    assert 'published 995 estimates at 100.0 Hz' in node_err, node_err
+    # one estimate per IMU sample once the filter started at its 50th IMU sample, at the
+    # horizon, a fusion lag (5 samples) behind
+    assert f'published {995 - WINDOW} estimates at 100.0 Hz' in node_err, node_err
     with bag.BagReader(tmp_path / 'live') as reader:
         live = recorded_estimates(reader)
         truth = read_truth(reader)
         imu = reader.arrays('/imu/data', bag.IMU)
         diagnostics = recorded_diagnostics(reader)
-    # One estimate per IMU sample from the sixth on (the horizon starts a lag behind),
-    # stamped with it, 10 ms apart.
-    assert len(live.stamp_s) == len(imu) - 5 == 995
-    assert np.array_equal(np.round(live.stamp_s * 1e9).astype(np.int64), imu.stamp_ns[5:])
+    # One estimate per IMU sample from the 55th on (the start's window, and the horizon a
+    # lag behind), stamped with it, 10 ms apart.
+    assert len(live.stamp_s) == len(imu) - 5 - WINDOW == 995 - WINDOW
+    assert np.array_equal(np.round(live.stamp_s * 1e9).astype(np.int64),
+                          imu.stamp_ns[5 + WINDOW:])
     assert set(np.diff(imu.stamp_ns)) == {10 ** 7}
     rms = rms_errors(live, truth)
     # The paper's Table II (platform motion known), on a shorter and harder run.
@@ -146,7 +150,7 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(
     # With realistic timing the first magnetometer sample is stamped 3 ms after the first
     # IMU sample, so the filter starts one IMU interval later: one estimate fewer.
     first = 0 if which == 'shipped' else 1
-    expected = int(seconds * 100) - round(lag * 100) - first
+    expected = int(seconds * 100) - round(lag * 100) - first - WINDOW
     assert diff['common'] == len(live.stamp_s) == expected, diff
     for key, limit in TOLERANCE.items():
         assert diff[key] <= limit, diff
@@ -168,6 +172,7 @@ def test_make_demo_s_live_estimates_equal_the_offline_replay(tmp_path):
     line = next(x for x in done.stdout.splitlines() if 'live vs offline at' in x)
     common = int(line.split('live vs offline at ')[1].split()[0])
     beyond = int(line.split(' identical, ')[1].split()[0])
-    # every estimate from the sixth IMU sample on (the fusion lag), 1 % of them late-ish
-    assert common == 4995, line
+    # every estimate from the 55th IMU sample on (the start's window and the fusion lag),
+    # 1 % of them late-ish
+    assert common == 4995 - WINDOW, line
     assert beyond <= 0.01 * common, line

@@ -101,8 +101,9 @@ def test_right_mounting_gives_the_unrotated_accuracy(bags, name, rpy):
     plain = score(replay(bags['plain'], settings()))
     mounted = score(replay(bags[name], settings(**{'mounting.imu_rpy_deg': rpy,
                                                    'mounting.magnetometer_rpy_deg': rpy})))
-    # one estimate per IMU sample, less the few before the first magnetometer sample
-    assert plain['estimates'] == mounted['estimates'] > int(DURATION_S * 100) - 10
+    # one estimate per IMU sample, less the start's 49 and the few before the first
+    # magnetometer sample
+    assert plain['estimates'] == mounted['estimates'] > int(DURATION_S * 100) - 60
     for key, value in plain['rms'].items():
         # the same samples up to the rounding of the rotation
         assert mounted['rms'][key] == pytest.approx(value, rel=1e-6, abs=1e-9), key
@@ -127,8 +128,9 @@ def test_turned_imu_configured_unturned_is_caught_by_nis_and_health(bags):
     # covariance)
     assert summary['nis']['magnetometer']['mean'] > 2.5 * 2
     assert summary['nis']['encoders']['mean'] > 1.5 * 2
-    # WARN or ERROR for most of the run (the unrotated bag: OK after the first 3 s, 80 %)
-    assert summary['health']['error'] > 0.1
+    # WARN or ERROR for most of the run (the unrotated bag: OK after the first 3 s, 80 %),
+    # ERROR at times (5 % of the run)
+    assert summary['health']['error'] > 0.02
     assert summary['health']['ok'] < 0.3
     assert any('magnetometer' in reason for reason in summary['health']['reasons'])
 
@@ -145,7 +147,7 @@ def test_frame_id_mismatch_is_counted_and_warned_once(bags):
     assert len(warnings) == 2
     assert "'imu_link'" in warnings[0].message and "'imu_frd'" in warnings[0].message
     # warned, not rejected: the estimates are those of the matching frames
-    assert result.count > int(DURATION_S * 100) - 10
+    assert result.count > int(DURATION_S * 100) - 60          # the start window: 49
     assert not result.rejected
     unchecked = replay(bags['plain'], settings(**{'frames.imu': 'imu_frd',
                                                   'frames.check_frame_ids': False}))

@@ -76,7 +76,8 @@ def test_nis_and_innovations_per_estimate(written):
     q1 = np.array([dict(zip(m.name, m.position))['encoders/q1'] for _, m in innovations])
     ranges = np.array([dict(zip(m.name, m.position))['altimeter/range']
                        for _, m in innovations if 'altimeter/range' in m.name])
-    assert len(ranges) == 499
+    # the 10 Hz altimeter from 0.5 s on: the filter started at 0.49 s (its window)
+    assert len(ranges) == 495
     # encoders drawn up to 0.5 deg rms, the altimeter's up to 0.1 m (bags/README.md)
     assert 0.05 < np.degrees(np.sqrt(np.mean(q1 ** 2))) < 0.5
     assert 0.005 < np.sqrt(np.mean(ranges ** 2)) < 0.1

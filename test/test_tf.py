@@ -53,7 +53,7 @@ def test_replay_tf_is_the_estimated_pose(runs):
     with bag.BagReader(runs['known']) as reader:
         odom = [r for _, _, r in reader.records({'/tethered_ukf/odom': bag.ODOMETRY})]
     body = edges[('tether_anchor', 'base_link')]
-    assert len(body) == len(odom) > 490
+    assert len(body) == len(odom) > 440           # 5 s, less the start window and the lag
     for t, r in zip(body, odom):
         assert t.stamp_ns == r.stamp_ns
         np.testing.assert_array_equal(t.translation_m, r.position_m)

@@ -247,17 +247,25 @@ def measure(repeats: int = 2000, filterpy_repeats: int | None = None
 
 
 def replay_figures(path: Path) -> dict[str, float]:
-    """Replay ``path`` writing its estimates; return the data and wall seconds."""
+    """
+    Replay ``path`` writing its estimates; return the data and wall seconds.
+
+    The data's seconds are the bag's span (its first to its last message), the time the
+    replay stands in for, not the estimates' (which start after the start's window).
+    """
+    from . import bag
     from .estimator import EstimatorSettings
     from .replay import replay
 
     settings = EstimatorSettings.load()
+    with bag.BagReader(path) as reader:
+        data_s = (reader.end_ns - reader.start_ns) * 1e-9
     with tempfile.TemporaryDirectory(prefix='tethered-ukf-bench-') as tmp:
         start = time.perf_counter()
         result = replay(path, settings, out=Path(tmp) / 'estimates')
         wall = time.perf_counter() - start
-    return {'data_s': result.data_s, 'wall_s': wall, 'estimates': result.count,
-            'realtime_factor': result.data_s / wall}
+    return {'data_s': data_s, 'wall_s': wall, 'estimates': result.count,
+            'realtime_factor': data_s / wall}
 
 
 def montecarlo_seconds(jobs: int) -> float:

@@ -589,6 +589,14 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        high=100.0),
     _p('imu.held_accel_std_m_s2', 0.1,
        'Noise of a held accelerometer sample, per sample', 'm/s^2', low=1e-6, high=1000.0),
+    _p('imu.held_angular_accel_rad_s2', 0.05,
+       "Least angular acceleration a held gyro value drifts by: the vehicle's own, measured "
+       'over the last 2 s, where larger (a calm hover: 0.08 rms, in hard_gusts 0.17-0.19); '
+       'the attitude drifts by half of it times the hold squared', 'rad/s^2', low=0.0,
+       high=1e4),
+    _p('imu.held_jerk_m_s3', 0.1,
+       'Least jerk a held accelerometer value drifts by: the measured one where larger (a '
+       'calm hover: 0.02 rms, in hard_gusts 0.64-0.71)', 'm/s^3', low=0.0, high=1e5),
     _p('limits.accel_bias_m_s2', 0.5, 'Largest accelerometer bias estimate (each axis)',
        'm/s^2', low=1e-4, high=50.0),
     _p('limits.gyro_bias_deg_s', 5.0, 'Largest gyroscope bias estimate (each axis)', 'deg/s',

@@ -82,7 +82,7 @@ from .gating import InnovationGates
 from .horizon import FusionHorizon, Interval, TimeJump
 from .integrity import IntegrityMonitor
 from .outputs import describe, Estimate, OutputPredictor
-from .plausibility import ImuPlausibility, StuckSensor
+from .plausibility import ImuPlausibility, MotionLevel, StuckSensor
 from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSample,
                       PlatformSample, Sample)
 from .settings import AIDING, EstimatorSettings, FaultSettings
@@ -166,6 +166,8 @@ class Estimator:
             s: t for s, t in f.stale_s.items() if s not in settings.switched_off})
         self._gates = InnovationGates(self.integrity, self.rejected)
         # Across resets: the vibration is the airframe's, not the filter's.
+        self.motion = MotionLevel(settings.gyro_noise_rms_rad_s,
+                                  init.StartNoise.from_settings(settings).accel_m_s2[0])
         self.vibration = VibrationMonitor(
             init.StartNoise.from_settings(settings).accel_m_s2[0], settings.gyro_noise_rms_rad_s,
             settings.rate_hz, f.window_s, f.vibration_warn_ratio)
@@ -343,6 +345,7 @@ class Estimator:
         self.accepted[sensor] += 1
         if plausible:
             self.vibration.add(sample)
+            self.motion.add(sample)
         return True
 
     def _time_jump(self, jump: TimeJump) -> None:
@@ -480,7 +483,10 @@ class Estimator:
         ukf, s = self._ukf, self.settings
         own_sv = None if imu.held else noise.message_process_noise(s, imu, known)
         if imu.held:
-            ukf.Sv = noise.held_process_noise(s, self._sv_known, dt)
+            since, motion = imu.held_since_s, self.motion
+            ukf.Sv = noise.held_process_noise(
+                s, self._sv_known, dt, 0.0 if since is None else imu.stamp_s - since,
+                motion.angular_accel_rad_s2, motion.jerk_m_s3)
         elif own_sv is not None:
             ukf.Sv = own_sv
         try:

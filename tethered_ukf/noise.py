@@ -47,12 +47,32 @@ def measurement_noise(settings: EstimatorSettings) -> np.ndarray:
 
 
 def held_process_noise(settings: EstimatorSettings, platform_known: bool,
-                       dt_s: float) -> np.ndarray:
-    """Return Sv for a held IMU sample over ``dt_s`` s: its values were not measured."""
+                       dt_s: float, held_for_s: float = 0.0, angular_accel_rad_s2: float = 0.0,
+                       jerk_m_s3: float = 0.0) -> np.ndarray:
+    """
+    Return Sv for a held IMU sample over ``dt_s`` s: its values were not measured.
+
+    ``held_for_s``: the time since the last measured sample. A held value drifts from the
+    truth as the vehicle moves on, ``alpha tau`` for the gyro after ``tau`` s of hold and
+    ``j tau`` for the accelerometer, ``alpha`` and ``j`` the vehicle's recent motion
+    (``angular_accel_rad_s2``, ``jerk_m_s3``: :class:`tethered_ukf.plausibility.
+    MotionLevel`) or at least ``imu.held_angular_accel_rad_s2`` and ``imu.held_jerk_m_s3``:
+    the attitude's error ``alpha tau^2 / 2``, whose variance
+    grows by ``alpha^2 tau^3 dt`` a step. A white input noise of density ``alpha
+    tau^1.5`` gives that growth (the model's convention: density = per-sample std *
+    sqrt(dt), the step's variance density^2 dt), and so for the velocity. A constant
+    per-sample noise (the ``imu.held_*_std`` floor alone) let a 0.5 s NaN burst in gusts
+    end 1.9 deg off with a sigma of 0.4 deg.
+    """
     f, std = settings.faults, np.diag(process_noise(settings, platform_known)).copy()
     # density = per-sample std * sqrt(dt) (tethered_ukf.model's noise convention)
-    std[model.NA] = np.maximum(std[model.NA], f.held_accel_std_m_s2 * math.sqrt(dt_s))
-    std[model.NG] = np.maximum(std[model.NG], f.held_gyro_std_rad_s * math.sqrt(dt_s))
+    grow = max(float(held_for_s), 0.0) ** 1.5
+    jerk = max(f.held_jerk_m_s3, jerk_m_s3)
+    angular = max(f.held_angular_accel_rad_s2, angular_accel_rad_s2)
+    std[model.NA] = np.maximum(std[model.NA], math.hypot(
+        f.held_accel_std_m_s2 * math.sqrt(dt_s), jerk * grow))
+    std[model.NG] = np.maximum(std[model.NG], math.hypot(
+        f.held_gyro_std_rad_s * math.sqrt(dt_s), angular * grow))
     return np.diag(std)
 
 

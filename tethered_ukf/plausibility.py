@@ -39,7 +39,88 @@ import numpy as np
 
 from .samples import ImuSample
 
-__all__ = ['ImuPlausibility', 'StuckSensor']
+__all__ = ['ImuPlausibility', 'MotionLevel', 'StuckSensor']
+
+
+class _RateOfChange:
+    """The mean square rate of change of a 3-vector over a baseline, averaged exponentially."""
+
+    def __init__(self, std: float, baseline_s: float, time_constant_s: float) -> None:
+        self.baseline_s = float(baseline_s)
+        self.time_constant_s = float(time_constant_s)
+        # the sensor noise's share: two samples' noise over the baseline, three axes
+        self.noise = 6.0 * float(std) ** 2 / self.baseline_s ** 2
+        self._recent: deque[tuple[float, list[float]]] = deque()
+        self.mean_square = 0.0
+        self._last_s: float | None = None
+
+    def add(self, t: float, values: list[float]) -> None:
+        recent = self._recent
+        recent.append((t, values))
+        while len(recent) > 1 and t - recent[1][0] >= self.baseline_s - 1e-9:
+            recent.popleft()
+        t0, old = recent[0]
+        span = t - t0
+        if span > 2.0 * self.baseline_s:              # a gap: start again
+            recent.clear()
+            recent.append((t, values))
+            return
+        if span < 0.5 * self.baseline_s:
+            return
+        value = sum((values[i] - old[i]) ** 2 for i in range(3)) / span ** 2
+        if self._last_s is None:
+            self.mean_square = value
+        else:
+            self.mean_square += min(1.0, (t - self._last_s) / self.time_constant_s) * (
+                value - self.mean_square)
+        self._last_s = t
+
+    @property
+    def rms_per_axis(self) -> float:
+        return math.sqrt(max(self.mean_square - self.noise, 0.0) / 3.0)
+
+
+class MotionLevel:
+    """
+    How lively the vehicle has been: its recent angular acceleration and jerk.
+
+    A held IMU value drifts from the truth as fast as the vehicle moves on
+    (:func:`tethered_ukf.noise.held_process_noise`): a calm hover barely, a hover in gusts
+    by 0.2 rad/s^2 and 0.7 m/s^3 (rms per axis, config/hard_gusts.yaml). The rate of change
+    of the gyro over ``0.1 s`` and of the accelerometer over ``0.5 s`` (its noise is 45
+    times the gyro's in these units: a longer baseline), squared, summed over the axes,
+    averaged exponentially over ``time_constant_s``, less what the sensors' own noise puts
+    in (``2 sigma^2 / baseline^2`` an axis), is the motion's mean square, per axis.
+
+    Parameters
+    ----------
+    gyro_std_rad_s, accel_std_m_s2
+        The sensors' per-sample noise.
+    time_constant_s
+        The average's time constant, s.
+
+    """
+
+    def __init__(self, gyro_std_rad_s: float, accel_std_m_s2: float,
+                 time_constant_s: float = 2.0) -> None:
+        self._gyro = _RateOfChange(gyro_std_rad_s, 0.1, time_constant_s)
+        self._accel = _RateOfChange(accel_std_m_s2, 0.5, time_constant_s)
+
+    def add(self, sample: ImuSample) -> None:
+        """Take one measured IMU sample, in stamp order."""
+        t = sample.stamp_s
+        self._gyro.add(t, sample.gyro_rad_s.tolist())
+        self._accel.add(t, sample.accel_m_s2.tolist())
+
+    @property
+    def angular_accel_rad_s2(self) -> float:
+        """Return the recent rms angular acceleration per axis (noise removed), rad/s^2."""
+        return self._gyro.rms_per_axis
+
+    @property
+    def jerk_m_s3(self) -> float:
+        """Return the recent rms jerk of the specific force per axis (noise removed), m/s^3."""
+        return self._accel.rms_per_axis
 
 
 class ImuPlausibility:
@@ -89,7 +170,8 @@ class ImuPlausibility:
         last = self._last
         if last is None or not 0.0 < sample.stamp_s - last.stamp_s <= max_age_s:
             return None
-        return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns, held=True)
+        return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns, held=True,
+                       held_since_s=last.stamp_s)
 
     def check(self, sample: ImuSample) -> tuple[ImuSample, bool]:
         """
@@ -112,7 +194,7 @@ class ImuPlausibility:
             self._last = sample
             return sample, True
         return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns,
-                       held=True), False
+                       held=True, held_since_s=last.stamp_s), False
 
 
 class StuckSensor:

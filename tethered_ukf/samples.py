@@ -24,7 +24,8 @@ class ImuSample:
     ``stamp_ns`` is the message's exact integer stamp when there is one: the estimates
     propagated to this sample carry it, since float seconds of a Unix time are only good
     to a quarter of a microsecond. ``held`` marks a stand-in for a sample that could not
-    be used (:mod:`tethered_ukf.plausibility`): the last plausible values at its stamp.
+    be used (:mod:`tethered_ukf.plausibility`): the last plausible values at its stamp,
+    measured at ``held_since_s``.
     ``accel_cov_m2_s4`` and ``gyro_cov_rad2_s2`` are the message's own per-sample noise
     covariances (3x3, base_link axes) when ``inputs.use_message_covariance`` is on and the
     message's are valid (:mod:`tethered_ukf.covariance`); None: the configured noise.
@@ -35,6 +36,7 @@ class ImuSample:
     gyro_rad_s: np.ndarray
     stamp_ns: int | None = None
     held: bool = False
+    held_since_s: float | None = None
     accel_cov_m2_s4: np.ndarray | None = None
     gyro_cov_rad2_s2: np.ndarray | None = None
 

@@ -50,6 +50,9 @@ class FaultSettings:
         IMU plausibility (:mod:`tethered_ukf.plausibility`).
     held_gyro_std_rad_s, held_accel_std_m_s2
         Per-sample noise of a held IMU sample (one that stands in for an unusable one).
+    held_angular_accel_rad_s2, held_jerk_m_s3
+        The least a held value drifts from the truth by (:func:`tethered_ukf.noise.
+        held_process_noise`; the vehicle's measured motion where larger).
     bias_limits
         (9,) largest accelerometer (m/s^2), gyroscope (rad/s), magnetometer (T) biases.
     window_s, nis_warn, nis_error, stale_s
@@ -71,6 +74,8 @@ class FaultSettings:
     implausible_confirm: int = 5
     held_gyro_std_rad_s: float = 0.01
     held_accel_std_m_s2: float = 0.1
+    held_angular_accel_rad_s2: float = 0.05
+    held_jerk_m_s3: float = 0.1
     bias_limits: np.ndarray = field(default_factory=lambda: np.concatenate((
         np.full(3, 0.5), np.full(3, 5.0 * _DEG), np.full(3, 20e-6))))
     window_s: float = 1.0
@@ -93,6 +98,8 @@ class FaultSettings:
             implausible_confirm=v['imu.implausible_confirm'],
             held_gyro_std_rad_s=v['imu.held_gyro_std_rad_s'],
             held_accel_std_m_s2=v['imu.held_accel_std_m_s2'],
+            held_angular_accel_rad_s2=v['imu.held_angular_accel_rad_s2'],
+            held_jerk_m_s3=v['imu.held_jerk_m_s3'],
             bias_limits=np.concatenate((np.full(3, v['limits.accel_bias_m_s2']),
                                         np.full(3, v['limits.gyro_bias_deg_s'] * _DEG),
                                         np.full(3, v['limits.mag_bias_ut'] * 1e-6))),

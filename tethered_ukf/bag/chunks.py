@@ -20,10 +20,9 @@ import os
 import struct
 from zlib import crc32
 
-from lz4.frame import decompress as lz4_decompress
 from mcap.reader import make_reader
-from mcap.records import ChunkIndex
-import zstandard
+from mcap.records import Chunk, ChunkIndex
+from mcap.stream_reader import get_chunk_data_stream
 
 __all__ = ['ChunkError', 'IndexedMcap']
 
@@ -47,11 +46,14 @@ class ChunkError(ValueError):
 def _decompress(data: bytes, compression: str, size: int) -> bytes:
     if compression == '':
         return data
-    if compression == 'zstd':
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == 'lz4':
-        return lz4_decompress(data)
-    raise ChunkError(f'unsupported chunk compression {compression!r}')
+    if compression not in ('zstd', 'lz4'):
+        raise ChunkError(f'unsupported chunk compression {compression!r}')
+    # the mcap library's own decompression (its lz4 and zstandard dependencies), the CRC
+    # checked by the caller
+    stream, length = get_chunk_data_stream(Chunk(
+        compression=compression, data=data, message_end_time=0, message_start_time=0,
+        uncompressed_crc=0, uncompressed_size=size))
+    return stream.read(length)
 
 
 class IndexedMcap:
