@@ -91,6 +91,8 @@
       implausible_confirm: 5       # this many agreeing implausible samples are real
       held_gyro_std_rad_s: 0.01    # noise of a held (stand-in) sample, per sample
       held_accel_std_m_s2: 0.1
+      held_angular_accel_rad_s2: 0.05  # the least a held value drifts by (else the
+      held_jerk_m_s3: 0.1              # vehicle's motion of the last 2 s)
     limits:                        # largest bias estimates, each axis
       accel_bias_m_s2: 0.5
       gyro_bias_deg_s: 5.0
