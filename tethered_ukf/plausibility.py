@@ -9,8 +9,11 @@ the attitude by 5.7 degrees in 10 ms, and the filter then spends tens of seconds
 explaining it with the biases. Such a sample is replaced by the last plausible one (a
 zero-order hold at the new stamp), counted and reported, and the filter integrates it
 with the larger noise of a value that was not measured (``imu.held_gyro_std_rad_s``,
-``imu.held_accel_std_m_s2`` per sample), so its covariance grows with the hold and the
-aiding sensors pull the state back afterwards (instead of the biases). When
+``imu.held_accel_std_m_s2`` per sample), growing with the hold as the held value drifts
+from the truth at the vehicle's own recent angular acceleration and jerk
+(:class:`MotionLevel`, :func:`tethered_ukf.noise.held_process_noise`), so its covariance
+covers the hold and the aiding sensors pull the state back afterwards (instead of the
+biases). When
 ``imu.implausible_confirm`` consecutive samples are all implausible against the last
 plausible one but agree with each other, the change is real (a hard landing, a mounting
 shock) and they are accepted from then on. A sample with non-finite values is held the
