@@ -369,8 +369,8 @@ def test_reset_service_reinitialises_from_the_next_measurements(live, flight):
     assert future.result().success and 'reinitialises' in future.result().message
     assert live.node.est.counts['resets'] == resets + 1 and not live.node.est.initialised
     before = len(live.received['tether'])
-    live.play(flight['ticks'][700:850])
-    live.spin_until(lambda: len(live.received['tether']) >= before + 70, 60.0)
+    live.play(flight['ticks'][700:800])
+    live.spin_until(lambda: len(live.received['tether']) >= before + 40, 60.0)
     assert live.node.est.initialised
     # The first estimate after the reset is a fresh initialisation: wide again, q3 as
     # uncertain as one altimeter sample makes it (0.1 m noise: 0.105 m measured), over
@@ -381,10 +381,11 @@ def test_reset_service_reinitialises_from_the_next_measurements(live, flight):
     # One estimate per tick; run alone, this test's ticks start 1 s after the last ones the
     # node saw: a forward time jump too (confirmed on its third sample), after which the
     # filter starts from fresh samples, not from the jump's held stand-ins, once its start
-    # window of 50 is full, the first 10 Hz magnetometer sample up to 10 ticks later (85 of
-    # 100 measured before the window), at most 150 - 49 - 5 of the 150 ticks
+    # window of 50 is full (at 1007.49 s, the jump's at 1007.00 s; its two unconfirmed
+    # samples rejected), then one per tick behind the 5-sample lag: 100 - 2 - 49 - 5 = 44,
+    # 46 measured (85 of the 100 before the window)
     live.spin_until(lambda: False, 1.0)          # whatever else is in flight
-    assert before + 70 <= len(live.received['tether']) <= before + 96
+    assert before + 40 <= len(live.received['tether']) <= before + 50
     assert live.spin_until(lambda: any(
         'filter reset (requested on ~/reset)' in s.message
         for m in live.received['diagnostics'][count:] for s in m.status), 3.0)

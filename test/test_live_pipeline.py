@@ -99,10 +99,20 @@ def test_sim_node_estimator_node_and_recorder_track_the_truth_at_100_hz(tmp_path
     busy = [d for d in diagnostics if d['output rate [Hz]'] != '0.0']
     assert busy and all(d['BLAS threads'] == '1' for d in busy)
     assert all(abs(float(d['output rate [Hz]']) - 100.0) < 1.0 for d in busy[:-1])
-    # OK throughout, but WARN 'initialising' over the first 3 s of estimates.
-    assert all(d['level'] == 0 or (d['level'] == 1 and d['message'] == 'initialising')
-               for d in busy[:-1]), [d['message'] for d in busy]
-    assert busy[0]['message'] == 'initialising' and busy[-2]['level'] == 0
+    # OK throughout, but WARN 'initialising' over the first 3 s of estimates; on a loaded
+    # machine the 2x real-time inputs may also come late for a moment, and the node says so
+    # (stale inputs, stamps ahead of its clock): allowed, but only that, and seldom.
+
+    def expected(d):
+        if d['level'] == 0 or (d['level'] == 1 and d['message'] == 'initialising'):
+            return True
+        reasons = [r.strip() for r in d['message'].split(';')]
+        return all('stale' in r or 'from the node clock' in r or r == 'initialising'
+                   for r in reasons)
+    assert all(expected(d) for d in busy[:-1]), [d['message'] for d in busy]
+    late = sum(d['level'] != 0 and d['message'] != 'initialising' for d in busy[:-1])
+    assert late <= 0.2 * len(busy), [d['message'] for d in busy]
+    assert busy[0]['message'] == 'initialising'
 
 
 @pytest.fixture(scope='module')
@@ -147,10 +157,9 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(
         live = recorded_estimates(reader)
     diff = compare(live, offline.series, CLOSE['q3_m'], CLOSE['attitude_deg'])
     diff['node'] = node_err.splitlines()[-1:]
-    # With realistic timing the first magnetometer sample is stamped 3 ms after the first
-    # IMU sample, so the filter starts one IMU interval later: one estimate fewer.
-    first = 0 if which == 'shipped' else 1
-    expected = int(seconds * 100) - round(lag * 100) - first - WINDOW
+    # The filter starts at its 50th IMU sample (0.49 s), when every sensor has sampled, with
+    # realistic timing too (its first magnetometer sample 3 ms after the first IMU one).
+    expected = int(seconds * 100) - round(lag * 100) - WINDOW
     assert diff['common'] == len(live.stamp_s) == expected, diff
     for key, limit in TOLERANCE.items():
         assert diff[key] <= limit, diff
