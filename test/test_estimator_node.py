@@ -383,9 +383,10 @@ def test_reset_service_reinitialises_from_the_next_measurements(live, flight):
     # filter starts from fresh samples, not from the jump's held stand-ins, once its start
     # window of 50 is full (at 1007.49 s, the jump's at 1007.00 s; its two unconfirmed
     # samples rejected), then one per tick behind the 5-sample lag: 100 - 2 - 49 - 5 = 44,
-    # 46 measured (85 of the 100 before the window)
+    # 46 measured (85 of the 100 before the window); after the module's other tests, whose
+    # ticks these follow without a jump, 51 (100 - 49)
     live.spin_until(lambda: False, 1.0)          # whatever else is in flight
-    assert before + 40 <= len(live.received['tether']) <= before + 50
+    assert before + 40 <= len(live.received['tether']) <= before + 51
     assert live.spin_until(lambda: any(
         'filter reset (requested on ~/reset)' in s.message
         for m in live.received['diagnostics'][count:] for s in m.status), 3.0)

@@ -316,14 +316,12 @@ class Estimator:
         if reason is None and not math.isfinite(sample.stamp_s):
             reason = 'non-finite stamp'
         plausible = None
+        stand_in = False
         if sensor == 'imu' and reason == 'non-finite' and math.isfinite(sample.stamp_s):
             held = self._imu_check.hold(sample, self.settings.max_imu_gap_s)
             if held is not None:
-                self.rejected[(sensor, 'non-finite (held)')] += 1
-                self.counts['imu_samples_held'] += 1
-                self.integrity.hold('non-finite IMU samples held', sample.stamp_s)
                 # its values rejected, the last plausible ones stand in at its stamp
-                sample, reason, plausible = held, None, False
+                sample, reason, plausible, stand_in = held, None, False, True
         if reason is None:
             if sensor == 'imu':
                 if plausible is None:       # a held sample is not judged again
@@ -342,6 +340,12 @@ class Estimator:
             self.rejected[(sensor, reason)] += 1
             return False
         self._latest[sensor] = sample
+        if stand_in:
+            # one message, one count: its values rejected, a stand-in in the stream
+            self.rejected[(sensor, 'non-finite (held)')] += 1
+            self.counts['imu_samples_held'] += 1
+            self.integrity.hold('non-finite IMU samples held', sample.stamp_s)
+            return True
         self.accepted[sensor] += 1
         if plausible:
             self.vibration.add(sample)
