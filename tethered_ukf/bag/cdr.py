@@ -70,18 +70,20 @@ def _header(raw: bytes) -> tuple[int, str, int]:
     return sec * _NS + nanosec, frame, pos
 
 
-def _doubles(raw: bytes, pos: int, count: int) -> tuple[np.ndarray, int]:
-    pos = _align(pos, 8)
-    end = pos + 8 * count
-    if end > len(raw):
-        raise ValueError('short buffer')
-    return np.frombuffer(raw, dtype='<f8', count=count, offset=pos), end
-
-
 def _finish(raw: bytes, pos: int) -> None:
     # rosbags accepts up to 3 bytes of padding after the last field
     if len(raw) - pos > 3:
         raise ValueError('trailing bytes')
+
+
+def _final_doubles(raw: bytes, pos: int, count: int) -> int:
+    """Check that ``count`` doubles from ``pos`` end the message; return where they start."""
+    start = _align(pos, 8)
+    end = start + 8 * count
+    if end > len(raw):
+        raise ValueError('short buffer')
+    _finish(raw, end)
+    return start
 
 
 # Each decoder reads a message's strings and counts (its layout) and returns where they
@@ -94,10 +96,8 @@ _Builder = Callable[[bytes], Union[Record, None]]
 
 
 def _imu(raw: bytes) -> tuple[int, _Builder]:
-    _, frame, start = _header(raw)
-    _, end = _doubles(raw, start, 37)
-    _finish(raw, end)
-    start = _align(start, 8)
+    _, frame, pos = _header(raw)
+    start = _final_doubles(raw, pos, 37)
 
     def build(raw: bytes) -> ImuRecord:
         v = np.frombuffer(raw, dtype='<f8', count=37, offset=start)
@@ -159,10 +159,8 @@ def _joint_state(raw: bytes) -> tuple[int, _Builder]:
 
 
 def _magnetic_field(raw: bytes) -> tuple[int, _Builder]:
-    _, frame, start = _header(raw)
-    _, end = _doubles(raw, start, 12)
-    _finish(raw, end)
-    start = _align(start, 8)
+    _, frame, pos = _header(raw)
+    start = _final_doubles(raw, pos, 12)
 
     def build(raw: bytes) -> MagneticFieldRecord:
         v = np.frombuffer(raw, dtype='<f8', count=12, offset=start)
@@ -184,10 +182,8 @@ def _range(raw: bytes) -> tuple[int, _Builder]:
 
 def _odometry(raw: bytes) -> tuple[int, _Builder]:
     _, frame, pos = _header(raw)
-    child, start = _string(raw, _align(pos, 4))
-    _, end = _doubles(raw, start, 85)
-    _finish(raw, end)
-    start = _align(start, 8)
+    child, pos = _string(raw, _align(pos, 4))
+    start = _final_doubles(raw, pos, 85)
 
     def build(raw: bytes) -> OdometryRecord:
         v = np.frombuffer(raw, dtype='<f8', count=85, offset=start)
