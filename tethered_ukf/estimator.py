@@ -166,10 +166,10 @@ class Estimator:
             s: t for s, t in f.stale_s.items() if s not in settings.switched_off})
         self._gates = InnovationGates(self.integrity, self.rejected)
         # Across resets: the vibration is the airframe's, not the filter's.
-        self.motion = MotionLevel(settings.gyro_noise_rms_rad_s,
-                                  init.StartNoise.from_settings(settings).accel_m_s2[0])
+        accel_std = init.StartNoise.from_settings(settings).accel_m_s2[0]   # per sample
+        self.motion = MotionLevel(settings.gyro_noise_rms_rad_s, accel_std)
         self.vibration = VibrationMonitor(
-            init.StartNoise.from_settings(settings).accel_m_s2[0], settings.gyro_noise_rms_rad_s,
+            accel_std, settings.gyro_noise_rms_rad_s,
             settings.rate_hz, f.window_s, f.vibration_warn_ratio)
         # Across resets (a stuck sensor must not initialise the filter), not time jumps.
         self._stuck = {sensor: StuckSensor(f.stuck_s[sensor]) for sensor in AIDING}
