@@ -159,8 +159,12 @@ def short_run(tmp_path_factory):
 
     out = tmp_path_factory.mktemp('bound') / 'seed4'
     bag_dir = Path(simulate_seed('experiment1', 4, False, [], 20.0, str(out)))
-    result = replay(bag_dir, EstimatorSettings.load(None, {'platform_motion': 'known'}))
-    b = bound.pcrb(bound.trajectory_from_bag(bag_dir), lag_steps=5)
+    settings = EstimatorSettings.load(None, {'platform_motion': 'known'})
+    result = replay(bag_dir, settings)
+    assert result.counts['starts_at_rest'] == 1
+    # the prior averages the filter's start window, as the filter does
+    b = bound.pcrb(bound.trajectory_from_bag(bag_dir), lag_steps=5,
+                   tuning=bound.FilterTuning.from_settings(settings, at_rest=True))
     return bag_dir, rms_errors(result.series, result.truth), b
 
 
@@ -170,12 +174,11 @@ def test_bound_of_a_short_run_is_below_the_filter_and_within_a_plausible_factor(
     for key in bound.BOUND_KEYS:
         # no estimator beats the smoothing bound; the fusion lag costs a little
         assert root['smoothing'][key] < root['filtering'][key] <= root['lagged'][key], key
-        # a working filter is within a small factor of the bound (README: 1.1-1.5 over
-        # 20 seeds). One seed's attitude error is set early by its one draw of the
-        # accelerometer and magnetometer biases, whose expectation the bound takes: this
-        # seed's roll is luckier than the average (0.72), so two-sided there.
-        low = 1.0 if key in ('q1_deg', 'q2_deg', 'q3_m') else 0.5
-        assert low * root['filtering'][key] < rms[key] < 2.5 * root['filtering'][key], (
+        # a working filter is within a small factor of the bound (README: 1.0-1.2 over
+        # 20 seeds). The bound is of the expected mean square; one seed's scatters about
+        # it, its attitude set early by its one draw of the accelerometer and magnetometer
+        # biases: this seed's q2 is at 0.92 of it, its roll at 0.58, so two-sided.
+        assert 0.5 * root['filtering'][key] < rms[key] < 2.5 * root['filtering'][key], (
             key, rms[key], root['filtering'][key])
     # the bound starts at the prior (the first samples) and tightens as data come in
     first, last = np.sqrt(b.filtering[0]), np.sqrt(b.filtering[-1])

@@ -413,15 +413,23 @@ class FilterTuning:
     start_acceleration_m_s2: float = 0.0
 
     @classmethod
-    def from_settings(cls, settings: Any) -> FilterTuning:
-        """Take the tuning of :class:`tethered_ukf.settings.EstimatorSettings` (known mode)."""
+    def from_settings(cls, settings: Any, at_rest: bool = False) -> FilterTuning:
+        """
+        Take the tuning of :class:`tethered_ukf.settings.EstimatorSettings` (known mode).
+
+        ``at_rest``: the filter's start found its window at rest
+        (:mod:`tethered_ukf.stillness`) and took the rest's velocity and acceleration sigmas.
+        """
         init = np.asarray(settings.initial_std, dtype=float)
         # the quaternion block's std is half the attitude's (estimator notes)
         error = np.concatenate((init[0:6], np.full(3, 2.0 * init[6]), init[10:19]))
+        acceleration = float(settings.start_acceleration_m_s2)
+        if at_rest:
+            error[3:6] = settings.rest_velocity_m_s
+            acceleration = float(settings.rest_acceleration_m_s2)
         return cls(np.asarray(settings.process_noise_std, dtype=float),
                    np.asarray(settings.measurement_noise_std, dtype=float), error,
-                   int(settings.start_window_samples),
-                   float(settings.start_acceleration_m_s2))
+                   int(settings.start_window_samples), acceleration)
 
 
 def tuned_filter(P0: np.ndarray, F: np.ndarray, Q: np.ndarray, Q_assumed: np.ndarray,

@@ -651,6 +651,17 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        "Sigma of each component of the vehicle's own mean acceleration over the start's "
        'window, which the accelerometer cannot tell from a tilt (a gusty hover: about '
        '0.15-0.2; a calm one: 0.01)', 'm/s^2', low=0.0, high=20.0),
+    # A window whose IMU reads only its noise is a vehicle at rest (tethered_ukf/stillness.py)
+    _p('initial.rest_variance_ratio', 2.0,
+       "A cold start's window is at rest when the gyro's and the accelerometer's scatter are "
+       'within this variance ratio of their noise.* settings and the mean rate within 3 '
+       'sigma of the gyro bias; it then takes initial.rest_velocity_m_s and '
+       'initial.rest_acceleration_m_s2; 0: never', low=0.0, high=100.0),
+    _p('initial.rest_velocity_m_s', 0.02,
+       'Sigma of each velocity component of a start at rest', 'm/s', low=1e-4, high=100.0),
+    _p('initial.rest_acceleration_m_s2', 0.01,
+       "Sigma of each component of the vehicle's mean acceleration over a start's window "
+       'at rest', 'm/s^2', low=0.0, high=20.0),
     *WMM_PARAMS,
 )
 

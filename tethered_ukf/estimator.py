@@ -593,16 +593,19 @@ class Estimator:
             return
         v_platform, q_platform, known = self._platform(imu.stamp_s)
         try:
-            x0, S0, scatter = init.cold_start(s, window, self._recent, given,
-                                              self._carried_biases, v_platform, q_platform, imu)
+            x0, S0, scatter, rest = init.cold_start(s, window, self._recent, given,
+                                                    self._carried_biases, v_platform,
+                                                    q_platform, imu)
         except (ValueError, np.linalg.LinAlgError) as exc:
             self.counts['initialisation_failures'] += 1
             self._event(imu.stamp_s, 'warn', f'cannot initialise yet: {exc}')
             return
-        how = 'from the state set' if given is not None else (
-            f'(cold start, {len(window)} accelerometer samples averaged') + (
+        how = 'from the state set' if rest is None else (
+            f'(cold start, {len(window)} accelerometer samples averaged; {rest.describe()}') + (
             '' if self._warm_refused is None else
             f': the pre-jump state was refused, {self._warm_refused}') + ')'
+        if rest is not None and rest.at_rest:
+            self.counts['starts_at_rest'] += 1
         self._given_state = None
         if self._carried_biases is not None:
             self._carried_biases = None

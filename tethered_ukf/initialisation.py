@@ -36,7 +36,9 @@ which no accelerometer tells from a tilt (a horizontal 0.2 m/s^2 reads as a 1.2 
 tilt): ``initial.acceleration_m_s2`` is its standard deviation per component, added in
 full (it does not average down). Without these two terms a start in gusts or with rotor
 vibration was 10-60 sigma wrong with innovations that looked normal, the tilt error
-absorbed into the accelerometer bias for tens of seconds.
+absorbed into the accelerometer bias for tens of seconds. A window in which the IMU shows
+the vehicle at rest (:mod:`tethered_ukf.stillness`) takes the rest's smaller acceleration
+and velocity sigmas instead (``initial.rest_*``).
 
 Warm start (:class:`WarmStart`): after a jump of the IMU stamps the pre-jump filter, its
 covariance grown by the process noise of the real gap, is a candidate prior: it is the
@@ -51,7 +53,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.linalg import eigh, solve_triangular
@@ -63,8 +65,10 @@ from . import quaternion as quat
 from .model import ModelParameters, tether_direction_body
 from .samples import ImuSample, Sample
 from .srukf import SquareRootUKF
+from .stillness import window_rest, WindowRest
 
-__all__ = ['AccelWindow', 'FirstSamples', 'StartNoise', 'WarmStart', 'accel_sample_covariance',
+__all__ = ['AccelWindow', 'ColdStart', 'FirstSamples', 'StartNoise', 'WarmStart',
+           'accel_sample_covariance',
            'accel_window', 'attitude_from_gravity_and_field', 'cold_start', 'initial_state',
            'start_attitude', 'start_inputs_covariance', 'start_jacobian', 'start_state',
            'tether_length_from_altimeter']
@@ -457,17 +461,33 @@ def initial_state(first: FirstSamples, biases: np.ndarray, bias_covariance: np.n
     return x0, np.linalg.cholesky(0.5 * (P + P.T))
 
 
+class ColdStart(NamedTuple):
+    """
+    The first state of :func:`cold_start` and what its window said.
+
+    ``scatter_ratio`` is the largest variance ratio of the accelerometer's scatter to its
+    configured noise (:func:`accel_sample_covariance`; 1 for a given state or one sample):
+    the caller reports a start on a vibrating or moving airframe. ``rest`` is the window's
+    rest test, None for a state set by ``set_state``.
+    """
+
+    x0: np.ndarray
+    S0: np.ndarray
+    scatter_ratio: float
+    rest: WindowRest | None
+
+
 def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, Sample],
                given: tuple[np.ndarray, np.ndarray] | None,
                carried: tuple[np.ndarray, np.ndarray] | None, platform_velocity_enu_m_s:
                np.ndarray, platform_quat: np.ndarray,
-               imu: Any = None) -> tuple[np.ndarray, np.ndarray, float]:
+               imu: Any = None) -> ColdStart:
     """
-    Return the estimator's first ``x0``, ``S0`` and the accelerometer's scatter ratio.
+    Return the estimator's first state and what its window said (:class:`ColdStart`).
 
-    The ratio is the largest variance ratio of the window's scatter to the configured
-    noise (:func:`accel_sample_covariance`; 1 for a given state or one sample): the
-    caller reports a start on a vibrating or moving airframe.
+    A window at rest (:func:`tethered_ukf.stillness.window_rest`) starts with the rest's
+    velocity and acceleration sigmas (``initial.rest_velocity_m_s``,
+    ``initial.rest_acceleration_m_s2``) in place of the in-flight ones.
 
     Parameters
     ----------
@@ -505,18 +525,27 @@ def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, 
         (q1, q2, q3), q = given
         S0 = np.diag(s.initial_std)
         S0[model.BA.start:, model.BA.start:] = np.linalg.cholesky(bias_cov)
-        return (np.concatenate(([q1, q2, q3], platform_velocity_enu_m_s, q, biases)), S0,
-                1.0)
+        return ColdStart(np.concatenate(([q1, q2, q3], platform_velocity_enu_m_s, q, biases)),
+                         S0, 1.0, None)
     enc, mag, alt = recent['encoders'], recent.get('magnetometer'), recent.get('altimeter')
     accel = accel_window(window, biases[3:6])
+    noise = StartNoise.from_settings(s).with_messages(imu, mag, alt)
+    scatter = noise.accel_per_sample(accel.scatter_m2_s4)[1]
+    gyro_std = np.asarray(s.process_noise_std, dtype=float)[model.NG] * math.sqrt(s.rate_hz)
+    rest = window_rest(window, gyro_std, biases[3:6], np.sqrt(np.diag(bias_cov)[3:6]),
+                       scatter, s.rest_variance_ratio)
+    initial_std = s.initial_std
+    if rest.at_rest:
+        noise = replace(noise, acceleration_m_s2=s.rest_acceleration_m_s2)
+        initial_std = initial_std.copy()
+        initial_std[model.V] = s.rest_velocity_m_s
     first = FirstSamples(accel.mean_m_s2, accel.count, enc.q1_rad, enc.q2_rad,
                          None if mag is None else accel.to_last(mag.stamp_s, mag.field_T),
                          None if alt is None else alt.range_m,
                          np.asarray(platform_velocity_enu_m_s, dtype=float), platform_quat,
                          s.initial_yaw_rad, s.initial_tether_length_m, accel.scatter_m2_s4)
-    noise = StartNoise.from_settings(s).with_messages(imu, mag, alt)
-    x0, S0 = initial_state(first, biases, bias_cov, noise, s.model, s.initial_std)
-    return x0, S0, noise.accel_per_sample(accel.scatter_m2_s4)[1]
+    x0, S0 = initial_state(first, biases, bias_cov, noise, s.model, initial_std)
+    return ColdStart(x0, S0, scatter, rest)
 
 
 class WarmStart:

@@ -176,6 +176,9 @@ class EstimatorSettings:
     initial_tether_length_m: float = 10.0
     start_window_samples: int = 1
     start_acceleration_m_s2: float = 0.0
+    rest_variance_ratio: float = 0.0
+    rest_velocity_m_s: float = 0.02
+    rest_acceleration_m_s2: float = 0.01
     parameters: Mapping[str, Any] = field(default_factory=dict)
     kernel: str = 'auto'
 
@@ -233,6 +236,9 @@ class EstimatorSettings:
                    initial_tether_length_m=v['without_altimeter.initial_tether_length_m'],
                    start_window_samples=max(1, round(v['initial.accel_window_s'] * rate)),
                    start_acceleration_m_s2=v['initial.acceleration_m_s2'],
+                   rest_variance_ratio=v['initial.rest_variance_ratio'],
+                   rest_velocity_m_s=v['initial.rest_velocity_m_s'],
+                   rest_acceleration_m_s2=v['initial.rest_acceleration_m_s2'],
                    parameters=dict(values), kernel=v['ukf.kernel'])
 
     @classmethod

@@ -239,14 +239,6 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
         bag_dir = Path(simulate_seed(scenario, seed, ideal, sim_set, duration_s,
                                      str(Path(tmp) / f'seed{seed}'), sim_config))
         out: dict[str, Any] = {'seed': seed}
-        if bound:
-            from ..bound import FilterTuning, pcrb, trajectory_from_bag
-            from ..replay import input_topics
-
-            settings = EstimatorSettings.load(config)
-            lag_steps = round(settings.fusion_lag_s * settings.rate_hz)
-            out['bound'] = pcrb(trajectory_from_bag(bag_dir, input_topics(settings)),
-                                lag_steps, FilterTuning.from_settings(settings)).mean_square()
         results = {}
         for mode in MODES:
             settings = EstimatorSettings.load(config, {**(overrides or {}),
@@ -256,6 +248,18 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                 raise RuntimeError(f'seed {seed}: the replay produced no scored estimates')
             out[mode] = seed_scores(result)
             results[mode] = result
+        if bound:
+            from ..bound import FilterTuning, pcrb, trajectory_from_bag
+            from ..replay import input_topics
+
+            # the linearised filter of the settings the known mode ran, started as it was
+            settings = EstimatorSettings.load(config, {**(overrides or {}),
+                                                       'platform_motion': 'known'})
+            at_rest = results['known'].counts.get('starts_at_rest', 0) > 0
+            lag_steps = round(settings.fusion_lag_s * settings.rate_hz)
+            out['bound'] = pcrb(trajectory_from_bag(bag_dir, input_topics(settings)),
+                                lag_steps, FilterTuning.from_settings(settings, at_rest)
+                                ).mean_square()
         if plots:
             from ..plots import experiment_figures, scenario_markers
             from ..sim.parameters import load_scenario_parameters
