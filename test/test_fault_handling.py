@@ -24,13 +24,18 @@ T0 = 1000.0
 @pytest.fixture(scope='module')
 def flight():
     """Read the first seconds of the shipped flight: samples in arrival order, truth."""
+    return read_flight(SECONDS)
+
+
+def read_flight(seconds):
+    """Read ``seconds`` of the shipped flight: samples in arrival order, truth."""
     settings = EstimatorSettings.load(overrides={'platform_motion': 'known'})
     topics = input_topics(settings)
     by_topic = {t: s for s, t in topics.items()}
     samples = []
     with bag.BagReader(SHIPPED) as reader:
         truth = read_truth(reader)
-        stop = reader.start_ns + int(SECONDS * 1e9)
+        stop = reader.start_ns + int(seconds * 1e9)
         for topic, log_ns, record in reader.records(list(topics.values())):
             if log_ns >= stop:
                 break

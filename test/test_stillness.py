@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from test_fault_handling import read_flight, run, T0
 from test_start import simulated
 from tethered_ukf import model
 from tethered_ukf.estimator import EstimatorSettings
@@ -101,3 +102,23 @@ def test_a_start_in_gusts_is_not_taken_for_rest(starts):
     started = [e.message for e in gusty.events if e.message.startswith('initialised')]
     assert 'not at rest' in started[0], started
     assert np.all(first_velocity_std(gusty) > 0.4)
+
+
+def test_a_start_during_a_platform_move_allows_for_the_platform_speed():
+    # The shipped flight's platform moves 2 m east over 5-7 s (1.9 m/s at 6 s) while the
+    # helicopter holds its position. An IMU outage over 4-5.5 s resets the filter; its cold
+    # start at about 6 s takes the platform's velocity, 1.9 m/s from the truth (0). With
+    # the in-flight sigma alone (0.5 m/s) that was 3.7 sigma off, and 90 sigma with the
+    # rest's 0.02 had the IMU been at rest (here the helicopter turns: its 10 deg yaw step).
+    flight = read_flight(8.0)
+    est, estimates, _, _ = run(flight, lambda sensor, s: None if sensor == 'imu'
+                               and 4.0 <= s.stamp_s - T0 < 5.5 else s)
+    assert est.counts['resets'] == 1 and est.counts['starts_at_rest'] == 1
+    first = [e for e in estimates if e.stamp_s - T0 > 5.5][0]
+    assert 5.9 < first.stamp_s - T0 < 6.3
+    sigma = np.sqrt(np.diag(first.covariance)[model.V])
+    truth = flight[1]
+    k = int(np.argmin(np.abs(truth.stamp_s - first.stamp_s)))
+    error = first.velocity_enu_m_s - truth.velocity_enu_m_s[k]
+    assert abs(error[0]) > 1.5                      # the platform's speed, not the vehicle's
+    assert np.all(np.abs(error) < 3.0 * sigma), (error, sigma)

@@ -12,8 +12,9 @@ The filter's first state, from the first measurements.
 * Tether length q3 by inverting the altimeter equation (eqs. 49-50), which is affine in
   q3: ``q_alt s3_z = q3 (R c3_H) . s3 + (R r_PH->PA) . s3``.
 * Velocity: the platform's when known (a hovering helicopter moves with the anchor only
-  through the tether, so this is the best guess), zero otherwise; biases zero, or those a
-  reset carried over.
+  through the tether, so this is the best guess), zero otherwise, its sigma grown by the
+  platform's speed (a vehicle holding its position does not move with the anchor); biases
+  zero, or those a reset carried over.
 
 The initial covariance (:func:`initial_state`) is that of this map, not a diagonal guess.
 The first state is a function ``x0 = g(z)`` of the first measurements and the bias
@@ -534,11 +535,15 @@ def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, 
     gyro_std = np.asarray(s.process_noise_std, dtype=float)[model.NG] * math.sqrt(s.rate_hz)
     rest = window_rest(window, gyro_std, biases[3:6], np.sqrt(np.diag(bias_cov)[3:6]),
                        scatter, s.rest_variance_ratio)
-    initial_std = s.initial_std
+    initial_std = s.initial_std.copy()
     if rest.at_rest:
         noise = replace(noise, acceleration_m_s2=s.rest_acceleration_m_s2)
-        initial_std = initial_std.copy()
         initial_std[model.V] = s.rest_velocity_m_s
+    # The velocity starts as the platform's, but a vehicle holding its own position does
+    # not move with the anchor: the truth lies between vS and 0, and no sample of the
+    # window tells which (a start during a platform move).
+    initial_std[model.V] = np.hypot(initial_std[model.V],
+                                    np.asarray(platform_velocity_enu_m_s, dtype=float))
     first = FirstSamples(accel.mean_m_s2, accel.count, enc.q1_rad, enc.q2_rad,
                          None if mag is None else accel.to_last(mag.stamp_s, mag.field_T),
                          None if alt is None else alt.range_m,

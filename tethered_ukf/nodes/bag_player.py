@@ -322,9 +322,10 @@ def _play(node: BagPlayer, cli: argparse.Namespace, stop: StopSignals) -> int:
              f'{", looping" if cli.loop else ""}{", restamped" if cli.restamp else ""}')
     started = time.monotonic()
     done = node.play(stop, cli.rate, cli.start_offset, cli.duration, cli.loop, cli.restamp)
+    played_s = time.monotonic() - started
     node.flush()
     log.info(f'{"played" if done else "stopped after"} {node.played} messages in '
-             f'{time.monotonic() - started:.2f} s')
+             f'{played_s:.3f} s')
     return 0
 
 
