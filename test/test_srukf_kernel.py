@@ -4,7 +4,8 @@ The compiled SR-UKF step (tethered_ukf.srukf_kernel) equals the numpy path to 1e
 Per phase on random states, covariances and inputs with every sensor subset the estimator
 fuses (the model's ``h`` and the fusion's stacked ``h``, at a sample's own stamp, with
 the magnetometer's tangent plane), and chained over 15 s of the shipped bag in both
-platform modes; the numpy path when forced, when numba is missing and for another model;
+platform modes, the published covariances included (compiled too; per call in
+test_outputs_kernel); the numpy path when forced, when numba is missing and for another model;
 the numpy path's errors when the compiled result fails. The kernel is loaded once for the
 module (compiled on a machine's first run, about 6 s, then read from numba's cache).
 """
@@ -196,12 +197,16 @@ def test_a_chained_run_on_the_shipped_bag_equals_the_numpy_path(kernel, platform
     assert len(new) == len(ref) > 1400
     assert [e.stamp_s for e in new] == [e.stamp_s for e in ref]
     assert [e.sensors for e in new] == [e.sensors for e in ref]
+    served = kernel.served
     for key in ('state', 'covariance', 'pose_covariance', 'twist_covariance') + PUBLISHED:
         a = np.array([getattr(e, key) for e in new])
         b = np.array([getattr(e, key) for e in ref])
         scale = np.maximum(np.abs(b).max(axis=0), 1e-300)
         err = float((np.abs(a - b) / scale).max())
         assert err <= TOLERANCE, (key, err)
+    # the published covariances of the numba run compiled (tethered_ukf.outputs_numba),
+    # once an estimate; the numpy run's on the numpy path
+    assert kernel.served - served == len(new) and kernel.declined == declined
 
 
 def oscillator(X, V, u):

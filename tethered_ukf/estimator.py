@@ -441,7 +441,7 @@ class Estimator:
             platform_known=bool(self._platform_known), sensors=tuple(fused),
             innovation=innovation, nis=fused, step_time_s=time.perf_counter() - started,
             fusion_stamp_s=self._filter_imu.stamp_s, initialising=initialising,
-            health=health.level, health_reasons=health.reasons)
+            health=health.level, health_reasons=health.reasons, kernel=self.kernel)
         self._last_estimate = estimate
         return estimate
 

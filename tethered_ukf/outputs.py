@@ -17,7 +17,10 @@ sample, about 0.001 deg over 60 ms) is far below them.
 published quantities: position, rotation and body velocity are nonlinear in the state,
 so their joint covariance comes from the posterior sigma points ``x +- sqrt(nx) S`` (an
 unscented transform with alpha = 1, beta = 2), with the rotation of each point taken
-exactly as the rotation vector of ``q_i q^-1`` (fixed ENU axes).
+exactly as the rotation vector of ``q_i q^-1`` (fixed ENU axes). When the estimator's
+compiled kernel is loaded (``ukf.kernel``, :mod:`tethered_ukf.srukf_kernel`), the same
+transform runs compiled (:mod:`tethered_ukf.outputs_numba`, equal to rounding); the code
+here is the reference, and runs when the kernel is absent or declines.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 import math
+from typing import Any
 
 import numpy as np
 
@@ -141,6 +145,10 @@ class Estimate:
     gyro_rad_s, com_above_joint_m, gyro_noise_rms_rad_s
         The IMU sample's body rate, d, and the gyroscope noise added to the angular-rate
         variance: what the published quantities are computed from.
+    kernel
+        The estimator's compiled kernel (:class:`tethered_ukf.srukf_kernel.Kernel`), which
+        computes the pose and twist covariances when it is loaded (the same transform, to
+        rounding), or None: then, and whenever it declines, this module's numpy code does.
     covariance
         (19, 19) covariance of the state (the horizon's).
     tether, tether_std
@@ -185,6 +193,7 @@ class Estimate:
     gyro_rad_s: np.ndarray = field(default=None, repr=False)
     com_above_joint_m: float = 0.0
     gyro_noise_rms_rad_s: float = 0.0
+    kernel: Any = field(default=None, repr=False, compare=False)
 
     @cached_property
     def covariance(self) -> np.ndarray:
@@ -253,6 +262,12 @@ class Estimate:
 
     @cached_property
     def _covariances(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.kernel is not None:
+            compiled = self.kernel.published_covariances(
+                self.horizon_state, self.sqrt_covariance, self.com_above_joint_m,
+                self.gyro_noise_rms_rad_s)
+            if compiled is not None:
+                return compiled
         return _published_covariances(self.horizon_state, self.sqrt_covariance,
                                       self.com_above_joint_m, self.gyro_noise_rms_rad_s)
 
@@ -355,7 +370,8 @@ def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample
     gyro_noise_rms_rad_s
         Added to the angular-rate variance.
     fields
-        The remaining :class:`Estimate` fields (``platform_known``, ``sensors``, ...).
+        The remaining :class:`Estimate` fields (``platform_known``, ``sensors``, ...,
+        ``kernel``).
 
     """
     return Estimate(

@@ -8,9 +8,13 @@ the tethered model only (``TetheredHelicopterModel.f`` and ``.h``, and the fusio
 ``h`` of :func:`tethered_ukf.fusion.stacked_h`); it declines any other ``f`` or ``h``,
 any step while it is not loaded yet, and any step whose compiled result says "failed" (a
 non-finite ``f``, an impossible downdate, ...), which the numpy path then repeats and
-reports with its own error. The compiled code (:mod:`tethered_ukf.srukf_numba`) agrees with
-the numpy path to rounding (``test/test_srukf_kernel.py``: 1e-10 per step and on the
-shipped bag), so which path ran is invisible in the estimates beyond that.
+reports with its own error. The same kernel computes an estimate's published covariances
+(:meth:`Kernel.published_covariances`: the unscented transform of
+:mod:`tethered_ukf.outputs`), declined the same way. The compiled code
+(:mod:`tethered_ukf.srukf_numba`, :mod:`tethered_ukf.outputs_numba`) agrees with the numpy
+path to rounding (``test/test_srukf_kernel.py``: 1e-10 per step and on the shipped bag;
+``test/test_outputs_kernel.py``: 1e-10 per transform), so which path ran is invisible in
+the estimates beyond that.
 
 Selection, the ``ukf.kernel`` parameter (``auto``, ``numpy``, ``numba``), overridden by the
 environment variable ``TETHERED_UKF_KERNEL`` when it is set: ``numpy`` never loads numba;
@@ -38,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from . import model
+from .outputs import _GAMMA as _OUTPUT_GAMMA, _OUTPUT_WC, _OUTPUT_WM
 from .srukf import MeasurementPrediction, Prediction, SquareRootUKF
 
 __all__ = ['ENVIRONMENT', 'Kernel', 'MODES', 'describe', 'kernel_for', 'mode_from_environment']
@@ -76,8 +81,9 @@ class Kernel:
     load_s
         Seconds the load took (import and compile, or read from the cache), once done.
     served, declined
-        Phases (predict, predict_measurement, update) the compiled code did, and those it
-        left to the numpy path although it was loaded (another model, a failed result).
+        Phases (predict, predict_measurement, update) and published covariances the
+        compiled code did, and those it left to the numpy path although it was loaded
+        (another model, a failed result).
 
     """
 
@@ -88,6 +94,7 @@ class Kernel:
         self.served = 0
         self.declined = 0
         self._code: Any = None
+        self._outputs: Any = None
         self._done = threading.Event()
         self._prm: dict[int, tuple[model.ModelParameters, np.ndarray]] = {}
         self._thread = threading.Thread(target=self._load, name='tethered-ukf-kernel',
@@ -97,7 +104,7 @@ class Kernel:
     def _load(self) -> None:
         start = time.perf_counter()
         try:
-            from . import srukf_numba
+            from . import outputs_numba, srukf_numba
         except Exception as exc:  # noqa: B902 - any failure of an optional compile: numpy
             self.failed = f'{type(exc).__name__}: {exc}'.splitlines()[0][:300]
             # WARNING in both modes: nothing configures this logger, and Python prints
@@ -106,6 +113,7 @@ class Kernel:
                          'runs its numpy path', self.failed)
         else:
             self._code = srukf_numba
+            self._outputs = outputs_numba
             self.ready = True
         finally:
             self.load_s = time.perf_counter() - start
@@ -245,6 +253,34 @@ class Kernel:
         ukf.innovation, ukf.Sy, ukf.y_predicted = innovation, mp.Sy, mp.y
         ukf._white, ukf._white_of = white, innovation
         return True
+
+    # -- the published covariances (None: the numpy path runs) -------------------------
+    def published_covariances(self, x_horizon: np.ndarray, S: np.ndarray,
+                              com_above_joint_m: float, gyro_noise_rms_rad_s: float
+                              ) -> tuple[np.ndarray, np.ndarray] | None:
+        """
+        Return the pose and twist covariances of :mod:`tethered_ukf.outputs`, or None.
+
+        The unscented transform of that module's notes (tethered_ukf.outputs_numba); None
+        while the code is not loaded, for another shape and for a failed result (a zero
+        quaternion, non-finite covariances), which the numpy path then repeats.
+        """
+        if not self.ready:
+            return None
+        if x_horizon.shape != (model.NX,) or S.shape != (model.NX, model.NX):
+            self.declined += 1       # the compiled loops assume these sizes
+            return None
+        try:
+            pose, twist, status = self._outputs.published_covariances(
+                x_horizon, S, float(com_above_joint_m), float(gyro_noise_rms_rad_s),
+                _OUTPUT_GAMMA, _OUTPUT_WM, _OUTPUT_WC)
+        except TypeError:
+            status = -1
+        if status != 0:
+            self.declined += 1
+            return None
+        self.served += 1
+        return pose, twist
 
 
 def _record(cls: type, **fields: Any) -> Any:

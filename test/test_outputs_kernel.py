@@ -1,0 +1,196 @@
+"""
+The compiled published covariances (tethered_ukf.outputs_numba) equal the numpy path's.
+
+To 1e-10 of each row's scale on seeded random horizon states and factors: lower
+triangular, near-singular, full (not triangular, so every point is transformed), with the
+quaternion's sign flipped, and with points of exactly the mean's attitude (the zero
+rotation's branch). An estimate takes the kernel's covariances when it has one and the
+numpy path's otherwise; a zero quaternion or a non-finite factor is declined to the numpy
+path, which raises or returns its own result. The shipped bag's run on both kernels is
+compared in test_srukf_kernel (its published covariances included).
+"""
+
+import numpy as np
+import pytest
+from tethered_ukf import model, outputs, srukf_kernel
+from tethered_ukf import quaternion as quat
+from tethered_ukf.estimator import EstimatorSettings
+from tethered_ukf.samples import ImuSample
+
+pytest.importorskip('numba', reason='numba is not installed (the fast extra)')
+
+TOLERANCE = 1e-10
+D_M = 0.35
+GYRO_NOISE_RAD_S = 8.7e-4
+
+
+@pytest.fixture(scope='module')
+def kernel():
+    k = srukf_kernel.kernel_for('numba')
+    assert k.wait(600.0), k.failed
+    return k
+
+
+@pytest.fixture(scope='module')
+def settings():
+    return EstimatorSettings.load()
+
+
+def assert_close(new, ref, what):
+    """Each row of ``new`` within TOLERANCE of ``ref``, relative to the row's scale."""
+    assert new.shape == ref.shape == (6, 6), what
+    assert np.all(np.isfinite(new)), what
+    scale = np.maximum(np.abs(ref).max(axis=1, keepdims=True), 1e-300)
+    err = float((np.abs(new - ref) / scale).max())
+    assert err <= TOLERANCE, (what, err)
+
+
+def random_state(rng, settings):
+    """Return ``(x, S)``: a random horizon state and a random lower-triangular factor."""
+    x = np.zeros(model.NX)
+    x[model.P] = [rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(3.0, 30.0)]
+    x[model.V] = rng.normal(0.0, 1.0, 3)
+    x[model.Q] = quat.normalise(rng.normal(0.0, 1.0, 4))
+    x[model.BA] = rng.normal(0.0, 0.05, 3)
+    x[model.BG] = rng.normal(0.0, 0.005, 3)
+    x[model.BM] = rng.normal(0.0, 2e-6, 3)
+    std = settings.initial_std * rng.uniform(0.05, 1.0, model.NX)
+    C = np.tril(rng.normal(0.0, 0.3, (model.NX, model.NX)), -1) + np.eye(model.NX)
+    C /= np.linalg.norm(C, axis=1, keepdims=True)
+    return x, std[:, None] * C
+
+
+def both(kernel, x, S):
+    """Return the numpy path's and the kernel's ``(pose, twist)``; the kernel must serve."""
+    ref = outputs._published_covariances(x, S, D_M, GYRO_NOISE_RAD_S)
+    served = kernel.served
+    new = kernel.published_covariances(x, S, D_M, GYRO_NOISE_RAD_S)
+    assert new is not None and kernel.served == served + 1
+    return ref, new
+
+
+def compare(kernel, x, S, what):
+    (pose_ref, twist_ref), (pose, twist) = both(kernel, x, S)
+    assert_close(pose, pose_ref, f'{what}: pose')
+    assert_close(twist, twist_ref, f'{what}: twist')
+    return pose_ref, twist_ref
+
+
+def test_random_lower_triangular_factors(kernel, settings):
+    rng = np.random.default_rng(12)
+    for i in range(200):
+        x, S = random_state(rng, settings)
+        pose, twist = compare(kernel, x, S, f'state {i}')
+        # the transform was not trivially zero: the blocks carry the factor's spread
+        assert pose[2, 2] > 0.0 and twist[3, 3] > GYRO_NOISE_RAD_S ** 2
+
+
+def test_near_singular_factors(kernel, settings):
+    rng = np.random.default_rng(13)
+    for i in range(100):
+        x, S = random_state(rng, settings)
+        # a few directions all but lost (the factor's diagonal at 1e-9 of its scale), and
+        # one exactly singular column
+        for c in rng.choice(model.NX, 4, replace=False):
+            S[c:, c] *= 1e-9
+        S[:, rng.integers(model.NX)] = 0.0
+        compare(kernel, x, S, f'state {i}')
+
+
+def test_full_factors_transform_every_point(kernel, settings):
+    rng = np.random.default_rng(14)
+    for i in range(100):
+        x, S = random_state(rng, settings)
+        # S Q is a factor of the same covariance that is not triangular: its bias columns
+        # move the position and attitude too (the numpy path then transforms all 39 points)
+        Q, _ = np.linalg.qr(rng.normal(size=(model.NX, model.NX)))
+        full = S @ Q
+        assert np.count_nonzero(full[:model.Q.stop, model.Q.stop:])
+        pose, twist = compare(kernel, x, full, f'state {i}')
+        # the same covariance, so the same transform but for the points chosen
+        pose_tri, twist_tri = outputs._published_covariances(x, S, D_M, GYRO_NOISE_RAD_S)
+        assert not np.allclose(pose, pose_tri, rtol=1e-6, atol=0.0)
+
+
+def test_a_flipped_quaternion_gives_the_same_covariances(kernel, settings):
+    rng = np.random.default_rng(15)
+    for i in range(50):
+        x, S = random_state(rng, settings)
+        pose, twist = compare(kernel, x, S, f'state {i}')
+        x[model.Q] *= -1.0
+        S[model.Q] *= -1.0       # the same points, each as -q
+        flipped = compare(kernel, x, S, f'state {i}, -q')
+        assert_close(flipped[0], pose, f'state {i}: -q against q')
+        assert_close(flipped[1], twist, f'state {i}: -q against q')
+
+
+def test_points_of_the_means_attitude_take_the_zero_rotation_branch(kernel, settings):
+    rng = np.random.default_rng(16)
+    for i in range(50):
+        x, S = random_state(rng, settings)
+        x[model.Q] = [1.0, 0.0, 0.0, 0.0] if i % 2 else [-1.0, 0.0, 0.0, 0.0]
+        # the tether and velocity columns leave the attitude exactly as the mean's: those
+        # points' q_i q^-1 has a zero vector part (rotation angle / s is 0 / 0 there)
+        S[model.Q, :model.Q.start] = 0.0
+        q = x[model.Q] / np.linalg.norm(x[model.Q])
+        rq = quat.multiply(q, quat.conjugate(x[model.Q]))
+        assert np.array_equal(rq[1:], np.zeros(3))
+        pose, _ = compare(kernel, x, S, f'state {i}')
+        # the rotation still has the attitude columns' spread
+        assert pose[3, 3] > 0.0 and pose[5, 5] > 0.0
+
+
+def test_an_estimate_takes_the_kernels_covariances_and_numpy_without_it(kernel, settings):
+    rng = np.random.default_rng(17)
+    x, S = random_state(rng, settings)
+    imu = ImuSample(stamp_s=1.0, accel_m_s2=np.zeros(3), gyro_rad_s=np.full(3, 0.1))
+    fields = {'platform_known': False, 'sensors': (), 'innovation': None, 'nis': {},
+              'step_time_s': 0.0}
+    with_kernel = outputs.describe(x, x, S, imu, D_M, GYRO_NOISE_RAD_S, kernel=kernel,
+                                   **fields)
+    without = outputs.describe(x, x, S, imu, D_M, GYRO_NOISE_RAD_S, **fields)
+    served = kernel.served
+    pose, twist = with_kernel.pose_covariance, with_kernel.twist_covariance
+    assert kernel.served == served + 1
+    assert np.array_equal(pose, kernel.published_covariances(x, S, D_M, GYRO_NOISE_RAD_S)[0])
+    served = kernel.served
+    assert_close(pose, without.pose_covariance, 'pose')
+    assert_close(twist, without.twist_covariance, 'twist')
+    assert kernel.served == served            # the estimate without a kernel: numpy
+
+
+def test_a_zero_quaternion_is_declined_to_the_numpy_paths_error(kernel, settings):
+    rng = np.random.default_rng(18)
+    x, S = random_state(rng, settings)
+    x[model.Q] = 0.0
+    S[model.Q] = 0.0
+    declined = kernel.declined
+    assert kernel.published_covariances(x, S, D_M, GYRO_NOISE_RAD_S) is None
+    assert kernel.declined == declined + 1
+    imu = ImuSample(stamp_s=1.0, accel_m_s2=np.zeros(3), gyro_rad_s=np.zeros(3))
+    estimate = outputs.describe(x, x, S, imu, D_M, GYRO_NOISE_RAD_S, kernel=kernel,
+                                platform_known=False, sensors=(), innovation=None, nis={},
+                                step_time_s=0.0)
+    with pytest.raises(ValueError, match='cannot normalise a zero or non-finite quaternion'):
+        estimate.pose_covariance
+
+
+def test_a_non_finite_factor_is_declined_and_numpy_gives_its_own_result(kernel, settings):
+    rng = np.random.default_rng(19)
+    x, S = random_state(rng, settings)
+    S[model.V.start, 1] = np.nan             # the velocity: the twist's block only
+    declined = kernel.declined
+    assert kernel.published_covariances(x, S, D_M, GYRO_NOISE_RAD_S) is None
+    assert kernel.declined == declined + 1
+    pose, twist = outputs._published_covariances(x, S, D_M, GYRO_NOISE_RAD_S)
+    assert np.isfinite(pose).all() and np.isnan(twist[:3, :3]).all()
+
+
+def test_another_shape_is_declined(kernel):
+    declined = kernel.declined
+    assert kernel.published_covariances(np.zeros(12), np.eye(12), D_M, 0.0) is None
+    # a view that is not contiguous is another type for the compiled signature
+    x = np.zeros((model.NX, 2))[:, 0]
+    x[model.Q.start] = 1.0
+    assert kernel.published_covariances(x, np.eye(model.NX), D_M, 0.0) is None
+    assert kernel.declined == declined + 2

@@ -1,0 +1,172 @@
+"""
+The published covariances compiled with numba (imported only by srukf_kernel).
+
+The unscented transform of :mod:`tethered_ukf.outputs` (its module notes): the posterior
+sigma points ``x +- sqrt(nx) S`` of the horizon's mean and factor, each turned into the
+position of HO (eq. 2, the d lever), the rotation vector of ``q_i q^-1`` (fixed ENU axes)
+and the body velocity ``R^T v`` (R of eq. 39), with the bias-corrected body rate beside
+them; their weighted covariance (alpha = 1, beta = 2) is the pose and twist covariance.
+Written as one loop over the 39 points: numpy's per-call cost on these sizes is most of the
+numpy transform's time. A column of ``S`` that moves none of q1..q3, v and q (a bias column
+of the lower-triangular factor) gives two points with the mean's position, rotation and
+body velocity, copied from it rather than computed again (the same numbers: ``x + 0`` is
+``x``), whatever the factor's shape.
+
+Results agree with the numpy path to rounding (``test/test_outputs_kernel.py``), not to
+the bit: the sums run in another order. The entry point has explicit argument types and
+``cache=True``, and the status codes of :mod:`tethered_ukf.srukf_numba`: 0 is success, any
+other value means "let the numpy path do it", which raises its own error (a zero or
+non-finite quaternion) or returns its own non-finite covariances.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+from numba import float64, int64
+import numpy as np
+
+from .srukf_numba import _JIT, NON_FINITE, OK, ZERO_QUATERNION
+
+__all__ = ['published_covariances']
+
+_VEC = float64[::1]
+_MAT = float64[:, :]
+#: State rows the transform reads: q1..q3 (0-2), v (3-5), q (6-9); the gyro bias (13-15).
+_MOVING = 10
+_BG = 13
+#: Rows of a transformed point: position (0-2), rotation (3-5), body velocity (6-8) and
+#: minus the gyro bias (9-11: the body rate but for the sample's constant rate).
+_NZ = 12
+
+
+@numba.njit(**_JIT)
+def _transform(p: np.ndarray, d: float, cw: float, cx: float, cy: float, cz: float,
+               Z: np.ndarray, j: int) -> bool:
+    """
+    Write rows 0-8 of point ``p`` (its state rows 0-9) into column ``j`` of ``Z``.
+
+    ``(cw, cx, cy, cz)`` is the conjugate of the mean's quaternion. Return False for a
+    zero or non-finite quaternion.
+    """
+    qw, qx, qy, qz = p[6], p[7], p[8], p[9]
+    n2 = ((qw * qw + qx * qx) + qy * qy) + qz * qz
+    if not (n2 > 0.0 and n2 < math.inf):
+        return False
+    n = math.sqrt(n2)
+    qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+    # eq. 39
+    r00 = 1.0 + 2.0 * (-qy * qy - qz * qz)
+    r01 = 2.0 * (qx * qy - qw * qz)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r11 = 1.0 + 2.0 * (-qx * qx - qz * qz)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = 1.0 + 2.0 * (-qx * qx - qy * qy)
+    # eq. 2 with the d lever: R (q3 [s2, -s1 c2, c1 c2] + d e3)
+    s1, c1 = math.sin(p[0]), math.cos(p[0])
+    s2, c2 = math.sin(p[1]), math.cos(p[1])
+    a0 = s2 * p[2]
+    a1 = (-s1 * c2) * p[2]
+    a2 = (c1 * c2) * p[2] + d
+    Z[0, j] = r00 * a0 + r01 * a1 + r02 * a2
+    Z[1, j] = r10 * a0 + r11 * a1 + r12 * a2
+    Z[2, j] = r20 * a0 + r21 * a1 + r22 * a2
+    v0, v1, v2 = p[3], p[4], p[5]
+    Z[6, j] = r00 * v0 + r10 * v1 + r20 * v2
+    Z[7, j] = r01 * v0 + r11 * v1 + r21 * v2
+    Z[8, j] = r02 * v0 + r12 * v1 + r22 * v2
+    # the rotation vector of q_i q^-1, q and -q alike: the Hamilton product q_i ⊗ conj(q)
+    w = qw * cw - qx * cx - qy * cy - qz * cz
+    ex = qw * cx + qx * cw + qy * cz - qz * cy
+    ey = qw * cy - qx * cz + qy * cw + qz * cx
+    ez = qw * cz + qx * cy - qy * cx + qz * cw
+    if w < 0.0:
+        w, ex, ey, ez = -w, -ex, -ey, -ez
+    s = math.sqrt((ex * ex + ey * ey) + ez * ez)
+    if s > 0.0:
+        k = 2.0 * math.atan2(s, w) / s
+    else:
+        # angle / s -> 2 / w as s -> 0
+        k = 2.0 / (w if w > 0.0 else 1.0)
+    Z[3, j] = k * ex
+    Z[4, j] = k * ey
+    Z[5, j] = k * ez
+    return True
+
+
+@numba.njit(**_JIT)
+def _block(dZ: np.ndarray, Wc: np.ndarray, start: int, out: np.ndarray) -> None:
+    """Write ``sum_j Wc_j dZ_j dZ_j^T`` of rows ``start .. start + 5`` into ``out`` (6, 6)."""
+    m = dZ.shape[1]
+    for a in range(6):
+        for b in range(a + 1):
+            acc = 0.0
+            for j in range(m):
+                acc += (dZ[start + a, j] * Wc[j]) * dZ[start + b, j]
+            out[a, b] = acc
+            out[b, a] = acc
+
+
+@numba.njit((_VEC, _MAT, float64, float64, float64, _VEC, _VEC), **_JIT)
+def published_covariances(x, S, com_above_joint_m, gyro_noise_rms_rad_s, gamma, Wm, Wc):
+    """
+    Return ``(pose (6, 6), twist (6, 6), status)``: the transform of the module notes.
+
+    ``x`` (19,) and ``S`` (19, 19) are the horizon's mean and covariance factor, ``gamma``
+    sqrt(nx) and ``Wm``, ``Wc`` the transform's 2 nx + 1 weights (tethered_ukf.outputs);
+    the gyroscope's noise (rad/s rms) is added to the angular-rate variance.
+    """
+    nx = x.shape[0]
+    m = 2 * nx + 1
+    pose = np.zeros((6, 6))
+    twist = np.zeros((6, 6))
+    Z = np.empty((_NZ, m))
+    p = np.empty(_MOVING)
+    for r in range(_MOVING):
+        p[r] = x[r]
+    cw, cx, cy, cz = x[6], -x[7], -x[8], -x[9]
+    if not _transform(p, com_above_joint_m, cw, cx, cy, cz, Z, 0):
+        return pose, twist, int64(ZERO_QUATERNION)
+    for r in range(3):
+        Z[9 + r, 0] = -x[_BG + r]
+    for c in range(nx):
+        moving = False
+        for r in range(_MOVING):
+            if S[r, c] != 0.0:
+                moving = True
+                break
+        for half in range(2):
+            j = 1 + c + half * nx
+            sign = 1.0 - 2.0 * half
+            if moving:
+                for r in range(_MOVING):
+                    p[r] = x[r] + sign * (gamma * S[r, c])
+                if not _transform(p, com_above_joint_m, cw, cx, cy, cz, Z, j):
+                    return pose, twist, int64(ZERO_QUATERNION)
+            else:
+                for r in range(9):
+                    Z[r, j] = Z[r, 0]
+            for r in range(3):
+                Z[9 + r, j] = -x[_BG + r] - sign * (gamma * S[_BG + r, c])
+    # deviations from the weighted mean; the rotation is measured from the mean's attitude
+    for r in range(_NZ):
+        mean = 0.0
+        if r < 3 or r >= 6:
+            for j in range(m):
+                mean += Z[r, j] * Wm[j]
+        for j in range(m):
+            Z[r, j] -= mean
+    _block(Z, Wc, 0, pose)
+    _block(Z, Wc, 6, twist)
+    variance = gyro_noise_rms_rad_s ** 2
+    for a in range(3, 6):
+        twist[a, a] += variance
+    for a in range(6):
+        for b in range(6):
+            if not (math.isfinite(pose[a, b]) and math.isfinite(twist[a, b])):
+                return pose, twist, int64(NON_FINITE)
+    return pose, twist, int64(OK)
