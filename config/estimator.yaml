@@ -77,7 +77,8 @@
       alpha: 1.0
       beta: 2.0
       kappa: 0.0
-      kernel: auto                 # auto | numpy | numba: the compiled step when importable
+      kernel: auto                 # auto | numpy | numba: the compiled step (and published
+                                   # covariances) when importable
     gating:                        # README "Faults": chi^2 gates of the NIS (0: off)
       encoders_nis_gate: 25.0      # P(chi^2(2) > 25) = 4e-6, chi^2(1): 6e-7
       altimeter_nis_gate: 25.0

@@ -559,7 +559,8 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _p('ukf.kappa', 0.0, 'Secondary scaling parameter', low=-30.0, high=100.0,
        read_only=True),
     _p('ukf.kernel', 'auto',
-       'SR-UKF step: numba (the compiled kernel, numpy when numba is missing or fails), '
+       'SR-UKF step and published covariances: numba (the compiled kernel, numpy when '
+       'numba is missing or fails), '
        'numpy (never loads numba), or auto (numba when importable); the environment '
        'variable TETHERED_UKF_KERNEL overrides it (tethered_ukf/srukf_kernel.py)',
        choices=('auto', 'numpy', 'numba'), read_only=True),
