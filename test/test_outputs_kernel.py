@@ -4,7 +4,8 @@ The compiled published covariances (tethered_ukf.outputs_numba) equal the numpy 
 To 1e-10 of each row's scale on seeded random horizon states and factors: lower
 triangular, near-singular, full (not triangular, so every point is transformed), with the
 quaternion's sign flipped, and with points of exactly the mean's attitude (the zero
-rotation's branch). An estimate takes the kernel's covariances when it has one and the
+rotation's branch); to 1e-13 of the full 39-point transform of test_fast_paths. An
+estimate takes the kernel's covariances when it has one and the
 numpy path's otherwise; a zero quaternion or a non-finite factor is declined to the numpy
 path, which raises or returns its own result. The shipped bag's run on both kernels is
 compared in test_srukf_kernel (its published covariances included).
@@ -12,6 +13,7 @@ compared in test_srukf_kernel (its published covariances included).
 
 import numpy as np
 import pytest
+from test_fast_paths import _random_state as near_hover, _reference_transform
 from tethered_ukf import model, outputs, srukf_kernel
 from tethered_ukf import quaternion as quat
 from tethered_ukf.estimator import EstimatorSettings
@@ -138,6 +140,25 @@ def test_points_of_the_means_attitude_take_the_zero_rotation_branch(kernel, sett
         pose, _ = compare(kernel, x, S, f'state {i}')
         # the rotation still has the attitude columns' spread
         assert pose[3, 3] > 0.0 and pose[5, 5] > 0.0
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_the_kernel_equals_the_full_39_point_transform(kernel, seed):
+    # test_fast_paths' reference (every point, vectorised, written before the numpy path's
+    # shortcuts), held to the same 1e-13 of each block's scale as the numpy path there
+    rng = np.random.default_rng(seed)
+    x = near_hover(rng)
+    A = rng.standard_normal((model.NX, model.NX)) * np.r_[[0.01] * 10, [1e-3] * 9]
+    S = np.linalg.cholesky(A @ A.T + 1e-8 * np.eye(model.NX))
+    if seed >= 4:
+        S = S @ np.linalg.qr(rng.standard_normal((model.NX, model.NX)))[0]
+    ref = _reference_transform(x, x, S, D_M, GYRO_NOISE_RAD_S)
+    served = kernel.served
+    pose, twist = kernel.published_covariances(x, S, D_M, GYRO_NOISE_RAD_S)
+    assert kernel.served == served + 1
+    for key, value in (('pose_covariance', pose), ('twist_covariance', twist)):
+        scale = np.abs(ref[key]).max()
+        assert np.abs(value - ref[key]).max() <= 1e-13 * scale, key
 
 
 def test_an_estimate_takes_the_kernels_covariances_and_numpy_without_it(kernel, settings):
