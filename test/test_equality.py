@@ -9,7 +9,9 @@ QR and solves, the output transform unchanged). Regenerate it only for a deliber
 of the estimates: ``python test/test_equality.py --write`` (the file here was written so
 by the code of commit 5999688, from ``git archive 5999688``; rewritten with ``--write``
 when the initial covariance became that of the initialisation map, branch ``init``, whose
-estimates move by a deliberate change of the start, not of the numerics).
+estimates move by a deliberate change of the start, not of the numerics; and again, on
+the numpy path, when a start whose IMU reads only its noise became a start at rest,
+README "The start").
 """
 
 from pathlib import Path

@@ -32,7 +32,7 @@ def imu_window(rate_rad_s=(0.0, 0.0, 0.0), gyro_std=GYRO_STD, n=50, seed=0):
 
 
 def rest(window, accel_ratio=1.0, ratio=2.0, bias=np.zeros(3)):
-    return window_rest(window, GYRO_STD, bias, BIAS_STD, accel_ratio, ratio)
+    return window_rest(window, np.diag(GYRO_STD ** 2), bias, BIAS_STD, accel_ratio, ratio)
 
 
 def test_an_imu_reading_its_noise_is_at_rest():

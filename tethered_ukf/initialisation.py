@@ -532,8 +532,11 @@ def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, 
     accel = accel_window(window, biases[3:6])
     noise = StartNoise.from_settings(s).with_messages(imu, mag, alt)
     scatter = noise.accel_per_sample(accel.scatter_m2_s4)[1]
-    gyro_std = np.asarray(s.process_noise_std, dtype=float)[model.NG] * math.sqrt(s.rate_hz)
-    rest = window_rest(window, gyro_std, biases[3:6], np.sqrt(np.diag(bias_cov)[3:6]),
+    gyro_cov = getattr(imu, 'gyro_cov_rad2_s2', None)
+    if gyro_cov is None:
+        gyro_cov = np.diag((np.asarray(s.process_noise_std, dtype=float)[model.NG]
+                            * math.sqrt(s.rate_hz)) ** 2)
+    rest = window_rest(window, gyro_cov, biases[3:6], np.sqrt(np.diag(bias_cov)[3:6]),
                        scatter, s.rest_variance_ratio)
     initial_std = s.initial_std.copy()
     if rest.at_rest:

@@ -33,6 +33,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 from .samples import ImuSample
 
@@ -69,7 +70,7 @@ class WindowRest:
                 f'not at rest: {motion}, mean rate {self.turn_sigmas:.1f} sigma')
 
 
-def window_rest(window: Sequence[ImuSample], gyro_std_rad_s: np.ndarray,
+def window_rest(window: Sequence[ImuSample], gyro_cov_rad2_s2: np.ndarray,
                 gyro_bias_rad_s: np.ndarray, gyro_bias_std_rad_s: np.ndarray,
                 accel_ratio: float, variance_ratio: float) -> WindowRest:
     """
@@ -79,8 +80,9 @@ def window_rest(window: Sequence[ImuSample], gyro_std_rad_s: np.ndarray,
     ----------
     window
         The start's IMU samples.
-    gyro_std_rad_s
-        (3,) configured per-sample gyro noise, rad/s.
+    gyro_cov_rad2_s2
+        (3, 3) per-sample gyro noise covariance: the configured one, or the messages' own
+        (``inputs.use_message_covariance``), rad^2/s^2.
     gyro_bias_rad_s, gyro_bias_std_rad_s
         (3,) the gyro bias the start takes (zero, or a reset's carried estimate) and its
         standard deviation, rad/s.
@@ -92,13 +94,15 @@ def window_rest(window: Sequence[ImuSample], gyro_std_rad_s: np.ndarray,
 
     """
     w = np.array([s.gyro_rad_s for s in window], dtype=float).reshape(-1, 3)
-    noise = np.asarray(gyro_std_rad_s, dtype=float) * np.ones(3)
     if len(w) < 2:
         return WindowRest(False, float('inf'), accel_ratio, float('inf'))
-    whitened = np.cov(w.T) / np.outer(noise, noise)
+    noise = np.asarray(gyro_cov_rad2_s2, dtype=float)
+    L = np.linalg.cholesky(noise)
+    half = solve_triangular(L, np.cov(w.T), lower=True)
+    whitened = solve_triangular(L, half.T, lower=True)
     gyro_ratio = float(np.linalg.eigvalsh(0.5 * (whitened + whitened.T))[-1])
     mean_std = np.sqrt(np.asarray(gyro_bias_std_rad_s, dtype=float) ** 2
-                       + noise ** 2 / len(w))
+                       + np.diag(noise) / len(w))
     turn = float(np.max(np.abs(w.mean(axis=0) - gyro_bias_rad_s) / mean_std))
     at_rest = (variance_ratio > 0.0 and gyro_ratio <= variance_ratio
                and accel_ratio <= variance_ratio and turn <= 3.0)
