@@ -29,12 +29,13 @@ SHIPPED = ROOT / 'bags' / 'experiment1_seed1'
 SHIPPED_IDEAL = ROOT / 'bags' / 'experiment1_seed1_ideal'
 
 #: RMS of `tethered-ukf replay bags/experiment1_seed1 --platform MODE` (README, bags/README).
-#: Since the start averages its accelerometer window (tethered_ukf/initialisation.py).
+#: Since the start averages its accelerometer window and tests it for rest
+#: (tethered_ukf/initialisation.py, tethered_ukf/stillness.py).
 DOCUMENTED = {
-    'known': {'q1_deg': 0.0288318, 'q2_deg': 0.0481501, 'q3_m': 0.0137465,
-              'roll_deg': 0.175911, 'pitch_deg': 0.151382, 'yaw_deg': 0.318291},
-    'unknown': {'q1_deg': 0.0845556, 'q2_deg': 0.13709, 'q3_m': 0.0366543,
-                'roll_deg': 0.197726, 'pitch_deg': 0.385426, 'yaw_deg': 0.281439},
+    'known': {'q1_deg': 0.0268183, 'q2_deg': 0.0430228, 'q3_m': 0.0130902,
+              'roll_deg': 0.154166, 'pitch_deg': 0.096587, 'yaw_deg': 0.357975},
+    'unknown': {'q1_deg': 0.0843625, 'q2_deg': 0.13639, 'q3_m': 0.0364312,
+                'roll_deg': 0.264517, 'pitch_deg': 0.358292, 'yaw_deg': 0.23936},
 }
 #: Estimates missing at the start: the filter starts at the last of its start window's
 #: samples, and the horizon runs the default fusion lag behind the IMU.
