@@ -245,15 +245,18 @@ def test_a_bag_that_loops_back_to_another_flight_starts_cold(flight):
     samples, truth = flight
     looped = [(n, s) for n, s in samples if s.stamp_s < T0 + 10.0] + [
         (n, s) for n, s in samples if s.stamp_s < T0 + 5.0]
-    # A vehicle known to start still (initial.acceleration_m_s2 0): with the default's 0.2
-    # m/s^2 the restart's tilt, with its carried biases, is looser than the flight's own
-    # start, whose tilt error the bias prior dominates (q2 0.087 against 0.067 deg)
-    est, estimates, t, error = run((looped, truth), **{'initial.acceleration_m_s2': 0.0})
+    # Both starts are at rest (the start's rest test): before it, the restart allowed 0.2
+    # m/s^2 of acceleration, and its tilt, with its carried biases, was looser than the
+    # flight's own start, whose tilt error the bias prior dominates (q2 0.087 against
+    # 0.067 deg)
+    est, estimates, t, error = run((looped, truth))
     assert est.counts['time_jumps'] == 1 and est.counts['initialisations'] == 2
     assert est.counts['warm_starts'] == 0 and est.counts['biases_carried'] == 1
+    assert est.counts['starts_at_rest'] == 2
     info = [ev.message for ev in est.pop_events() if ev.message.startswith('initialised')]
-    assert info[-1].startswith('initialised (cold start, 50 accelerometer samples averaged: '
-                               'the pre-jump state was refused, the encoders NIS')
+    assert info[-1].startswith('initialised (cold start, 50 accelerometer samples averaged; '
+                               'at rest: ')
+    assert ': the pre-jump state was refused, the encoders NIS' in info[-1]
     second = np.flatnonzero(np.diff(t) < 0)[0] + 1
     # the cold start's 50 accelerometer samples (0.49 s), then the fusion lag
     assert t[second] < 0.49 + 0.05 + 0.05
