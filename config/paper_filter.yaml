@@ -5,7 +5,10 @@
 # (limits.accel_bias_m_s2 0.5) and its innovations exceed the default gates, and with either
 # protection on it diverges (q3 off by 5 m with the limits alone, 220 m with the gates
 # alone, on bags/experiment1_seed1), reported ERROR. Without both it gives the paper's
-# figures. Everything else is the default of config/estimator.yaml. The reproduction row:
+# figures. Nor does it have this package's start at rest (tethered_ukf/stillness.py): off,
+# so every start allows the in-flight acceleration and velocity (with it, this
+# overconfident filter's q2 and q3 move by 7 % on seeds 1-20). Everything else is the
+# default of config/estimator.yaml. The reproduction row:
 #   tethered-ukf evaluate --seeds 20 --jobs 2 --config config/paper_filter.yaml
 /**:
   ros__parameters:
@@ -15,6 +18,8 @@
       encoders_nis_gate: 0.0
       altimeter_nis_gate: 0.0
       magnetometer_nis_gate: 0.0
+    initial:
+      rest_variance_ratio: 0.0
     limits:
       accel_bias_m_s2: 50.0
       gyro_bias_deg_s: 500.0
