@@ -325,4 +325,5 @@ def describe(kernel: Kernel | None) -> str:
         return f'numba kernel (loaded in {kernel.load_s:.2f} s)'
     if kernel.failed is not None:
         return f'numpy (the numba kernel is unavailable: {kernel.failed})'
-    return 'numpy until the numba kernel is loaded (compiling in the background)'
+    return ("numpy until the numba kernel is loaded (in the background: numba's cache, "
+            'or a compile on its first use on this machine)')

@@ -90,9 +90,12 @@ _OK, _WARN, _ERROR = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN),
                       ord(DiagnosticStatus.ERROR))
 _LEVEL_NAMES = {_OK: 'OK', _WARN: 'WARN', _ERROR: 'ERROR'}
 _HEALTH_LEVELS = {'ok': _OK, 'warn': _WARN, 'error': _ERROR}
-#: Longest wait for the compiled SR-UKF step at start (read from numba's cache: 0.4-0.8 s);
-#: beyond it the node starts on numpy and switches when the kernel is ready.
-KERNEL_WAIT_S = 1.0
+#: The node does not wait for the compiled SR-UKF step (read from numba's cache: 0.4-0.8 s
+#: quiet, 2.2 s on a loaded machine): it loads while the start collects its 0.5 s window,
+#: and the filter runs on numpy until it is ready, then switches (equal estimates to
+#: rounding). Waiting cost the first estimate up to 1 s, twice (the node's first
+#: estimator and the one of its configure transition each waited).
+KERNEL_WAIT_S = 0.0
 
 
 @dataclass
@@ -242,6 +245,8 @@ class EstimatorNode(LifecycleNode):
         self._level = _OK
         self.create_timer(1.0, self._on_diagnostics, clock=self._steady)
         self.active = False
+        # the start-up line says which path runs; a kernel still loading is said once ready
+        self._kernel_reported = self.est.kernel is None or self.est.kernel.ready
         if self.values['autostart']:
             self.trigger_configure()
             self.trigger_activate()
@@ -550,6 +555,11 @@ class EstimatorNode(LifecycleNode):
 
     # -- diagnostics ----------------------------------------------------------------------
     def _on_diagnostics(self) -> None:
+        kernel = self.est.kernel
+        if kernel is not None and not self._kernel_reported and (kernel.ready
+                                                                 or kernel.failed):
+            self._kernel_reported = True
+            self.get_logger().info(f'SR-UKF step: now {srukf_kernel.describe(kernel)}')
         array_msg = DiagnosticArray()
         array_msg.header.stamp = self.get_clock().now().to_msg()
         array_msg.status = self.diagnostics()
