@@ -112,6 +112,8 @@ def test_played_bag_is_recorded_back_byte_for_byte_with_its_timing_and_clock(tmp
     # loaded machine the recorder's log times bunched to a 2.2 ms median spacing).
     played_s = float(err.split('played 56 messages in ')[1].split(' s')[0])
     assert played_s >= 0.245 - 0.002, err
+    # and it paces at 2x, not at 1x (0.49 s): a loose bound, lateness allowed
+    assert played_s < 0.45, err
     log_times = np.array([n for n, _ in got['/imu/data']])
     assert np.all(np.diff(log_times) >= 0)
 

@@ -177,8 +177,10 @@ def test_bound_of_a_short_run_is_below_the_filter_and_within_a_plausible_factor(
         # a working filter is within a small factor of the bound (README: 1.0-1.2 over
         # 20 seeds). The bound is of the expected mean square; one seed's scatters about
         # it, its attitude set early by its one draw of the accelerometer and magnetometer
-        # biases: this seed's q2 is at 0.92 of it, its roll at 0.58, so two-sided.
-        assert 0.5 * root['filtering'][key] < rms[key] < 2.5 * root['filtering'][key], (
+        # biases: this seed's q2 is at 0.92 of it, its roll at 0.58, so two-sided, looser
+        # for the attitude.
+        low = 0.8 if key in ('q1_deg', 'q2_deg', 'q3_m') else 0.5
+        assert low * root['filtering'][key] < rms[key] < 2.5 * root['filtering'][key], (
             key, rms[key], root['filtering'][key])
     # the bound starts at the prior (the first samples) and tightens as data come in
     first, last = np.sqrt(b.filtering[0]), np.sqrt(b.filtering[-1])

@@ -32,10 +32,10 @@ SHIPPED_IDEAL = ROOT / 'bags' / 'experiment1_seed1_ideal'
 #: Since the start averages its accelerometer window and tests it for rest
 #: (tethered_ukf/initialisation.py, tethered_ukf/stillness.py).
 DOCUMENTED = {
-    'known': {'q1_deg': 0.0268183, 'q2_deg': 0.0430228, 'q3_m': 0.0130902,
-              'roll_deg': 0.154166, 'pitch_deg': 0.096587, 'yaw_deg': 0.357975},
-    'unknown': {'q1_deg': 0.0843625, 'q2_deg': 0.13639, 'q3_m': 0.0364312,
-                'roll_deg': 0.264517, 'pitch_deg': 0.358292, 'yaw_deg': 0.23936},
+    'known': {'q1_deg': 0.0275409, 'q2_deg': 0.0465415, 'q3_m': 0.0133399,
+              'roll_deg': 0.159568, 'pitch_deg': 0.108831, 'yaw_deg': 0.356663},
+    'unknown': {'q1_deg': 0.084455, 'q2_deg': 0.136858, 'q3_m': 0.0363407,
+                'roll_deg': 0.265915, 'pitch_deg': 0.347886, 'yaw_deg': 0.241441},
 }
 #: Estimates missing at the start: the filter starts at the last of its start window's
 #: samples, and the horizon runs the default fusion lag behind the IMU.

@@ -1,9 +1,10 @@
 """
-A start at rest knows it; a start in gusts or a turn does not take it for rest (issue 13).
+A start at rest knows it; a start in gusts, a turn or a frozen IMU is not taken for rest.
 
-Before the rest test every cold start allowed 0.2 m/s^2 of the vehicle's own acceleration
-and 0.5 m/s of velocity, which a calm start at rest does not have: 10-20 % of the calm
-flight's RMS in roll, pitch and the tether over seeds 101-106 (README "The start").
+Before the rest test every cold start allowed 0.2 m/s^2 of the vehicle's own acceleration,
+which a calm start at rest does not have (README "The start"). The velocity is another
+matter: the IMU cannot see a uniform motion, so the rest's velocity sigma is the in-flight
+one unless configured (a winch reeling in at a constant rate, test below).
 """
 
 import math
@@ -41,8 +42,8 @@ def test_an_imu_reading_its_noise_is_at_rest():
         r = rest(imu_window(seed=seed))
         assert r.at_rest, r
         ratios.append(r.gyro_ratio)
-    # the largest eigenvalue of 50 samples' whitened scatter: about 1 + 2 sqrt(3/49)
-    assert 1.0 < np.mean(ratios) < 1.8
+    # the largest eigenvalue of 50 samples' whitened scatter: 1.30 on average
+    assert 1.1 < np.mean(ratios) < 1.5
     assert 'at rest: gyro' in rest(imu_window()).describe()
 
 
@@ -61,12 +62,23 @@ def test_motion_a_turn_or_vibration_is_not_rest():
     # the accelerometer shaking (rotor vibration: a ratio of about 500)
     assert not rest(imu_window(), accel_ratio=500.0).at_rest
     # 0: never at rest
-    assert not rest(imu_window(), ratio=0.0).at_rest
+    off = rest(imu_window(), ratio=0.0)
+    assert not off.at_rest and 'rest test off' in off.describe()
+    # a frozen IMU (a driver republishing its last sample) tells nothing
+    frozen = rest([imu_window()[0]] * 50)
+    assert not frozen.at_rest and frozen.frozen and 'repeats its samples' in frozen.describe()
+    # one sample: no scatter
+    assert 'one IMU sample' in rest(imu_window(n=1)).describe()
 
 
 def first_velocity_std(result):
     e = result.estimates[0]
     return np.sqrt(np.diag(e.covariance)[model.V])
+
+
+def first_tilt_std_deg(result):
+    """Return the first estimate's roll and pitch sigmas (rotation vector x, y), deg."""
+    return np.degrees(np.sqrt(np.diag(result.estimates[0].pose_covariance)[3:5]))
 
 
 @pytest.fixture(scope='module')
@@ -88,11 +100,13 @@ def test_the_calm_start_is_at_rest_and_starts_tighter(starts):
     assert calm.counts['starts_at_rest'] == 1
     started = [e.message for e in calm.events if e.message.startswith('initialised')]
     assert '; at rest: gyro' in started[0], started
-    # the first estimate's velocity sigma: 0.02 m/s at rest (plus 55 ms of propagation),
-    # against the 0.5 m/s of a start that does not know it
-    assert np.all(first_velocity_std(calm) < 0.03)
+    # the tilt without the in-flight 0.2 m/s^2 (1.2 deg): the bias prior's 0.1 m/s^2 over
+    # g, 0.6 deg, and the samples' noise
+    assert np.all(first_tilt_std_deg(calm) < 0.75), first_tilt_std_deg(calm)
     assert never.counts.get('starts_at_rest', 0) == 0
-    assert np.all(first_velocity_std(never) > 0.4)
+    assert np.all(first_tilt_std_deg(never) > 1.2), first_tilt_std_deg(never)
+    # the velocity keeps the in-flight sigma (initial.rest_velocity_m_s 0.5)
+    assert np.all(first_velocity_std(calm) > 0.4)
 
 
 def test_a_start_in_gusts_is_not_taken_for_rest(starts):
@@ -122,3 +136,35 @@ def test_a_start_during_a_platform_move_allows_for_the_platform_speed():
     error = first.velocity_enu_m_s - truth.velocity_enu_m_s[k]
     assert abs(error[0]) > 1.5                      # the platform's speed, not the vehicle's
     assert np.all(np.abs(error) < 3.0 * sigma), (error, sigma)
+
+
+def test_a_winch_reeling_in_at_a_constant_rate_is_not_confidently_wrong():
+    # The IMU at rest while the tether shortens at 0.3 m/s: no IMU sees it. With the rest
+    # velocity sigma the default keeps (0.5) the start covers it; told the vehicle only
+    # starts still on its anchor (0.02) it is 15 sigma off, which is why that is not the
+    # default.
+    from test_estimator import Hover
+    from tethered_ukf.estimator import Estimator
+    from tethered_ukf.samples import PlatformSample
+
+    class Winch(Hover):
+
+        def truth(self, k):
+            self.q3 = 10.0 - 0.3 * 0.01 * k
+            return super().truth(k)
+
+    def first_vertical_error_sigmas(**overrides):
+        s = EstimatorSettings.load(None, {'platform_motion': 'known', **overrides})
+        hover, est = Winch(s, seed=3), Estimator(s)
+        for k in range(100):
+            hover.feed(est, k)
+            est.add(PlatformSample(hover.t0 + 0.01 * k, np.zeros(3), np.array([1., 0, 0, 0])))
+            e = est.tick()
+            if e is not None:
+                assert est.counts['starts_at_rest'] == 1
+                sigma = np.sqrt(np.diag(e.covariance)[model.V])
+                return np.abs(e.velocity_enu_m_s + 0.3 * hover.c3_n) / sigma
+        raise AssertionError('no estimate')
+
+    assert np.all(first_vertical_error_sigmas() < 3.0)
+    assert first_vertical_error_sigmas(**{'initial.rest_velocity_m_s': 0.02}).max() > 10.0

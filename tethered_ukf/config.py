@@ -658,8 +658,11 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'within this variance ratio of their noise.* settings and the mean rate within 3 '
        'sigma of the gyro bias; it then takes initial.rest_velocity_m_s and '
        'initial.rest_acceleration_m_s2; 0: never', low=0.0, high=100.0),
-    _p('initial.rest_velocity_m_s', 0.02,
-       'Sigma of each velocity component of a start at rest', 'm/s', low=1e-4, high=100.0),
+    _p('initial.rest_velocity_m_s', 0.5,
+       'Sigma of each velocity component of a start at rest. The IMU cannot see a uniform '
+       'motion (a winch reeling in at a constant rate), so by default as in flight; 0.02 '
+       'where every start the IMU finds still is a vehicle at rest on its anchor (on the '
+       'deck, the winch stopped)', 'm/s', low=1e-4, high=100.0),
     _p('initial.rest_acceleration_m_s2', 0.01,
        "Sigma of each component of the vehicle's mean acceleration over a start's window "
        'at rest', 'm/s^2', low=0.0, high=20.0),

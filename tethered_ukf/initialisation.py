@@ -57,7 +57,7 @@ import math
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.linalg import eigh, solve_triangular
+from scipy.linalg import eigh
 from scipy.spatial.transform import Rotation
 
 from . import fusion
@@ -66,7 +66,7 @@ from . import quaternion as quat
 from .model import ModelParameters, tether_direction_body
 from .samples import ImuSample, Sample
 from .srukf import SquareRootUKF
-from .stillness import window_rest, WindowRest
+from .stillness import whitened, window_rest, WindowRest
 
 __all__ = ['AccelWindow', 'ColdStart', 'FirstSamples', 'StartNoise', 'WarmStart',
            'accel_sample_covariance',
@@ -249,10 +249,8 @@ def accel_sample_covariance(configured_m2_s4: np.ndarray, scatter_m2_s4: np.ndar
     configured = np.asarray(configured_m2_s4, dtype=float)
     if scatter_m2_s4 is None or not np.any(scatter_m2_s4):
         return configured, 1.0
-    L = np.linalg.cholesky(configured)
-    half = solve_triangular(L, np.asarray(scatter_m2_s4, dtype=float), lower=True)
-    W = solve_triangular(L, half.T, lower=True)
-    lam, V = eigh(0.5 * (W + W.T))
+    L, W = whitened(configured, scatter_m2_s4)
+    lam, V = eigh(W)
     LV = L @ V
     return (LV * np.maximum(lam, 1.0)) @ LV.T, float(lam[-1])
 
@@ -534,8 +532,7 @@ def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, 
     scatter = noise.accel_per_sample(accel.scatter_m2_s4)[1]
     gyro_cov = getattr(imu, 'gyro_cov_rad2_s2', None)
     if gyro_cov is None:
-        gyro_cov = np.diag((np.asarray(s.process_noise_std, dtype=float)[model.NG]
-                            * math.sqrt(s.rate_hz)) ** 2)
+        gyro_cov = np.diag(np.full(3, s.gyro_noise_rms_rad_s ** 2))
     rest = window_rest(window, gyro_cov, biases[3:6], np.sqrt(np.diag(bias_cov)[3:6]),
                        scatter, s.rest_variance_ratio)
     initial_std = s.initial_std.copy()

@@ -177,7 +177,7 @@ class EstimatorSettings:
     start_window_samples: int = 1
     start_acceleration_m_s2: float = 0.0
     rest_variance_ratio: float = 0.0
-    rest_velocity_m_s: float = 0.02
+    rest_velocity_m_s: float = 0.5
     rest_acceleration_m_s2: float = 0.01
     parameters: Mapping[str, Any] = field(default_factory=dict)
     kernel: str = 'auto'
