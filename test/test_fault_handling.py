@@ -464,3 +464,51 @@ def test_a_nan_burst_in_gusts_is_not_confidently_wrong():
     assert run['ok_beyond_3sigma_s'] == 0.0
     assert run['recovery_s'] is not None and run['recovery_s'] < 5.0
     assert run['meets_targets']['all']
+
+
+def test_a_magnetometer_reset_keeps_the_tilt_and_its_covariance():
+    # The lock-out reset of the magnetometer sets the yaw and the magnetometer bias; the
+    # tilt and its covariance stay. Resetting the whole quaternion block to its 5 deg
+    # initial sigma let the next samples of a wrong Earth field pull the tilt 4 deg while
+    # the status said OK (test_your_helicopter's Seville field at Trondheim).
+    from tethered_ukf import model
+    from tethered_ukf.gating import reset_observed
+    from tethered_ukf.samples import MagnetometerSample
+    from tethered_ukf.srukf import SquareRootUKF
+
+    s = EstimatorSettings.load(overrides={'platform_motion': 'known'})
+    q = quat.quaternion_from_euler(math.radians(2.0), math.radians(-1.0), math.radians(30.0))
+    x = np.concatenate(([0.01, -0.02, 10.0], np.zeros(3), q, np.zeros(9)))
+    rng = np.random.default_rng(4)
+    A = rng.normal(0.0, 1.0, (model.NX, model.NX)) * 1e-3
+    P = A @ A.T + np.diag(np.full(model.NX, 1e-6))
+    ukf = SquareRootUKF(x, np.linalg.cholesky(P), np.eye(15) * 1e-3, np.eye(6) * 1e-3)
+    # a field measured with the vehicle at yaw 40 deg: the reset takes that heading
+    R = quat.rotation_matrix(quat.quaternion_from_euler(math.radians(2.0), math.radians(-1.0),
+                                                        math.radians(40.0)))
+    field = R.T @ s.model.earth_field_enu_T
+    accel = R.T @ np.array([0.0, 0.0, 9.80665])
+    assert reset_observed(ukf, 'magnetometer', MagnetometerSample(0.0, field), accel,
+                          np.array([1.0, 0.0, 0.0, 0.0]), s)
+    roll, pitch, yaw = quat.euler_from_quaternion(ukf.x[model.Q])
+    assert (math.degrees(roll), math.degrees(pitch)) == pytest.approx((2.0, -1.0), abs=1e-9)
+    assert math.degrees(yaw) == pytest.approx(40.0, abs=0.05)
+    # the covariance of the world-frame rotation vector 2 vec(dq (x) q*): the tilt's as
+    # before, turned with the heading by 10 deg; the yaw's the initial sigma
+
+    def rotation_covariance(state, cov):
+        right = np.column_stack([quat.multiply(e, quat.conjugate(state[model.Q]))
+                                 for e in np.eye(4)])
+        G = 2.0 * right[1:]
+        return G @ cov[model.Q, model.Q] @ G.T
+
+    turn = quat.rotation_matrix(quat.multiply(ukf.x[model.Q], quat.conjugate(q)))
+    assert np.degrees(np.arccos(turn[0, 0])) == pytest.approx(10.0, abs=0.05)
+    before = turn @ rotation_covariance(x, P) @ turn.T
+    after = rotation_covariance(ukf.x, ukf.P)
+    np.testing.assert_allclose(after[:2, :2], before[:2, :2], rtol=1e-6)
+    assert np.allclose(after[:2, 2], 0.0, atol=1e-15)
+    assert math.sqrt(after[2, 2]) == pytest.approx(math.radians(5.0), rel=1e-6)
+    np.testing.assert_allclose(ukf.P[model.BM, model.BM],
+                               np.diag(s.initial_std[model.BM] ** 2), rtol=1e-12)
+    assert not np.any(ukf.P[model.BM, :model.BM.start])

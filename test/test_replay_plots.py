@@ -50,11 +50,12 @@ def test_streamed_euler_sigmas_settle_and_match_the_covariances(untruthful):
     sigma_deg = np.degrees(result.series.euler_std_rad)
     np.testing.assert_allclose(sigma_deg, np.degrees(full.euler_std_rad), rtol=1e-12)
     # the start's sigmas are the initialisation map's: the tilt from gravity as good as
-    # the accelerometer bias and the vehicle's allowed acceleration let it be
-    # (initial.accel_bias_m_s2 0.1 and initial.acceleration_m_s2 0.2 over g: 1.30 deg),
-    # the yaw from the magnetometer through that tilt and its bias; a fraction of them at
-    # 10 s.
-    assert sigma_deg[0][:2] == pytest.approx([np.degrees(math.hypot(0.1, 0.2) / 9.81)] * 2,
+    # the accelerometer bias and the vehicle's allowed acceleration let it be (this start
+    # is at rest: initial.accel_bias_m_s2 0.1 and initial.rest_acceleration_m_s2 0.01 over
+    # g, 0.59 deg; 1.30 with the in-flight 0.2), the yaw from the magnetometer through that
+    # tilt and its bias; a fraction of them at 10 s.
+    assert result.counts['starts_at_rest'] == 1
+    assert sigma_deg[0][:2] == pytest.approx([np.degrees(math.hypot(0.1, 0.01) / 9.81)] * 2,
                                              rel=0.15)
     assert 1.0 < sigma_deg[0][2] < 5.0
     assert np.all(sigma_deg[-1] < 1.0) and np.all(sigma_deg[-1] > 0.01)

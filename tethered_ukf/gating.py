@@ -140,11 +140,15 @@ def reset_observed(ukf: SquareRootUKF, sensor: str, sample: Sample, accel_m_s2: 
     Reset the states ``sensor`` observes to its latest (gated-out) measurement.
 
     Encoders: q1, q2. Altimeter: q3 (eqs. 49-50 inverted, with the platform attitude
-    ``q_platform``). Magnetometer: yaw (the tilt kept; the attitude from the IMU sample's
-    ``accel_m_s2`` and the field) and the magnetometer bias. The other states and their
-    correlations with the reset ones are dropped; the reset block gets its initial
-    covariance (``settings.initial_std``). ``ukf`` is changed in place; returns False,
-    and leaves it unchanged, when the sample cannot be inverted.
+    ``q_platform``). Magnetometer: yaw (the attitude from the IMU sample's ``accel_m_s2``
+    and the field) and the magnetometer bias; the tilt is kept, and so is its covariance:
+    only the yaw direction of the quaternion's covariance is replaced (the initial attitude
+    sigma, as a start without a field gets it). Resetting the whole quaternion block let
+    the next samples of a wrong Earth field (``wmm.*`` of another place) pull the tilt by
+    4 deg while the status said OK. The correlations of the reset states with the others
+    are dropped; the reset block gets its initial covariance (``settings.initial_std``).
+    ``ukf`` is changed in place; returns False, and leaves it unchanged, when the sample
+    cannot be inverted.
     """
     s = settings
     x = ukf.x.copy()
@@ -165,10 +169,29 @@ def reset_observed(ukf: SquareRootUKF, sensor: str, sample: Sample, accel_m_s2: 
                                                 s.model.earth_field_enu_T)
         except ValueError:
             return False
-        roll, pitch, _ = quat.euler_from_quaternion(x[model.Q])
+        before = x[model.Q].copy()
+        roll, pitch, _ = quat.euler_from_quaternion(before)
         x[model.Q] = quat.quaternion_from_euler(roll, pitch,
                                                 quat.euler_from_quaternion(q)[2])
         x[model.BM] = 0.0
+        # The new attitude is r (x) q, r a turn about the vertical: the error dq turns with
+        # it (r (x) dq). A rotation dpsi about the vertical moves q by 0.5 [0, 0, 0, dpsi]
+        # (x) q: that direction is taken out of the quaternion's covariance and its
+        # correlations, the tilt's kept.
+        r = quat.multiply(x[model.Q], quat.conjugate(before))
+        turn = np.column_stack([quat.multiply(r, e) for e in np.eye(4)])
+        u = 0.5 * quat.multiply(np.array([0.0, 0.0, 0.0, 1.0]), x[model.Q])
+        unit = u / np.linalg.norm(u)
+        T = np.eye(model.NX)
+        T[model.Q, model.Q] = (np.eye(4) - np.outer(unit, unit)) @ turn
+        P = T @ ukf.P @ T.T
+        P[model.BM, :] = 0.0
+        P[:, model.BM] = 0.0
+        P[model.BM, model.BM] = np.diag(s.initial_std[model.BM] ** 2)
+        P[model.Q, model.Q] += (2.0 * s.initial_std[model.Q][0]) ** 2 * np.outer(u, u)
+        ukf.x = x
+        ukf.S = np.linalg.cholesky(0.5 * (P + P.T))
+        return True
     P = ukf.P
     P[rows, :] = 0.0
     P[:, rows] = 0.0
