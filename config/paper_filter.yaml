@@ -6,8 +6,9 @@
 # protection on it diverges (q3 off by 5 m with the limits alone, 220 m with the gates
 # alone, on bags/experiment1_seed1), reported ERROR. Without both it gives the paper's
 # figures. Nor does it have this package's start at rest (tethered_ukf/stillness.py): off,
-# so every start allows the in-flight acceleration and velocity (with it, this
-# overconfident filter's q2 and q3 move by 7 % on seeds 1-20). Everything else is the
+# so every start allows the in-flight acceleration and velocity (with it, and a start
+# told at rest, initial.rest_velocity_m_s 0.02, this overconfident filter's q2 and q3
+# moved by 7 % and 8 % on seeds 1-20). Everything else is the
 # default of config/estimator.yaml. The reproduction row:
 #   tethered-ukf evaluate --seeds 20 --jobs 2 --config config/paper_filter.yaml
 /**:
