@@ -255,7 +255,10 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
             # the linearised filter of the settings the known mode ran, started as it was
             settings = EstimatorSettings.load(config, {**(overrides or {}),
                                                        'platform_motion': 'known'})
-            at_rest = results['known'].counts.get('starts_at_rest', 0) > 0
+            # the bound's tuned filter starts once: as the run's first start did
+            first = next((e.message for e in results['known'].events
+                          if e.message.startswith('initialised')), '')
+            at_rest = '; at rest: ' in first
             lag_steps = round(settings.fusion_lag_s * settings.rate_hz)
             out['bound'] = pcrb(trajectory_from_bag(bag_dir, input_topics(settings)),
                                 lag_steps, FilterTuning.from_settings(settings, at_rest)
