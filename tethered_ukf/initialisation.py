@@ -539,9 +539,10 @@ def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, 
     if rest.at_rest:
         noise = replace(noise, acceleration_m_s2=s.rest_acceleration_m_s2)
         initial_std[model.V] = s.rest_velocity_m_s
-    # The velocity starts as the platform's, but a vehicle holding its own position does
-    # not move with the anchor: the truth lies between vS and 0, and no sample of the
-    # window tells which (a start during a platform move).
+    # The velocity starts as the platform's: a vehicle on the deck moves with the anchor,
+    # but one holding its own position does not, and the truth lies between vS and 0 (a
+    # start during a platform move). The IMU cannot tell which; the window's encoder
+    # slopes could (README "The start": a deck underway starts loose).
     initial_std[model.V] = np.hypot(initial_std[model.V],
                                     np.asarray(platform_velocity_enu_m_s, dtype=float))
     first = FirstSamples(accel.mean_m_s2, accel.count, enc.q1_rad, enc.q2_rad,
