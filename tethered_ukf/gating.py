@@ -152,6 +152,7 @@ def reset_observed(ukf: SquareRootUKF, sensor: str, sample: Sample, accel_m_s2: 
     """
     s = settings
     x = ukf.x.copy()
+    P = ukf.P
     if sensor == 'encoders':
         rows = np.r_[model.P][:2]
         x[rows] = [sample.q1_rad, sample.q2_rad]
@@ -163,7 +164,7 @@ def reset_observed(ukf: SquareRootUKF, sensor: str, sample: Sample, accel_m_s2: 
         except ValueError:
             return False
     else:
-        rows = np.r_[np.r_[model.Q], np.r_[model.BM]]
+        rows = np.r_[model.BM]
         try:
             q = attitude_from_gravity_and_field(accel_m_s2, sample.field_T,
                                                 s.model.earth_field_enu_T)
@@ -184,18 +185,11 @@ def reset_observed(ukf: SquareRootUKF, sensor: str, sample: Sample, accel_m_s2: 
         unit = u / np.linalg.norm(u)
         T = np.eye(model.NX)
         T[model.Q, model.Q] = (np.eye(4) - np.outer(unit, unit)) @ turn
-        P = T @ ukf.P @ T.T
-        P[model.BM, :] = 0.0
-        P[:, model.BM] = 0.0
-        P[model.BM, model.BM] = np.diag(s.initial_std[model.BM] ** 2)
+        P = T @ P @ T.T
         P[model.Q, model.Q] += (2.0 * s.initial_std[model.Q][0]) ** 2 * np.outer(u, u)
-        ukf.x = x
-        ukf.S = np.linalg.cholesky(0.5 * (P + P.T))
-        return True
-    P = ukf.P
     P[rows, :] = 0.0
     P[:, rows] = 0.0
     P[rows, rows] = s.initial_std[rows] ** 2
     ukf.x = x
-    ukf.S = np.linalg.cholesky(P)
+    ukf.S = np.linalg.cholesky(0.5 * (P + P.T))
     return True
