@@ -14,6 +14,7 @@ compared in test_srukf_kernel (its published covariances included).
 import numpy as np
 import pytest
 from test_fast_paths import _random_state as near_hover, _reference_transform
+from test_srukf_kernel import assert_close as rows_close, random_filter
 from tethered_ukf import model, outputs, srukf_kernel
 from tethered_ukf import quaternion as quat
 from tethered_ukf.estimator import EstimatorSettings
@@ -21,7 +22,6 @@ from tethered_ukf.samples import ImuSample
 
 pytest.importorskip('numba', reason='numba is not installed (the fast extra)')
 
-TOLERANCE = 1e-10
 D_M = 0.35
 GYRO_NOISE_RAD_S = 8.7e-4
 
@@ -39,27 +39,14 @@ def settings():
 
 
 def assert_close(new, ref, what):
-    """Each row of ``new`` within TOLERANCE of ``ref``, relative to the row's scale."""
-    assert new.shape == ref.shape == (6, 6), what
-    assert np.all(np.isfinite(new)), what
-    scale = np.maximum(np.abs(ref).max(axis=1, keepdims=True), 1e-300)
-    err = float((np.abs(new - ref) / scale).max())
-    assert err <= TOLERANCE, (what, err)
+    """Assert a finite (6, 6) ``new``, each row within 1e-10 of ``ref`` relative to its scale."""
+    assert new.shape == (6, 6) and np.all(np.isfinite(new)), what
+    rows_close(new, ref, what)
 
 
 def random_state(rng, settings):
     """Return ``(x, S)``: a random horizon state and a random lower-triangular factor."""
-    x = np.zeros(model.NX)
-    x[model.P] = [rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(3.0, 30.0)]
-    x[model.V] = rng.normal(0.0, 1.0, 3)
-    x[model.Q] = quat.normalise(rng.normal(0.0, 1.0, 4))
-    x[model.BA] = rng.normal(0.0, 0.05, 3)
-    x[model.BG] = rng.normal(0.0, 0.005, 3)
-    x[model.BM] = rng.normal(0.0, 2e-6, 3)
-    std = settings.initial_std * rng.uniform(0.05, 1.0, model.NX)
-    C = np.tril(rng.normal(0.0, 0.3, (model.NX, model.NX)), -1) + np.eye(model.NX)
-    C /= np.linalg.norm(C, axis=1, keepdims=True)
-    return x, std[:, None] * C
+    return random_filter(rng, settings, angle_rad=0.6)
 
 
 def both(kernel, x, S):

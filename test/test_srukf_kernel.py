@@ -53,10 +53,11 @@ def assert_close(new, ref, what):
     assert err <= TOLERANCE, (what, err)
 
 
-def random_filter(rng, settings):
+def random_filter(rng, settings, angle_rad=0.4):
     """Return ``(x, S)``: a random state near hover and a random lower factor."""
     x = np.zeros(model.NX)
-    x[model.P] = [rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), rng.uniform(3.0, 30.0)]
+    x[model.P] = [rng.uniform(-angle_rad, angle_rad), rng.uniform(-angle_rad, angle_rad),
+                  rng.uniform(3.0, 30.0)]
     x[model.V] = rng.normal(0.0, 1.0, 3)
     x[model.Q] = quat.normalise(rng.normal(0.0, 1.0, 4))
     x[model.BA] = rng.normal(0.0, 0.05, 3)
