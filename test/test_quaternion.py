@@ -100,6 +100,25 @@ def test_from_rotation_vector_matches_scipy(angle):
         np.testing.assert_allclose(qt.to_rotation_vector(got), phi, rtol=1e-12, atol=1e-20)
 
 
+def test_from_rotation_matrix_matches_scipy_including_half_turns():
+    q = random_quaternions(500, seed=3)
+    # every pivot of Shepperd's method: half turns about each axis (trace -1, one diagonal
+    # element +1), the identity, and a hair off a half turn
+    half_turns = Rotation.from_rotvec([[np.pi, 0, 0], [0, np.pi, 0], [0, 0, np.pi],
+                                       [0, 0, 0], [np.pi - 1e-9, 0, 0], [1, 1, 1]]).as_quat()
+    q = np.column_stack((q, half_turns[:, WXYZ].T))
+    M = scipy_rotation(q).as_matrix()
+    got = qt.from_rotation_matrix(M)
+    assert got.shape == q.shape
+    assert (got[0] >= 0.0).all()
+    assert np.allclose(np.linalg.norm(got, axis=0), 1.0, atol=1e-15)
+    assert same_rotation(got, q) < 1e-14
+    assert np.abs(qt.rotation_matrix(got) - M).max() < 1e-14
+    assert same_rotation(qt.from_rotation_matrix(M[7]), q[:, 7]) < 1e-14
+    with pytest.raises(ValueError, match='shape'):
+        qt.from_rotation_matrix(np.eye(4))
+
+
 def test_to_rotation_vector_matches_scipy():
     q = random_quaternions(200, 5)
     np.testing.assert_allclose(qt.to_rotation_vector(q), scipy_rotation(q).as_rotvec().T,

@@ -58,7 +58,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.linalg import eigh
-from scipy.spatial.transform import Rotation
 
 from . import fusion
 from . import model
@@ -110,8 +109,7 @@ def attitude_from_gravity_and_field(accel_body_m_s2: np.ndarray, field_body_T: n
     body = triad(a, m, 'measured')
     world = triad(np.array([0.0, 0.0, 1.0]), b0, 'reference')
     R = world @ body.T
-    q = quat.from_xyzw(Rotation.from_matrix(R).as_quat())
-    return q if q[0] >= 0.0 else -q
+    return quat.from_rotation_matrix(R)
 
 
 def tether_length_from_altimeter(range_m: float, q1_rad: float, q2_rad: float,
@@ -171,7 +169,8 @@ class AccelWindow:
         (3, 3) their covariance about the mean (N - 1 in the denominator), m^2/s^4;
         zeros for one sample.
     stamps_s, turns
-        The samples' stamps and the rotations ``C_i`` into the last one's axes.
+        The samples' stamps, and (4, N) the rotations ``C_i`` into the last one's axes as
+        unit quaternions (one per column, ``C_last`` the identity).
     rates_rad_s
         (N - 1, 3) the mean body rate over each interval, bias removed.
 
@@ -181,7 +180,7 @@ class AccelWindow:
     count: int
     scatter_m2_s4: np.ndarray
     stamps_s: np.ndarray
-    turns: Rotation
+    turns: np.ndarray
     rates_rad_s: np.ndarray
 
     def to_last(self, stamp_s: float, vector: np.ndarray) -> np.ndarray:
@@ -199,8 +198,8 @@ class AccelWindow:
             return v
         k = min(max(int(np.searchsorted(t, stamp_s, side='right')) - 1, 0), len(t) - 2)
         # C(stamp) = C_{k+1} exp(-w_k (t_{k+1} - stamp))
-        turn = Rotation.from_rotvec(-self.rates_rad_s[k] * (t[k + 1] - stamp_s))
-        return (self.turns[k + 1] * turn).apply(v)
+        turn = quat.from_rotation_vector(-self.rates_rad_s[k] * (t[k + 1] - stamp_s))
+        return quat.rotate(quat.multiply(self.turns[:, k + 1], turn), v)
 
 
 def accel_window(samples: Sequence[ImuSample],
@@ -223,13 +222,12 @@ def accel_window(samples: Sequence[ImuSample],
     bias = np.zeros(3) if gyro_bias_rad_s is None else np.asarray(gyro_bias_rad_s, float)
     w = np.array([s.gyro_rad_s for s in samples], dtype=float) - bias
     rates = 0.5 * (w[:-1] + w[1:])
-    steps = Rotation.from_rotvec(-rates * np.diff(stamps)[:, np.newaxis]) \
-        if len(samples) > 1 else None
-    C = [Rotation.identity()]
+    steps = quat.from_rotation_vector(-(rates * np.diff(stamps)[:, np.newaxis]).T)
+    turns = np.empty((4, len(samples)))
+    turns[:, -1] = quat.IDENTITY
     for k in range(len(samples) - 2, -1, -1):     # once per start: N compositions
-        C.append(C[-1] * steps[k])
-    turns = Rotation.concatenate(C[::-1])
-    f = turns.apply(f).reshape(-1, 3)
+        turns[:, k] = quat.multiply(turns[:, k + 1], steps[:, k])
+    f = quat.rotate(turns, f.T).T
     mean = f.mean(axis=0)
     scatter = np.cov(f.T) if len(f) > 1 else np.zeros((3, 3))
     return AccelWindow(mean, len(f), scatter, stamps, turns, rates)

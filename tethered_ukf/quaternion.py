@@ -23,6 +23,7 @@ __all__ = [
     'conjugate',
     'cross',
     'euler_from_quaternion',
+    'from_rotation_matrix',
     'from_rotation_vector',
     'from_xyzw',
     'integrate',
@@ -169,6 +170,47 @@ def normalise(q: np.ndarray) -> np.ndarray:
     if not (np.isfinite(n) & (n > 0.0)).all():
         raise ValueError('cannot normalise a zero or non-finite quaternion')
     return q / n
+
+
+def from_rotation_matrix(R: np.ndarray) -> np.ndarray:
+    """
+    Return the unit quaternion of a direction cosine matrix, the inverse of eq. 39.
+
+    Shepperd's method: of ``4 q0² = 1 + tr R`` and ``4 qi² = 1 + 2 R_ii - tr R`` the
+    largest is taken as the pivot, so no division is by a small number; the other three
+    components come from the off-diagonal sums and differences. The result has
+    ``q0 >= 0``.
+
+    Parameters
+    ----------
+    R
+        (3, 3) or (m, 3, 3) rotation matrices, body to inertial (``v_N = R v_H``).
+
+    Returns
+    -------
+    (4,) or (4, m) unit quaternions.
+
+    """
+    R = np.asarray(R, dtype=float)
+    if R.shape[-2:] != (3, 3) or R.ndim not in (2, 3):
+        raise ValueError(f'R must have shape (3, 3) or (m, 3, 3), got {R.shape}')
+    r = R.reshape(-1, 3, 3)
+    trace = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
+    # 4 q_j q_k for the pivot row j, one row per pivot: (pivot, component, m)
+    candidates = np.array([
+        [1.0 + trace, r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]],
+        [r[:, 2, 1] - r[:, 1, 2], 1.0 + 2.0 * r[:, 0, 0] - trace, r[:, 0, 1] + r[:, 1, 0],
+         r[:, 0, 2] + r[:, 2, 0]],
+        [r[:, 0, 2] - r[:, 2, 0], r[:, 0, 1] + r[:, 1, 0], 1.0 + 2.0 * r[:, 1, 1] - trace,
+         r[:, 1, 2] + r[:, 2, 1]],
+        [r[:, 1, 0] - r[:, 0, 1], r[:, 0, 2] + r[:, 2, 0], r[:, 1, 2] + r[:, 2, 1],
+         1.0 + 2.0 * r[:, 2, 2] - trace],
+    ])
+    pivot = np.argmax(np.array([candidates[j, j] for j in range(4)]), axis=0)
+    q = candidates[pivot, :, np.arange(r.shape[0])].T
+    q = q / np.sqrt(np.einsum('ij,ij->j', q, q))
+    q = np.where(q[0] < 0.0, -q, q)
+    return q[:, 0] if R.ndim == 2 else q
 
 
 def from_rotation_vector(phi: np.ndarray) -> np.ndarray:
