@@ -54,3 +54,23 @@ def test_every_command_is_listed_by_help_and_builds_its_options():
     parser = build_parser(every_command=True)
     assert parser.parse_args(['bench', '--repeats', '5']).repeats == 5
     assert str(parser.parse_args(['replay', 'x', '--no-out']).bag) == 'x'
+
+
+def test_the_live_node_imports_neither_bag_files_nor_every_message_definition():
+    # What a node's start does without (0.4 s of its 2 s to a first estimate here): rosbags'
+    # bag classes and the MCAP library (the node reads no file), the type store's every
+    # distribution (its messages decode through tethered_ukf.bag.cdr), scipy's rotations.
+    absent = ('rosbags.highlevel', 'rosbags.rosbag2', 'rosbags.typesys.stores.ros2_jazzy',
+              'mcap', 'scipy.spatial', 'tethered_ukf.bag.reader', 'tethered_ukf.bag.writer')
+    probe = ('import json, sys\n'
+             'import tethered_ukf.nodes.estimator_node\n'
+             'from tethered_ukf import bag\n'
+             f'loaded = [m for m in {absent!r} if m in sys.modules]\n'
+             'store = bag.TYPESTORE\n'
+             "print(json.dumps({'loaded': loaded, 'reader': bag.BagReader.__module__,\n"
+             "                  'header': 'std_msgs/msg/Header' in store.types}))\n")
+    done = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report == {'loaded': [], 'reader': 'tethered_ukf.bag.reader', 'header': True}

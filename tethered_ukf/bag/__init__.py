@@ -29,19 +29,43 @@ goes: bad messages are skipped and counted, a cut MCAP file is salvaged up to it
 whole chunk, and :attr:`BagReader.problems` (:class:`ReadProblems`) says what was lost.
 """
 
+from __future__ import annotations
+
+from importlib import import_module
+from typing import Any, TYPE_CHECKING
+
 from .arrays import TopicArrays
 from .errors import BagError, RecordError
-from .messages import (CLOCK, clock_message, IMU, imu_message, JOINT_STATE,
+from .messages import (CLOCK, clock_message, IMU, imu_message, jazzy_typestore, JOINT_STATE,
                        joint_state_message, MAGNETIC_FIELD, magnetic_field_message, ODOMETRY,
                        odometry_message, POSE_STAMPED, pose_stamped_message,
                        POSE_WITH_COVARIANCE_STAMPED, pose_with_covariance_stamped_message,
-                       RANGE, range_message, serialize, topic_name, TYPESTORE,
-                       VECTOR3_STAMPED, vector3_stamped_message)
-from .reader import BagReader, ReadProblems
+                       RANGE, range_message, serialize, topic_name, VECTOR3_STAMPED,
+                       vector3_stamped_message)
 from .records import (ClockRecord, ImuRecord, JointStateRecord, MagneticFieldRecord,
                       OdometryRecord, PoseRecord, RangeRecord, Record, record_from_cdr,
                       record_from_message, SUPPORTED_TYPES)
-from .writer import BagWriter, QOS_PROFILES
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
+    from .reader import BagReader, ReadProblems
+    from .writer import BagWriter, QOS_PROFILES
+
+    TYPESTORE: Typestore
+
+# Imported when first used (PEP 562): the reader and the writer bring rosbags' bag
+# classes and the MCAP library, the type store every distribution's definitions, 0.3 s of
+# a live node's start that only decodes and converts messages.
+_LAZY = {'BagReader': 'reader', 'ReadProblems': 'reader', 'BagWriter': 'writer',
+         'QOS_PROFILES': 'writer', 'TYPESTORE': 'messages'}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(import_module(f'.{_LAZY[name]}', __name__), name)
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+
 
 __all__ = [
     'CLOCK', 'IMU', 'JOINT_STATE', 'MAGNETIC_FIELD', 'ODOMETRY', 'POSE_STAMPED',
@@ -52,5 +76,6 @@ __all__ = [
     'Record', 'TopicArrays', 'clock_message', 'imu_message', 'joint_state_message',
     'magnetic_field_message', 'odometry_message', 'pose_stamped_message',
     'pose_with_covariance_stamped_message', 'range_message', 'record_from_cdr',
-    'record_from_message', 'serialize', 'topic_name', 'vector3_stamped_message',
+    'jazzy_typestore', 'record_from_message', 'serialize', 'topic_name',
+    'vector3_stamped_message',
 ]

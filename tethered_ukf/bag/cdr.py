@@ -29,7 +29,7 @@ from typing import Any, Union
 
 import numpy as np
 
-from .messages import IMU, JOINT_STATE, MAGNETIC_FIELD, ODOMETRY, RANGE, TYPESTORE
+from .messages import IMU, jazzy_typestore, JOINT_STATE, MAGNETIC_FIELD, ODOMETRY, RANGE
 from .records import (ImuRecord, JointStateRecord, MagneticFieldRecord, OdometryRecord,
                       RangeRecord, Record)
 
@@ -244,7 +244,7 @@ def same_definitions(typestore: Any, msgtype: str) -> bool:
                 continue
             seen.add(name)
             mine = typestore.fielddefs[name]
-            if mine[1] != TYPESTORE.fielddefs[name][1]:         # the fields, in order
+            if mine[1] != jazzy_typestore().fielddefs[name][1]:  # the fields, in order
                 return False
             pending.extend(_referenced(mine))
     except (AttributeError, KeyError, TypeError):

@@ -7,22 +7,48 @@ messages; stamps are integer nanoseconds.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
+from functools import cache
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
-from rosbags.typesys import get_typestore, Stores
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 __all__ = [
     'CLOCK', 'IMU', 'JOINT_STATE', 'MAGNETIC_FIELD', 'ODOMETRY', 'POSE_STAMPED',
     'POSE_WITH_COVARIANCE_STAMPED', 'RANGE', 'TYPESTORE', 'VECTOR3_STAMPED', 'clock_message',
+    'jazzy_typestore',
     'imu_message', 'joint_state_message', 'magnetic_field_message', 'odometry_message',
     'pose_stamped_message', 'pose_with_covariance_stamped_message', 'range_message',
     'serialize', 'topic_name', 'vector3_stamped_message',
 ]
 
-#: The ROS 2 Jazzy message definitions of ``rosbags``.
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+#: The ROS 2 Jazzy message definitions of ``rosbags``: :func:`jazzy_typestore`, read
+#: through this module's ``__getattr__`` so that importing the module does not build it.
+TYPESTORE: Typestore
+
+
+@cache
+def jazzy_typestore() -> Typestore:
+    """
+    Return the ROS 2 Jazzy message definitions of ``rosbags`` (``TYPESTORE``).
+
+    Built on first use, not at import: the store imports every ROS 2 distribution's
+    definitions (0.2 s here), which a live node that decodes its messages with
+    :mod:`tethered_ukf.bag.cdr` does not need before its first estimate.
+    """
+    from rosbags.typesys import get_typestore, Stores
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def __getattr__(name: str) -> Any:
+    # PEP 562: TYPESTORE is built when first read
+    if name == 'TYPESTORE':
+        return jazzy_typestore()
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+
 
 IMU = 'sensor_msgs/msg/Imu'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -34,16 +60,30 @@ POSE_WITH_COVARIANCE_STAMPED = 'geometry_msgs/msg/PoseWithCovarianceStamped'
 VECTOR3_STAMPED = 'geometry_msgs/msg/Vector3Stamped'
 CLOCK = 'rosgraph_msgs/msg/Clock'
 
-_T = TYPESTORE.types
-_Time = _T['builtin_interfaces/msg/Time']
-_Header = _T['std_msgs/msg/Header']
-_Vector3 = _T['geometry_msgs/msg/Vector3']
-_Point = _T['geometry_msgs/msg/Point']
-_Quaternion = _T['geometry_msgs/msg/Quaternion']
-_Pose = _T['geometry_msgs/msg/Pose']
-_PoseWithCovariance = _T['geometry_msgs/msg/PoseWithCovariance']
-_Twist = _T['geometry_msgs/msg/Twist']
-_TwistWithCovariance = _T['geometry_msgs/msg/TwistWithCovariance']
+
+class _JazzyTypes:
+    """``TYPESTORE.types``, looked up when a message is built."""
+
+    def __getitem__(self, msgtype: str) -> Any:
+        return jazzy_typestore().types[msgtype]
+
+
+def _builder(msgtype: str) -> Callable[..., Any]:
+    def build(**fields: Any) -> Any:
+        return _T[msgtype](**fields)
+    return build
+
+
+_T = _JazzyTypes()
+_Time = _builder('builtin_interfaces/msg/Time')
+_Header = _builder('std_msgs/msg/Header')
+_Vector3 = _builder('geometry_msgs/msg/Vector3')
+_Point = _builder('geometry_msgs/msg/Point')
+_Quaternion = _builder('geometry_msgs/msg/Quaternion')
+_Pose = _builder('geometry_msgs/msg/Pose')
+_PoseWithCovariance = _builder('geometry_msgs/msg/PoseWithCovariance')
+_Twist = _builder('geometry_msgs/msg/Twist')
+_TwistWithCovariance = _builder('geometry_msgs/msg/TwistWithCovariance')
 _NO_ORIENTATION = np.array([-1.0] + [0.0] * 8)
 _NS = 1_000_000_000
 
@@ -55,7 +95,7 @@ def topic_name(topic: str) -> str:
 
 def serialize(msg: Any) -> bytes:
     """CDR bytes of a message (what a bag stores and what rclpy can publish raw)."""
-    return bytes(TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
+    return bytes(jazzy_typestore().serialize_cdr(msg, msg.__msgtype__))
 
 
 def _header(stamp_ns: int, frame_id: str) -> Any:

@@ -24,7 +24,7 @@ from .arrays import _concatenate, _stack, TopicArrays
 from .cdr import decode_record, same_definitions
 from .chunks import IndexedMcap
 from .errors import BagError, RecordError
-from .messages import topic_name, TYPESTORE
+from .messages import jazzy_typestore, topic_name
 from .records import _CONVERTERS, Record, record_from_cdr
 from .salvage import SalvagedMcap
 
@@ -130,7 +130,7 @@ class BagReader:
             if self.path.is_dir() and not has_metadata:
                 raise BagError('no metadata.yaml')
             self._reader: AnyReader | SalvagedMcap = AnyReader(
-                [self.path], default_typestore=TYPESTORE)
+                [self.path], default_typestore=jazzy_typestore())
             self._reader.open()
         except Exception as exc:  # noqa: B902  rosbags raises many types; name the bag
             if not mcaps:
@@ -307,7 +307,9 @@ class BagReader:
         connections = [c for t in names for c in self._connections[t]]
         # The fixed-layout decoder where the bag defines the type as Jazzy does (rosbags'
         # generic one costs 25 us a message); whatever it does not take, rosbags decodes.
-        typestore = getattr(self._reader, 'typestore', TYPESTORE)
+        typestore = getattr(self._reader, 'typestore', None)
+        if typestore is None:
+            typestore = jazzy_typestore()
         fast = {id(c): same_definitions(typestore, c.msgtype) for c in connections}
         ordinal: dict[tuple[str, int], int] = {}
         for connection, log_time, raw in self._messages(connections):

@@ -9,8 +9,8 @@ from typing import Any, Union
 import numpy as np
 
 from .errors import BagError, RecordError
-from .messages import (_NS, CLOCK, IMU, JOINT_STATE, MAGNETIC_FIELD, ODOMETRY, POSE_STAMPED,
-                       RANGE, TYPESTORE)
+from .messages import (_NS, CLOCK, IMU, jazzy_typestore, JOINT_STATE, MAGNETIC_FIELD, ODOMETRY,
+                       POSE_STAMPED, RANGE)
 
 __all__ = ['ClockRecord', 'ImuRecord', 'JointStateRecord', 'MagneticFieldRecord',
            'OdometryRecord', 'PoseRecord', 'RangeRecord', 'Record', 'SUPPORTED_TYPES',
@@ -297,7 +297,7 @@ def record_from_cdr(data: bytes, msgtype: str,
         raise BagError(f'cannot convert {msgtype!r} messages (supported: '
                        f'{", ".join(SUPPORTED_TYPES)})')
     try:
-        msg = (deserialize or TYPESTORE.deserialize_cdr)(data, msgtype)
+        msg = (deserialize or jazzy_typestore().deserialize_cdr)(data, msgtype)
     except Exception as exc:  # noqa: B902  bad CDR raises struct, index, unicode errors...
         raise RecordError(f'{msgtype}: {len(data)} bytes that do not deserialise '
                           f'({type(exc).__name__}: {exc})', 'undecodable') from None

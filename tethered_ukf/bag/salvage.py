@@ -23,7 +23,7 @@ from rosbags.interfaces import (Connection, ConnectionExtRosbag2, MessageDefinit
                                 MessageDefinitionFormat)
 from rosbags.rosbag2.metadata import parse_qos
 
-from .messages import TYPESTORE
+from .messages import jazzy_typestore
 
 __all__ = ['SalvagedFile', 'SalvagedMcap']
 
@@ -181,7 +181,7 @@ class SalvagedMcap:
     @staticmethod
     def deserialize(data: bytes, msgtype: str) -> Any:
         """Deserialise CDR bytes with the Jazzy typestore."""
-        return TYPESTORE.deserialize_cdr(data, msgtype)
+        return jazzy_typestore().deserialize_cdr(data, msgtype)
 
     def close(self) -> None:
         """Nothing to close: the files were read whole at construction."""

@@ -13,14 +13,16 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 
 from .cdr import tf_cdr
-from .messages import _header, _quaternion, _vector3, TYPESTORE
+from .messages import _header, _quaternion, _T, _vector3
 from .records import OdometryRecord
-from .writer import BagWriter
+
+if TYPE_CHECKING:
+    from .writer import BagWriter
 
 __all__ = ['TF_MESSAGE', 'TF_STATIC_TOPIC', 'TF_TOPIC', 'TF_TOPICS', 'TfWriter', 'Transform',
            'odometry_transforms', 'tf_message', 'transform_from_message']
@@ -30,8 +32,6 @@ TF_TOPIC = '/tf'
 TF_STATIC_TOPIC = '/tf_static'
 #: ``(topic, msgtype, qos)`` for :class:`~tethered_ukf.bag.BagWriter`.
 TF_TOPICS = ((TF_TOPIC, TF_MESSAGE, 'reliable'), (TF_STATIC_TOPIC, TF_MESSAGE, 'latched'))
-
-_T = TYPESTORE.types
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.rosbag2.storage_mcap import McapWriter
 
 from .errors import BagError
-from .messages import serialize, topic_name, TYPESTORE
+from .messages import jazzy_typestore, serialize, topic_name
 
 __all__ = ['BagWriter', 'QOS_PROFILES']
 
@@ -167,7 +167,7 @@ class BagWriter:
             qos = QOS_PROFILES[entry[2]] if len(entry) > 2 else QOS_PROFILES['reliable']
             name = topic_name(topic)
             self._connections[name] = self._writer.add_connection(
-                name, msgtype, typestore=TYPESTORE, offered_qos_profiles=[qos])
+                name, msgtype, typestore=jazzy_typestore(), offered_qos_profiles=[qos])
             self._ids[name] = self._connections[name].id
             self.counts[name] = 0
         if _McapAppender.applies(self._writer):
