@@ -12,6 +12,13 @@ sample when it was taken), into ``estimator_node`` on the system clock, and subs
 * the node's own figures from its log: latency from stamp to publication and from the
   arrival of the IMU message to publication (median, p99), and the step time.
 
+With ``--starts N`` it measures the node's start instead: the bag plays on a loop, and
+``estimator_node`` is started ``N`` times beside it; each time it prints the seconds from
+the node's process start to its ``active`` log line and to the first estimate received
+here. The first estimate comes after the node's imports and set-up, the DDS discovery of
+the player's publishers (from nothing to a few seconds: Fast DDS's), and the start's 0.5 s
+window of IMU samples.
+
 Speed is measured here and printed, never asserted by the unit tests.
 """
 
@@ -49,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='seconds of the bag to play, in real time (default 20)')
     parser.add_argument('--out', type=Path, default=Path('out/latency'),
                         help='directory for the node logs (default out/latency)')
+    parser.add_argument('--starts', type=int, default=0, metavar='N',
+                        help='instead: start the node N times beside the looping bag and '
+                             'time its start to its first estimate')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
 
 
@@ -63,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f'no bag at {args.bag}')
     if not 1.0 <= args.duration <= 3600.0:
         raise CommandError('--duration must be in [1, 3600] s')
+    if not 0 <= args.starts <= 100:
+        raise CommandError('--starts must be in [0, 100]')
     env = node_environment()
     # This process subscribes too: it must join the nodes' domain before rclpy starts.
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
@@ -91,6 +103,15 @@ def run(args: argparse.Namespace) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     python = sys.executable
+    if args.starts:
+        try:
+            with ProcessSet(args.out, env) as procs:
+                starts = _time_starts(args, procs, executor, received)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown()
+        return _print_starts(starts, args.json)
     try:
         with ProcessSet(args.out, env) as procs:
             procs.start('estimator_node', [
@@ -165,4 +186,63 @@ def run(args: argparse.Namespace) -> int:
               f'publication median {n["latency_arrival_to_publication_ms"]["median"]:.2f} ms, '
               f'p99 {n["latency_arrival_to_publication_ms"]["p99"]:.2f} ms; step mean '
               f'{n["step_ms"]["mean"]:.2f} ms, p99 {n["step_ms"]["p99"]:.2f} ms')
+    return 0
+
+
+_ACTIVE = re.compile(r'\[INFO\] \[(\d+\.\d+)\] \[estimator_node\]: active: estimating')
+
+
+def _time_starts(args: argparse.Namespace, procs: ProcessSet, executor: Any,
+                 received: list[tuple[int, int]]) -> list[dict[str, float]]:
+    """Start the node ``args.starts`` times beside the looping bag; time each start."""
+    python = sys.executable
+    procs.start('bag_player', [python, '-m', 'tethered_ukf.nodes.bag_player', str(args.bag),
+                               '--restamp', '--loop', '--topics', *_INPUTS])
+    node_argv = [python, '-m', 'tethered_ukf.nodes.estimator_node', '--ros-args',
+                 '--params-file', str(default_config_path('estimator.yaml'))]
+    starts = []
+    for k in range(args.starts):
+        # a second between starts: the player is playing, the previous node is gone
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        received.clear()
+        name = f'estimator_node_{k + 1}'
+        t0_ns = time.time_ns()
+        procs.start(name, node_argv)
+        deadline = time.monotonic() + 60.0
+        while not received and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+            if procs.procs[name].poll() is not None:
+                raise CommandError(f'{name} stopped:\n' + procs.log_tail(name))
+        if not received:
+            raise CommandError(f'{name}: no estimate within 60 s:\n' + procs.log_tail(name))
+        first_s = (received[0][0] - t0_ns) * 1e-9
+        procs.stop([name])
+        active = _ACTIVE.search(procs.log_tail(name, 200))
+        starts.append({'first_estimate_s': first_s,
+                       'active_s': float(active.group(1)) - t0_ns * 1e-9 if active
+                       else float('nan')})
+        if not args.json:
+            print(f'start {k + 1}: active after {starts[-1]["active_s"]:.2f} s, first '
+                  f'estimate after {first_s:.2f} s (load average {os.getloadavg()[0]:.1f})',
+                  flush=True)
+    procs.stop(['bag_player'])
+    return starts
+
+
+def _print_starts(starts: list[dict[str, float]], as_json: bool) -> int:
+    first = np.array([s['first_estimate_s'] for s in starts])
+    active = np.array([s['active_s'] for s in starts])
+    result = {'starts': starts,
+              'first_estimate_s': {'median': float(np.median(first)),
+                                   'min': float(first.min()), 'max': float(first.max())},
+              'active_s': {'median': float(np.median(active)), 'min': float(active.min()),
+                           'max': float(active.max())}}
+    if as_json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f'{len(starts)} starts: active after median {np.median(active):.2f} s '
+              f'({active.min():.2f}-{active.max():.2f}); first estimate after median '
+              f'{np.median(first):.2f} s ({first.min():.2f}-{first.max():.2f})')
     return 0
