@@ -14,7 +14,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config',
-         sorted(glob('config/*.yaml') + glob('config/*.json'))),
+         sorted(glob('config/*.yaml') + glob('config/*.json') + glob('config/*.xml'))),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.xml'))),
     ],
     package_data={package_name: ['py.typed']},

@@ -142,3 +142,20 @@ def test_every_spec_has_a_description_and_a_valid_default():
         assert spec.description, spec.name
         if spec.kind in ('float', 'int'):
             assert spec.low is not None and spec.high is not None, spec.name
+
+
+def test_the_fast_discovery_profile_is_a_default_fast_dds_profile():
+    # Fast DDS reads it only when well formed and in its namespace; a typo makes it silently
+    # fall back to the 3 s announcements (README "Speed": first estimate 1.4-4.6 s).
+    from xml.etree import ElementTree
+
+    root = ElementTree.parse(default_config_path('fastdds_discovery.xml')).getroot()
+    ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    assert root.tag == '{%s}profiles' % ns['f']
+    participant = root.find('f:participant', ns)
+    assert participant.get('is_default_profile') == 'true'
+    discovery = participant.find('f:rtps/f:builtin/f:discovery_config', ns)
+    assert int(discovery.find('f:initialAnnouncements/f:count', ns).text) == 10
+    period_ns = int(discovery.find('f:initialAnnouncements/f:period/f:nanosec', ns).text)
+    assert period_ns == 50_000_000
+    assert int(discovery.find('f:leaseAnnouncement/f:sec', ns).text) == 1
