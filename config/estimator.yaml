@@ -125,6 +125,7 @@
       rest_variance_ratio: 2.0     # a window whose IMU reads only its noise is at rest
       rest_acceleration_m_s2: 0.01 # (0: never); a start at rest then takes these two
       rest_velocity_m_s: 0.5       # 0.02 if every still start is at rest on its anchor
+      replay_window: true          # the filter runs through the window's own samples
     wmm:                           # B0 for eq. 51: Seville, WMM2010, as in the paper
       model: WMM2010
       latitude_deg: 37.41

@@ -8,7 +8,9 @@
 # figures. Nor does it have this package's start at rest (tethered_ukf/stillness.py): off,
 # so every start allows the in-flight acceleration and velocity (with it, and a start
 # told at rest, initial.rest_velocity_m_s 0.02, this overconfident filter's q2 and q3
-# moved by 7 % and 8 % on seeds 1-20). Everything else is the
+# moved by 7 % and 8 % on seeds 1-20), nor its run through the start's window
+# (tethered_ukf/start_window.py): off, the first state made of the latest samples at the
+# window's end as the paper's at its first sample. Everything else is the
 # default of config/estimator.yaml. The reproduction row:
 #   tethered-ukf evaluate --seeds 20 --jobs 2 --config config/paper_filter.yaml
 /**:
@@ -21,6 +23,7 @@
       magnetometer_nis_gate: 0.0
     initial:
       rest_variance_ratio: 0.0
+      replay_window: false
     limits:
       accel_bias_m_s2: 50.0
       gyro_bias_deg_s: 500.0

@@ -11,7 +11,7 @@ by the code of commit 5999688, from ``git archive 5999688``; rewritten with ``--
 when the initial covariance became that of the initialisation map, branch ``init``, whose
 estimates move by a deliberate change of the start, not of the numerics; and again, on
 the numpy path, when a start whose IMU reads only its noise became a start at rest,
-README "The start").
+README "The start"; and when the start ran through its window, tethered_ukf/start_window.py).
 """
 
 from pathlib import Path

@@ -30,12 +30,13 @@ SHIPPED_IDEAL = ROOT / 'bags' / 'experiment1_seed1_ideal'
 
 #: RMS of `tethered-ukf replay bags/experiment1_seed1 --platform MODE` (README, bags/README).
 #: Since the start averages its accelerometer window and tests it for rest
-#: (tethered_ukf/initialisation.py, tethered_ukf/stillness.py).
+#: (tethered_ukf/initialisation.py, tethered_ukf/stillness.py) and runs through that window
+#: (tethered_ukf/start_window.py).
 DOCUMENTED = {
-    'known': {'q1_deg': 0.0275409, 'q2_deg': 0.0465415, 'q3_m': 0.0133399,
-              'roll_deg': 0.159568, 'pitch_deg': 0.108831, 'yaw_deg': 0.356663},
-    'unknown': {'q1_deg': 0.084455, 'q2_deg': 0.136858, 'q3_m': 0.0363407,
-                'roll_deg': 0.265915, 'pitch_deg': 0.347886, 'yaw_deg': 0.241441},
+    'known': {'q1_deg': 0.0274014, 'q2_deg': 0.0436059, 'q3_m': 0.0134525,
+              'roll_deg': 0.160043, 'pitch_deg': 0.109813, 'yaw_deg': 0.384981},
+    'unknown': {'q1_deg': 0.0843574, 'q2_deg': 0.136435, 'q3_m': 0.0360429,
+                'roll_deg': 0.263129, 'pitch_deg': 0.316656, 'yaw_deg': 0.306475},
 }
 #: Estimates missing at the start: the filter starts at the last of its start window's
 #: samples, and the horizon runs the default fusion lag behind the IMU.

@@ -83,14 +83,21 @@ def first_tilt_std_deg(result):
 
 @pytest.fixture(scope='module')
 def starts(tmp_path_factory):
-    """Replay 2 s of experiment 1, calm and in gusts (seed 4: its start moves)."""
+    """
+    Replay 2 s of experiment 1, calm and in gusts (seed 4: its start moves).
+
+    The first state's own covariance, what the rest test sets: made at the window's end,
+    not run through the window (which shrinks it further: test_start_window).
+    """
     tmp = tmp_path_factory.mktemp('rest')
-    settings = EstimatorSettings.load(None, {'platform_motion': 'known'})
+    settings = EstimatorSettings.load(None, {'platform_motion': 'known',
+                                             'initial.replay_window': False})
     calm = replay(simulated(tmp, 'experiment1', 1, seconds=2.0), settings, keep_estimates=True)
     gusty = replay(simulated(tmp, 'hard_gusts', 4, seconds=2.0), settings, keep_estimates=True)
     never = replay(simulated(tmp, 'experiment1', 2, seconds=2.0),
                    EstimatorSettings.load(None, {'platform_motion': 'known',
-                                                 'initial.rest_variance_ratio': 0.0}),
+                                                 'initial.rest_variance_ratio': 0.0,
+                                                 'initial.replay_window': False}),
                    keep_estimates=True)
     return calm, gusty, never
 
@@ -124,9 +131,12 @@ def test_a_start_during_a_platform_move_allows_for_the_platform_speed():
     # start at about 6 s takes the platform's velocity, 1.9 m/s from the truth (0). With
     # the in-flight sigma alone (0.5 m/s) that was 3.7 sigma off, and 90 sigma with the
     # rest's 0.02 had the IMU been at rest (here the helicopter turns: its 10 deg yaw step).
+    # That is the start of its latest samples; run through its window it finds the
+    # helicopter's velocity (test_start_window).
     flight = read_flight(8.0)
     est, estimates, _, _ = run(flight, lambda sensor, s: None if sensor == 'imu'
-                               and 4.0 <= s.stamp_s - T0 < 5.5 else s)
+                               and 4.0 <= s.stamp_s - T0 < 5.5 else s,
+                               **{'initial.replay_window': False})
     assert est.counts['resets'] == 1 and est.counts['starts_at_rest'] == 1
     first = [e for e in estimates if e.stamp_s - T0 > 5.5][0]
     assert 5.9 < first.stamp_s - T0 < 6.3
@@ -141,8 +151,9 @@ def test_a_start_during_a_platform_move_allows_for_the_platform_speed():
 def test_a_winch_reeling_in_at_a_constant_rate_is_not_confidently_wrong():
     # The IMU at rest while the tether shortens at 0.3 m/s: no IMU sees it. With the rest
     # velocity sigma the default keeps (0.5) the start covers it; told the vehicle only
-    # starts still on its anchor (0.02) it is 15 sigma off, which is why that is not the
-    # default.
+    # starts still on its anchor (0.02) it is 5.9 sigma off after the window's run (its
+    # altimeter samples, 0.1 m of noise at 10 Hz, pull it part of the way; 15 sigma at the
+    # window's end without the run), which is why that is not the default.
     from test_estimator import Hover
     from tethered_ukf.estimator import Estimator
     from tethered_ukf.samples import PlatformSample
@@ -167,4 +178,6 @@ def test_a_winch_reeling_in_at_a_constant_rate_is_not_confidently_wrong():
         raise AssertionError('no estimate')
 
     assert np.all(first_vertical_error_sigmas() < 3.0)
-    assert first_vertical_error_sigmas(**{'initial.rest_velocity_m_s': 0.02}).max() > 10.0
+    assert first_vertical_error_sigmas(**{'initial.rest_velocity_m_s': 0.02}).max() > 4.0
+    assert first_vertical_error_sigmas(**{'initial.rest_velocity_m_s': 0.02,
+                                          'initial.replay_window': False}).max() > 10.0

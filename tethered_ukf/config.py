@@ -663,6 +663,12 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'motion (a winch reeling in at a constant rate), so by default as in flight; 0.02 '
        'where every start the IMU finds still is a vehicle at rest on its anchor (on the '
        'deck, the winch stopped)', 'm/s', low=1e-4, high=100.0),
+    _p('initial.replay_window', True,
+       "A cold start's first state is made at its window's first IMU sample and the filter "
+       "run through the window's samples to its last, where the first estimate comes out: "
+       'the encoders of that half second tell the velocity the IMU cannot '
+       '(tethered_ukf/start_window.py); false: the state is made at the last sample of the '
+       'latest aiding samples, the rest of the window unused'),
     _p('initial.rest_acceleration_m_s2', 0.01,
        "Sigma of each component of the vehicle's mean acceleration over a start's window "
        'at rest', 'm/s^2', low=0.0, high=20.0),

@@ -87,6 +87,7 @@ from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSam
                       PlatformSample, Sample)
 from .settings import AIDING, EstimatorSettings, FaultSettings
 from .srukf import SquareRootUKF
+from .start_window import StartWindow
 from .vibration_monitor import VibrationMonitor
 
 # EstimatorSettings and FaultSettings (tethered_ukf.settings) are re-exported: the callers'
@@ -195,7 +196,7 @@ class Estimator:
         self._sv_known = True
         self._filter_imu: ImuSample | None = None
         self._initialised_s: float | None = None
-        self._accel_window: deque[ImuSample] = deque(maxlen=self.settings.start_window_samples)
+        self._window = StartWindow(self.settings.start_window_samples)
         self._output.clear()
         self._last_estimate = None
         self._gates.clear()
@@ -473,6 +474,14 @@ class Estimator:
         if self._ukf is None:
             self._initialise(imu, aiding)
             return None
+        result = self._step(imu, aiding)
+        if self._ukf is not None:
+            self.counts['steps'] += 1
+        return result
+
+    def _step(self, imu: ImuSample, aiding: list[tuple[str, Sample]]
+              ) -> tuple[dict[str, float], Any] | None:
+        """Step the filter from its last IMU sample to ``imu``, fusing ``aiding``."""
         previous = self._filter_imu
         dt = imu.stamp_s - previous.stamp_s
         v_platform, q_platform, known = self._platform(imu.stamp_s)
@@ -536,7 +545,6 @@ class Estimator:
             return None
         if imu.held or own_sv is not None:
             ukf.Sv = noise.process_noise(s, self._sv_known)
-        self.counts['steps'] += 1
         self._filter_imu = imu
         for sensor in self._gates.locked_out(imu.stamp_s, s.faults.reset_after_s):
             self._reset_observed(sensor, imu)
@@ -579,9 +587,9 @@ class Estimator:
 
     def _initialise(self, imu: ImuSample, aiding: list) -> None:
         given, s = self._given_state, self.settings
-        window = self._accel_window
-        if not imu.held:        # a held sample (a jump's first ones) is not a measurement
-            window.append(imu)
+        # a held sample (a jump's first ones) is not a measurement
+        self._window.add(None if imu.held else imu, self._platform_sample, aiding)
+        window = self._window.imu
         if self._warm is not None and not self._warm_step(imu, aiding):
             return
         needed = () if given is not None else [x for x in AIDING if x not in s.switched_off]
@@ -592,11 +600,31 @@ class Estimator:
             self.counts['ticks_waiting_for_sensors'] += 1
             return
         v_platform, q_platform, known = self._platform(imu.stamp_s)
+        recent, latest_platform = self._recent, self._platform_sample
+        # the first state at the window's first sample, of the samples nearest to it: each
+        # within its sensor's stale time of it (else the window's latest, as without)
+        nearest = self._window.first_samples(needed) if given is None else {}
+        stale = s.faults.stale_s
+        replay = given is None and s.replay_window and len(window) > 1 and all(
+            x in nearest and abs(nearest[x].stamp_s - window[0].stamp_s) <= stale.get(x, 0.0)
+            for x in needed)
+        fields: list[Sample] = []
+        if replay:
+            recent = {**self._recent, **nearest}
+            self._platform_sample = self._window.first_platform() or latest_platform
+            v_platform, q_platform, _ = self._platform_inputs(known)
+            if 'magnetometer' in nearest:
+                # the heading of the window's every field sample (gyro-turned), not one
+                fields = self._window.within('magnetometer')
+                if nearest['magnetometer'].stamp_s < window[0].stamp_s:
+                    fields.insert(0, nearest['magnetometer'])
         try:
-            x0, S0, scatter, rest = init.cold_start(s, window, self._recent, given,
+            x0, S0, scatter, rest = init.cold_start(s, window, recent, given,
                                                     self._carried_biases, v_platform,
-                                                    q_platform, imu)
+                                                    q_platform, imu, at_first=replay,
+                                                    fields=fields)
         except (ValueError, np.linalg.LinAlgError) as exc:
+            self._platform_sample = latest_platform
             self.counts['initialisation_failures'] += 1
             self._event(imu.stamp_s, 'warn', f'cannot initialise yet: {exc}')
             return
@@ -618,9 +646,39 @@ class Estimator:
                         f'noise over the {len(window)} samples of the start (vibration or '
                         'motion): the start takes the scatter; check noise.accel_density_ug_rthz'
                         ' and the IMU mounting dampers')
-        self._start(SquareRootUKF(x0, S0, noise.process_noise(s, known),
-                                  noise.measurement_noise(s), s.alpha, s.beta, s.kappa),
-                    imu, how)
+        ukf = SquareRootUKF(x0, S0, noise.process_noise(s, known), noise.measurement_noise(s),
+                            s.alpha, s.beta, s.kappa)
+        if replay:
+            ukf = self._run_window(ukf, [*recent.values(), *fields], latest_platform)
+            if ukf is None:         # the run failed: the filter was reset, and says why
+                return
+            how = how[:-1] + (f'; heading of {len(fields)} field samples' if len(fields) > 1
+                              else '') + f'; run through its {len(window)} samples)'
+        self._start(ukf, imu, how)
+
+    def _run_window(self, ukf: SquareRootUKF, used: list[Sample],
+                    latest_platform: PlatformSample | None) -> SquareRootUKF | None:
+        """
+        Run ``ukf``, made at the window's first IMU sample, through the window to its last.
+
+        Every sample of the window but those ``used`` by the first state is fused, each
+        interval with the platform sample that was current at it (module
+        :mod:`tethered_ukf.start_window`). Returns the filter at the window's last sample,
+        or None when a step failed (the filter is then reset).
+        """
+        self._ukf, self._filter_imu = ukf, self._window.imu[0]
+        ukf.kernel = self.kernel
+        try:
+            for step in self._window.steps(used):
+                self._platform_sample = step.platform or latest_platform
+                self._step(step.imu, step.aiding)
+                if self._ukf is None:
+                    return None
+        finally:
+            self._platform_sample = latest_platform
+        self.counts['start_window_steps'] += len(self._window) - 1
+        ukf, self._ukf = self._ukf, None
+        return ukf
 
     def _cold_start_ready(self, imu: ImuSample, window: deque[ImuSample],
                           needed: list[str]) -> bool:

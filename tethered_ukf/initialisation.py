@@ -478,7 +478,8 @@ def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, 
                given: tuple[np.ndarray, np.ndarray] | None,
                carried: tuple[np.ndarray, np.ndarray] | None, platform_velocity_enu_m_s:
                np.ndarray, platform_quat: np.ndarray,
-               imu: Any = None) -> ColdStart:
+               imu: Any = None, at_first: bool = False,
+               fields: Sequence[Any] = ()) -> ColdStart:
     """
     Return the estimator's first state and what its window said (:class:`ColdStart`).
 
@@ -508,6 +509,14 @@ def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, 
         The IMU sample of the start: its accelerometer covariance, and the magnetometer's
         and the altimeter's in ``recent``, replace the configured noise where the messages
         gave their own (``inputs.use_message_covariance``).
+    at_first
+        Make the state at the window's first sample instead of its last (the window's
+        run, :mod:`tethered_ukf.start_window`): the mean, its scatter and the field are
+        turned into the first sample's axes; ``recent`` holds the samples nearest to it.
+    fields
+        Magnetometer samples to average for the heading, each turned into the start's
+        axes (the window's, with ``at_first``), in place of ``recent``'s one: its noise
+        over their number (the heading of one sample at 0.4 uT of noise is 0.8 deg off).
 
     Raises
     ------
@@ -543,11 +552,22 @@ def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, 
     # slopes could (README "The start": a deck underway starts loose).
     initial_std[model.V] = np.hypot(initial_std[model.V],
                                     np.asarray(platform_velocity_enu_m_s, dtype=float))
-    first = FirstSamples(accel.mean_m_s2, accel.count, enc.q1_rad, enc.q2_rad,
-                         None if mag is None else accel.to_last(mag.stamp_s, mag.field_T),
+    mean, spread = accel.mean_m_s2, accel.scatter_m2_s4
+    field = None if mag is None else accel.to_last(mag.stamp_s, mag.field_T)
+    if mag is not None and len(fields) > 1:
+        field = np.mean([accel.to_last(f.stamp_s, f.field_T) for f in fields], axis=0)
+        n = len(fields)
+        noise = replace(noise, field_T=np.asarray(noise.field_T) / math.sqrt(n),
+                        field_cov_T2=None if noise.field_cov_T2 is None
+                        else noise.field_cov_T2 / n)
+    if at_first:
+        C = quat.rotation_matrix(accel.turns[:, 0])     # first sample's axes -> last's
+        mean, spread = C.T @ mean, C.T @ spread @ C
+        field = None if field is None else C.T @ field
+    first = FirstSamples(mean, accel.count, enc.q1_rad, enc.q2_rad, field,
                          None if alt is None else alt.range_m,
                          np.asarray(platform_velocity_enu_m_s, dtype=float), platform_quat,
-                         s.initial_yaw_rad, s.initial_tether_length_m, accel.scatter_m2_s4)
+                         s.initial_yaw_rad, s.initial_tether_length_m, spread)
     x0, S0 = initial_state(first, biases, bias_cov, noise, s.model, initial_std)
     return ColdStart(x0, S0, scatter, rest)
 

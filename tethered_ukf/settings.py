@@ -179,6 +179,7 @@ class EstimatorSettings:
     rest_variance_ratio: float = 0.0
     rest_velocity_m_s: float = 0.5
     rest_acceleration_m_s2: float = 0.01
+    replay_window: bool = False
     parameters: Mapping[str, Any] = field(default_factory=dict)
     kernel: str = 'auto'
 
@@ -239,6 +240,7 @@ class EstimatorSettings:
                    rest_variance_ratio=v['initial.rest_variance_ratio'],
                    rest_velocity_m_s=v['initial.rest_velocity_m_s'],
                    rest_acceleration_m_s2=v['initial.rest_acceleration_m_s2'],
+                   replay_window=v['initial.replay_window'],
                    parameters=dict(values), kernel=v['ukf.kernel'])
 
     @classmethod
