@@ -233,8 +233,9 @@ def test_one_estimate_per_imu_sample_with_consistent_stamps_frames_and_covarianc
             assert (np.diag(cov) > 0).all()
     # Position in the pose is the tether's geometry: about q3 + d = 10.3 m above the anchor.
     assert odom[-1].pose.pose.position.z == pytest.approx(10.3, abs=0.05)
-    # The standard deviations shrink from their initial values (2 deg, 0.5 m).
-    assert tether[-1].effort[2] < 0.1 < tether[0].effort[2]
+    # q3's standard deviation shrinks: 0.09 m at the first estimate (its 0.5 s window's
+    # altimeter samples), 0.04 m after 8 s.
+    assert tether[-1].effort[2] < 0.06 < tether[0].effort[2]
 
 
 @pytest.mark.ros

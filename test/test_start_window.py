@@ -23,6 +23,7 @@ def test_the_window_serves_every_sample_once_in_its_interval():
     window.add(None, None, [('encoders', old)])
     samples = {t: EncoderSample(t, t, -t) for t in (99.995, 100.005, 100.01, 100.025, 100.03)}
     mag = MagnetometerSample(100.012, np.array([2e-5, 0.0, -4e-5]))
+    resumed = EncoderSample(100.0 - KEEP_BEFORE_S + 0.01, 0.1, 0.1)
     platform = [PlatformSample(100.0 + 0.01 * k, np.full(3, k), np.array([1.0, 0, 0, 0]))
                 for k in range(5)]
     window.add(imu(99.99), platform[0], [])
@@ -37,19 +38,25 @@ def test_the_window_serves_every_sample_once_in_its_interval():
     # platform sample is the one current at 100.0
     assert window.full and window.imu[0].stamp_s == 100.0
     assert window.first_platform() is platform[1]
+    # the magnetometer's one sample tells no period: it is no first sample
     first = window.first_samples(['encoders', 'magnetometer', 'altimeter'])
-    assert first == {'encoders': samples[99.995], 'magnetometer': mag}
+    assert first == {'encoders': samples[99.995]}
     steps = list(window.steps(first.values()))
     assert [s.imu.stamp_s for s in steps] == [100.01, 100.02, 100.03]
     assert [s.platform for s in steps] == platform[2:]
     # each sample in its own interval (t_previous, t], the first state's ones left out
     assert [[x.stamp_s for _, x in s.aiding] for s in steps] == [
-        [100.005, 100.01], [], [100.025, 100.03]]
+        [100.005, 100.01], [100.012], [100.025, 100.03]]
     # a sample older than KEEP_BEFORE_S is no sensor's nearest any more
     lone = StartWindow(2)
     lone.add(None, None, [('encoders', old)])
     lone.add(imu(100.0), None, [])
     assert lone.first_samples(['encoders']) == {}
+    # a sensor whose samples resume 0.1 s into a window, 10 periods of it: no first sample
+    late = StartWindow(2)
+    late.add(imu(100.0), None, [('encoders', resumed)] + [
+        ('encoders', EncoderSample(100.1 + 0.01 * k, 0.1, 0.1)) for k in range(3)])
+    assert late.first_samples(['encoders']) == {}
     window.clear()
     assert len(window) == 0 and window.first_platform() is None
 
@@ -83,3 +90,24 @@ def test_a_start_during_a_platform_move_finds_the_vehicles_velocity_in_its_windo
     est, first, error, sigma = first_after_reset(flight, **{'initial.replay_window': False})
     assert est.counts['start_window_steps'] == 0
     assert abs(error[0]) > 1.5 and sigma[0] > 1.5
+
+
+def test_a_sensor_that_resumes_inside_the_window_starts_the_old_way():
+    # The encoders silent from 4 s to 5.75 s, the IMU from 4 s to 5.5 s: the start's window
+    # begins at 5.5 s, where the nearest encoder sample is 0.25 s away. A first state made
+    # of it at 5.5 s was 2.45 m/s off with a sigma of 0.46 on a fast-moves seed (review);
+    # such a start is made of the window's latest samples instead, as without the run.
+    flight = read_flight(8.0)
+    est, estimates, _, _ = run(flight, lambda sensor, s: None if (
+        sensor == 'imu' and 4.0 <= s.stamp_s - T0 < 5.5
+        or sensor == 'encoders' and 4.0 <= s.stamp_s - T0 < 5.75) else s)
+    started = [e.message for e in est._events if e.message.startswith('initialised')]
+    assert len(started) == 2 and 'run through' in started[0], started
+    assert 'run through' not in started[1], started
+    assert est.counts['start_window_steps'] == 49
+    first = [e for e in estimates if e.stamp_s - T0 > 5.5][0]
+    truth = flight[1]
+    k = int(np.argmin(np.abs(truth.stamp_s - first.stamp_s)))
+    sigma = np.sqrt(np.diag(first.covariance)[model.V])
+    error = first.velocity_enu_m_s - truth.velocity_enu_m_s[k]
+    assert np.all(np.abs(error) < 3.0 * sigma), (error, sigma)

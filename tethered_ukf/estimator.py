@@ -602,12 +602,10 @@ class Estimator:
         v_platform, q_platform, known = self._platform(imu.stamp_s)
         recent, latest_platform = self._recent, self._platform_sample
         # the first state at the window's first sample, of the samples nearest to it: each
-        # within its sensor's stale time of it (else the window's latest, as without)
+        # within a period of its sensor (else of the window's latest, as without the run)
         nearest = self._window.first_samples(needed) if given is None else {}
-        stale = s.faults.stale_s
         replay = given is None and s.replay_window and len(window) > 1 and all(
-            x in nearest and abs(nearest[x].stamp_s - window[0].stamp_s) <= stale.get(x, 0.0)
-            for x in needed)
+            x in nearest for x in needed)
         fields: list[Sample] = []
         if replay:
             recent = {**self._recent, **nearest}
@@ -634,10 +632,6 @@ class Estimator:
             f': the pre-jump state was refused, {self._warm_refused}') + ')'
         if rest is not None and rest.at_rest:
             self.counts['starts_at_rest'] += 1
-        self._given_state = None
-        if self._carried_biases is not None:
-            self._carried_biases = None
-            self.counts['biases_carried'] += 1
         self._sv_known = known
         if scatter > START_SCATTER_WARN:
             self.counts['start_accel_scatter_high'] += 1
@@ -654,6 +648,10 @@ class Estimator:
                 return
             how = how[:-1] + (f'; heading of {len(fields)} field samples' if len(fields) > 1
                               else '') + f'; run through its {len(window)} samples)'
+        self._given_state = None
+        if self._carried_biases is not None:
+            self._carried_biases = None
+            self.counts['biases_carried'] += 1
         self._start(ukf, imu, how)
 
     def _run_window(self, ukf: SquareRootUKF, used: list[Sample],

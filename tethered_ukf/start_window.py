@@ -22,12 +22,19 @@ from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from .samples import ImuSample, PlatformSample, Sample
 
-__all__ = ['KEEP_BEFORE_S', 'StartWindow', 'WindowStep']
+__all__ = ['KEEP_BEFORE_S', 'PERIOD_MARGIN', 'StartWindow', 'WindowStep']
 
 #: How far before the window's first IMU sample its aiding samples are kept, s.
 KEEP_BEFORE_S = 1.0
+#: A first state's sample is within this many of its sensor's periods of the first IMU
+#: sample: one is due within half a period, and the window after an IMU outage lacks the
+#: outage's last samples (its first encoder sample 0.02 s after its first IMU sample at
+#: 100 Hz); a sensor that resumes later (a quarter of a second and more) is refused.
+PERIOD_MARGIN = 2.5
 
 
 @dataclass(frozen=True)
@@ -87,17 +94,31 @@ class StartWindow:
         """
         Return each sensor's sample nearest to the window's first IMU sample.
 
-        A sensor without any sample in the window's buffer is left out.
+        Only a sample within one of its sensor's periods of it (:data:`PERIOD_MARGIN` times
+        the median spacing of that sensor's kept samples) counts: the first state assumes
+        its samples taken at that instant, and a sensor that resumed later in the window
+        (a driver matched late, a restart after an outage) would start it from a sample
+        half a window away. A sensor without such a sample is left out (the caller then
+        starts the old way, from the latest samples).
         """
         first = self.imu[0].stamp_s
+        stamps: dict[str, list[float]] = {}
         chosen: dict[str, Sample] = {}
         for sensor, sample in self._aiding:
             if sensor not in sensors:
                 continue
+            stamps.setdefault(sensor, []).append(sample.stamp_s)
             best = chosen.get(sensor)
             if best is None or abs(sample.stamp_s - first) < abs(best.stamp_s - first):
                 chosen[sensor] = sample
-        return chosen
+        near = {}
+        for sensor, sample in chosen.items():
+            spacing = np.diff(np.sort(stamps[sensor]))
+            spacing = spacing[spacing > 0.0]
+            if len(spacing) and abs(sample.stamp_s - first) <= PERIOD_MARGIN * float(
+                    np.median(spacing)):
+                near[sensor] = sample
+        return near
 
     def within(self, sensor: str) -> list[Sample]:
         """Return ``sensor``'s samples stamped within the window's IMU span, by stamp."""

@@ -8,7 +8,7 @@ messages; stamps are integer nanoseconds.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from functools import cache
+import threading
 from typing import Any, TYPE_CHECKING
 
 import numpy as np
@@ -30,7 +30,10 @@ __all__ = [
 TYPESTORE: Typestore
 
 
-@cache
+_STORE: list[Typestore] = []
+_STORE_LOCK = threading.Lock()
+
+
 def jazzy_typestore() -> Typestore:
     """
     Return the ROS 2 Jazzy message definitions of ``rosbags`` (``TYPESTORE``).
@@ -39,8 +42,12 @@ def jazzy_typestore() -> Typestore:
     definitions (0.2 s here), which a live node that decodes its messages with
     :mod:`tethered_ukf.bag.cdr` does not need before its first estimate.
     """
-    from rosbags.typesys import get_typestore, Stores
-    return get_typestore(Stores.ROS2_JAZZY)
+    if not _STORE:
+        with _STORE_LOCK:       # one build (0.2 s) when threads ask at once
+            if not _STORE:
+                from rosbags.typesys import get_typestore, Stores
+                _STORE.append(get_typestore(Stores.ROS2_JAZZY))
+    return _STORE[0]
 
 
 def __getattr__(name: str) -> Any:
