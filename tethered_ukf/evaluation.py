@@ -81,7 +81,8 @@ class EstimateSeries:
     state
         (N, 19) states ``[q1, q2, q3, v, q, ba, bg, bm]``.
     variance
-        (N, 19) the diagonals of the covariances (NaN where unknown).
+        (N, 19) the diagonals of the covariances (NaN where unknown), or None when they
+        were not kept (a replay's ``keep_sigmas=False``: only the figures read them).
     euler_rad
         (N, 3) roll, pitch, yaw (eqs. 54-56).
     step_time_s
@@ -104,13 +105,14 @@ class EstimateSeries:
         How many estimates gave each reason (numbers in it replaced by ``#``).
     euler_std_rad
         (N, 3) standard deviations of roll, pitch, yaw from each full quaternion
-        covariance (:func:`tethered_ukf.fault_scores.euler_sigma`), or None where unknown.
+        covariance (:func:`tethered_ukf.fault_scores.euler_sigma`), or None where unknown
+        or not kept.
 
     """
 
     stamp_s: np.ndarray
     state: np.ndarray
-    variance: np.ndarray
+    variance: np.ndarray | None
     euler_rad: np.ndarray
     step_time_s: np.ndarray
     fused: np.ndarray
@@ -152,7 +154,7 @@ class EstimateSeries:
         def pick(a: np.ndarray | None) -> np.ndarray | None:
             return None if a is None else a[rows]
 
-        return EstimateSeries(self.stamp_s[rows], self.state[rows], self.variance[rows],
+        return EstimateSeries(self.stamp_s[rows], self.state[rows], pick(self.variance),
                               self.euler_rad[rows], self.step_time_s[rows], self.fused[rows],
                               self.nis[rows], pick(self.covariance), pick(self.nees_values),
                               self.nees_truth, pick(self.health), self.health_reasons,
@@ -183,11 +185,12 @@ class SeriesRecorder:
     """
     Build an :class:`EstimateSeries` one estimate at a time, without keeping covariances.
 
-    Each estimate leaves one row of small arrays (about 400 bytes: state, covariance
-    diagonal, Euler angles, step time, NIS), in buffers sized up front; its NEES against
-    the truth is taken from its full covariance in blocks of ``block`` estimates, and the
-    covariances are then dropped. Memory therefore grows by those rows alone, not by the
-    19x19 covariances or the (N, 18, 19) intermediates of a whole-run NEES.
+    Each estimate leaves one row of small arrays (404 bytes: state, covariance diagonal,
+    Euler angles and their sigmas, step time, NIS, NEES, health; 228 bytes without the
+    sigmas), in buffers sized up front; its NEES against the truth is taken from its full
+    covariance in blocks of ``block`` estimates, and the covariances are then dropped.
+    Memory therefore grows by those rows alone, not by the 19x19 covariances or the
+    (N, 18, 19) intermediates of a whole-run NEES.
 
     Parameters
     ----------
@@ -198,16 +201,21 @@ class SeriesRecorder:
         buffers grow if it is exceeded. Pages never written take no memory.
     block
         Estimates per NEES evaluation.
+    sigmas
+        Keep the covariance diagonals and the Euler-angle sigmas (``variance``,
+        ``euler_std_rad``: 176 bytes an estimate, 60 MB an hour at 100 Hz). No score reads
+        them, only the figures: without them they are None.
 
     """
 
     def __init__(self, truth: TruthSeries | None = None, capacity: int = 1024,
-                 block: int = 256) -> None:
+                 block: int = 256, sigmas: bool = True) -> None:
         self.truth = truth
+        self._sigmas = bool(sigmas)
         self._index = _StampIndex(truth.stamp_s) if truth is not None else None
         self._block = max(int(block), 1)
         self._n = 0
-        self._columns = self._empty(max(int(capacity), 1))
+        self._columns = self._empty(max(int(capacity), 1), self._sigmas)
         self._pending_rows: list[int] = []
         self._pending_covariance = np.empty((self._block, model.NX, model.NX))
         # The quaternion covariances waiting for their Euler-angle sigmas (any truth or none).
@@ -216,13 +224,16 @@ class SeriesRecorder:
         self._reasons: Counter[str] = Counter()
 
     @staticmethod
-    def _empty(rows: int) -> dict[str, np.ndarray]:
+    def _empty(rows: int, sigmas: bool) -> dict[str, np.ndarray]:
         k = len(SENSORS)
-        return {'stamp_s': np.empty(rows), 'state': np.empty((rows, model.NX)),
-                'variance': np.empty((rows, model.NX)), 'euler_rad': np.empty((rows, 3)),
-                'step_time_s': np.empty(rows), 'fused': np.empty((rows, k), dtype=bool),
-                'nis': np.empty((rows, k)), 'nees_values': np.empty(rows),
-                'health': np.empty(rows, dtype=np.int8), 'euler_std_rad': np.empty((rows, 3))}
+        columns = {'stamp_s': np.empty(rows), 'state': np.empty((rows, model.NX)),
+                   'euler_rad': np.empty((rows, 3)), 'step_time_s': np.empty(rows),
+                   'fused': np.empty((rows, k), dtype=bool), 'nis': np.empty((rows, k)),
+                   'nees_values': np.empty(rows), 'health': np.empty(rows, dtype=np.int8)}
+        if sigmas:
+            columns.update(variance=np.empty((rows, model.NX)),
+                           euler_std_rad=np.empty((rows, 3)))
+        return columns
 
     def __len__(self) -> int:
         """Return the number of estimates recorded."""
@@ -233,13 +244,12 @@ class SeriesRecorder:
         n = self._n
         c = self._columns
         if n == len(c['stamp_s']):
-            grown = self._empty(2 * n)
+            grown = self._empty(2 * n, self._sigmas)
             for name, a in c.items():
                 grown[name][:n] = a
             c = self._columns = grown
         c['stamp_s'][n] = estimate.stamp_s
         c['state'][n] = estimate.state
-        c['variance'][n] = np.diagonal(estimate.covariance)
         c['euler_rad'][n] = estimate.euler_rad
         c['step_time_s'][n] = estimate.step_time_s
         c['fused'][n] = [s in estimate.sensors for s in SENSORS]
@@ -249,10 +259,12 @@ class SeriesRecorder:
         for reason in estimate.health_reasons:
             self._reasons[_reason_key(reason)] += 1
         self._n = n + 1
-        self._euler_cov[len(self._euler_rows)] = estimate.covariance[model.Q, model.Q]
-        self._euler_rows.append(n)
-        if len(self._euler_rows) == self._block:
-            self._flush_euler()
+        if self._sigmas:
+            c['variance'][n] = np.diagonal(estimate.covariance)
+            self._euler_cov[len(self._euler_rows)] = estimate.covariance[model.Q, model.Q]
+            self._euler_rows.append(n)
+            if len(self._euler_rows) == self._block:
+                self._flush_euler()
         if self._index is not None:
             self._pending_covariance[len(self._pending_rows)] = estimate.covariance
             self._pending_rows.append(n)
@@ -289,8 +301,8 @@ class SeriesRecorder:
         c = {name: a[:self._n] for name, a in self._columns.items()}
         nees_values = c.pop('nees_values') if self.truth is not None else None
         c.pop('nees_values', None)
-        return EstimateSeries(**c, nees_values=nees_values, nees_truth=self.truth,
-                              health_reasons=dict(self._reasons))
+        return EstimateSeries(**{'variance': None, **c}, nees_values=nees_values,
+                              nees_truth=self.truth, health_reasons=dict(self._reasons))
 
 
 def series_from_outputs(stamp_s: np.ndarray, tether: np.ndarray, quaternion: np.ndarray,
@@ -337,23 +349,70 @@ def series_from_outputs(stamp_s: np.ndarray, tether: np.ndarray, quaternion: np.
 
 
 class _StampIndex:
-    """Truth stamps sorted once, to pair estimates with them a block at a time."""
+    """
+    Truth stamps in order, to pair estimates with them a block at a time.
+
+    Stamps already strictly increasing (the simulator's truth) are used as they are, with no
+    permutation or sorted copy (16 bytes a stamp, 11 MB for an hour at 100 Hz); others are
+    sorted once.
+    """
 
     def __init__(self, truth_stamps: np.ndarray) -> None:
-        self.order = np.argsort(truth_stamps)
-        self.sorted = truth_stamps[self.order]
+        truth_stamps = np.asarray(truth_stamps)
+        # Strictly: with ties the sort's order decides which of the equal stamps pairs.
+        if len(truth_stamps) < 2 or bool(np.all(truth_stamps[1:] > truth_stamps[:-1])):
+            self.order: np.ndarray | None = None
+            self.sorted = truth_stamps
+        else:
+            self.order = np.argsort(truth_stamps)
+            self.sorted = truth_stamps[self.order]
 
     def pair(self, est_stamps: np.ndarray,
              tolerance_s: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
         """Return ``(i_est, i_truth)``: each estimate with the nearest truth stamp, if close."""
+        est_stamps = np.asarray(est_stamps, dtype=float)
+        n = len(est_stamps)
+        # Each estimate pairs on its own: a block at a time, the temporaries are a block's
+        # (a whole hour's would be some 40 bytes an estimate, 14 MB); the same pairs.
+        i_est = np.empty(n, dtype=np.intp)
+        i_truth = np.empty(n, dtype=np.intp)
+        k = 0
+        for start in range(0, n, _PAIR_BLOCK):
+            ok, nearest = self._nearest(est_stamps[start:start + _PAIR_BLOCK], tolerance_s)
+            rows = np.flatnonzero(ok)
+            i_est[k:k + len(rows)] = rows + start
+            i_truth[k:k + len(rows)] = nearest[rows]
+            k += len(rows)
+        i_est, i_truth = i_est[:k], i_truth[:k]
+        return i_est, (i_truth if self.order is None else self.order[i_truth])
+
+    def _nearest(self, est_stamps: np.ndarray,
+                 tolerance_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return the nearest truth row (sorted order) of each stamp, and whether it is close."""
         sorted_truth = self.sorted
-        pos = np.clip(np.searchsorted(sorted_truth, est_stamps), 1,
-                      max(len(sorted_truth) - 1, 1))
-        left, right = sorted_truth[pos - 1], sorted_truth[np.minimum(pos, len(sorted_truth) - 1)]
-        nearest = np.where(np.abs(est_stamps - left) <= np.abs(est_stamps - right), pos - 1, pos)
-        nearest = np.minimum(nearest, len(sorted_truth) - 1)
-        ok = np.abs(sorted_truth[nearest] - est_stamps) <= tolerance_s
-        return np.flatnonzero(ok), self.order[nearest[ok]]
+        last = len(sorted_truth) - 1
+        left = np.searchsorted(sorted_truth, est_stamps)
+        np.clip(left, 1, max(last, 1), out=left)
+        right = np.minimum(left, last)
+        left -= 1
+        # the right neighbour only where it is strictly nearer (ties go left)
+        nearer_right = _distance(sorted_truth, left, est_stamps) > _distance(
+            sorted_truth, right, est_stamps)
+        nearest = left
+        nearest += nearer_right
+        np.minimum(nearest, last, out=nearest)
+        return _distance(sorted_truth, nearest, est_stamps) <= tolerance_s, nearest
+
+
+#: Estimates per block of :meth:`_StampIndex.pair`.
+_PAIR_BLOCK = 65536
+
+
+def _distance(sorted_truth: np.ndarray, rows: np.ndarray, est_stamps: np.ndarray) -> np.ndarray:
+    """Return ``|sorted_truth[rows] - est_stamps|`` in one new array."""
+    d = sorted_truth[rows]
+    np.subtract(d, est_stamps, out=d)
+    return np.abs(d, out=d)
 
 
 def pair_by_stamp(est_stamps: np.ndarray, truth_stamps: np.ndarray,
@@ -366,14 +425,26 @@ def _wrap(angle_rad: np.ndarray) -> np.ndarray:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
+#: Pairs per block of :func:`rms_errors`' Euler-angle temporaries (about 100 bytes a pair).
+_RMS_BLOCK = 65536
+
+
 def rms_errors(est: EstimateSeries, truth: TruthSeries) -> dict[str, float]:
     """RMS errors of Table II: q1, q2 (deg), q3 (m), roll, pitch, yaw (deg, eqs. 54-56)."""
     i, j = pair_by_stamp(est.stamp_s, truth.stamp_s)
     if len(i) == 0:
         raise ValueError('no estimate shares a stamp with the truth')
-    dp = est.state[i][:, model.P] - truth.tether[j]
-    de = _wrap(est.euler_rad[i] - quat.euler_from_quaternion(truth.quaternion[j].T).T)
-    rms = np.sqrt(np.mean(np.hstack((dp, de)) ** 2, axis=0))
+    # One (n, 6) error array, filled a block at a time: the whole-run temporaries of the
+    # Euler angles would be several times its size. Element by element the same numbers.
+    err = np.empty((len(i), 6))
+    for start in range(0, len(i), _RMS_BLOCK):
+        b = slice(start, start + _RMS_BLOCK)
+        ib, jb = i[b], j[b]
+        np.subtract(est.state[ib, model.P], truth.tether[jb], out=err[b, :3])
+        err[b, 3:] = _wrap(est.euler_rad[ib] - quat.euler_from_quaternion(
+            truth.quaternion[jb].T).T)
+    del i, j
+    rms = np.sqrt(np.mean(np.square(err, out=err), axis=0))
     deg = 180.0 / math.pi
     return {'q1_deg': rms[0] * deg, 'q2_deg': rms[1] * deg, 'q3_m': rms[2],
             'roll_deg': rms[3] * deg, 'pitch_deg': rms[4] * deg, 'yaw_deg': rms[5] * deg}

@@ -110,8 +110,8 @@ def read_truth(reader: bag.BagReader,
     ``tether_q3``: ``joint_names`` are those of q1, q2.
 
     Only the columns the scores use are kept, read message by message into arrays sized
-    from the bag's counts, so an hour's truth takes about 35 MB, not the many times that
-    of its messages' records.
+    from the bag's counts, so an hour's truth takes about 32 MB (88 bytes a sample), not
+    the many times that of its messages' records.
     """
     if not all(t in reader.topics for t in TRUTH_TOPICS.values()):
         return None
@@ -134,6 +134,15 @@ def read_truth(reader: bag.BagReader,
     odom_ns, odom = odom_rows.arrays()
     if not len(tether_ns) or first is None:
         return None
+    bias = first.positions(_BIAS_NAMES)
+    if np.array_equal(tether_ns, odom_ns) and bool(np.all(tether_ns[1:] > tether_ns[:-1])):
+        # The simulator's case: one odometry message per tether sample, in order. The truth
+        # is kept in the buffers read, the velocity rotated into the odometry's own columns
+        # (no copies: an hour's read peaks 32 MB lower and keeps 8 MB less).
+        odom[:, 4:] = quat.rotate(odom[:, :4].T, odom[:, 4:].T).T
+        return TruthSeries(stamp_s=tether_ns * 1e-9, tether=tether, quaternion=odom[:, :4],
+                           velocity_enu_m_s=odom[:, 4:],
+                           biases=np.broadcast_to(bias, (len(tether_ns), len(bias))))
     # Each tether sample with the odometry of its stamp (the last one, if repeated).
     order = np.argsort(odom_ns, kind='stable')
     sorted_ns = odom_ns[order]
@@ -143,7 +152,6 @@ def read_truth(reader: bag.BagReader,
     o = order[pos[paired]]
     q = odom[o, :4]
     velocity_enu = quat.rotate(q.T, odom[o, 4:].T).T
-    bias = first.positions(_BIAS_NAMES)
     # The biases are constant: one row, broadcast (read-only) over the stamps.
     return TruthSeries(stamp_s=(tether_ns * 1e-9)[rows], tether=tether[rows], quaternion=q,
                        velocity_enu_m_s=velocity_enu,
@@ -176,7 +184,7 @@ class _TruthRows:
 def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
            out: str | os.PathLike | None = None, copy_inputs: bool = False,
            progress: Callable[[float], Any] | None = None,
-           keep_estimates: bool = False) -> ReplayResult:
+           keep_estimates: bool = False, keep_sigmas: bool = True) -> ReplayResult:
     """
     Replay one bag through a new estimator.
 
@@ -195,6 +203,10 @@ def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
     keep_estimates
         Also keep every :class:`~tethered_ukf.estimator.Estimate` in
         ``ReplayResult.estimates`` (about 6 kB each, 2 GB an hour: for short runs).
+    keep_sigmas
+        Keep the covariance diagonals and Euler-angle sigmas in ``ReplayResult.series``
+        (``variance``, ``euler_std_rad``), which the figures read and no score does: False
+        saves 176 bytes an estimate, 60 MB an hour.
 
     Returns
     -------
@@ -212,12 +224,14 @@ def replay(path: str | os.PathLike, settings: EstimatorSettings, *,
     """
     # Small matrices: BLAS threads only add overhead and tail latency (2.3x slower here).
     with threadpool_limits(limits=1):
-        return _replay(path, settings, out, copy_inputs, progress, keep_estimates)
+        return _replay(path, settings, out, copy_inputs, progress, keep_estimates,
+                       keep_sigmas)
 
 
 def _replay(path: str | os.PathLike, settings: EstimatorSettings,
             out: str | os.PathLike | None, copy_inputs: bool,
-            progress: Callable[[float], Any] | None, keep_estimates: bool) -> ReplayResult:
+            progress: Callable[[float], Any] | None, keep_estimates: bool,
+            keep_sigmas: bool) -> ReplayResult:
     topics = input_topics(settings)
     mode = settings.platform_motion
     joint_names = settings.parameters['encoder_joint_names']
@@ -238,7 +252,8 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
         start_ns, span_ns = reader.start_ns, max(reader.end_ns - reader.start_ns, 1)
         est = Estimator(settings)
         # One estimate per IMU sample at most: room reserved for them all.
-        recorder = SeriesRecorder(truth, capacity=reader.message_count(topics['imu']))
+        recorder = SeriesRecorder(truth, capacity=reader.message_count(topics['imu']),
+                                  sigmas=keep_sigmas)
         estimates: list[Estimate] | None = [] if keep_estimates else None
         events: list[Event] = []
         outputs = output_topics(settings)

@@ -83,8 +83,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         with threadpool_limits(limits=1), tqdm(total=100, unit='%', disable=args.json,
                                                desc='replay', leave=False) as bar:
+            # the sigmas only for the figures: 60 MB an hour less without them
             result = replay(args.bag, settings, out=out, copy_inputs=args.copy_inputs,
-                            progress=lambda f: bar.update(round(100 * f) - bar.n))
+                            progress=lambda f: bar.update(round(100 * f) - bar.n),
+                            keep_sigmas=args.plots is not None)
     except BagError as exc:
         raise CommandError(str(exc)) from None
     if not result.count:
