@@ -116,6 +116,21 @@ def test_replay_is_deterministic(shipped, written):
         np.testing.assert_array_equal(getattr(a.series, name), getattr(b.series, name))
 
 
+def test_a_replay_without_sigmas_scores_the_same(shipped):
+    """``keep_sigmas=False`` (the command without --plots) drops only the sigmas."""
+    a = shipped['known']
+    b = replay(SHIPPED, settings('known'), keep_sigmas=False)
+    assert b.series.variance is None and b.series.euler_std_rad is None
+    assert a.series.variance.shape == (a.count, 19)
+    for name in ('stamp_s', 'state', 'euler_rad', 'nis', 'fused', 'nees_values', 'health'):
+        np.testing.assert_array_equal(getattr(a.series, name), getattr(b.series, name))
+    wall = ('wall_s', 'speed', 'step_time_ms')
+    assert ({k: v for k, v in score(a).items() if k not in wall}
+            == {k: v for k, v in score(b).items() if k not in wall})
+    # a selection of rows keeps the sigmas absent
+    assert b.series.select(np.arange(10)).variance is None
+
+
 @pytest.mark.parametrize('mode', ['known', 'unknown'])
 def test_streamed_scores_are_those_of_the_full_covariances(shipped, mode):
     """The replay's NEES, taken estimate by estimate, is the whole-run one of its Estimates."""
