@@ -116,7 +116,7 @@ def test_replay_is_deterministic(shipped, written):
         np.testing.assert_array_equal(getattr(a.series, name), getattr(b.series, name))
 
 
-def test_a_replay_without_sigmas_scores_the_same(shipped):
+def test_a_replay_without_sigmas_scores_the_same(shipped, tmp_path):
     """``keep_sigmas=False`` (the command without --plots) drops only the sigmas."""
     a = shipped['known']
     b = replay(SHIPPED, settings('known'), keep_sigmas=False)
@@ -129,6 +129,10 @@ def test_a_replay_without_sigmas_scores_the_same(shipped):
             == {k: v for k, v in score(b).items() if k not in wall})
     # a selection of rows keeps the sigmas absent
     assert b.series.select(np.arange(10)).variance is None
+    from tethered_ukf.plots import replay_figures
+    with pytest.raises(ValueError, match='keep_sigmas=True'):
+        replay_figures(b, tmp_path / 'figures')
+    assert not (tmp_path / 'figures').exists()
 
 
 @pytest.mark.parametrize('mode', ['known', 'unknown'])

@@ -424,7 +424,8 @@ def replay_figures(result: ReplayResult, out_dir: str | os.PathLike,
     Parameters
     ----------
     result
-        A replay with estimates (truth optional).
+        A replay with estimates (truth optional), made with its sigmas (the default
+        ``keep_sigmas=True``): the figures draw ±3σ bands.
     out_dir
         Directory for the PNG files (created).
     integrity
@@ -437,7 +438,15 @@ def replay_figures(result: ReplayResult, out_dir: str | os.PathLike,
         ``replay_estimates.png``, ``replay_nis.png``, then the experiment figures
         (:func:`experiment_figures`: Figs. 3 and 4 only when the bag has truth).
 
+    Raises
+    ------
+    ValueError
+        The replay kept no sigmas (``keep_sigmas=False``).
+
     """
+    if result.series is not None and result.series.variance is None:
+        raise ValueError('this replay kept no sigmas for the ±3σ bands: replay it with '
+                         'keep_sigmas=True (tethered-ukf replay --plots does)')
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if result.series is None:
