@@ -374,10 +374,11 @@ def test_reset_service_reinitialises_from_the_next_measurements(live, flight):
     live.spin_until(lambda: len(live.received['tether']) >= before + 40, 60.0)
     assert live.node.est.initialised
     # The first estimate after the reset is a fresh initialisation: wide again, q3 as
-    # uncertain as one altimeter sample makes it (0.1 m noise: 0.105 m measured), over
+    # uncertain as the start window's altimeter samples make it (0.1 m noise: 0.090 m
+    # measured; 0.105 m, one sample's, before the start ran through its window), over
     # twice the settled filter's before the reset (0.039 m measured).
     restarted, settled = live.received['tether'][before], live.received['tether'][before - 1]
-    assert restarted.effort[2] == pytest.approx(0.105, rel=0.1)
+    assert restarted.effort[2] == pytest.approx(0.090, rel=0.1)
     assert restarted.effort[2] > 2.0 * settled.effort[2]
     # One estimate per tick; run alone, this test's ticks start 1 s after the last ones the
     # node saw: a forward time jump too (confirmed on its third sample), after which the

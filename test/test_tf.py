@@ -177,5 +177,6 @@ def test_replay_outputs_the_pose_covariance_and_the_tether_sigmas(runs):
         np.testing.assert_array_equal([p.pose.pose.position.x, p.pose.pose.position.y,
                                        p.pose.pose.position.z], o.position_m)
         np.testing.assert_array_equal([s.vector.x, s.vector.y, s.vector.z], j.effort)
-    # sigma(q3) shrinks from its initial 0.5 m as the altimeter is fused
-    assert sigma[-1].vector.z < 0.1 < sigma[0].vector.z
+    # sigma(q3) shrinks as the altimeter is fused: 0.09 m at the first estimate (the start
+    # window's samples), 0.04 m after 8 s
+    assert sigma[-1].vector.z < 0.06 < sigma[0].vector.z

@@ -564,6 +564,10 @@ def cold_start(settings: Any, window: Sequence[ImuSample], recent: Mapping[str, 
         C = quat.rotation_matrix(accel.turns[:, 0])     # first sample's axes -> last's
         mean, spread = C.T @ mean, C.T @ spread @ C
         field = None if field is None else C.T @ field
+        # the messages' own covariances, in the last sample's axes, turned alike
+        noise = replace(noise, **{name: C.T @ value @ C for name, value in (
+            ('accel_cov_m2_s4', noise.accel_cov_m2_s4), ('field_cov_T2', noise.field_cov_T2))
+            if value is not None})
     first = FirstSamples(mean, accel.count, enc.q1_rad, enc.q2_rad, field,
                          None if alt is None else alt.range_m,
                          np.asarray(platform_velocity_enu_m_s, dtype=float), platform_quat,

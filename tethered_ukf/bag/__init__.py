@@ -61,6 +61,10 @@ _LAZY = {'BagReader': 'reader', 'ReadProblems': 'reader', 'BagWriter': 'writer',
          'QOS_PROFILES': 'writer', 'TYPESTORE': 'messages'}
 
 
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
         return getattr(import_module(f'.{_LAZY[name]}', __name__), name)

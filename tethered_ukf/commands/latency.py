@@ -58,7 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='directory for the node logs (default out/latency)')
     parser.add_argument('--starts', type=int, default=0, metavar='N',
                         help='instead: start the node N times beside the looping bag and '
-                             'time its start to its first estimate')
+                             'time its start to its first estimate (--duration is unused)')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
 
 
@@ -220,29 +220,34 @@ def _time_starts(args: argparse.Namespace, procs: ProcessSet, executor: Any,
         first_s = (received[0][0] - t0_ns) * 1e-9
         procs.stop([name])
         active = _ACTIVE.search(procs.log_tail(name, 200))
+        # None when the log's format hides the line's stamp (RCUTILS_CONSOLE_OUTPUT_FORMAT)
         starts.append({'first_estimate_s': first_s,
                        'active_s': float(active.group(1)) - t0_ns * 1e-9 if active
-                       else float('nan')})
+                       else None})
         if not args.json:
-            print(f'start {k + 1}: active after {starts[-1]["active_s"]:.2f} s, first '
-                  f'estimate after {first_s:.2f} s (load average {os.getloadavg()[0]:.1f})',
-                  flush=True)
+            when = starts[-1]['active_s']
+            said = f'active after {when:.2f} s, ' if when is not None else ''
+            print(f'start {k + 1}: {said}first estimate after {first_s:.2f} s (load average '
+                  f'{os.getloadavg()[0]:.1f})', flush=True)
     procs.stop(['bag_player'])
     return starts
 
 
 def _print_starts(starts: list[dict[str, float]], as_json: bool) -> int:
-    first = np.array([s['first_estimate_s'] for s in starts])
-    active = np.array([s['active_s'] for s in starts])
-    result = {'starts': starts,
-              'first_estimate_s': {'median': float(np.median(first)),
-                                   'min': float(first.min()), 'max': float(first.max())},
-              'active_s': {'median': float(np.median(active)), 'min': float(active.min()),
-                           'max': float(active.max())}}
+    def spread(values: list[float]) -> dict[str, float] | None:
+        if not values:
+            return None
+        a = np.array(values)
+        return {'median': float(np.median(a)), 'min': float(a.min()), 'max': float(a.max())}
+
+    first = spread([s['first_estimate_s'] for s in starts])
+    active = spread([s['active_s'] for s in starts if s['active_s'] is not None])
+    result = {'starts': starts, 'first_estimate_s': first, 'active_s': active}
     if as_json:
         print(json.dumps(result, indent=2))
-    else:
-        print(f'{len(starts)} starts: active after median {np.median(active):.2f} s '
-              f'({active.min():.2f}-{active.max():.2f}); first estimate after median '
-              f'{np.median(first):.2f} s ({first.min():.2f}-{first.max():.2f})')
+        return 0
+    said = ('active after median {median:.2f} s ({min:.2f}-{max:.2f}); '.format(**active)
+            if active else '')
+    print(f'{len(starts)} starts: {said}first estimate after median {first["median"]:.2f} s '
+          f'({first["min"]:.2f}-{first["max"]:.2f})')
     return 0
