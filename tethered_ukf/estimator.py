@@ -602,7 +602,8 @@ class Estimator:
         v_platform, q_platform, known = self._platform(imu.stamp_s)
         recent, latest_platform = self._recent, self._platform_sample
         # the first state at the window's first sample, of the samples nearest to it: each
-        # within a period of its sensor (else of the window's latest, as without the run)
+        # within 2.5 of its sensor's periods (start_window.PERIOD_MARGIN; else of the
+        # window's latest samples, as without the run)
         nearest = self._window.first_samples(needed) if given is None else {}
         replay = given is None and s.replay_window and len(window) > 1 and all(
             x in nearest for x in needed)
