@@ -23,6 +23,7 @@
     inputs:
       use_message_covariance: false  # noise from the messages' covariances when valid
     autostart: true                # lifecycle: configure and activate at start
+    executor: events               # rclpy's EventsExecutor (single: SingleThreadedExecutor)
     publish_tf: true               # live TF (tf2_ros): anchor -> base_link, platform -> anchor
     publish_sensor_tf: true        # static base_link -> sensor frames (false with a URDF)
     topics:

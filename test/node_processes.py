@@ -3,6 +3,8 @@
 import signal
 import subprocess
 import sys
+import threading
+import time
 
 import pytest
 
@@ -53,3 +55,56 @@ def wait(process, timeout_s):
         pytest.fail(f'{process.args[2]} did not finish:\n{err}')
     assert process.returncode == 0, err
     return err
+
+
+class TopicCounter:
+    """
+    Count the messages on one topic from now on, in this process.
+
+    Its own context, spun in a thread, so that a test can wait for a node to have
+    published them all. Use as a context manager; :meth:`wait_for` waits on the count,
+    never on the clock.
+    """
+
+    def __init__(self, topic, msgtype, qos=None):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from tethered_ukf.nodes.common import message_class
+        self.count = 0
+        self._context = rclpy.Context()
+        rclpy.init(context=self._context)
+        self._node = rclpy.create_node('topic_counter', context=self._context)
+        self._node.create_subscription(
+            message_class(msgtype), topic, self._on_message,
+            qos or QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self._node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _on_message(self, data):
+        self.count += 1
+
+    def _spin(self):
+        while not self._stop.is_set():
+            self._executor.spin_once(timeout_sec=0.05)
+
+    def wait_for(self, n, timeout_s):
+        """Wait until ``n`` messages have come (``timeout_s`` at most); return the count."""
+        deadline = time.monotonic() + timeout_s
+        while self.count < n and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return self.count
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        import rclpy
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self._executor.shutdown()
+        self._node.destroy_node()
+        rclpy.shutdown(context=self._context)

@@ -1,7 +1,9 @@
 """estimator_node in-process: the node and a driver in one executor, over real Fast DDS."""
 
 from collections import deque
+import dataclasses
 import math
+import time
 
 import numpy as np
 import pytest
@@ -17,7 +19,7 @@ from tethered_ukf.config import ConfigError, default_config_path, ESTIMATOR_PARA
     load_parameters
 from tethered_ukf.conversions import sample_from_record
 from tethered_ukf.estimator import Estimator, EstimatorSettings
-from tethered_ukf.nodes.common import message_class, sensor_qos
+from tethered_ukf.nodes.common import make_executor, message_class, sensor_qos
 from tethered_ukf.nodes.estimator_node import EstimatorNode
 from tethered_ukf.replay import replay
 from tethered_ukf.scheduling import feed
@@ -113,7 +115,8 @@ class Harness:
         self.node = EstimatorNode(context=self.context, parameter_overrides=[
             Parameter('use_sim_time', value=True), *overrides])
         self.driver = rclpy.create_node('driver', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        # the executor the node spins on when run (its executor parameter)
+        self.executor = make_executor(self.node.values['executor'], context=self.context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.driver)
         self.pubs = {t: self.driver.create_publisher(
@@ -420,6 +423,40 @@ def test_set_state_service_takes_a_state_or_refuses_it_with_the_reason(live):
 
 
 @pytest.mark.ros
+def test_a_start_s_window_run_is_not_taken_for_steps_without_margin(flight):
+    # The tick that starts the filter runs its window's 49 steps (initial.replay_window):
+    # on a loaded machine 0.1 s and more, once. The margin is that of the steady ticks.
+    harness = Harness()
+    try:
+        harness.play(flight['ticks'][:100])
+        assert harness.spin_until(
+            lambda: len(harness.received['tether']) >= 100 - MISSING, 60.0)
+        node, estimate = harness.node, harness.node.est.last_estimate
+
+        def window(*steps):
+            count = len(harness.received['diagnostics'])
+            node._on_diagnostics()                  # a new window
+            for step_s, started in steps:
+                node._publish(dataclasses.replace(estimate, step_time_s=step_s),
+                              time.monotonic(), started)
+            node._on_diagnostics()
+            assert harness.spin_until(
+                lambda: len(harness.received['diagnostics']) >= count + 2, 10.0)
+            # the second of the two (the node's own timer may have sent more since)
+            status = next(s for s in harness.received['diagnostics'][count + 1].status
+                          if s.name.endswith(': filter'))
+            return status.message, {v.key: v.value for v in status.values}
+
+        message, values = window((0.2, True), *[(0.001, False)] * 20)
+        assert 'margin' not in message and values['step time max [ms]'] == '200.000'
+        assert values['step time mean [ms]'] == '1.000'
+        message, values = window((0.2, False), *[(0.001, False)] * 20)
+        assert 'mean step time 10.48 ms leaves no margin' in message, message
+    finally:
+        harness.close()
+
+
+@pytest.mark.ros
 def test_lifecycle_without_autostart_waits_for_configure_and_activate(flight):
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
@@ -477,6 +514,37 @@ def test_estimates_carry_their_imu_stamp_exactly_even_in_unix_time(flight):
 
 
 @pytest.mark.ros
+def test_on_the_single_threaded_executor_too_the_node_is_the_replay(flight):
+    # executor: single, the fallback where rclpy has no EventsExecutor (the default here)
+    harness = Harness(overrides=[Parameter('executor', value='single')])
+    try:
+        assert isinstance(harness.executor, SingleThreadedExecutor)
+        harness.play(flight['ticks'][:200])
+        assert harness.spin_until(
+            lambda: len(harness.received['tether']) >= 200 - MISSING, 60.0)
+        got = np.array([m.position for m in harness.received['tether']])
+        offline, _ = tethers(flight['replay'].estimates[:len(got)])
+        assert len(got) == 200 - MISSING and np.array_equal(got, offline)
+    finally:
+        harness.close()
+
+
+def test_make_executor_gives_the_kind_asked_for_and_refuses_others():
+    from rclpy.experimental import EventsExecutor
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        events = make_executor('events', context=context)
+        assert type(events) is type(EventsExecutor(context=context))
+        assert not isinstance(events, SingleThreadedExecutor)
+        assert isinstance(make_executor('single', context=context), SingleThreadedExecutor)
+        with pytest.raises(ValueError, match="executor 'threads': expected one of events"):
+            make_executor('threads', context=context)
+    finally:
+        rclpy.shutdown(context=context)
+
+
+@pytest.mark.ros
 def test_stamps_from_another_clock_are_estimated_and_reported(flight):
     # Sensor stamps of 1000 s into a node on the system clock (no use_sim_time): the
     # estimates still flow, and the diagnostics say why the ages look wrong.
@@ -521,7 +589,8 @@ def test_parameter_files_load_and_bad_ones_are_refused_with_the_reason(tmp_path)
         finally:
             rclpy.shutdown(context=context)
     for text, message in (('noise:\n      encoder_rms_deg: 50.0', 'noise.encoder_rms_deg'),
-                          ('rate_hz: 100', 'decimal point')):
+                          ('rate_hz: 100', 'decimal point'),
+                          ('executor: threads', 'executor')):
         bad = tmp_path / 'bad.yaml'
         bad.write_text(f'estimator_node:\n  ros__parameters:\n    {text}\n')
         context = rclpy.Context()

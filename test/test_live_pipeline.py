@@ -22,7 +22,7 @@ import subprocess
 import sys
 import time
 
-from node_processes import stop, wait
+from node_processes import stop, TopicCounter, wait
 import numpy as np
 import pytest
 
@@ -68,11 +68,16 @@ def test_sim_node_estimator_node_and_recorder_track_the_truth_at_100_hz(tmp_path
                          '/sim/truth/odom', '/sim/truth/tether', '/sim/truth/biases',
                          '/imu/data', '--discovery-timeout', '60', '--ros-args', '-p',
                          'use_sim_time:=true')
-    sim = processes('sim_node', '--ros-args', '-p', f'scenario:={scenario}',
-                    '-p', 'real_time_factor:=2.0', '-p', 'wait_for_subscribers:=2')
-    sim_err = wait(sim, 120.0)
-    assert 'done: 10 s simulated' in sim_err
-    time.sleep(1.0)
+    # In real time: with a busy process per core beside it the node has the CPU for 1x
+    # (README "Speed"), not always for 2x, and a backlog beyond its queues loses samples.
+    with TopicCounter('/tethered_ukf/tether', bag.JOINT_STATE) as published:
+        sim = processes('sim_node', '--ros-args', '-p', f'scenario:={scenario}',
+                        '-p', 'real_time_factor:=1.0', '-p', 'wait_for_subscribers:=2')
+        sim_err = wait(sim, 120.0)
+        assert 'done: 10 s simulated' in sim_err
+        # a node that fell behind catches up: wait for its last estimate, not for a time
+        published.wait_for(995 - WINDOW, 60.0)
+    time.sleep(0.5)
     started = time.monotonic()
     node_err = stop(node)
     stop(recorder)
@@ -100,7 +105,7 @@ def test_sim_node_estimator_node_and_recorder_track_the_truth_at_100_hz(tmp_path
     assert busy and all(d['BLAS threads'] == '1' for d in busy)
     assert all(abs(float(d['output rate [Hz]']) - 100.0) < 1.0 for d in busy[:-1])
     # OK throughout, but WARN 'initialising' over the first 3 s of estimates; on a loaded
-    # machine the 2x real-time inputs may also come late for a moment, and the node says so
+    # machine the inputs may also come late for a moment, and the node says so
     # (stale inputs, stamps ahead of its clock, its /clock read late): allowed, but only
     # that (the estimates themselves are checked exactly above).
 
@@ -133,9 +138,12 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(
     # altimeter 40 ms after its stamp): the player publishes it that late.
     source = SHIPPED if which == 'shipped' else request.getfixturevalue('realistic_timing')
     seconds = 15.0
-    # A lag of 0.2 s of bag time (0.1 s of wall time at --rate 2): a loaded machine may
-    # deliver a message tens of ms late, and within the lag lateness changes nothing.
+    # A lag of 0.2 s: a loaded machine may deliver a message tens of ms late, and within
+    # the lag lateness changes nothing.
     lag = 0.2
+    expected = int(seconds * 100) - round(lag * 100) - WINDOW
+    # before the player starts, so as not to take the node's CPU while it plays
+    offline = replay(source, EstimatorSettings.load(overrides={'timing.fusion_lag_s': lag}))
     node = estimator(processes, '-p', f'timing.fusion_lag_s:={lag}')
     recorder = processes('recorder', '--out', str(tmp_path / 'live'), '--topics', *OUTPUTS,
                          '--discovery-timeout', '60', '--ros-args', '-p', 'use_sim_time:=true')
@@ -144,12 +152,14 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(
     while not (tmp_path / 'live').exists() and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(1.0)
-    player = processes('bag_player', str(source), '--clock', '--rate', '2', '--duration',
-                       str(seconds), '--topics', *INPUTS, '--wait-for', *INPUTS, '/clock',
-                       '--delay', '1.0')
-    offline = replay(source, EstimatorSettings.load(overrides={'timing.fusion_lag_s': lag}))
-    wait(player, 120.0)
-    time.sleep(1.0)
+    # In real time, as the sim_node test above says why.
+    with TopicCounter('/tethered_ukf/tether', bag.JOINT_STATE) as published:
+        player = processes('bag_player', str(source), '--clock', '--duration', str(seconds),
+                           '--topics', *INPUTS, '--wait-for', *INPUTS, '/clock',
+                           '--delay', '1.0')
+        wait(player, 120.0)
+        published.wait_for(expected, 60.0)
+    time.sleep(0.5)
     node_err = stop(node)
     stop(recorder)
     with bag.BagReader(tmp_path / 'live') as reader:
@@ -158,7 +168,6 @@ def test_bag_player_into_estimator_node_equals_the_offline_replay(
     diff['node'] = node_err.splitlines()[-1:]
     # The filter starts at its 50th IMU sample (0.49 s), when every sensor has sampled, with
     # realistic timing too (its first magnetometer sample 3 ms after the first IMU one).
-    expected = int(seconds * 100) - round(lag * 100) - WINDOW
     assert diff['common'] == len(live.stamp_s) == expected, diff
     for key, limit in TOLERANCE.items():
         assert diff[key] <= limit, diff

@@ -452,6 +452,10 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'estimator_node is a lifecycle node: configure and activate it at start (false: it '
        'waits, unconfigured, for ros2 lifecycle set ... configure, then activate)',
        read_only=True),
+    _p('executor', 'events',
+       "estimator_node's rclpy executor: events (rclpy's EventsExecutor, a quarter less CPU "
+       'on this input load; the SingleThreadedExecutor where rclpy lacks it) or single '
+       '(the SingleThreadedExecutor)', choices=('events', 'single'), read_only=True),
     _p('publish_tf', True,
        'Broadcast TF live (when tf2_ros is installed): frames.anchor -> frames.base_link '
        "at every estimate, the platform odometry's child frame -> frames.anchor at every "

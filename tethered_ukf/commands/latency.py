@@ -10,7 +10,11 @@ sample when it was taken), into ``estimator_node`` on the system clock, and subs
 * the latency from the sensor stamp to the reception of the estimate by this subscriber
   (median, p99, max): what a controller sees, DDS delivery included;
 * the node's own figures from its log: latency from stamp to publication and from the
-  arrival of the IMU message to publication (median, p99), and the step time.
+  arrival of the IMU message to publication (median, p99), and the step time;
+* the node's CPU, in per cent of one core, from its first estimate plus 3 s (the kernel
+  loaded, the start's window run) to the end of the bag (Linux: ``/proc/PID/stat``).
+
+``--executor`` chooses the node's executor (its ``executor`` parameter) to compare them.
 
 With ``--starts N`` it measures the node's start instead: the bag plays on a loop, and
 ``estimator_node`` is started ``N`` times beside it; each time it prints the seconds from
@@ -38,7 +42,7 @@ import numpy as np
 from .demo import SHIPPED_BAG
 from .processes import node_environment, ProcessSet
 from ..cli import CommandError
-from ..config import default_config_path
+from ..config import default_config_path, ESTIMATOR_PARAMS, load_parameters
 
 __all__ = ['add_arguments', 'run']
 
@@ -59,7 +63,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--starts', type=int, default=0, metavar='N',
                         help='instead: start the node N times beside the looping bag and '
                              'time its start to its first estimate (--duration is unused)')
+    parser.add_argument('--executor', choices=('events', 'single'), default=None,
+                        help="the node's executor (default: its parameter file's, events)")
     parser.add_argument('--json', action='store_true', help='print one JSON object')
+
+
+def _cpu_s(pid: int) -> float | None:
+    """CPU seconds (user + system) process ``pid`` has used; None without ``/proc``."""
+    try:
+        # after the parenthesised command name, which may hold spaces: fields 14 and 15
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def _percentiles(ms: np.ndarray) -> dict[str, float]:
@@ -116,7 +132,9 @@ def run(args: argparse.Namespace) -> int:
         with ProcessSet(args.out, env) as procs:
             procs.start('estimator_node', [
                 python, '-m', 'tethered_ukf.nodes.estimator_node', '--ros-args',
-                '--params-file', str(default_config_path('estimator.yaml'))])
+                '--params-file', str(default_config_path('estimator.yaml'))]
+                + (['-p', f'executor:={args.executor}'] if args.executor else []))
+            node_pid = procs.procs['estimator_node'].pid
             # Discovery of a new participant can take seconds: play once this probe hears
             # the node, or its first estimates are missed.
             deadline = time.monotonic() + 60.0
@@ -133,11 +151,18 @@ def run(args: argparse.Namespace) -> int:
                 print(f'playing {args.duration:g} s of {args.bag} in real time, restamped, '
                       f'into estimator_node (ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]})', flush=True)
             deadline = time.monotonic() + args.duration + 60.0
+            first_s: float | None = None
+            cpu: list[tuple[float, float | None]] = []
             while procs.procs['bag_player'].poll() is None and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.05)
                 if procs.procs['estimator_node'].poll() is not None:
                     raise CommandError('estimator_node stopped:\n'
                                        + procs.log_tail('estimator_node'))
+                if first_s is None and received:
+                    first_s = time.monotonic()
+                if not cpu and first_s is not None and time.monotonic() > first_s + 3.0:
+                    cpu.append((time.monotonic(), _cpu_s(node_pid)))
+            cpu.append((time.monotonic(), _cpu_s(node_pid)))
             end = time.monotonic() + 1.0
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
@@ -163,7 +188,13 @@ def run(args: argparse.Namespace) -> int:
         'rate_hz': (len(recv) - 1) / span_data,
         'rate_wall_hz': (len(recv) - 1) / span_wall,
         'latency_stamp_to_reception_ms': _percentiles(latency_ms),
+        'executor': args.executor or load_parameters(
+            ESTIMATOR_PARAMS, default_config_path('estimator.yaml'))['executor'],
+        'node_cpu_percent': None,
     }
+    if len(cpu) == 2 and cpu[0][1] is not None and cpu[1][1] is not None \
+            and cpu[1][0] - cpu[0][0] > 1.0:
+        result['node_cpu_percent'] = 100.0 * (cpu[1][1] - cpu[0][1]) / (cpu[1][0] - cpu[0][0])
     match = _SUMMARY.search(log)
     if match:
         v = [float(x) for x in match.groups()]
@@ -186,6 +217,9 @@ def run(args: argparse.Namespace) -> int:
               f'publication median {n["latency_arrival_to_publication_ms"]["median"]:.2f} ms, '
               f'p99 {n["latency_arrival_to_publication_ms"]["p99"]:.2f} ms; step mean '
               f'{n["step_ms"]["mean"]:.2f} ms, p99 {n["step_ms"]["p99"]:.2f} ms')
+    if result['node_cpu_percent'] is not None:
+        print(f'node CPU ({result["executor"]} executor): {result["node_cpu_percent"]:.1f} % '
+              'of one core, from 3 s after its first estimate to the end of the bag')
     return 0
 
 

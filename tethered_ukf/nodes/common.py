@@ -30,9 +30,12 @@ from rclpy.signals import SignalHandlerOptions
 from tethered_ukf.bag import BagError
 from tethered_ukf.config import ConfigError, default_config_path, ParamSpec
 
-__all__ = ['RELIABLE_QOS', 'ROS_ARGUMENTS', 'StopSignals', 'descriptor', 'message_class',
-           'node_arguments', 'node_parser', 'parameter_summary', 'ros_usage', 'run_program',
-           'sensor_qos']
+__all__ = ['EXECUTORS', 'RELIABLE_QOS', 'ROS_ARGUMENTS', 'StopSignals', 'descriptor',
+           'make_executor', 'message_class', 'node_arguments', 'node_parser',
+           'parameter_summary', 'ros_usage', 'run_program', 'sensor_qos']
+
+#: The executors a node can spin on (the estimator's ``executor`` parameter).
+EXECUTORS = ('events', 'single')
 
 #: The ``--help`` epilog of a node without parameters of its own.
 ROS_ARGUMENTS = ('ROS arguments go after --ros-args, e.g. --ros-args -p use_sim_time:=true '
@@ -293,7 +296,40 @@ class StopSignals:
             executor.spin_once(timeout_sec=poll_s)
 
 
-def spin_node(stop: StopSignals, node: Any) -> int:
+def make_executor(kind: str = 'single', context: Any = None,
+                  logger: Any = None) -> Executor:
+    """
+    Return a new executor of ``kind`` (one of :data:`EXECUTORS`).
+
+    ``events`` is rclpy's EventsExecutor (``rclpy.experimental``): the middleware's events
+    queue the callbacks, so no wait set is rebuilt in Python for each message. On the
+    estimator's input load (about 320 messages and 500 publications a second) it takes a
+    quarter less CPU than the SingleThreadedExecutor (README "Speed"). Its timers follow the
+    node clock's jumps differently; the estimator's only timer (its diagnostics) runs on the
+    steady clock. Where rclpy has no EventsExecutor, ``events`` falls back to ``single``
+    with a warning on ``logger``.
+
+    Raises
+    ------
+    ValueError
+        ``kind`` is not one of :data:`EXECUTORS`.
+
+    """
+    if kind not in EXECUTORS:
+        raise ValueError(f'executor {kind!r}: expected one of {", ".join(EXECUTORS)}')
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError as exc:
+            if logger is not None:
+                logger.warning(f'executor events: rclpy has no EventsExecutor ({exc}); '
+                               'spinning on the SingleThreadedExecutor')
+        else:
+            return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def spin_node(stop: StopSignals, node: Any, kind: str = 'single') -> int:
     """
     Spin ``node`` on an executor of its own until a stop; then log its summary, destroy it.
 
@@ -303,6 +339,8 @@ def spin_node(stop: StopSignals, node: Any) -> int:
         The program's stop request (:func:`run_program` passes it to its body).
     node
         The node; it has a ``log_summary()``.
+    kind
+        Which executor (:func:`make_executor`).
 
     Returns
     -------
@@ -310,7 +348,7 @@ def spin_node(stop: StopSignals, node: Any) -> int:
         0, the exit status.
 
     """
-    executor = SingleThreadedExecutor()
+    executor = make_executor(kind, logger=node.get_logger())
     executor.add_node(node)
     try:
         stop.spin(executor)

@@ -122,6 +122,9 @@ class _Window:
     first_stamp_s: float | None = None
     last_stamp_s: float | None = None
     step_s: list[float] = field(default_factory=list)
+    #: the ticks that ran a start's window (initial.replay_window): a one-off, outside the
+    #: mean that says whether the steps leave a margin in the period
+    start_step_s: list[float] = field(default_factory=list)
     latency_stamp_s: list[float] = field(default_factory=list)
     latency_wall_s: list[float] = field(default_factory=list)
     nis: dict[str, list[float]] = field(default_factory=dict)
@@ -456,6 +459,7 @@ class EstimatorNode(LifecycleNode):
         stats.last_stamp_s = sample.stamp_s
         received = time.monotonic()
         accepted = self.est.accepted[sensor]
+        window_steps = self.est.counts['start_window_steps']
         estimate = feed(self.est, sensor, sample)
         if self.est.accepted[sensor] != accepted:
             stats.last_accepted_wall_s = received
@@ -469,7 +473,8 @@ class EstimatorNode(LifecycleNode):
                                                                        False)])
         self._log_events()
         if estimate is not None:
-            self._publish(estimate, received)
+            self._publish(estimate, received,
+                          self.est.counts['start_window_steps'] != window_steps)
 
     def _on_lost(self, sensor: str, info: Any) -> None:
         self.inputs[sensor].lost += int(getattr(info, 'total_count_change', 1))
@@ -481,7 +486,7 @@ class EstimatorNode(LifecycleNode):
             self.imu_gaps += max(missing, 0)
         self._last_imu_stamp = stamp_s
 
-    def _publish(self, estimate: Estimate, received_s: float) -> None:
+    def _publish(self, estimate: Estimate, received_s: float, started: bool) -> None:
         # The messages carry the IMU message's exact integer stamp (Estimate.stamp_ns).
         # as CDR bytes: those of bag.serialize(estimate_messages(...)), without the messages
         for key, data in estimate_cdr(estimate, self.frames).items():
@@ -503,7 +508,7 @@ class EstimatorNode(LifecycleNode):
         self._last_stamp_s = estimate.stamp_s
         for name, value in (('step_s', estimate.step_time_s), ('latency_stamp_s', latency_stamp),
                             ('latency_wall_s', latency_wall)):
-            getattr(w, name).append(value)
+            getattr(w, 'start_step_s' if started and name == 'step_s' else name).append(value)
             self._run[name].append(value)
         for sensor, value in estimate.nis.items():
             w.nis.setdefault(sensor, []).append(value)
@@ -643,7 +648,7 @@ class EstimatorNode(LifecycleNode):
             ('output rate [Hz]', f'{data_rate:.1f}'),
             ('output rate, wall clock [Hz]', f'{w.estimates / span:.1f}'),
             ('step time mean [ms]', _ms(mean_step)),
-            ('step time max [ms]', _ms(max(w.step_s, default=math.nan))),
+            ('step time max [ms]', _ms(max(w.step_s + w.start_step_s, default=math.nan))),
             ('latency from stamp, median [ms]', _ms(_median(w.latency_stamp_s))),
             ('latency from stamp, p99 [ms]', f'{_percentile_ms(w.latency_stamp_s, 99):.2f}'),
             ('latency from arrival, median [ms]', _ms(_median(w.latency_wall_s))),
@@ -797,7 +802,8 @@ def main(args: list[str] | None = None) -> int:
 
 
 def _run(stop: StopSignals) -> int:
-    return spin_node(stop, EstimatorNode())
+    node = EstimatorNode()
+    return spin_node(stop, node, node.values['executor'])
 
 
 if __name__ == '__main__':

@@ -1,0 +1,32 @@
+"""
+``tethered-ukf latency``: the live node measured beside a real-time bag.
+
+Its figures are printed, never asserted against a speed: here only that they are measured
+and consistent.
+"""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_latency_reports_rate_latency_and_the_node_s_cpu(tmp_path, executor):
+    done = subprocess.run([sys.executable, '-m', 'tethered_ukf', 'latency', '--duration', '6',
+                           '--executor', executor, '--out', str(tmp_path), '--json'],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    # every estimate published reached the probe, one per IMU sample in data time
+    assert result['estimates'] == result['published'] > 400
+    assert result['rate_hz'] == pytest.approx(100.0, abs=0.5)
+    assert result['executor'] == executor
+    # the node spent CPU estimating, a Python thread's (and the middleware's threads')
+    assert 0.0 < result['node_cpu_percent'] < 150.0
+    assert result['node']['step_ms']['mean'] > 0.0
+    assert result['latency_stamp_to_reception_ms']['median'] > 0.0
+    assert (tmp_path / 'estimator_node.log').is_file()
