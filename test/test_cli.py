@@ -173,3 +173,10 @@ def test_replay_text_explains_the_table_and_the_nees(tmp_path, capsys):
                                   'the error); above: overconfident')
     assert TABLE_LEGEND in lines
     assert np.isfinite(float(lines[nees].split('mean ')[1].split(',')[0]))
+
+
+@pytest.mark.parametrize('module', ['tethered_ukf', 'tethered_ukf.cli'])
+def test_both_module_entry_points_run_the_command_line(module):
+    done = subprocess.run([sys.executable, '-m', module, 'parameters', '--help'],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and done.stdout.startswith('usage: tethered-ukf parameters')

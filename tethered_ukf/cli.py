@@ -115,3 +115,8 @@ def main(argv: list[str] | None = None) -> int:
         # The reader of our output went away (``... | head``): not an error of ours.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+
+
+if __name__ == '__main__':
+    # ``python -m tethered_ukf.cli`` is ``python -m tethered_ukf`` (it did nothing before)
+    sys.exit(main())
