@@ -202,3 +202,76 @@ def test_another_shape_is_declined(kernel):
     x[model.Q.start] = 1.0
     assert kernel.published_covariances(x, np.eye(model.NX), D_M, 0.0) is None
     assert kernel.declined == declined + 2
+
+
+def _numpy_step(tethered, x, accel, gyro, gyro_prev, vp, dt):
+    """Return the output predictor's numpy step: f_mean, then the renormalisation."""
+    from tethered_ukf.estimator import _normalise_attitude
+    u = model.ProcessInput.trusted(accel_m_s2=accel, gyro_rad_s=gyro, gyro_prev_rad_s=gyro_prev,
+                                   dt_s=dt, platform_velocity_enu_m_s=vp,
+                                   platform_quat=quat.IDENTITY)
+    out = tethered.f_mean(x, u)
+    _normalise_attitude(out)
+    return out
+
+
+def test_the_compiled_output_step_is_f_mean_renormalised(kernel, settings):
+    tethered = model.TetheredHelicopterModel(settings.model)
+    rng = np.random.default_rng(21)
+    worst = 0.0
+    for i in range(300):
+        x, _ = random_state(rng, settings)
+        x[model.Q] *= rng.uniform(0.9, 1.1)          # the chain's states are near unit
+        gyro = rng.normal(0.0, 0.5 if i % 3 else 0.0, 3)   # every third: no rotation at all
+        accel = np.array([0.0, 0.0, settings.model.gravity_m_s2]) + rng.normal(0.0, 2.0, 3)
+        gyro_prev = gyro + rng.normal(0.0, 0.02, 3)
+        vp = rng.normal(0.0, 1.0, 3) if i % 2 else np.zeros(3)
+        dt = rng.uniform(0.002, 0.05)
+        ref = _numpy_step(tethered, x, accel, gyro, gyro_prev, vp, dt)
+        served = kernel.served
+        new = kernel.propagate_mean(tethered.params, x, accel, gyro, gyro_prev, vp, dt)
+        assert new is not None and kernel.served == served + 1
+        # one row scale for the whole state: the biases are copied, the rest computed
+        scale = np.abs(ref).max()
+        worst = max(worst, float(np.abs(new - ref).max() / scale))
+        assert abs(float(np.linalg.norm(new[model.Q])) - 1.0) < 1e-15
+    assert worst <= 1e-12, worst
+
+
+def test_the_compiled_output_step_declines_to_numpy(kernel, settings):
+    tethered = model.TetheredHelicopterModel(settings.model)
+    x, _ = random_state(np.random.default_rng(22), settings)
+    z = np.zeros(3)
+    declined = kernel.declined
+    zero = x.copy()
+    zero[model.Q] = 0.0
+    # a zero quaternion: numpy's f_mean raises its own error
+    assert kernel.propagate_mean(tethered.params, zero, z, z, z, z, 0.01) is None
+    with pytest.raises(ValueError, match='zero attitude quaternion'):
+        _numpy_step(tethered, zero, z, z, z, z, 0.01)
+    # a non-finite step, another size, a view that is not contiguous
+    assert kernel.propagate_mean(tethered.params, x, np.full(3, np.inf), z, z, z, 0.01) is None
+    assert kernel.propagate_mean(tethered.params, x[:12].copy(), z, z, z, z, 0.01) is None
+    assert kernel.propagate_mean(tethered.params, x, np.zeros((3, 2))[:, 0], z, z, z,
+                                 0.01) is None
+    assert kernel.declined == declined + 4
+
+
+def test_the_estimators_output_chain_is_the_same_with_and_without_the_kernel(kernel, settings):
+    from tethered_ukf.estimator import Estimator
+    est = Estimator(settings)
+    assert est.kernel is kernel
+    rng = np.random.default_rng(23)
+    x, _ = random_state(rng, settings)
+    imus = [ImuSample(1.0 + 0.01 * k, np.array([0.1, -0.2, 9.8]) + rng.normal(0.0, 0.1, 3),
+                      rng.normal(0.0, 0.2, 3)) for k in range(6)]
+    est._platform_known = False
+    served = kernel.served
+    compiled = est._propagate_mean(x, imus[0], imus[1])
+    assert kernel.served == served + 1
+    est.kernel = None
+    try:
+        reference = est._propagate_mean(x, imus[0], imus[1])
+    finally:
+        est.kernel = kernel
+    assert np.abs(compiled - reference).max() <= 1e-12 * np.abs(reference).max()

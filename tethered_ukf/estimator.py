@@ -450,6 +450,14 @@ class Estimator:
         """One noise-free process step of the mean (the output predictor's)."""
         # the platform motion of the horizon's last step, without the mode bookkeeping
         v_platform, q_platform, _ = self._platform_inputs(bool(self._platform_known))
+        if self.kernel is not None:
+            # compiled (outputs_numba.propagate_mean: f_mean and the renormalisation below,
+            # to rounding); None while it is not loaded or when it declines
+            out = self.kernel.propagate_mean(self._model.params, x, imu.accel_m_s2,
+                                             imu.gyro_rad_s, previous.gyro_rad_s, v_platform,
+                                             imu.stamp_s - previous.stamp_s)
+            if out is not None:
+                return out
         # the samples were validated on arrival: no second validation on the hot path
         u = model.ProcessInput.trusted(accel_m_s2=imu.accel_m_s2, gyro_rad_s=imu.gyro_rad_s,
                                        gyro_prev_rad_s=previous.gyro_rad_s,

@@ -11,7 +11,10 @@ to the whole chain (additively, and for the attitude as a rotation on the left),
 output is the horizon's estimate propagated through the newest IMU data, to first order
 in the correction, and never drifts from it. The published covariances are those of the
 horizon (at most the lag older); the process noise over the lag (gyro 0.05 deg/s rms per
-sample, about 0.001 deg over 60 ms) is far below them.
+sample, about 0.001 deg over 60 ms) is far below them. The estimator's step of the chain
+(``Estimator._propagate_mean``) runs compiled when the kernel is loaded
+(:func:`tethered_ukf.outputs_numba.propagate_mean`, equal to rounding) and in floats
+(``TetheredHelicopterModel.f_mean``) otherwise.
 
 :func:`describe` turns a state and the horizon's square-root covariance into the
 published quantities: position, rotation and body velocity are nonlinear in the state,
@@ -426,24 +429,25 @@ class OutputPredictor:
     def clear(self) -> None:
         """Forget the chain (after a reset)."""
         self._stamps: list[float] = []
-        # the chain's columns in the corrections' frame, oldest first (a few: the lag), in
-        # a buffer that grows only when the lag holds more samples than it has room for
-        self._stored = np.empty((model.NX, 16))
+        # the chain's columns in the corrections' frame, oldest first (a few: the lag), one
+        # (19,) array each: dropping the oldest is a list deletion, not a copy of the rest
+        self._stored: list[np.ndarray] = []
         self._shift = np.zeros(model.NX)           # E; its attitude rows stay zero
         self._turn = (1.0, 0.0, 0.0, 0.0)          # G
         self._last_imu: ImuSample | None = None
 
     def _state(self, j: int) -> np.ndarray:
         """Return column ``j`` of the chain."""
-        x = self._stored[:, j] + self._shift
+        x = self._stored[j] + self._shift
         x[model.Q] = _unit(_product(self._turn, tuple(x[model.Q].tolist())))
         return x
 
-    def _store(self, j: int, x: np.ndarray) -> None:
-        column = self._stored[:, j]
-        np.subtract(x, self._shift, out=column)
+    def _store(self, x: np.ndarray) -> None:
+        """Append ``x`` to the chain, in the corrections' frame."""
+        column = x - self._shift
         w, qx, qy, qz = self._turn
         column[model.Q] = _product((w, -qx, -qy, -qz), tuple(x[model.Q].tolist()))
+        self._stored.append(column)
 
     def follow(self, x_horizon: np.ndarray, horizon_imu: ImuSample,
                pending: tuple[ImuSample, ...]) -> np.ndarray:
@@ -465,17 +469,16 @@ class OutputPredictor:
         old = 0
         while old < len(stamps) and stamps[old] < t_h:
             old += 1
-        stored = self._stored
         if old:
             del stamps[:old]
-            n = len(stamps)
-            stored[:, :n] = stored[:, old:old + n]
+            del self._stored[:old]
         if not stamps or stamps[0] != t_h:
             # No chain through the horizon (start, reset): build it from the horizon.
             stamps[:] = [t_h]
+            self._stored.clear()
             self._shift[:] = 0.0
             self._turn = (1.0, 0.0, 0.0, 0.0)
-            self._store(0, x_horizon)
+            self._store(x_horizon)
             self._last_imu = horizon_imu
         else:
             # the correction at the chain's first stamp: the error and the rotation that
@@ -490,14 +493,9 @@ class OutputPredictor:
         x = None
         for imu in pending:
             if imu.stamp_s > stamps[-1]:
-                n = len(stamps)
-                if n == stored.shape[1]:
-                    grown = np.empty((model.NX, 2 * n))
-                    grown[:, :n] = stored
-                    stored = self._stored = grown
-                x = self._propagate(self._state(n - 1) if x is None else x, self._last_imu,
-                                    imu)
-                self._store(n, x)
+                x = self._propagate(self._state(len(stamps) - 1) if x is None else x,
+                                    self._last_imu, imu)
+                self._store(x)
                 stamps.append(imu.stamp_s)
                 self._last_imu = imu
         return self._state(len(stamps) - 1) if x is None else x.copy()

@@ -17,6 +17,12 @@ the bit: the sums run in another order. The entry point has explicit argument ty
 ``cache=True``, and the status codes of :mod:`tethered_ukf.srukf_numba`: 0 is success, any
 other value means "let the numpy path do it", which raises its own error (a zero or
 non-finite quaternion) or returns its own non-finite covariances.
+
+The output predictor's step (:class:`tethered_ukf.outputs.OutputPredictor`, once per
+estimate) is here too: :func:`propagate_mean`, the process model of the SR-UKF's compiled
+time update (``srukf_numba._propagate``) on the one noise-free column of the mean, with
+its quaternion renormalised, which is ``TetheredHelicopterModel.f_mean`` and the
+estimator's renormalisation to rounding (``test/test_outputs_kernel.py``).
 """
 
 from __future__ import annotations
@@ -27,9 +33,9 @@ import numba
 from numba import float64, int64
 import numpy as np
 
-from .srukf_numba import _JIT, NON_FINITE, OK, ZERO_QUATERNION
+from .srukf_numba import _JIT, _propagate, NON_FINITE, OK, PRM_SIZE, ZERO_QUATERNION
 
-__all__ = ['published_covariances']
+__all__ = ['propagate_mean', 'published_covariances']
 
 _VEC = float64[::1]
 _MAT = float64[:, :]
@@ -170,3 +176,45 @@ def published_covariances(x, S, com_above_joint_m, gyro_noise_rms_rad_s, gamma, 
             if not (math.isfinite(pose[a, b]) and math.isfinite(twist[a, b])):
                 return pose, twist, int64(NON_FINITE)
     return pose, twist, int64(OK)
+
+
+#: Rows of a sigma point of the compiled time update: the state and the process noise.
+_CHI_ROWS = 34
+#: propagate_mean's status for inputs of other sizes (the loops index 19 states, 3 axes).
+WRONG_SHAPE = 5
+
+
+@numba.njit((_VEC, _VEC, _VEC, _VEC, _VEC, _VEC, float64), **_JIT)
+def propagate_mean(x, prm, accel, gyro, gyro_prev, vp, dt):
+    """
+    Return ``(x_next (19,), status)``: one noise-free process step of ``x`` (eqs. 33-46).
+
+    ``prm`` are srukf_numba's model parameters, ``accel`` and ``gyro`` the IMU sample's,
+    ``gyro_prev`` the previous sample's rate (the angular acceleration is their difference
+    over ``dt``, ProcessInput's rule), ``vp`` the platform velocity. The quaternion of the
+    result is scaled to unit norm, its sum in the order of the estimator's
+    ``_normalise_attitude``.
+    """
+    nx = x.shape[0]
+    if nx != 19 or prm.shape[0] != PRM_SIZE or accel.shape[0] != 3 or gyro.shape[0] != 3 \
+            or gyro_prev.shape[0] != 3 or vp.shape[0] != 3:
+        return np.empty(nx), int64(WRONG_SHAPE)
+    chi = np.zeros((_CHI_ROWS, 1))
+    for r in range(nx):
+        chi[r, 0] = x[r]
+    X = np.empty((nx, 1))
+    centre = np.empty(1, dtype=np.bool_)
+    wdot = (gyro - gyro_prev) / dt
+    out = np.empty(nx)
+    status = _propagate(chi, X, centre, prm, accel, gyro, wdot, vp, dt)
+    if status != OK:
+        return out, int64(status)
+    for r in range(nx):
+        out[r] = X[r, 0]
+    qw, qx, qy, qz = out[6], out[7], out[8], out[9]
+    n = math.sqrt((qw * qw + qy * qy) + (qx * qx + qz * qz))
+    if not (math.isfinite(n) and n > 0.0):
+        return out, int64(ZERO_QUATERNION)
+    for r in range(6, 10):
+        out[r] /= n
+    return out, int64(OK)

@@ -10,7 +10,8 @@ any step while it is not loaded yet, and any step whose compiled result says "fa
 non-finite ``f``, an impossible downdate, ...), which the numpy path then repeats and
 reports with its own error. The same kernel computes an estimate's published covariances
 (:meth:`Kernel.published_covariances`: the unscented transform of
-:mod:`tethered_ukf.outputs`), declined the same way. The compiled code
+:mod:`tethered_ukf.outputs`) and the output predictor's step of the mean
+(:meth:`Kernel.propagate_mean`), declined the same way. The compiled code
 (:mod:`tethered_ukf.srukf_numba`, :mod:`tethered_ukf.outputs_numba`) agrees with the numpy
 path to rounding (``test/test_srukf_kernel.py``: 1e-10 per step and on the shipped bag;
 ``test/test_outputs_kernel.py``: 1e-10 per transform), so which path ran is invisible in
@@ -253,6 +254,33 @@ class Kernel:
         ukf.innovation, ukf.Sy, ukf.y_predicted = innovation, mp.Sy, mp.y
         ukf._white, ukf._white_of = white, innovation
         return True
+
+    # -- the output predictor's step (None: the numpy path runs) -----------------------
+    def propagate_mean(self, params: model.ModelParameters, x: np.ndarray,
+                       accel_m_s2: np.ndarray, gyro_rad_s: np.ndarray,
+                       gyro_prev_rad_s: np.ndarray, platform_velocity_enu_m_s: np.ndarray,
+                       dt_s: float) -> np.ndarray | None:
+        """
+        Return one noise-free process step of ``x`` with its quaternion renormalised, or None.
+
+        ``TetheredHelicopterModel.f_mean`` and the estimator's renormalisation, compiled
+        (tethered_ukf.outputs_numba.propagate_mean, equal to rounding); None while the code
+        is not loaded, for inputs of another type or shape and for a failed result (a zero
+        quaternion, a non-finite state), which the numpy path then repeats and reports.
+        """
+        if not self.ready:
+            return None
+        try:
+            out, status = self._outputs.propagate_mean(
+                x, self._parameters(params), accel_m_s2, gyro_rad_s, gyro_prev_rad_s,
+                platform_velocity_enu_m_s, dt_s)
+        except TypeError:
+            status = -1
+        if status != 0:
+            self.declined += 1
+            return None
+        self.served += 1
+        return out
 
     # -- the published covariances (None: the numpy path runs) -------------------------
     def published_covariances(self, x_horizon: np.ndarray, S: np.ndarray,
