@@ -249,3 +249,134 @@ def test_output_chain_correction_is_the_rotation_and_shift_of_every_column(colum
     chain[model.Q] = quat.normalise(quat.multiply(rotation[:, None],
                                                   chain[model.Q] - error[model.Q, None]))
     np.testing.assert_allclose(out, chain[:, -1], rtol=0, atol=1e-14)
+
+
+def _limit_biases_numpy(x, limits):
+    """Hold the biases within the limits as gating.limit_biases did in numpy before."""
+    biases = x[model.BA.start:model.BM.stop]
+    if (np.abs(biases) > limits).any():
+        x[model.BA.start:model.BM.stop] = np.clip(biases, -limits, limits)
+        return True
+    return False
+
+
+def test_bias_limit_in_floats_is_the_numpy_test_and_clip():
+    from tethered_ukf.gating import limit_biases
+    limits = EstimatorSettings.load().faults.bias_limits
+    rng = np.random.default_rng(31)
+    beyond = 0
+    for k in range(2000):
+        x = rng.standard_normal(model.NX)
+        x[model.BA.start:] = limits * rng.uniform(-1.2, 1.2, 9) * (k % 2)
+        if k % 7 == 0:                       # exactly at a limit: within, on both sides
+            i = rng.integers(9)
+            x[model.BA.start + i] = limits[i] * rng.choice((-1.0, 1.0))
+        if k % 11 == 0:
+            x[model.BA.start + rng.integers(9)] = np.nan   # beyond no limit, in both
+        a, b = x.copy(), x.copy()
+        flag = limit_biases(a, limits)
+        assert flag == _limit_biases_numpy(b, limits)
+        np.testing.assert_array_equal(a, b)
+        beyond += flag
+    assert 300 < beyond < 1700               # both branches ran often
+
+
+def test_attitude_quotients_in_floats_are_numpys_in_place_division():
+    from tethered_ukf.estimator import _normalise_attitude
+    rng = np.random.default_rng(32)
+    for k in range(2000):
+        x = rng.standard_normal(model.NX) * 10.0 ** rng.uniform(-3, 3)
+        expected = x.copy()
+        q = expected[model.Q]
+        qw, qx, qy, qz = q.tolist()
+        q /= np.sqrt((qw * qw + qy * qy) + (qx * qx + qz * qz))
+        _normalise_attitude(x)
+        np.testing.assert_array_equal(x, expected)
+
+
+def _estimate_fields(rng):
+    return {'platform_known': True, 'sensors': ('encoders', 'altimeter'),
+            'innovation': rng.standard_normal(3), 'nis': {'encoders': 1.5, 'altimeter': 0.2},
+            'step_time_s': 1e-4, 'fusion_stamp_s': 0.95, 'initialising': True,
+            'health': 'warn', 'health_reasons': ('initialising',)}
+
+
+def test_an_estimate_described_is_the_dataclass_built_by_its_init():
+    from dataclasses import fields
+    from tethered_ukf.outputs import describe, Estimate
+    from tethered_ukf.samples import ImuSample
+    rng = np.random.default_rng(33)
+    x = _random_state(rng)
+    S = np.tril(rng.standard_normal((model.NX, model.NX))) * 1e-2
+    imu = ImuSample(1.0, rng.standard_normal(3), rng.standard_normal(3), stamp_ns=1_000_000_007)
+    for given in (_estimate_fields(rng), {k: v for k, v in _estimate_fields(rng).items()
+                                          if k in ('platform_known', 'sensors', 'innovation',
+                                                   'nis', 'step_time_s')}):
+        made = describe(x, x, S, imu, 0.35, 1e-3, **given)
+        built = Estimate(stamp_s=1.0, stamp_ns=1_000_000_007, state=x.copy(),
+                         horizon_state=x.copy(), sqrt_covariance=S.copy(),
+                         gyro_rad_s=imu.gyro_rad_s.copy(), com_above_joint_m=0.35,
+                         gyro_noise_rms_rad_s=1e-3, **given)
+        assert type(made) is Estimate
+        for f in fields(Estimate):
+            a, b = getattr(made, f.name), getattr(built, f.name)
+            if isinstance(a, np.ndarray):
+                np.testing.assert_array_equal(a, b)
+            else:
+                assert a == b or (a != a and b != b), f.name     # the default NaN stamp
+        np.testing.assert_array_equal(made.pose_covariance, built.pose_covariance)
+        np.testing.assert_array_equal(made.euler_rad, built.euler_rad)
+        with pytest.raises(AttributeError):
+            made.health = 'ok'                # frozen as the dataclass is
+    # the copies: the estimate keeps its values whatever the filter does next
+    state = x.copy()
+    made = describe(state, state, S, imu, 0.35, 1e-3, **_estimate_fields(rng))
+    state[:] = 0.0
+    assert made.state[2] == x[2] and made.horizon_state[2] == x[2]
+    with pytest.raises(TypeError, match='unknown fields'):
+        describe(x, x, S, imu, 0.35, 1e-3, stamp_s=2.0, **_estimate_fields(rng))
+    with pytest.raises(TypeError, match='lacks'):
+        describe(x, x, S, imu, 0.35, 1e-3, sensors=())
+
+
+def test_stuck_judged_on_floats_is_stuck_for_s_on_the_samples():
+    from tethered_ukf.plausibility import StuckSensor
+    rng = np.random.default_rng(34)
+    # noisy, then a run of one value (stuck after 0.5 s), then noisy again; the same run
+    # given as numpy values and as the estimator's floats
+    values = [rng.standard_normal(2) for _ in range(60)] + [np.array([0.25, -0.5])] * 80
+    values += [rng.standard_normal(2) for _ in range(20)]
+    a, b = StuckSensor(0.5), StuckSensor(0.5)
+    results = []
+    for k, value in enumerate(values):
+        stamp = 0.01 * k
+        expected = a.stuck_for_s(stamp, np.float64(value))
+        results.append(expected)
+        assert b.judge(stamp, (float(value[0]), float(value[1]))) == expected
+    assert results[-21] == pytest.approx(0.79) and results[-1] is None
+
+
+def test_measurement_inputs_made_when_first_needed_are_the_trusted_ones():
+    from tethered_ukf import fusion
+    from tethered_ukf.samples import AltimeterSample, EncoderSample, MagnetometerSample
+    q = np.array([0.99, 0.1, 0.0, -0.1])
+    q /= np.linalg.norm(q)
+    enc, alt = EncoderSample(1.005, 0.1, -0.2), AltimeterSample(1.01, 9.5)
+    mag = MagnetometerSample(1.01, np.array([2e-5, 1e-6, -4e-5]))
+    first = fusion.measurement_parts(fusion.Batch(1.01, (('encoders', enc),)), 1.0, q)
+    parts = fusion.measurement_parts(
+        fusion.Batch(1.01, (('encoders', enc), ('magnetometer', mag), ('altimeter', alt))),
+        1.0, q)
+    assert [p.sensor for p in parts] == ['encoders', 'altimeter', 'magnetometer']
+    assert parts[0].inputs is first[0].inputs      # made once for this quaternion
+    for part, flags in zip(parts, ((True, False, False), (False, True, False),
+                                   (False, False, True))):
+        trusted = model.MeasurementInput.trusted(encoders=flags[0], altimeter=flags[1],
+                                                 magnetometer=flags[2], platform_quat=q)
+        u = part.inputs
+        assert (u.encoders, u.altimeter, u.magnetometer) == flags
+        assert u.platform_quat is q and vars(u).keys() == vars(trusted).keys()
+    assert parts[0].fraction == pytest.approx(0.5) and parts[1].fraction == 1.0
+    # another quaternion object: inputs of its own
+    other = fusion.measurement_parts(fusion.Batch(1.01, (('encoders', enc),)), 1.0, q.copy())
+    assert other[0].inputs is not first[0].inputs

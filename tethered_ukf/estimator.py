@@ -531,7 +531,8 @@ class Estimator:
                     mp, parts = self._gates.gate(ukf, self._model, prediction, parts, batch,
                                                  s.faults.nis_gate, nis)
                 if mp is not None:
-                    ukf.update(mp, np.concatenate([p.y for p in parts]))
+                    ukf.update(mp, parts[0].y if len(parts) == 1 else
+                               np.concatenate([p.y for p in parts]))
                     innovation = ukf.innovation.copy()
                 else:
                     ukf.commit(prediction)
@@ -572,14 +573,16 @@ class Estimator:
 
     def _is_stuck(self, sensor: str, sample: Sample) -> bool:
         """Judge a released sample in stamp order; a stuck one is counted and reported."""
+        # the values as Python floats, as StuckSensor.stuck_for_s makes them (every sample:
+        # without its numpy round trip)
         if sensor == 'encoders':
-            value = (sample.q1_rad, sample.q2_rad)
+            value = (float(sample.q1_rad), float(sample.q2_rad))
         elif sensor == 'magnetometer':
-            value = sample.field_T
+            value = tuple(np.asarray(sample.field_T, dtype=float).reshape(-1).tolist())
         else:
-            value = (sample.range_m,)
+            value = (float(sample.range_m),)
         check = self._stuck[sensor]
-        if check.stuck_for_s(sample.stamp_s, value) is None:
+        if check.judge(sample.stamp_s, value) is None:
             return False
         self.rejected[(sensor, 'stuck')] += 1
         self.integrity.hold(f'{sensor} stuck: the same value for {check.stuck_s:g} s or more, '
@@ -746,4 +749,5 @@ def _normalise_attitude(x: np.ndarray, rows: slice = model.Q) -> None:
     n = math.sqrt((qw * qw + qy * qy) + (qx * qx + qz * qz))
     if not (math.isfinite(n) and n > 0.0):
         raise ValueError('cannot normalise a zero or non-finite quaternion')
-    x[rows] /= n
+    # the quotients in floats, the same IEEE divisions as numpy's in-place /= (1 us less)
+    x[rows] = (qw / n, qx / n, qy / n, qz / n)

@@ -81,13 +81,15 @@ class InnovationGates:
         gates = nis_gate
         mp = ukf.predict_measurement(prediction, fusion.stacked_h(tethered, prediction,
                                                                   parts))
-        y = np.concatenate([p.y for p in parts])
+        # one part (most steps): its rows as they are, no concatenation
+        y = parts[0].y if len(parts) == 1 else np.concatenate([p.y for p in parts])
+        samples = dict(batch.samples)        # one sample per sensor in a batch
         kept, row = [], 0
         for part in parts:
             size = MEASUREMENT_ROWS[part.sensor]
             value = mp.nis(y, slice(row, row + size))
             row += size
-            sample = next(s for n, s in batch.samples if n == part.sensor)
+            sample = samples[part.sensor]
             stamp = sample.stamp_s
             gate = gates[part.sensor]
             fused = not (gate > 0.0 and value > gate)
@@ -128,10 +130,15 @@ def limit_biases(x: np.ndarray, limits: np.ndarray) -> bool:
     beyond them (the caller counts and reports it).
     """
     biases = x[model.BA.start:model.BM.stop]
-    if (np.abs(biases) > limits).any():
-        x[model.BA.start:model.BM.stop] = np.clip(biases, -limits, limits)
-        return True
-    return False
+    # the test in floats (every step: numpy's abs, compare and any cost 5 us on 9 values),
+    # the same comparisons (a NaN is beyond no limit, as there); the clip, rare, in numpy
+    for value, limit in zip(biases.tolist(), limits.tolist()):
+        if abs(value) > limit:
+            break
+    else:
+        return False
+    x[model.BA.start:model.BM.stop] = np.clip(biases, -limits, limits)
+    return True
 
 
 def reset_observed(ukf: SquareRootUKF, sensor: str, sample: Sample, accel_m_s2: Any,

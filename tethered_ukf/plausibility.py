@@ -241,7 +241,10 @@ class StuckSensor:
         Returns None for a believable sample, else the time its value has not changed, s.
         """
         # a tuple of floats: comparing it costs a tenth of np.array_equal (every sample)
-        value = tuple(np.asarray(value, dtype=float).reshape(-1).tolist())
+        return self.judge(stamp_s, tuple(np.asarray(value, dtype=float).reshape(-1).tolist()))
+
+    def judge(self, stamp_s: float, value: tuple[float, ...]) -> float | None:
+        """Return :meth:`stuck_for_s` of a value given as a tuple of Python floats."""
         if self._value is None or value != self._value:
             self._changed.extend([False] * min(self._run, self.HISTORY))
             self._changed.append(self._value is not None)
