@@ -29,6 +29,7 @@ here is the reference, and runs when the kernel is absent or declines.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
 import math
@@ -377,12 +378,32 @@ def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample
         ``kernel``).
 
     """
-    return Estimate(
-        stamp_s=imu.stamp_s,
+    unknown, missing = fields.keys() - _FIELDS, _REQUIRED - fields.keys()
+    if unknown or missing:
+        raise TypeError(f'describe() got unknown fields {sorted(unknown)} or lacks '
+                        f'{sorted(missing)}')
+    # Estimate's frozen __init__ sets its 18 fields one object.__setattr__ at a time (once
+    # per tick); the instance's __dict__ filled at once holds the same fields and values
+    estimate = object.__new__(Estimate)
+    estimate.__dict__.update(
+        _DEFAULTS, stamp_s=imu.stamp_s,
         stamp_ns=imu.stamp_ns if imu.stamp_ns is not None else round(imu.stamp_s * 1e9),
         state=x.copy(), horizon_state=x_horizon.copy(), sqrt_covariance=S.copy(),
         gyro_rad_s=np.array(imu.gyro_rad_s, dtype=float), com_above_joint_m=com_above_joint_m,
         gyro_noise_rms_rad_s=gyro_noise_rms_rad_s, **fields)
+    return estimate
+
+
+#: Estimate's defaults (it has no default factories), the fields describe's callers may
+#: give (all but its own) and those they must.
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Estimate)
+             if f.default is not dataclasses.MISSING}
+assert all(f.default_factory is dataclasses.MISSING for f in dataclasses.fields(Estimate))
+_OWN = {'stamp_s', 'stamp_ns', 'state', 'horizon_state', 'sqrt_covariance', 'gyro_rad_s',
+        'com_above_joint_m', 'gyro_noise_rms_rad_s'}
+_FIELDS = frozenset(f.name for f in dataclasses.fields(Estimate)) - _OWN
+_REQUIRED = frozenset(f.name for f in dataclasses.fields(Estimate)
+                      if f.default is dataclasses.MISSING) - _OWN
 
 
 Propagate = Callable[[np.ndarray, ImuSample, ImuSample], np.ndarray]
