@@ -119,17 +119,21 @@ def measurement_parts(batch: Batch, start_s: float,
     it is not validated again on every step.
     """
     span = batch.end_s - start_s
-    inputs = _inputs_for(platform_quat)
+    if _INPUTS[0] is not platform_quat:
+        _INPUTS[:] = [platform_quat, [None, None, None]]
+    inputs = _INPUTS[1]
     parts = {}
     for sensor, s in batch.samples:
         fraction = min(max((s.stamp_s - start_s) / span, 0.0), 1.0)
         if isinstance(s, EncoderSample):
-            part = MeasurementPart(sensor, fraction, inputs[0], np.array([s.q1_rad, s.q2_rad]))
+            part = MeasurementPart(sensor, fraction, inputs[0] or _input(0, platform_quat),
+                                   np.array([s.q1_rad, s.q2_rad]))
         elif isinstance(s, AltimeterSample):
-            part = MeasurementPart(sensor, fraction, inputs[1], np.array([s.range_m]))
+            part = MeasurementPart(sensor, fraction, inputs[1] or _input(1, platform_quat),
+                                   np.array([s.range_m]))
         elif isinstance(s, MagnetometerSample):
-            part = MeasurementPart(sensor, fraction, inputs[2], np.zeros(2),
-                                   tangent_basis(s.field_T))
+            part = MeasurementPart(sensor, fraction, inputs[2] or _input(2, platform_quat),
+                                   np.zeros(2), tangent_basis(s.field_T))
         else:
             raise TypeError(f'not an aiding sample: {type(s).__name__}')
         parts[sensor] = part
@@ -138,23 +142,22 @@ def measurement_parts(batch: Batch, start_s: float,
     return [parts[s] for s in AIDING_SENSORS if s in parts]
 
 
-#: The measurement inputs of the latest platform quaternion object: (quaternion, inputs).
-_INPUTS: list = [None, ()]
+#: The measurement inputs of the latest platform quaternion object: (quaternion, the
+#: encoder, altimeter and magnetometer inputs, each made when first needed).
+_INPUTS: list = [None, [None, None, None]]
 
 
-def _inputs_for(platform_quat: np.ndarray) -> tuple[model.MeasurementInput, ...]:
-    """Return the encoder, altimeter and magnetometer inputs of ``platform_quat``."""
-    # Built once per platform quaternion (the same object from step to step: the identity
-    # while the motion is unknown, the latest platform sample's while it is known), not
-    # once per sample; h only reads them.
-    if _INPUTS[0] is not platform_quat:
-        _INPUTS[:] = [platform_quat, (
-            model.MeasurementInput.trusted(encoders=True, platform_quat=platform_quat),
-            model.MeasurementInput.trusted(encoders=False, altimeter=True,
-                                           platform_quat=platform_quat),
-            model.MeasurementInput.trusted(encoders=False, magnetometer=True,
-                                           platform_quat=platform_quat))]
-    return _INPUTS[1]
+def _input(kind: int, platform_quat: np.ndarray) -> model.MeasurementInput:
+    """Make and keep the encoder (0), altimeter (1) or magnetometer (2) input."""
+    # Made once per platform quaternion object (the same from step to step: the identity
+    # while the motion is unknown, the latest platform sample's while it is known), and
+    # only for the sensors a step has (a new platform sample every step while the motion
+    # is known: one input a step, not three); h only reads them.
+    made = model.MeasurementInput.trusted(encoders=kind == 0, altimeter=kind == 1,
+                                          magnetometer=kind == 2,
+                                          platform_quat=platform_quat)
+    _INPUTS[1][kind] = made
+    return made
 
 
 def stacked_h(tethered: model.TetheredHelicopterModel, prediction: Prediction,
