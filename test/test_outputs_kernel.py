@@ -275,3 +275,71 @@ def test_the_estimators_output_chain_is_the_same_with_and_without_the_kernel(ker
     finally:
         est.kernel = kernel
     assert np.abs(compiled - reference).max() <= 1e-12 * np.abs(reference).max()
+
+
+def _chains(kernel, settings, seed, lag):
+    """Return an estimator-like pair of output predictors: the compiled one and numpy's."""
+    from tethered_ukf.outputs import OutputPredictor
+    tethered = model.TetheredHelicopterModel(settings.model)
+    vp = np.array([0.2, -0.1, 0.05])
+
+    def step(x, previous, imu):
+        return _numpy_step(tethered, x, imu.accel_m_s2, imu.gyro_rad_s, previous.gyro_rad_s,
+                           vp, imu.stamp_s - previous.stamp_s)
+
+    def compiled(rows, n, old, shift, turn, x_horizon, rebuild, steps):
+        return kernel.follow(tethered.params, rows, n, old, shift, turn, x_horizon, rebuild,
+                             steps, vp)
+
+    return OutputPredictor(step, compiled), OutputPredictor(step)
+
+
+@pytest.mark.parametrize('lag', [1, 6, 40])
+def test_the_compiled_output_chain_is_the_numpy_chain(kernel, settings, lag):
+    # 40 samples of lag: a chain longer than any buffer it started with
+    rng = np.random.default_rng(24 + lag)
+    fast, slow = _chains(kernel, settings, 24, lag)
+    imus = [ImuSample(1.0 + 0.01 * k, np.array([0.1, -0.2, 9.8]) + rng.normal(0.0, 0.3, 3),
+                      rng.normal(0.0, 0.3, 3)) for k in range(lag + 120)]
+    x, _ = random_state(rng, settings)
+    served = kernel.served
+    for k in range(100):
+        # the horizon at sample k, corrected a little; now and then several new samples at
+        # once (a late tick), a reset (a chain from nothing) and a horizon that jumped
+        # past the chain (rebuilt)
+        x = x + 1e-3 * rng.standard_normal(model.NX)
+        x[model.Q] /= np.linalg.norm(x[model.Q])
+        newest = k + lag + (2 if k % 17 == 5 else 0)
+        if k == 40:
+            fast.clear()
+            slow.clear()
+        horizon = k + 3 if k == 70 else k
+        a = fast.follow(x, imus[horizon], tuple(imus[horizon + 1:newest + 1]))
+        b = slow.follow(x, imus[horizon], tuple(imus[horizon + 1:newest + 1]))
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), k
+        assert fast._stamps == slow._stamps and fast._last_imu is slow._last_imu
+    assert kernel.served == served + 100
+
+
+def test_a_declined_compiled_chain_step_leaves_the_chain_to_numpy(kernel, settings):
+    rng = np.random.default_rng(25)
+    fast, slow = _chains(kernel, settings, 25, 5)
+    imus = [ImuSample(1.0 + 0.01 * k, np.array([0.0, 0.0, 9.8]), rng.normal(0.0, 0.2, 3))
+            for k in range(12)]
+    x, _ = random_state(rng, settings)
+    for k in range(3):
+        fast.follow(x, imus[k], tuple(imus[k + 1:k + 6]))
+        slow.follow(x, imus[k], tuple(imus[k + 1:k + 6]))
+    # a sample whose step fails (a non-finite rate): the compiled step declines, the
+    # chain is as it was, and numpy's step raises its own error from it
+    bad = ImuSample(imus[8].stamp_s + 0.01, np.zeros(3), np.full(3, np.inf))
+    declined = kernel.declined
+    with pytest.raises(ValueError):
+        fast.follow(x, imus[3], tuple(imus[4:9]) + (bad,))
+    assert kernel.declined == declined + 1
+    # the chain goes on (numpy's form now, then the compiled one again), equal to numpy's
+    for k in range(3, 6):
+        a = fast.follow(x, imus[k], tuple(imus[k + 1:k + 6]))
+        b = slow.follow(x, imus[k], tuple(imus[k + 1:k + 6]))
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
+    assert fast._rows is not None             # back on the compiled rows

@@ -159,7 +159,7 @@ class Estimator:
         self._last_output_imu: ImuSample | None = None
         self.horizon = FusionHorizon(settings.fusion_lag_s, settings.stamp_offsets_s,
                                      settings.max_imu_gap_s, settings.max_stamp_lead_s)
-        self._output = OutputPredictor(self._propagate_mean)
+        self._output = OutputPredictor(self._propagate_mean, self._follow_compiled)
         f = settings.faults
         self._imu_check = ImuPlausibility(f.max_angular_accel_rad_s2, f.max_accel_step_m_s2,
                                           f.implausible_confirm)
@@ -445,6 +445,16 @@ class Estimator:
             health=health.level, health_reasons=health.reasons, kernel=self.kernel)
         self._last_estimate = estimate
         return estimate
+
+    def _follow_compiled(self, rows: np.ndarray, n: int, old: int, shift: np.ndarray,
+                         turn: tuple[float, ...], x_horizon: np.ndarray, rebuild: bool,
+                         steps: list) -> tuple | None:
+        """Run the output predictor's follow compiled (Kernel.follow); None: numpy runs."""
+        if self.kernel is None:
+            return None
+        v_platform, _, _ = self._platform_inputs(bool(self._platform_known))
+        return self.kernel.follow(self._model.params, rows, n, old, shift, turn, x_horizon,
+                                  rebuild, steps, v_platform)
 
     def _propagate_mean(self, x: np.ndarray, previous: ImuSample, imu: ImuSample) -> np.ndarray:
         """One noise-free process step of the mean (the output predictor's)."""

@@ -425,6 +425,12 @@ def _unit(q: tuple[float, ...]) -> tuple[float, ...]:
     return (w / n, x / n, y / n, z / n)
 
 
+#: A compiled chain step (``Estimator._follow_compiled``): ``(rows, n, old, shift, turn,
+#: x_horizon, rebuild, steps) -> (rows, n, shift, turn, x_out)`` or None (declined), with
+#: ``steps`` the ``(previous, imu)`` pairs to append (outputs_numba.follow).
+CompiledFollow = Callable[..., Any]
+
+
 class OutputPredictor:
     """
     The horizon's mean carried forward to the newest IMU sample (see the module notes).
@@ -440,22 +446,36 @@ class OutputPredictor:
     ----------
     propagate
         ``propagate(x, previous_imu, imu) -> x``: one noise-free step of the process model.
+    compiled
+        Optional: the same arithmetic compiled (:func:`tethered_ukf.outputs_numba.follow`
+        behind the estimator's kernel), tried first on every call; when it declines, the
+        code here runs (equal to rounding: ``test/test_outputs_kernel.py``).
 
     """
 
-    def __init__(self, propagate: Propagate) -> None:
+    def __init__(self, propagate: Propagate, compiled: CompiledFollow | None = None) -> None:
         self._propagate = propagate
+        self._compiled = compiled
         self.clear()
 
     def clear(self) -> None:
         """Forget the chain (after a reset)."""
         self._stamps: list[float] = []
-        # the chain's columns in the corrections' frame, oldest first (a few: the lag), one
-        # (19,) array each: dropping the oldest is a list deletion, not a copy of the rest
-        self._stored: list[np.ndarray] = []
+        # the chain's columns in the corrections' frame, oldest first (a few: the lag): one
+        # (19,) array each for the code here (dropping the oldest is a list deletion), or
+        # the rows of one C-ordered array for the compiled step (None: the other form)
+        self._stored: list[np.ndarray] | None = []
+        self._rows: np.ndarray | None = None
         self._shift = np.zeros(model.NX)           # E; its attitude rows stay zero
         self._turn = (1.0, 0.0, 0.0, 0.0)          # G
         self._last_imu: ImuSample | None = None
+
+    def _columns(self) -> list[np.ndarray]:
+        """Return the chain as the list of columns (converted from the compiled rows)."""
+        if self._stored is None:
+            self._stored = [row.copy() for row in self._rows[:len(self._stamps)]]
+            self._rows = None
+        return self._stored
 
     def _state(self, j: int) -> np.ndarray:
         """Return column ``j`` of the chain."""
@@ -490,13 +510,19 @@ class OutputPredictor:
         old = 0
         while old < len(stamps) and stamps[old] < t_h:
             old += 1
+        rebuild = len(stamps) == old or stamps[old] != t_h
+        if self._compiled is not None:
+            x = self._follow_compiled(x_horizon, horizon_imu, pending, old, rebuild)
+            if x is not None:
+                return x
+        stored = self._columns()
         if old:
             del stamps[:old]
-            del self._stored[:old]
-        if not stamps or stamps[0] != t_h:
+            del stored[:old]
+        if rebuild:
             # No chain through the horizon (start, reset): build it from the horizon.
             stamps[:] = [t_h]
-            self._stored.clear()
+            stored.clear()
             self._shift[:] = 0.0
             self._turn = (1.0, 0.0, 0.0, 0.0)
             self._store(x_horizon)
@@ -520,3 +546,37 @@ class OutputPredictor:
                 stamps.append(imu.stamp_s)
                 self._last_imu = imu
         return self._state(len(stamps) - 1) if x is None else x.copy()
+
+    def _follow_compiled(self, x_horizon: np.ndarray, horizon_imu: ImuSample,
+                         pending: tuple[ImuSample, ...], old: int,
+                         rebuild: bool) -> np.ndarray | None:
+        """Run :meth:`follow`'s arithmetic compiled; None when it declines (nothing done)."""
+        stamps = self._stamps
+        last_stamp = horizon_imu.stamp_s if rebuild else stamps[-1]
+        previous = horizon_imu if rebuild else self._last_imu
+        steps = []
+        for imu in pending:
+            if imu.stamp_s > last_stamp:
+                steps.append((previous, imu))
+                previous, last_stamp = imu, imu.stamp_s
+        rows = self._rows
+        if rows is None:
+            stored = self._stored
+            rows = np.array(stored) if stored else np.empty((0, model.NX))
+        done = self._compiled(rows, len(stamps), old, self._shift, self._turn, x_horizon,
+                              rebuild, steps)
+        if done is None:
+            return None
+        self._rows, _, self._shift, turn, x = done
+        self._stored = None
+        self._turn = tuple(turn.tolist())
+        if rebuild:
+            stamps[:] = [horizon_imu.stamp_s]
+            self._last_imu = horizon_imu
+        elif old:
+            del stamps[:old]
+        for _, imu in steps:
+            stamps.append(imu.stamp_s)
+        if steps:
+            self._last_imu = steps[-1][1]
+        return x

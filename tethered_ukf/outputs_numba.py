@@ -30,12 +30,12 @@ from __future__ import annotations
 import math
 
 import numba
-from numba import float64, int64
+from numba import boolean, float64, int64
 import numpy as np
 
 from .srukf_numba import _JIT, _propagate, NON_FINITE, OK, PRM_SIZE, ZERO_QUATERNION
 
-__all__ = ['propagate_mean', 'published_covariances']
+__all__ = ['follow', 'propagate_mean', 'published_covariances']
 
 _VEC = float64[::1]
 _MAT = float64[:, :]
@@ -184,6 +184,33 @@ _CHI_ROWS = 34
 WRONG_SHAPE = 5
 
 
+@numba.njit(**_JIT)
+def _mean_step(x, prm, accel, gyro, gyro_prev, vp, dt, out):
+    """Write propagate_mean's step of ``x`` into ``out``; return its status."""
+    nx = x.shape[0]
+    if nx != 19 or out.shape[0] != 19 or prm.shape[0] != PRM_SIZE or accel.shape[0] != 3 \
+            or gyro.shape[0] != 3 or gyro_prev.shape[0] != 3 or vp.shape[0] != 3:
+        return WRONG_SHAPE
+    chi = np.zeros((_CHI_ROWS, 1))
+    for r in range(nx):
+        chi[r, 0] = x[r]
+    X = np.empty((nx, 1))
+    centre = np.empty(1, dtype=np.bool_)
+    wdot = (gyro - gyro_prev) / dt
+    status = _propagate(chi, X, centre, prm, accel, gyro, wdot, vp, dt)
+    if status != OK:
+        return status
+    for r in range(nx):
+        out[r] = X[r, 0]
+    qw, qx, qy, qz = out[6], out[7], out[8], out[9]
+    n = math.sqrt((qw * qw + qy * qy) + (qx * qx + qz * qz))
+    if not (math.isfinite(n) and n > 0.0):
+        return ZERO_QUATERNION
+    for r in range(6, 10):
+        out[r] /= n
+    return OK
+
+
 @numba.njit((_VEC, _VEC, _VEC, _VEC, _VEC, _VEC, float64), **_JIT)
 def propagate_mean(x, prm, accel, gyro, gyro_prev, vp, dt):
     """
@@ -195,26 +222,102 @@ def propagate_mean(x, prm, accel, gyro, gyro_prev, vp, dt):
     result is scaled to unit norm, its sum in the order of the estimator's
     ``_normalise_attitude``.
     """
-    nx = x.shape[0]
-    if nx != 19 or prm.shape[0] != PRM_SIZE or accel.shape[0] != 3 or gyro.shape[0] != 3 \
-            or gyro_prev.shape[0] != 3 or vp.shape[0] != 3:
-        return np.empty(nx), int64(WRONG_SHAPE)
-    chi = np.zeros((_CHI_ROWS, 1))
-    for r in range(nx):
-        chi[r, 0] = x[r]
-    X = np.empty((nx, 1))
-    centre = np.empty(1, dtype=np.bool_)
-    wdot = (gyro - gyro_prev) / dt
-    out = np.empty(nx)
-    status = _propagate(chi, X, centre, prm, accel, gyro, wdot, vp, dt)
-    if status != OK:
-        return out, int64(status)
-    for r in range(nx):
-        out[r] = X[r, 0]
-    qw, qx, qy, qz = out[6], out[7], out[8], out[9]
-    n = math.sqrt((qw * qw + qy * qy) + (qx * qx + qz * qz))
+    out = np.empty(x.shape[0])
+    return out, int64(_mean_step(x, prm, accel, gyro, gyro_prev, vp, dt, out))
+
+
+@numba.njit(inline='always')
+def _product(pw, px, py, pz, qw, qx, qy, qz):
+    """Return the Hamilton product ``p ⊗ q`` (outputs._product)."""
+    return (pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw)
+
+
+@numba.njit(**_JIT)
+def _read(stored, j, shift, tw, tx, ty, tz, x):
+    """Write column ``j`` of the chain into ``x`` (OutputPredictor._state); False: no unit."""
+    for r in range(19):
+        x[r] = stored[j, r] + shift[r]
+    w, a, b, c = _product(tw, tx, ty, tz, x[6], x[7], x[8], x[9])
+    n = math.sqrt(((w * w + a * a) + b * b) + c * c)
     if not (math.isfinite(n) and n > 0.0):
-        return out, int64(ZERO_QUATERNION)
-    for r in range(6, 10):
-        out[r] /= n
-    return out, int64(OK)
+        return False
+    x[6], x[7], x[8], x[9] = w / n, a / n, b / n, c / n
+    return True
+
+
+@numba.njit(**_JIT)
+def _write(stored, j, shift, tw, tx, ty, tz, x):
+    """Store ``x`` as column ``j`` in the corrections' frame (OutputPredictor._store)."""
+    for r in range(19):
+        stored[j, r] = x[r] - shift[r]
+    stored[j, 6], stored[j, 7], stored[j, 8], stored[j, 9] = _product(
+        tw, -tx, -ty, -tz, x[6], x[7], x[8], x[9])
+
+
+_ROWS_C = float64[:, ::1]
+
+
+@numba.njit((_ROWS_C, int64, int64, _VEC, _VEC, _VEC, boolean, _ROWS_C, _ROWS_C, _ROWS_C,
+             _VEC, _VEC, _VEC), **_JIT)
+def follow(stored, n, old, shift, turn, x_horizon, rebuild, accel, gyro, gyro_prev, dt, vp,
+           prm):
+    """
+    Return ``(stored, n, shift, turn, x_out, status)``: OutputPredictor.follow's arithmetic.
+
+    ``stored`` holds the chain's ``n`` columns as rows (the corrections' frame), ``shift``
+    and ``turn`` are E and G (tethered_ukf.outputs.OutputPredictor). The oldest ``old`` are
+    dropped; with ``rebuild`` the chain restarts from ``x_horizon``, else the correction
+    that takes its first column to ``x_horizon`` is applied; then one step of the mean is
+    appended per row of ``accel``, ``gyro``, ``gyro_prev`` and ``dt`` (the new IMU
+    samples, ``vp`` the platform velocity). The inputs are not written: new arrays are
+    returned, so a failed status (then the numpy path runs) leaves the chain as it was.
+    """
+    k = accel.shape[0]
+    if stored.shape[1] != 19 or shift.shape[0] != 19 or turn.shape[0] != 4 \
+            or x_horizon.shape[0] != 19 or gyro.shape[0] != k or gyro_prev.shape[0] != k \
+            or dt.shape[0] != k or not 0 <= old <= n <= stored.shape[0] \
+            or not (rebuild or old < n):
+        return stored, n, shift, turn, x_horizon, int64(WRONG_SHAPE)
+    m = 0 if rebuild else n - old
+    rows = max(stored.shape[0], m + k + 1)
+    chain = np.empty((rows, 19))
+    E = shift.copy()
+    tw, tx, ty, tz = turn[0], turn[1], turn[2], turn[3]
+    x = np.empty(19)
+    if rebuild:
+        for r in range(19):
+            E[r] = 0.0
+        tw, tx, ty, tz = 1.0, 0.0, 0.0, 0.0
+        _write(chain, 0, E, tw, tx, ty, tz, x_horizon)
+        m = 1
+    else:
+        for j in range(m):
+            for r in range(19):
+                chain[j, r] = stored[old + j, r]
+        if not _read(chain, 0, E, tw, tx, ty, tz, x):
+            return chain, m, E, turn, x, int64(ZERO_QUATERNION)
+        for r in range(19):
+            if r < 6 or r >= 10:
+                E[r] += x_horizon[r] - x[r]
+        w, a, b, c = _product(x_horizon[6], x_horizon[7], x_horizon[8], x_horizon[9],
+                              x[6], -x[7], -x[8], -x[9])
+        w, a, b, c = _product(w, a, b, c, tw, tx, ty, tz)
+        nrm = math.sqrt(((w * w + a * a) + b * b) + c * c)
+        if not (math.isfinite(nrm) and nrm > 0.0):
+            return chain, m, E, turn, x, int64(ZERO_QUATERNION)
+        tw, tx, ty, tz = w / nrm, a / nrm, b / nrm, c / nrm
+    if not _read(chain, m - 1, E, tw, tx, ty, tz, x):      # m >= 1: the horizon's
+        return chain, m, E, turn, x, int64(ZERO_QUATERNION)
+    out = np.empty(19)
+    for i in range(k):
+        status = _mean_step(x, prm, accel[i], gyro[i], gyro_prev[i], vp, dt[i], out)
+        if status != OK:
+            return chain, m, E, turn, x, int64(status)
+        _write(chain, m, E, tw, tx, ty, tz, out)
+        m += 1
+        for r in range(19):
+            x[r] = out[r]
+    G = np.empty(4)
+    G[0], G[1], G[2], G[3] = tw, tx, ty, tz
+    return chain, m, E, G, x, int64(OK)

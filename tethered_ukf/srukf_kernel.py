@@ -282,6 +282,42 @@ class Kernel:
         self.served += 1
         return out
 
+    def follow(self, params: model.ModelParameters, rows: np.ndarray, n: int, old: int,
+               shift: np.ndarray, turn: tuple[float, ...], x_horizon: np.ndarray,
+               rebuild: bool, steps: list, platform_velocity_enu_m_s: np.ndarray
+               ) -> tuple[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray] | None:
+        """
+        Return the output predictor's chain after one ``follow``, or None (declined).
+
+        The arithmetic of :meth:`tethered_ukf.outputs.OutputPredictor.follow` compiled
+        (tethered_ukf.outputs_numba.follow): ``rows`` the chain's ``n`` stored columns,
+        ``old`` of them dropped, the horizon's correction (or with ``rebuild`` a new chain
+        from ``x_horizon``), and one step of the mean per ``(previous, imu)`` pair of
+        ``steps``. Returns ``(rows, n, shift, turn, x_out)``; None while the code is not
+        loaded, for inputs of another type or shape, and for a failed step (the numpy
+        path then repeats it and reports).
+        """
+        if not self.ready:
+            return None
+        k = len(steps)
+        try:
+            accel = np.array([imu.accel_m_s2 for _, imu in steps], dtype=float).reshape(k, 3)
+            gyro = np.array([imu.gyro_rad_s for _, imu in steps], dtype=float).reshape(k, 3)
+            gyro_prev = np.array([p.gyro_rad_s for p, _ in steps],
+                                 dtype=float).reshape(k, 3)
+            dt = np.array([imu.stamp_s - p.stamp_s for p, imu in steps], dtype=float)
+            rows, n, shift, turn, x, status = self._outputs.follow(
+                rows, n, old, shift, np.array(turn, dtype=float), x_horizon, rebuild,
+                accel, gyro, gyro_prev, dt, platform_velocity_enu_m_s,
+                self._parameters(params))
+        except (TypeError, ValueError):   # another type or shape: numpy does it
+            status = -1
+        if status != 0:
+            self.declined += 1
+            return None
+        self.served += 1
+        return rows, n, shift, turn, x
+
     # -- the published covariances (None: the numpy path runs) -------------------------
     def published_covariances(self, x_horizon: np.ndarray, S: np.ndarray,
                               com_above_joint_m: float, gyro_noise_rms_rad_s: float
