@@ -302,9 +302,11 @@ def _estimate_fields(rng):
 
 
 def test_an_estimate_described_is_the_dataclass_built_by_its_init():
-    from dataclasses import fields
+    from dataclasses import fields, MISSING
     from tethered_ukf.outputs import describe, Estimate
     from tethered_ukf.samples import ImuSample
+    # describe fills the defaults as values: a default factory would need calling
+    assert all(f.default_factory is MISSING for f in fields(Estimate))
     rng = np.random.default_rng(33)
     x = _random_state(rng)
     S = np.tril(rng.standard_normal((model.NX, model.NX))) * 1e-2

@@ -394,11 +394,10 @@ def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample
     return estimate
 
 
-#: Estimate's defaults (it has no default factories), the fields describe's callers may
-#: give (all but its own) and those they must.
+#: Estimate's defaults (it has no default factories: test_fast_paths), the fields
+#: describe's callers may give (all but its own) and those they must.
 _DEFAULTS = {f.name: f.default for f in dataclasses.fields(Estimate)
              if f.default is not dataclasses.MISSING}
-assert all(f.default_factory is dataclasses.MISSING for f in dataclasses.fields(Estimate))
 _OWN = {'stamp_s', 'stamp_ns', 'state', 'horizon_state', 'sqrt_covariance', 'gyro_rad_s',
         'com_above_joint_m', 'gyro_noise_rms_rad_s'}
 _FIELDS = frozenset(f.name for f in dataclasses.fields(Estimate)) - _OWN
