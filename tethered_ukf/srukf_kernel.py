@@ -301,11 +301,20 @@ class Kernel:
             return None
         k = len(steps)
         try:
-            accel = np.array([imu.accel_m_s2 for _, imu in steps], dtype=float).reshape(k, 3)
-            gyro = np.array([imu.gyro_rad_s for _, imu in steps], dtype=float).reshape(k, 3)
-            gyro_prev = np.array([p.gyro_rad_s for p, _ in steps],
+            if k == 1:
+                # one new sample (every tick but late ones): its arrays as (1, 3) views
+                previous, imu = steps[0]
+                accel = np.asarray(imu.accel_m_s2, dtype=float).reshape(1, 3)
+                gyro = np.asarray(imu.gyro_rad_s, dtype=float).reshape(1, 3)
+                gyro_prev = np.asarray(previous.gyro_rad_s, dtype=float).reshape(1, 3)
+                dt = np.array((imu.stamp_s - previous.stamp_s,))
+            else:
+                accel = np.array([imu.accel_m_s2 for _, imu in steps],
                                  dtype=float).reshape(k, 3)
-            dt = np.array([imu.stamp_s - p.stamp_s for p, imu in steps], dtype=float)
+                gyro = np.array([imu.gyro_rad_s for _, imu in steps], dtype=float).reshape(k, 3)
+                gyro_prev = np.array([p.gyro_rad_s for p, _ in steps],
+                                     dtype=float).reshape(k, 3)
+                dt = np.array([imu.stamp_s - p.stamp_s for p, imu in steps], dtype=float)
             rows, n, shift, turn, x, status = self._outputs.follow(
                 rows, n, old, shift, np.array(turn, dtype=float), x_horizon, rebuild,
                 accel, gyro, gyro_prev, dt, platform_velocity_enu_m_s,
