@@ -382,3 +382,13 @@ def test_measurement_inputs_made_when_first_needed_are_the_trusted_ones():
     # another quaternion object: inputs of its own
     other = fusion.measurement_parts(fusion.Batch(1.01, (('encoders', enc),)), 1.0, q.copy())
     assert other[0].inputs is not first[0].inputs
+
+
+def test_finite_state_test_in_floats_is_numpys():
+    import math
+    rng = np.random.default_rng(35)
+    for k in range(3000):
+        x = rng.standard_normal(model.NX) * 10.0 ** rng.uniform(-300, 300)
+        if k % 3:
+            x[rng.integers(model.NX)] = rng.choice((np.nan, np.inf, -np.inf, 1e308 * 10))
+        assert all(map(math.isfinite, x.tolist())) == bool(np.isfinite(x).all())

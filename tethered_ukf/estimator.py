@@ -555,7 +555,8 @@ class Estimator:
                     self.counts['bias_limited'] += 1
                     self.integrity.hold('a bias estimate is at its limit', imu.stamp_s)
                 ukf.x = x
-                if not (np.isfinite(x).all() and np.isfinite(ukf.S).all()):
+                # x's 19 values in floats (numpy's isfinite and all cost 3 us on them)
+                if not (all(map(math.isfinite, x.tolist())) and np.isfinite(ukf.S).all()):
                     raise ValueError('non-finite state')
                 start = batch.end_s
         except (np.linalg.LinAlgError, ValueError) as exc:
