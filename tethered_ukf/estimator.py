@@ -159,7 +159,7 @@ class Estimator:
         self._last_output_imu: ImuSample | None = None
         self.horizon = FusionHorizon(settings.fusion_lag_s, settings.stamp_offsets_s,
                                      settings.max_imu_gap_s, settings.max_stamp_lead_s)
-        self._output = OutputPredictor(self._propagate_mean)
+        self._output = OutputPredictor(self._propagate_mean, self._follow_compiled)
         f = settings.faults
         self._imu_check = ImuPlausibility(f.max_angular_accel_rad_s2, f.max_accel_step_m_s2,
                                           f.implausible_confirm)
@@ -446,10 +446,28 @@ class Estimator:
         self._last_estimate = estimate
         return estimate
 
+    def _follow_compiled(self, rows: np.ndarray, n: int, old: int, shift: np.ndarray,
+                         turn: tuple[float, ...], x_horizon: np.ndarray, rebuild: bool,
+                         steps: list) -> tuple | None:
+        """Run the output predictor's follow compiled (Kernel.follow); None: numpy runs."""
+        if self.kernel is None:
+            return None
+        v_platform, _, _ = self._platform_inputs(bool(self._platform_known))
+        return self.kernel.follow(self._model.params, rows, n, old, shift, turn, x_horizon,
+                                  rebuild, steps, v_platform)
+
     def _propagate_mean(self, x: np.ndarray, previous: ImuSample, imu: ImuSample) -> np.ndarray:
         """One noise-free process step of the mean (the output predictor's)."""
         # the platform motion of the horizon's last step, without the mode bookkeeping
         v_platform, q_platform, _ = self._platform_inputs(bool(self._platform_known))
+        if self.kernel is not None:
+            # compiled (outputs_numba.propagate_mean: f_mean and the renormalisation below,
+            # to rounding); None while it is not loaded or when it declines
+            out = self.kernel.propagate_mean(self._model.params, x, imu.accel_m_s2,
+                                             imu.gyro_rad_s, previous.gyro_rad_s, v_platform,
+                                             imu.stamp_s - previous.stamp_s)
+            if out is not None:
+                return out
         # the samples were validated on arrival: no second validation on the hot path
         u = model.ProcessInput.trusted(accel_m_s2=imu.accel_m_s2, gyro_rad_s=imu.gyro_rad_s,
                                        gyro_prev_rad_s=previous.gyro_rad_s,
@@ -523,7 +541,8 @@ class Estimator:
                     mp, parts = self._gates.gate(ukf, self._model, prediction, parts, batch,
                                                  s.faults.nis_gate, nis)
                 if mp is not None:
-                    ukf.update(mp, np.concatenate([p.y for p in parts]))
+                    ukf.update(mp, parts[0].y if len(parts) == 1 else
+                               np.concatenate([p.y for p in parts]))
                     innovation = ukf.innovation.copy()
                 else:
                     ukf.commit(prediction)
@@ -536,7 +555,8 @@ class Estimator:
                     self.counts['bias_limited'] += 1
                     self.integrity.hold('a bias estimate is at its limit', imu.stamp_s)
                 ukf.x = x
-                if not (np.isfinite(x).all() and np.isfinite(ukf.S).all()):
+                # x's 19 values in floats (numpy's isfinite and all cost 3 us on them)
+                if not (all(map(math.isfinite, x.tolist())) and np.isfinite(ukf.S).all()):
                     raise ValueError('non-finite state')
                 start = batch.end_s
         except (np.linalg.LinAlgError, ValueError) as exc:
@@ -564,14 +584,16 @@ class Estimator:
 
     def _is_stuck(self, sensor: str, sample: Sample) -> bool:
         """Judge a released sample in stamp order; a stuck one is counted and reported."""
+        # the values as Python floats, as StuckSensor.stuck_for_s makes them (every sample:
+        # without its numpy round trip)
         if sensor == 'encoders':
-            value = (sample.q1_rad, sample.q2_rad)
+            value = (float(sample.q1_rad), float(sample.q2_rad))
         elif sensor == 'magnetometer':
-            value = sample.field_T
+            value = tuple(np.asarray(sample.field_T, dtype=float).reshape(-1).tolist())
         else:
-            value = (sample.range_m,)
+            value = (float(sample.range_m),)
         check = self._stuck[sensor]
-        if check.stuck_for_s(sample.stamp_s, value) is None:
+        if check.judge(sample.stamp_s, value) is None:
             return False
         self.rejected[(sensor, 'stuck')] += 1
         self.integrity.hold(f'{sensor} stuck: the same value for {check.stuck_s:g} s or more, '
@@ -738,4 +760,5 @@ def _normalise_attitude(x: np.ndarray, rows: slice = model.Q) -> None:
     n = math.sqrt((qw * qw + qy * qy) + (qx * qx + qz * qz))
     if not (math.isfinite(n) and n > 0.0):
         raise ValueError('cannot normalise a zero or non-finite quaternion')
-    x[rows] /= n
+    # the quotients in floats, the same IEEE divisions as numpy's in-place /= (1 us less)
+    x[rows] = (qw / n, qx / n, qy / n, qz / n)

@@ -11,7 +11,10 @@ to the whole chain (additively, and for the attitude as a rotation on the left),
 output is the horizon's estimate propagated through the newest IMU data, to first order
 in the correction, and never drifts from it. The published covariances are those of the
 horizon (at most the lag older); the process noise over the lag (gyro 0.05 deg/s rms per
-sample, about 0.001 deg over 60 ms) is far below them.
+sample, about 0.001 deg over 60 ms) is far below them. The estimator's step of the chain
+(``Estimator._propagate_mean``) runs compiled when the kernel is loaded
+(:func:`tethered_ukf.outputs_numba.propagate_mean`, equal to rounding) and in floats
+(``TetheredHelicopterModel.f_mean``) otherwise.
 
 :func:`describe` turns a state and the horizon's square-root covariance into the
 published quantities: position, rotation and body velocity are nonlinear in the state,
@@ -26,6 +29,7 @@ here is the reference, and runs when the kernel is absent or declines.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
 import math
@@ -374,12 +378,31 @@ def describe(x: np.ndarray, x_horizon: np.ndarray, S: np.ndarray, imu: ImuSample
         ``kernel``).
 
     """
-    return Estimate(
-        stamp_s=imu.stamp_s,
+    unknown, missing = fields.keys() - _FIELDS, _REQUIRED - fields.keys()
+    if unknown or missing:
+        raise TypeError(f'describe() got unknown fields {sorted(unknown)} or lacks '
+                        f'{sorted(missing)}')
+    # Estimate's frozen __init__ sets its 18 fields one object.__setattr__ at a time (once
+    # per tick); the instance's __dict__ filled at once holds the same fields and values
+    estimate = object.__new__(Estimate)
+    estimate.__dict__.update(
+        _DEFAULTS, stamp_s=imu.stamp_s,
         stamp_ns=imu.stamp_ns if imu.stamp_ns is not None else round(imu.stamp_s * 1e9),
         state=x.copy(), horizon_state=x_horizon.copy(), sqrt_covariance=S.copy(),
         gyro_rad_s=np.array(imu.gyro_rad_s, dtype=float), com_above_joint_m=com_above_joint_m,
         gyro_noise_rms_rad_s=gyro_noise_rms_rad_s, **fields)
+    return estimate
+
+
+#: Estimate's defaults (it has no default factories: test_fast_paths), the fields
+#: describe's callers may give (all but its own) and those they must.
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Estimate)
+             if f.default is not dataclasses.MISSING}
+_OWN = {'stamp_s', 'stamp_ns', 'state', 'horizon_state', 'sqrt_covariance', 'gyro_rad_s',
+        'com_above_joint_m', 'gyro_noise_rms_rad_s'}
+_FIELDS = frozenset(f.name for f in dataclasses.fields(Estimate)) - _OWN
+_REQUIRED = frozenset(f.name for f in dataclasses.fields(Estimate)
+                      if f.default is dataclasses.MISSING) - _OWN
 
 
 Propagate = Callable[[np.ndarray, ImuSample, ImuSample], np.ndarray]
@@ -401,6 +424,12 @@ def _unit(q: tuple[float, ...]) -> tuple[float, ...]:
     return (w / n, x / n, y / n, z / n)
 
 
+#: A compiled chain step (``Estimator._follow_compiled``): ``(rows, n, old, shift, turn,
+#: x_horizon, rebuild, steps) -> (rows, n, shift, turn, x_out)`` or None (declined), with
+#: ``steps`` the ``(previous, imu)`` pairs to append (outputs_numba.follow).
+CompiledFollow = Callable[..., Any]
+
+
 class OutputPredictor:
     """
     The horizon's mean carried forward to the newest IMU sample (see the module notes).
@@ -416,34 +445,49 @@ class OutputPredictor:
     ----------
     propagate
         ``propagate(x, previous_imu, imu) -> x``: one noise-free step of the process model.
+    compiled
+        Optional: the same arithmetic compiled (:func:`tethered_ukf.outputs_numba.follow`
+        behind the estimator's kernel), tried first on every call; when it declines, the
+        code here runs (equal to rounding: ``test/test_outputs_kernel.py``).
 
     """
 
-    def __init__(self, propagate: Propagate) -> None:
+    def __init__(self, propagate: Propagate, compiled: CompiledFollow | None = None) -> None:
         self._propagate = propagate
+        self._compiled = compiled
         self.clear()
 
     def clear(self) -> None:
         """Forget the chain (after a reset)."""
         self._stamps: list[float] = []
-        # the chain's columns in the corrections' frame, oldest first (a few: the lag), in
-        # a buffer that grows only when the lag holds more samples than it has room for
-        self._stored = np.empty((model.NX, 16))
+        # the chain's columns in the corrections' frame, oldest first (a few: the lag): one
+        # (19,) array each for the code here (dropping the oldest is a list deletion), or
+        # the rows of one C-ordered array for the compiled step (None: the other form)
+        self._stored: list[np.ndarray] | None = []
+        self._rows: np.ndarray | None = None
         self._shift = np.zeros(model.NX)           # E; its attitude rows stay zero
         self._turn = (1.0, 0.0, 0.0, 0.0)          # G
         self._last_imu: ImuSample | None = None
 
+    def _columns(self) -> list[np.ndarray]:
+        """Return the chain as the list of columns (converted from the compiled rows)."""
+        if self._stored is None:
+            self._stored = [row.copy() for row in self._rows[:len(self._stamps)]]
+            self._rows = None
+        return self._stored
+
     def _state(self, j: int) -> np.ndarray:
         """Return column ``j`` of the chain."""
-        x = self._stored[:, j] + self._shift
+        x = self._stored[j] + self._shift
         x[model.Q] = _unit(_product(self._turn, tuple(x[model.Q].tolist())))
         return x
 
-    def _store(self, j: int, x: np.ndarray) -> None:
-        column = self._stored[:, j]
-        np.subtract(x, self._shift, out=column)
+    def _store(self, x: np.ndarray) -> None:
+        """Append ``x`` to the chain, in the corrections' frame."""
+        column = x - self._shift
         w, qx, qy, qz = self._turn
         column[model.Q] = _product((w, -qx, -qy, -qz), tuple(x[model.Q].tolist()))
+        self._stored.append(column)
 
     def follow(self, x_horizon: np.ndarray, horizon_imu: ImuSample,
                pending: tuple[ImuSample, ...]) -> np.ndarray:
@@ -465,17 +509,22 @@ class OutputPredictor:
         old = 0
         while old < len(stamps) and stamps[old] < t_h:
             old += 1
-        stored = self._stored
+        rebuild = len(stamps) == old or stamps[old] != t_h
+        if self._compiled is not None:
+            x = self._follow_compiled(x_horizon, horizon_imu, pending, old, rebuild)
+            if x is not None:
+                return x
+        stored = self._columns()
         if old:
             del stamps[:old]
-            n = len(stamps)
-            stored[:, :n] = stored[:, old:old + n]
-        if not stamps or stamps[0] != t_h:
+            del stored[:old]
+        if rebuild:
             # No chain through the horizon (start, reset): build it from the horizon.
             stamps[:] = [t_h]
+            stored.clear()
             self._shift[:] = 0.0
             self._turn = (1.0, 0.0, 0.0, 0.0)
-            self._store(0, x_horizon)
+            self._store(x_horizon)
             self._last_imu = horizon_imu
         else:
             # the correction at the chain's first stamp: the error and the rotation that
@@ -490,14 +539,43 @@ class OutputPredictor:
         x = None
         for imu in pending:
             if imu.stamp_s > stamps[-1]:
-                n = len(stamps)
-                if n == stored.shape[1]:
-                    grown = np.empty((model.NX, 2 * n))
-                    grown[:, :n] = stored
-                    stored = self._stored = grown
-                x = self._propagate(self._state(n - 1) if x is None else x, self._last_imu,
-                                    imu)
-                self._store(n, x)
+                x = self._propagate(self._state(len(stamps) - 1) if x is None else x,
+                                    self._last_imu, imu)
+                self._store(x)
                 stamps.append(imu.stamp_s)
                 self._last_imu = imu
         return self._state(len(stamps) - 1) if x is None else x.copy()
+
+    def _follow_compiled(self, x_horizon: np.ndarray, horizon_imu: ImuSample,
+                         pending: tuple[ImuSample, ...], old: int,
+                         rebuild: bool) -> np.ndarray | None:
+        """Run :meth:`follow`'s arithmetic compiled; None when it declines (nothing done)."""
+        stamps = self._stamps
+        last_stamp = horizon_imu.stamp_s if rebuild else stamps[-1]
+        previous = horizon_imu if rebuild else self._last_imu
+        steps = []
+        for imu in pending:
+            if imu.stamp_s > last_stamp:
+                steps.append((previous, imu))
+                previous, last_stamp = imu, imu.stamp_s
+        rows = self._rows
+        if rows is None:
+            stored = self._stored
+            rows = np.array(stored) if stored else np.empty((0, model.NX))
+        done = self._compiled(rows, len(stamps), old, self._shift, self._turn, x_horizon,
+                              rebuild, steps)
+        if done is None:
+            return None
+        self._rows, _, self._shift, turn, x = done
+        self._stored = None
+        self._turn = tuple(turn.tolist())
+        if rebuild:
+            stamps[:] = [horizon_imu.stamp_s]
+            self._last_imu = horizon_imu
+        elif old:
+            del stamps[:old]
+        for _, imu in steps:
+            stamps.append(imu.stamp_s)
+        if steps:
+            self._last_imu = steps[-1][1]
+        return x
