@@ -75,7 +75,7 @@ class TopicCounter:
         self._context = rclpy.Context()
         rclpy.init(context=self._context)
         self._node = rclpy.create_node('topic_counter', context=self._context)
-        self._node.create_subscription(
+        subscription = self._node.create_subscription(
             message_class(msgtype), topic, self._on_message,
             qos or QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
         self._executor = SingleThreadedExecutor(context=self._context)
@@ -83,6 +83,11 @@ class TopicCounter:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+        # matched with the (running) publisher before anything is published, so that no
+        # message is missed while discovery is under way
+        deadline = time.monotonic() + 60.0
+        while subscription.get_publisher_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
 
     def _on_message(self, data):
         self.count += 1

@@ -307,6 +307,8 @@ def test_an_estimate_described_is_the_dataclass_built_by_its_init():
     from tethered_ukf.samples import ImuSample
     # describe fills the defaults as values: a default factory would need calling
     assert all(f.default_factory is MISSING for f in fields(Estimate))
+    # describe fills the frozen dataclass without its __init__: nothing may need to run there
+    assert not hasattr(Estimate, '__post_init__')
     rng = np.random.default_rng(33)
     x = _random_state(rng)
     S = np.tril(rng.standard_normal((model.NX, model.NX))) * 1e-2
@@ -385,10 +387,43 @@ def test_measurement_inputs_made_when_first_needed_are_the_trusted_ones():
 
 
 def test_finite_state_test_in_floats_is_numpys():
-    import math
+    from tethered_ukf.estimator import finite_state
     rng = np.random.default_rng(35)
+    S = np.eye(model.NX)
     for k in range(3000):
         x = rng.standard_normal(model.NX) * 10.0 ** rng.uniform(-300, 300)
         if k % 3:
             x[rng.integers(model.NX)] = rng.choice((np.nan, np.inf, -np.inf, 1e308 * 10))
-        assert all(map(math.isfinite, x.tolist())) == bool(np.isfinite(x).all())
+        assert finite_state(x, S) == bool(np.isfinite(x).all())
+    bad = S.copy()
+    bad[3, 2] = np.nan                                  # the factor is tested too
+    assert not finite_state(np.zeros(model.NX), bad)
+
+
+def test_stuck_values_are_each_sensor_s_whole_sample():
+    from tethered_ukf.plausibility import StuckSensor, stuck_value
+    from tethered_ukf.samples import AltimeterSample, EncoderSample, MagnetometerSample
+    field = np.array([2e-5, 1e-6, -4e-5])
+    samples = {'encoders': EncoderSample(1.0, 0.1, -0.2),
+               'magnetometer': MagnetometerSample(1.0, field),
+               'altimeter': AltimeterSample(1.0, 9.5)}
+    arrays = {'encoders': np.array([0.1, -0.2]), 'magnetometer': field,
+              'altimeter': np.array([9.5])}
+    for sensor, sample in samples.items():
+        value = stuck_value(sensor, sample)
+        assert value == tuple(arrays[sensor].tolist())
+        assert all(type(v) is float for v in value)
+
+    # a noisy stream, then one in which only q2 (or only the field's z) changes: not stuck
+    def first(k):
+        return 1e-3 * min(k, 60)                        # changes, then holds from k = 60
+    for sensor, changing in (('encoders', lambda k: EncoderSample(0.01 * k, first(k),
+                                                                  0.001 * k)),
+                             ('magnetometer', lambda k: MagnetometerSample(
+                                 0.01 * k, np.array([first(k), first(k), 1e-9 * k])))):
+        check, frozen = StuckSensor(0.1), StuckSensor(0.1)
+        assert all(check.judge(0.01 * k, stuck_value(sensor, changing(k))) is None
+                   for k in range(200)), sensor
+        # the held components alone would be stuck
+        assert any(frozen.judge(0.01 * k, stuck_value(sensor, changing(k))[:1]) is not None
+                   for k in range(200)), sensor

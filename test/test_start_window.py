@@ -57,6 +57,15 @@ def test_the_window_serves_every_sample_once_in_its_interval():
     late.add(imu(100.0), None, [('encoders', resumed)] + [
         ('encoders', EncoderSample(100.1 + 0.01 * k, 0.1, 0.1)) for k in range(3)])
     assert late.first_samples(['encoders']) == {}
+    # platform samples that begin inside the window: the first state and the intervals
+    # before them take the earliest, nearest in time (not the latest, a window later)
+    deck = StartWindow(3)
+    deck.add(imu(100.0), None, [])
+    deck.add(imu(100.01), None, [])
+    deck.add(imu(100.02), platform[2], [])
+    deck.add(imu(100.03), platform[3], [])
+    assert deck.first_platform() is platform[2]
+    assert [s.platform for s in deck.steps([])] == [platform[2], platform[3]]
     window.clear()
     assert len(window) == 0 and window.first_platform() is None
 

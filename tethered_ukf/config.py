@@ -453,7 +453,7 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'waits, unconfigured, for ros2 lifecycle set ... configure, then activate)',
        read_only=True),
     _p('executor', 'events',
-       "estimator_node's rclpy executor: events (rclpy's EventsExecutor, a quarter less CPU "
+       "estimator_node's rclpy executor: events (rclpy's EventsExecutor, half the CPU "
        'on this input load; the SingleThreadedExecutor where rclpy lacks it) or single '
        '(the SingleThreadedExecutor)', choices=('events', 'single'), read_only=True),
     _p('publish_tf', True,

@@ -82,7 +82,7 @@ from .gating import InnovationGates
 from .horizon import FusionHorizon, Interval, TimeJump
 from .integrity import IntegrityMonitor
 from .outputs import describe, Estimate, OutputPredictor
-from .plausibility import ImuPlausibility, MotionLevel, StuckSensor
+from .plausibility import ImuPlausibility, MotionLevel, stuck_value, StuckSensor
 from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSample,
                       PlatformSample, Sample)
 from .settings import AIDING, EstimatorSettings, FaultSettings
@@ -159,7 +159,8 @@ class Estimator:
         self._last_output_imu: ImuSample | None = None
         self.horizon = FusionHorizon(settings.fusion_lag_s, settings.stamp_offsets_s,
                                      settings.max_imu_gap_s, settings.max_stamp_lead_s)
-        self._output = OutputPredictor(self._propagate_mean, self._follow_compiled)
+        self._output = OutputPredictor(self._propagate_mean, self._follow_compiled,
+                                       self._kernel_ready)
         f = settings.faults
         self._imu_check = ImuPlausibility(f.max_angular_accel_rad_s2, f.max_accel_step_m_s2,
                                           f.implausible_confirm)
@@ -446,6 +447,9 @@ class Estimator:
         self._last_estimate = estimate
         return estimate
 
+    def _kernel_ready(self) -> bool:
+        return self.kernel is not None and self.kernel.ready
+
     def _follow_compiled(self, rows: np.ndarray, n: int, old: int, shift: np.ndarray,
                          turn: tuple[float, ...], x_horizon: np.ndarray, rebuild: bool,
                          steps: list) -> tuple | None:
@@ -555,8 +559,7 @@ class Estimator:
                     self.counts['bias_limited'] += 1
                     self.integrity.hold('a bias estimate is at its limit', imu.stamp_s)
                 ukf.x = x
-                # x's 19 values in floats (numpy's isfinite and all cost 3 us on them)
-                if not (all(map(math.isfinite, x.tolist())) and np.isfinite(ukf.S).all()):
+                if not finite_state(x, ukf.S):
                     raise ValueError('non-finite state')
                 start = batch.end_s
         except (np.linalg.LinAlgError, ValueError) as exc:
@@ -584,16 +587,8 @@ class Estimator:
 
     def _is_stuck(self, sensor: str, sample: Sample) -> bool:
         """Judge a released sample in stamp order; a stuck one is counted and reported."""
-        # the values as Python floats, as StuckSensor.stuck_for_s makes them (every sample:
-        # without its numpy round trip)
-        if sensor == 'encoders':
-            value = (float(sample.q1_rad), float(sample.q2_rad))
-        elif sensor == 'magnetometer':
-            value = tuple(np.asarray(sample.field_T, dtype=float).reshape(-1).tolist())
-        else:
-            value = (float(sample.range_m),)
         check = self._stuck[sensor]
-        if check.judge(sample.stamp_s, value) is None:
+        if check.judge(sample.stamp_s, stuck_value(sensor, sample)) is None:
             return False
         self.rejected[(sensor, 'stuck')] += 1
         self.integrity.hold(f'{sensor} stuck: the same value for {check.stuck_s:g} s or more, '
@@ -689,9 +684,11 @@ class Estimator:
         """
         self._ukf, self._filter_imu = ukf, self._window.imu[0]
         ukf.kernel = self.kernel
+        # intervals before the first platform sample take the window's earliest one
+        earliest = self._window.first_platform() or latest_platform
         try:
             for step in self._window.steps(used):
-                self._platform_sample = step.platform or latest_platform
+                self._platform_sample = step.platform or earliest
                 self._step(step.imu, step.aiding)
                 if self._ukf is None:
                     return None
@@ -749,6 +746,12 @@ class Estimator:
         self._start(ukf, imu, '(warm start from the pre-jump state, which the first '
                     f'samples confirm: {self._warm.describe()})')
         return False
+
+
+def finite_state(x: np.ndarray, S: np.ndarray) -> bool:
+    """Whether a state ``x`` and its factor ``S`` are finite (``x`` tested in floats)."""
+    # x's 19 values as floats: numpy's isfinite and all cost 3 us on them, every step
+    return all(map(math.isfinite, x.tolist())) and bool(np.isfinite(S).all())
 
 
 def _normalise_attitude(x: np.ndarray, rows: slice = model.Q) -> None:

@@ -126,13 +126,16 @@ def measurement_parts(batch: Batch, start_s: float,
     for sensor, s in batch.samples:
         fraction = min(max((s.stamp_s - start_s) / span, 0.0), 1.0)
         if isinstance(s, EncoderSample):
-            part = MeasurementPart(sensor, fraction, inputs[0] or _input(0, platform_quat),
+            part = MeasurementPart(sensor, fraction,
+                                   inputs[0] or _input(inputs, 0, platform_quat),
                                    np.array([s.q1_rad, s.q2_rad]))
         elif isinstance(s, AltimeterSample):
-            part = MeasurementPart(sensor, fraction, inputs[1] or _input(1, platform_quat),
+            part = MeasurementPart(sensor, fraction,
+                                   inputs[1] or _input(inputs, 1, platform_quat),
                                    np.array([s.range_m]))
         elif isinstance(s, MagnetometerSample):
-            part = MeasurementPart(sensor, fraction, inputs[2] or _input(2, platform_quat),
+            part = MeasurementPart(sensor, fraction,
+                                   inputs[2] or _input(inputs, 2, platform_quat),
                                    np.zeros(2), tangent_basis(s.field_T))
         else:
             raise TypeError(f'not an aiding sample: {type(s).__name__}')
@@ -147,8 +150,8 @@ def measurement_parts(batch: Batch, start_s: float,
 _INPUTS: list = [None, [None, None, None]]
 
 
-def _input(kind: int, platform_quat: np.ndarray) -> model.MeasurementInput:
-    """Make and keep the encoder (0), altimeter (1) or magnetometer (2) input."""
+def _input(inputs: list, kind: int, platform_quat: np.ndarray) -> model.MeasurementInput:
+    """Make the encoder (0), altimeter (1) or magnetometer (2) input; keep it in ``inputs``."""
     # Made once per platform quaternion object (the same from step to step: the identity
     # while the motion is unknown, the latest platform sample's while it is known), and
     # only for the sensors a step has (a new platform sample every step while the motion
@@ -156,7 +159,8 @@ def _input(kind: int, platform_quat: np.ndarray) -> model.MeasurementInput:
     made = model.MeasurementInput.trusted(encoders=kind == 0, altimeter=kind == 1,
                                           magnetometer=kind == 2,
                                           platform_quat=platform_quat)
-    _INPUTS[1][kind] = made
+    # in the list of platform_quat's inputs (another thread may have replaced _INPUTS since)
+    inputs[kind] = made
     return made
 
 

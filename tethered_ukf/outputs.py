@@ -11,10 +11,12 @@ to the whole chain (additively, and for the attitude as a rotation on the left),
 output is the horizon's estimate propagated through the newest IMU data, to first order
 in the correction, and never drifts from it. The published covariances are those of the
 horizon (at most the lag older); the process noise over the lag (gyro 0.05 deg/s rms per
-sample, about 0.001 deg over 60 ms) is far below them. The estimator's step of the chain
-(``Estimator._propagate_mean``) runs compiled when the kernel is loaded
-(:func:`tethered_ukf.outputs_numba.propagate_mean`, equal to rounding) and in floats
-(``TetheredHelicopterModel.f_mean``) otherwise.
+sample, about 0.001 deg over 60 ms) is far below them. With the kernel loaded the whole
+of :meth:`OutputPredictor.follow` runs compiled (:func:`tethered_ukf.outputs_numba.follow`,
+``Kernel.follow``: the old columns dropped, the correction, the new steps; equal to
+rounding); otherwise, or when it declines, the code here runs, the chain's steps by
+``Estimator._propagate_mean``, compiled (:func:`tethered_ukf.outputs_numba.propagate_mean`)
+or in floats (``TetheredHelicopterModel.f_mean``).
 
 :func:`describe` turns a state and the horizon's square-root covariance into the
 published quantities: position, rotation and body velocity are nonlinear in the state,
@@ -449,12 +451,17 @@ class OutputPredictor:
         Optional: the same arithmetic compiled (:func:`tethered_ukf.outputs_numba.follow`
         behind the estimator's kernel), tried first on every call; when it declines, the
         code here runs (equal to rounding: ``test/test_outputs_kernel.py``).
+    ready
+        Optional: whether ``compiled`` can run now (the kernel loaded); when it says no,
+        the code here runs without preparing the compiled call's arguments.
 
     """
 
-    def __init__(self, propagate: Propagate, compiled: CompiledFollow | None = None) -> None:
+    def __init__(self, propagate: Propagate, compiled: CompiledFollow | None = None,
+                 ready: Callable[[], bool] | None = None) -> None:
         self._propagate = propagate
         self._compiled = compiled
+        self._ready = ready
         self.clear()
 
     def clear(self) -> None:
@@ -510,7 +517,7 @@ class OutputPredictor:
         while old < len(stamps) and stamps[old] < t_h:
             old += 1
         rebuild = len(stamps) == old or stamps[old] != t_h
-        if self._compiled is not None:
+        if self._compiled is not None and (self._ready is None or self._ready()):
             x = self._follow_compiled(x_horizon, horizon_imu, pending, old, rebuild)
             if x is not None:
                 return x

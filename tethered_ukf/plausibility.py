@@ -40,9 +40,9 @@ import math
 
 import numpy as np
 
-from .samples import ImuSample
+from .samples import ImuSample, Sample
 
-__all__ = ['ImuPlausibility', 'MotionLevel', 'StuckSensor']
+__all__ = ['ImuPlausibility', 'MotionLevel', 'StuckSensor', 'stuck_value']
 
 
 class _RateOfChange:
@@ -258,3 +258,18 @@ class StuckSensor:
         if self.stuck_s > 0.0 and self._noisy and held_s >= self.stuck_s:
             return held_s
         return None
+
+
+def stuck_value(sensor: str, sample: Sample) -> tuple[float, ...]:
+    """
+    Return an aiding sample's value as the stuck test compares it: Python floats.
+
+    The encoders' two angles, the magnetometer's three components, the altimeter's range;
+    what :meth:`~tethered_ukf.plausibility.StuckSensor.stuck_for_s` makes of the sample's
+    arrays, without its numpy round trip (every sample).
+    """
+    if sensor == 'encoders':
+        return (float(sample.q1_rad), float(sample.q2_rad))
+    if sensor == 'magnetometer':
+        return tuple(np.asarray(sample.field_T, dtype=float).reshape(-1).tolist())
+    return (float(sample.range_m),)

@@ -10,8 +10,9 @@ any step while it is not loaded yet, and any step whose compiled result says "fa
 non-finite ``f``, an impossible downdate, ...), which the numpy path then repeats and
 reports with its own error. The same kernel computes an estimate's published covariances
 (:meth:`Kernel.published_covariances`: the unscented transform of
-:mod:`tethered_ukf.outputs`) and the output predictor's step of the mean
-(:meth:`Kernel.propagate_mean`), declined the same way. The compiled code
+:mod:`tethered_ukf.outputs`), the output predictor's per-tick arithmetic
+(:meth:`Kernel.follow`) and its step of the mean (:meth:`Kernel.propagate_mean`, after a
+decline of ``follow``), declined the same way. The compiled code
 (:mod:`tethered_ukf.srukf_numba`, :mod:`tethered_ukf.outputs_numba`) agrees with the numpy
 path to rounding (``test/test_srukf_kernel.py``: 1e-10 per step and on the shipped bag;
 ``test/test_outputs_kernel.py``: 1e-10 per transform), so which path ran is invisible in

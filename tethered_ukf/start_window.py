@@ -128,8 +128,14 @@ class StartWindow:
                       key=lambda sample: sample.stamp_s)
 
     def first_platform(self) -> PlatformSample | None:
-        """Return the platform sample current at the window's first IMU sample."""
-        return self._platform[0] if self._platform else None
+        """
+        Return the platform sample current at the window's first IMU sample.
+
+        When no platform sample had come by then, the window's earliest one: the nearest in
+        time to the first IMU sample (the latest would be up to a window's span later, a
+        platform move's worth of velocity away). None without any.
+        """
+        return next((p for p in self._platform if p is not None), None)
 
     def steps(self, used: Iterable[Sample]) -> Iterator[WindowStep]:
         """

@@ -233,7 +233,8 @@ def _time_starts(args: argparse.Namespace, procs: ProcessSet, executor: Any,
     procs.start('bag_player', [python, '-m', 'tethered_ukf.nodes.bag_player', str(args.bag),
                                '--restamp', '--loop', '--topics', *_INPUTS])
     node_argv = [python, '-m', 'tethered_ukf.nodes.estimator_node', '--ros-args',
-                 '--params-file', str(default_config_path('estimator.yaml'))]
+                 '--params-file', str(default_config_path('estimator.yaml'))] + (
+        ['-p', f'executor:={args.executor}'] if args.executor else [])
     starts = []
     for k in range(args.starts):
         # a second between starts: the player is playing, the previous node is gone

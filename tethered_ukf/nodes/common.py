@@ -303,11 +303,11 @@ def make_executor(kind: str = 'single', context: Any = None,
 
     ``events`` is rclpy's EventsExecutor (``rclpy.experimental``): the middleware's events
     queue the callbacks, so no wait set is rebuilt in Python for each message. On the
-    estimator's input load (about 320 messages and 500 publications a second) it takes a
-    quarter less CPU than the SingleThreadedExecutor (README "Speed"). Its timers follow the
-    node clock's jumps differently; the estimator's only timer (its diagnostics) runs on the
-    steady clock. Where rclpy has no EventsExecutor, ``events`` falls back to ``single``
-    with a warning on ``logger``.
+    estimator's input load (about 320 messages and 500 publications a second) it takes half
+    the CPU of the SingleThreadedExecutor (README "Speed"). The estimator's only timer (its
+    diagnostics) runs on the steady clock, so how an executor's timers follow the node
+    clock's jumps does not concern it. Where rclpy has no EventsExecutor, or it fails to
+    start, ``events`` falls back to ``single`` with a warning on ``logger``.
 
     Raises
     ------
@@ -320,12 +320,11 @@ def make_executor(kind: str = 'single', context: Any = None,
     if kind == 'events':
         try:
             from rclpy.experimental import EventsExecutor
-        except ImportError as exc:
-            if logger is not None:
-                logger.warning(f'executor events: rclpy has no EventsExecutor ({exc}); '
-                               'spinning on the SingleThreadedExecutor')
-        else:
             return EventsExecutor(context=context)
+        except Exception as exc:  # noqa: B902  missing, or failing in its construction
+            if logger is not None:
+                logger.warning(f'executor events: rclpy has no working EventsExecutor '
+                               f'({exc}); spinning on the SingleThreadedExecutor')
     return SingleThreadedExecutor(context=context)
 
 
