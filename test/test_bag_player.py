@@ -83,7 +83,7 @@ def start():
 @pytest.mark.slow
 def test_played_bag_is_recorded_back_byte_for_byte_with_its_timing_and_clock(tmp_path, start):
     written = write_small_bag(tmp_path / 'small')
-    player = start(PLAYER, str(tmp_path / 'small'), '--clock', '--rate', '2',
+    player = start(PLAYER, str(tmp_path / 'small'), '--clock', '--rate', '0.5',
                    '--wait-for', 'imu/data', 'altimeter', '/clock', '--delay', '0.5')
     recorder = start(RECORDER, '--out', str(tmp_path / 'copy'), '--topics', 'imu/data',
                      '/altimeter', LATCHED, '/clock', '--discovery-timeout', '30')
@@ -106,14 +106,14 @@ def test_played_bag_is_recorded_back_byte_for_byte_with_its_timing_and_clock(tmp
         assert [d for _, d in got[topic]] == [d for t, _, d in written if t == topic], topic
     # /clock: each distinct log time once, before its messages.
     assert clock == sorted({t for _, t, _ in written})
-    # Timing: 0.49 s of bag time played in 0.245 s at --rate 2. The player is never early
-    # (each message waits for its instant), so its own playing time is at least that; how
-    # late it may be, and the recorder's receive times, depend on the machine's load (on a
-    # loaded machine the recorder's log times bunched to a 2.2 ms median spacing).
+    # Timing: 0.49 s of bag time played in 0.98 s at --rate 0.5. The player is never early
+    # (each message waits for its instant), so its own playing time is at least that, on
+    # any machine; a player that ignored the rate (0.49 s) or inverted it (0.245 s) would
+    # be early. How late it may be, and the recorder's receive times, depend on the
+    # machine's load (the recorder's log times bunched to a 2.2 ms median spacing once),
+    # so no upper bound is asserted: a wall-clock rate is the benchmark's business.
     played_s = float(err.split('played 56 messages in ')[1].split(' s')[0])
-    assert played_s >= 0.245 - 0.002, err
-    # and it paces at 2x, not at 1x (0.49 s): a loose bound, lateness allowed
-    assert played_s < 0.45, err
+    assert played_s >= 0.98 - 0.002, err
     log_times = np.array([n for n, _ in got['/imu/data']])
     assert np.all(np.diff(log_times) >= 0)
 
