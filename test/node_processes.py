@@ -66,7 +66,7 @@ class TopicCounter:
     never on the clock.
     """
 
-    def __init__(self, topic, msgtype, qos=None):
+    def __init__(self, topic, msgtype, qos=None, matched=True):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -84,9 +84,10 @@ class TopicCounter:
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
         # matched with the (running) publisher before anything is published, so that no
-        # message is missed while discovery is under way
+        # message is missed while discovery is under way (``matched``: it runs already)
         deadline = time.monotonic() + 60.0
-        while subscription.get_publisher_count() == 0 and time.monotonic() < deadline:
+        while matched and subscription.get_publisher_count() == 0 \
+                and time.monotonic() < deadline:
             time.sleep(0.05)
 
     def _on_message(self, data):

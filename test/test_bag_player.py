@@ -5,11 +5,13 @@ import subprocess
 import sys
 import time
 
+from node_processes import TopicCounter
 import numpy as np
 import pytest
 from rosbags.interfaces import QosDurability, QosReliability
 
 from tethered_ukf import bag
+from tethered_ukf.nodes.common import sensor_qos
 
 EPOCH_NS = 1000 * 10 ** 9
 PLAYER = [sys.executable, '-m', 'tethered_ukf.nodes.bag_player']
@@ -124,10 +126,13 @@ def test_loop_and_restamp_keep_time_running_forward_from_now(tmp_path, start):
     recorder = start(RECORDER, '--out', str(tmp_path / 'copy'), '--topics',
                      'imu/data:sensor_msgs/msg/Imu', '--discovery-timeout', '0')
     time.sleep(2.0)                                # the recorder subscribed
-    player = start(PLAYER, str(tmp_path / 'small'), '--loop', '--restamp', '--topics',
-                   'imu/data', '--wait-for', 'imu/data', '--delay', '0.3')
     played_at = time.time()
-    time.sleep(4.0)
+    # the sensor-data QoS the bag's IMU topic was recorded with
+    with TopicCounter('/imu/data', bag.IMU, sensor_qos(), matched=False) as played:
+        player = start(PLAYER, str(tmp_path / 'small'), '--loop', '--restamp', '--topics',
+                       'imu/data', '--wait-for', 'imu/data', '--delay', '0.3')
+        # over four passes of 30, however long a loaded machine takes to start the player
+        played.wait_for(130, 60.0)
     player.send_signal(signal.SIGINT)
     status, err = finish(player, 20.0)
     assert status == 0, err
@@ -137,10 +142,14 @@ def test_loop_and_restamp_keep_time_running_forward_from_now(tmp_path, start):
     assert status == 0, rec_err
     with bag.BagReader(tmp_path / 'copy') as reader:
         stamps = reader.arrays('/imu/data', bag.IMU).stamp_ns
-    assert len(stamps) > 60                        # more than two passes of 30
+    assert len(stamps) > 90                        # more than three passes of 30
     steps = np.diff(stamps)
-    # One pass is 30 samples 10 ms apart; the next starts 10 ms after it ends.
-    assert (steps == 10 ** 7).all(), np.unique(steps)
+    # One pass is 30 samples 10 ms apart; the next starts 10 ms after it ends: every stamp
+    # on the 10 ms grid of the first, forward. A best-effort sample a loaded machine drops
+    # leaves its slot empty (rare: at most 2 %); a pass shifted by anything but the bag's
+    # span breaks the grid or goes back.
+    assert (steps > 0).all() and (steps % 10 ** 7 == 0).all(), np.unique(steps)
+    assert (steps // 10 ** 7 - 1).sum() <= 0.02 * len(steps), np.unique(steps)
     # restamped to the wall clock of the player's start (not the bag's 1000 s): within
     # the time a loaded machine takes to start it and play its first message
     assert abs(stamps[0] * 1e-9 - played_at) < 30.0
