@@ -454,8 +454,7 @@ class Estimator:
                          turn: tuple[float, ...], x_horizon: np.ndarray, rebuild: bool,
                          steps: list) -> tuple | None:
         """Run the output predictor's follow compiled (Kernel.follow); None: numpy runs."""
-        if self.kernel is None:
-            return None
+        # called only when _kernel_ready says the kernel is loaded
         v_platform, _, _ = self._platform_inputs(bool(self._platform_known))
         return self.kernel.follow(self._model.params, rows, n, old, shift, turn, x_horizon,
                                   rebuild, steps, v_platform)
@@ -545,8 +544,7 @@ class Estimator:
                     mp, parts = self._gates.gate(ukf, self._model, prediction, parts, batch,
                                                  s.faults.nis_gate, nis)
                 if mp is not None:
-                    ukf.update(mp, parts[0].y if len(parts) == 1 else
-                               np.concatenate([p.y for p in parts]))
+                    ukf.update(mp, fusion.stacked_y(parts))
                     innovation = ukf.innovation.copy()
                 else:
                     ukf.commit(prediction)

@@ -43,7 +43,7 @@ from .samples import AltimeterSample, EncoderSample, MagnetometerSample, Sample
 from .srukf import Prediction
 
 __all__ = ['AIDING_SENSORS', 'Batch', 'MEASUREMENT_ROWS', 'MIN_STEP_S', 'MeasurementPart',
-           'batches', 'measurement_parts', 'stacked_h', 'tangent_basis']
+           'batches', 'measurement_parts', 'stacked_h', 'stacked_y', 'tangent_basis']
 
 #: The aiding sensors, in the order of their rows in a stacked measurement.
 AIDING_SENSORS = ('encoders', 'altimeter', 'magnetometer')
@@ -162,6 +162,12 @@ def _input(inputs: list, kind: int, platform_quat: np.ndarray) -> model.Measurem
     # in the list of platform_quat's inputs (another thread may have replaced _INPUTS since)
     inputs[kind] = made
     return made
+
+
+def stacked_y(parts: Sequence[MeasurementPart]) -> np.ndarray:
+    """Return the parts' measurements stacked in their order (the rows of :func:`stacked_h`)."""
+    # one part (most steps): its rows as they are, no concatenation
+    return parts[0].y if len(parts) == 1 else np.concatenate([p.y for p in parts])
 
 
 def stacked_h(tethered: model.TetheredHelicopterModel, prediction: Prediction,

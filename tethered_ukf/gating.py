@@ -81,8 +81,7 @@ class InnovationGates:
         gates = nis_gate
         mp = ukf.predict_measurement(prediction, fusion.stacked_h(tethered, prediction,
                                                                   parts))
-        # one part (most steps): its rows as they are, no concatenation
-        y = parts[0].y if len(parts) == 1 else np.concatenate([p.y for p in parts])
+        y = fusion.stacked_y(parts)
         samples = dict(batch.samples)        # one sample per sensor in a batch
         kept, row = [], 0
         for part in parts:

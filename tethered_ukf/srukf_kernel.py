@@ -35,6 +35,7 @@ and otherwise starts on numpy and switches when the kernel is ready.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import logging
 import os
 import threading
@@ -126,6 +127,26 @@ class Kernel:
         self._done.wait(timeout_s)
         return self.ready
 
+    def _call(self, run: Callable[[], tuple],
+              errors: tuple[type[Exception], ...] = (TypeError,)) -> tuple | None:
+        """
+        Call ``run`` (a compiled call and its arguments); return its results, or None.
+
+        The results less the compiled code's trailing status. None, counted as declined,
+        for inputs of a type or shape it refuses (``errors``, raised building the arguments
+        or by the compiled signature) and for a nonzero status (a failed result, which the
+        numpy path then repeats and reports); counted as served otherwise.
+        """
+        try:
+            *results, status = run()
+        except errors:               # an input of another type or shape: numpy does it
+            status = -1
+        if status != 0:
+            self.declined += 1
+            return None
+        self.served += 1
+        return tuple(results)
+
     # -- inputs -----------------------------------------------------------------------
     def _parameters(self, params: model.ModelParameters) -> np.ndarray:
         cached = self._prm.get(id(params))
@@ -185,18 +206,14 @@ class Kernel:
             return None
         pu = getattr(u, 'process', u)
         wdot = pu.angular_accel_rad_s2
-        try:
-            prior, X, dX, x, S, noise, status = self._code.predict(
-                ukf.x, ukf.S, ukf._chi, ukf.gamma, ukf.Wm, ukf.Wc, ukf._sqrt_wc,
-                self._parameters(tethered.params), pu.accel_m_s2, pu.gyro_rad_s,
-                pu.gyro_prev_rad_s if wdot is None else wdot, wdot is None,
-                pu.platform_velocity_enu_m_s, float(pu.dt_s))
-        except TypeError:            # an input of another type or shape: numpy does it
-            status = -1
-        if status != 0:
-            self.declined += 1
+        done = self._call(lambda: self._code.predict(
+            ukf.x, ukf.S, ukf._chi, ukf.gamma, ukf.Wm, ukf.Wc, ukf._sqrt_wc,
+            self._parameters(tethered.params), pu.accel_m_s2, pu.gyro_rad_s,
+            pu.gyro_prev_rad_s if wdot is None else wdot, wdot is None,
+            pu.platform_velocity_enu_m_s, float(pu.dt_s)))
+        if done is None:
             return None
-        self.served += 1
+        prior, X, dX, x, S, noise = done
         return _record(Prediction, prior=prior, points=X, deviations=dX, x=x, S=S, noise=noise)
 
     def predict_measurement(self, ukf: SquareRootUKF, prediction: Prediction, h: Any,
@@ -211,17 +228,13 @@ class Kernel:
             self.declined += 1
             return None
         parts, quat, basis, ny = spec
-        try:
-            y, Sy, Pxy, status = self._code.measure(
-                prediction.points, prediction.prior, prediction.noise, prediction.deviations,
-                parts, quat, basis, ny, ukf.Wm, ukf.Wc, ukf._sqrt_wc,
-                self._parameters(tethered.params))
-        except TypeError:
-            status = -1
-        if status != 0:
-            self.declined += 1
+        done = self._call(lambda: self._code.measure(
+            prediction.points, prediction.prior, prediction.noise, prediction.deviations,
+            parts, quat, basis, ny, ukf.Wm, ukf.Wc, ukf._sqrt_wc,
+            self._parameters(tethered.params)))
+        if done is None:
             return None
-        self.served += 1
+        y, Sy, Pxy = done
         mp = _record(MeasurementPrediction, prediction=prediction, y=y, Sy=Sy, Pxy=Pxy)
         # marks it as this kernel's (not a field: dataclasses.replace makes an unmarked one)
         mp.__dict__['_kernel'] = self
@@ -241,15 +254,10 @@ class Kernel:
             self.declined += 1
             return False             # the numpy path raises its error
         pred = mp.prediction
-        try:
-            x, S, innovation, white, status = self._code.update(pred.x, pred.S, mp.Pxy, mp.Sy,
-                                                                mp.y, y)
-        except TypeError:
-            status = -1
-        if status != 0:
-            self.declined += 1
+        done = self._call(lambda: self._code.update(pred.x, pred.S, mp.Pxy, mp.Sy, mp.y, y))
+        if done is None:
             return False
-        self.served += 1
+        x, S, innovation, white = done
         # the commit of SquareRootUKF.update
         ukf._x, ukf._S = x, S
         ukf.innovation, ukf.Sy, ukf.y_predicted = innovation, mp.Sy, mp.y
@@ -271,17 +279,10 @@ class Kernel:
         """
         if not self.ready:
             return None
-        try:
-            out, status = self._outputs.propagate_mean(
-                x, self._parameters(params), accel_m_s2, gyro_rad_s, gyro_prev_rad_s,
-                platform_velocity_enu_m_s, dt_s)
-        except TypeError:
-            status = -1
-        if status != 0:
-            self.declined += 1
-            return None
-        self.served += 1
-        return out
+        done = self._call(lambda: self._outputs.propagate_mean(
+            x, self._parameters(params), accel_m_s2, gyro_rad_s, gyro_prev_rad_s,
+            platform_velocity_enu_m_s, dt_s))
+        return None if done is None else done[0]
 
     def follow(self, params: model.ModelParameters, rows: np.ndarray, n: int, old: int,
                shift: np.ndarray, turn: tuple[float, ...], x_horizon: np.ndarray,
@@ -316,17 +317,13 @@ class Kernel:
                 gyro_prev = np.array([p.gyro_rad_s for p, _ in steps],
                                      dtype=float).reshape(k, 3)
                 dt = np.array([imu.stamp_s - p.stamp_s for p, imu in steps], dtype=float)
-            rows, n, shift, turn, x, status = self._outputs.follow(
-                rows, n, old, shift, np.array(turn, dtype=float), x_horizon, rebuild,
-                accel, gyro, gyro_prev, dt, platform_velocity_enu_m_s,
-                self._parameters(params))
-        except (TypeError, ValueError):   # another type or shape: numpy does it
-            status = -1
-        if status != 0:
+        except (TypeError, ValueError):   # samples of another type or shape: numpy does it
             self.declined += 1
             return None
-        self.served += 1
-        return rows, n, shift, turn, x
+        return self._call(lambda: self._outputs.follow(
+            rows, n, old, shift, np.array(turn, dtype=float), x_horizon, rebuild, accel, gyro,
+            gyro_prev, dt, platform_velocity_enu_m_s, self._parameters(params)),
+            (TypeError, ValueError))
 
     # -- the published covariances (None: the numpy path runs) -------------------------
     def published_covariances(self, x_horizon: np.ndarray, S: np.ndarray,
@@ -344,17 +341,9 @@ class Kernel:
         if x_horizon.shape != (model.NX,) or S.shape != (model.NX, model.NX):
             self.declined += 1       # the compiled loops assume these sizes
             return None
-        try:
-            pose, twist, status = self._outputs.published_covariances(
-                x_horizon, S, float(com_above_joint_m), float(gyro_noise_rms_rad_s),
-                _OUTPUT_GAMMA, _OUTPUT_WM, _OUTPUT_WC)
-        except TypeError:
-            status = -1
-        if status != 0:
-            self.declined += 1
-            return None
-        self.served += 1
-        return pose, twist
+        return self._call(lambda: self._outputs.published_covariances(
+            x_horizon, S, float(com_above_joint_m), float(gyro_noise_rms_rad_s),
+            _OUTPUT_GAMMA, _OUTPUT_WM, _OUTPUT_WC))
 
 
 def _record(cls: type, **fields: Any) -> Any:
