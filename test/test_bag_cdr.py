@@ -152,6 +152,17 @@ def test_estimate_outputs_are_the_bytes_of_their_messages(estimates):
             assert data[key] == bag.serialize(msg), key
 
 
+def test_estimate_outputs_can_be_picked(estimates):
+    e = estimates[-1]
+    whole = estimate_cdr(e)
+    picked = estimate_cdr(e, keys=['tether_std', 'odom'])
+    assert list(picked) == ['tether_std', 'odom']
+    assert picked == {k: whole[k] for k in picked}
+    assert estimate_cdr(e, keys=[]) == {}
+    with pytest.raises(KeyError):
+        estimate_cdr(e, keys=['twist'])
+
+
 def test_transforms_and_joint_states_are_the_bytes_of_their_messages():
     rng = np.random.default_rng(4)
     for k in range(1, 5):

@@ -109,7 +109,7 @@ def test_a_lagging_executor_still_gives_the_replay_estimates(flight):
 class Harness:
     """The node under test and a driver node publishing the flight, in one executor."""
 
-    def __init__(self, overrides=(), args=None):
+    def __init__(self, overrides=(), args=None, outputs=None):
         self.context = rclpy.Context()
         rclpy.init(context=self.context, args=args)
         self.node = EstimatorNode(context=self.context, parameter_overrides=[
@@ -134,10 +134,19 @@ class Harness:
                                      bag.VECTOR3_STAMPED),
                                     ('diagnostics', '/diagnostics',
                                      'diagnostic_msgs/msg/DiagnosticArray')):
-            self.driver.create_subscription(message_class(msgtype), topic,
-                                            self.received[key].append, RELIABLE)
+            if outputs is None or key in outputs:
+                self.subscribe(key, topic, msgtype)
         self.spin_until(lambda: all(p.get_subscription_count() for p in self.pubs.values()),
                         10.0)
+
+    def subscribe(self, key, topic, msgtype):
+        """Subscribe to an output; wait (10 s at most) until the node's publisher sees it."""
+        self.driver.create_subscription(message_class(msgtype), topic,
+                                        self.received[key].append, RELIABLE)
+        publisher = getattr(self.node, '_outputs', {}).get(key.replace('pose_cov',
+                                                                       'pose_with_covariance'))
+        if publisher is not None:
+            self.spin_until(publisher.get_subscription_count, 10.0)
 
     def spin_until(self, done, timeout_s):
         steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
@@ -509,6 +518,35 @@ def test_estimates_carry_their_imu_stamp_exactly_even_in_unix_time(flight):
         stamps = [stamp_ns(m) for m in harness.received['tether']]
         assert stamps == [n for n, _ in ticks[MISSING:]]
         assert [stamp_ns(m) for m in harness.received['odom']] == stamps
+    finally:
+        harness.close()
+
+
+@pytest.mark.ros
+def test_an_output_nobody_reads_is_not_sent_and_a_late_reader_gets_it(flight):
+    # The node encodes and writes only the outputs with a subscriber (volatile topics: an
+    # output without one reaches nobody), and starts on one as soon as a reader matches.
+    harness = Harness(outputs=('odom',))
+    try:
+        harness.play(flight['ticks'][:150])
+        assert harness.spin_until(lambda: len(harness.received['odom']) >= 150 - MISSING, 60.0)
+        outputs = harness.node._outputs
+        assert outputs['tether_std'].get_subscription_count() == 0
+        assert harness.received['tether_std'] == []
+        assert harness.node.sent == {'odom': 150 - MISSING, 'pose': 0, 'tether': 0,
+                                     'pose_with_covariance': 0, 'tether_std': 0}
+        harness.subscribe('tether_std', '/tethered_ukf/tether_std', bag.VECTOR3_STAMPED)
+        harness.play(flight['ticks'][150:250])
+        assert harness.spin_until(lambda: len(harness.received['odom']) >= 250 - MISSING, 60.0)
+        assert harness.spin_until(lambda: len(harness.received['tether_std']) >= 100, 60.0)
+        assert harness.node.sent['tether_std'] == 100
+        assert harness.node.sent['odom'] == 250 - MISSING
+        late = [stamp_ns(m) for m in harness.received['tether_std']]
+        assert late == [stamp_ns(m) for m in harness.received['odom'][-100:]]
+        offline = flight['replay'].estimates[150 - MISSING:250 - MISSING]
+        np.testing.assert_array_equal([[m.vector.x, m.vector.y, m.vector.z]
+                                       for m in harness.received['tether_std']],
+                                      [e.tether_std for e in offline])
     finally:
         harness.close()
 

@@ -27,7 +27,7 @@ of q1, q2 in rad and q3 in m).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -169,27 +169,49 @@ def estimate_messages(estimate: Estimate, frames: Frames = Frames()) -> dict[str
             'tether_std': tether_std}
 
 
-def estimate_cdr(estimate: Estimate, frames: Frames = Frames()) -> dict[str, bytes]:
+def estimate_cdr(estimate: Estimate, frames: Frames = Frames(),
+                 keys: Iterable[str] | None = None) -> dict[str, bytes]:
     """
     Return the CDR of :func:`estimate_messages`, byte for byte, without the message objects.
 
     What the replay writes (:mod:`tethered_ukf.bag.cdr`: building and serialising the five
-    messages with ``rosbags`` cost 60 µs an estimate).
+    messages with ``rosbags`` cost 60 µs an estimate). ``keys`` (of :data:`OUTPUT_TYPES`;
+    None: all five) picks the outputs to encode: the node encodes only those with a
+    subscriber.
     """
-    stamp_ns = estimate.stamp_ns
-    position, q, pose_cov = estimate.position_enu_m, estimate.quaternion, \
-        estimate.pose_covariance
-    return {
-        'odom': cdr.odometry_cdr(stamp_ns, frames.anchor, frames.base_link, position, q,
-                                 estimate.velocity_body_m_s, estimate.angular_rate_body_rad_s,
-                                 pose_cov, estimate.twist_covariance),
-        'pose': cdr.pose_stamped_cdr(stamp_ns, frames.anchor, position, q),
-        'tether': cdr.joint_state_cdr(stamp_ns, frames.base_link, frames.tether_names,
-                                      estimate.tether, effort=estimate.tether_std),
-        'pose_with_covariance': cdr.pose_with_covariance_stamped_cdr(
-            stamp_ns, frames.anchor, position, q, pose_cov),
-        'tether_std': cdr.vector3_stamped_cdr(stamp_ns, frames.base_link, estimate.tether_std),
-    }
+    if keys is None:
+        keys = _ESTIMATE_CDR
+    return {key: _ESTIMATE_CDR[key](estimate, frames) for key in keys}
+
+
+def _odom_cdr(e: Estimate, frames: Frames) -> bytes:
+    return cdr.odometry_cdr(e.stamp_ns, frames.anchor, frames.base_link, e.position_enu_m,
+                            e.quaternion, e.velocity_body_m_s, e.angular_rate_body_rad_s,
+                            e.pose_covariance, e.twist_covariance)
+
+
+def _pose_cdr(e: Estimate, frames: Frames) -> bytes:
+    return cdr.pose_stamped_cdr(e.stamp_ns, frames.anchor, e.position_enu_m, e.quaternion)
+
+
+def _tether_cdr(e: Estimate, frames: Frames) -> bytes:
+    return cdr.joint_state_cdr(e.stamp_ns, frames.base_link, frames.tether_names, e.tether,
+                               effort=e.tether_std)
+
+
+def _pose_with_covariance_cdr(e: Estimate, frames: Frames) -> bytes:
+    return cdr.pose_with_covariance_stamped_cdr(e.stamp_ns, frames.anchor, e.position_enu_m,
+                                                e.quaternion, e.pose_covariance)
+
+
+def _tether_std_cdr(e: Estimate, frames: Frames) -> bytes:
+    return cdr.vector3_stamped_cdr(e.stamp_ns, frames.base_link, e.tether_std)
+
+
+#: The encoder of each output, in the order of :data:`OUTPUT_TYPES`.
+_ESTIMATE_CDR: dict[str, Callable[[Estimate, Frames], bytes]] = {
+    'odom': _odom_cdr, 'pose': _pose_cdr, 'tether': _tether_cdr,
+    'pose_with_covariance': _pose_with_covariance_cdr, 'tether_std': _tether_std_cdr}
 
 
 def estimate_transforms(estimate: Estimate, frames: Frames = Frames()) -> list[Transform]:

@@ -30,7 +30,7 @@ warning event, so a wrong mounting or a misconfigured driver is seen.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 import math
 from typing import Any
 
@@ -232,6 +232,12 @@ class Mounting:
 
     rotations: Mapping[str, np.ndarray]
     rpy_deg: Mapping[str, tuple[float, float, float]]
+    # asked once per sample (the node's and the replay's every IMU message): decided once
+    _identity: frozenset[str] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, '_identity', frozenset(
+            s for s, r in self.rotations.items() if np.array_equal(r, np.eye(3))))
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> Mounting:
@@ -242,7 +248,7 @@ class Mounting:
 
     def is_identity(self, sensor: str) -> bool:
         """Whether ``sensor`` is mounted along base_link (its samples pass unchanged)."""
-        return bool(np.array_equal(self.rotations[sensor], np.eye(3)))
+        return sensor in self._identity
 
     def apply(self, sample: Sample) -> Sample:
         """

@@ -26,6 +26,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data,
                        ReliabilityPolicy)
 
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from tethered_ukf.bag import BagError
 from tethered_ukf.config import ConfigError, default_config_path, ParamSpec
@@ -292,8 +293,14 @@ class StopSignals:
             Longest wait between two checks of the request, s.
 
         """
+        # Each call runs every callback due within poll_s: the EventsExecutor's loop in C++,
+        # with no Python loop and context check per message (about a twentieth of the
+        # estimator's CPU); the future, never completed, only bounds the call.
         while not self._event.is_set() and executor.context.ok():
-            executor.spin_once(timeout_sec=poll_s)
+            try:
+                executor.spin_until_future_complete(Future(), timeout_sec=poll_s)
+            except ExternalShutdownException:
+                break
 
 
 def make_executor(kind: str = 'single', context: Any = None,

@@ -162,6 +162,26 @@ def blas_threads() -> int:
     return max([int(lib.get('num_threads', 1)) for lib in threadpool_info()] or [1])
 
 
+class _BlasThreads:
+    """
+    :func:`blas_threads`, asked again at most every ``refresh_s``.
+
+    It scans the loaded libraries: about 1.5 % of the node's CPU when the 1 Hz diagnostics
+    asked it each time.
+    """
+
+    def __init__(self, refresh_s: float = 30.0) -> None:
+        self.refresh_s = refresh_s
+        self._asked_s = -math.inf
+        self._value = 1
+
+    def __call__(self) -> int:
+        now = time.monotonic()
+        if now - self._asked_s >= self.refresh_s:
+            self._value, self._asked_s = blas_threads(), now
+        return self._value
+
+
 class EstimatorNode(LifecycleNode):
     """
     The estimator as a ROS 2 node (see the module documentation).
@@ -187,6 +207,11 @@ class EstimatorNode(LifecycleNode):
         The estimator settings built from them.
     est
         The estimator.
+    published
+        Estimates published.
+    sent
+        Messages written, by output (``odom``, ``pose``, ...): an output is encoded and
+        written only while it has a subscriber.
 
     Raises
     ------
@@ -237,7 +262,9 @@ class EstimatorNode(LifecycleNode):
         self.create_service(SetParameters, '~/set_state', self._on_set_state)
 
         self.published = 0
+        self.sent = dict.fromkeys(self._outputs, 0)    # messages written, by output
         self.imu_gaps = 0
+        self._blas_threads = _BlasThreads()
         self._last_imu_stamp: float | None = None
         self._window = _Window(time.monotonic())
         self._run = {'step_s': deque(maxlen=100_000), 'latency_stamp_s': deque(maxlen=100_000),
@@ -488,9 +515,16 @@ class EstimatorNode(LifecycleNode):
 
     def _publish(self, estimate: Estimate, received_s: float, started: bool) -> None:
         # The messages carry the IMU message's exact integer stamp (Estimate.stamp_ns).
-        # as CDR bytes: those of bag.serialize(estimate_messages(...)), without the messages
-        for key, data in estimate_cdr(estimate, self.frames).items():
-            self._outputs[key].publish(data)
+        # as CDR bytes: those of bag.serialize(estimate_messages(...)), without the messages.
+        # Only the outputs somebody reads: the outputs are volatile, so an output without a
+        # subscriber reaches nobody, and encoding and writing one costs about 15 µs of CPU.
+        outputs = self._outputs
+        wanted = [key for key, publisher in outputs.items()
+                  if publisher.get_subscription_count()]
+        sent = self.sent
+        for key, data in estimate_cdr(estimate, self.frames, wanted).items():
+            outputs[key].publish(data)
+            sent[key] += 1
         if self.tf_broadcaster is not None:
             self.tf_broadcaster.sendTransform(
                 [transform_stamped(t) for t in estimate_transforms(estimate, self.frames)])
@@ -661,7 +695,7 @@ class EstimatorNode(LifecycleNode):
             ('late samples', str(sum(n for (_, r), n in est.rejected.items() if r == 'late'))),
             ('resets', str(est.counts.get('resets', 0))),
             ('time updates only', str(est.counts.get('time_updates_only', 0))),
-            ('BLAS threads', str(blas_threads())),
+            ('BLAS threads', str(self._blas_threads())),
         ]
         filter_status = _status(level, f'{name}: filter', message, values,
                                 self.get_fully_qualified_name())
