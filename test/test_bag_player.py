@@ -1,5 +1,7 @@
 """bag_player and recorder: a bag played onto ROS topics and recorded back, byte for byte."""
 
+from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -17,6 +19,7 @@ EPOCH_NS = 1000 * 10 ** 9
 PLAYER = [sys.executable, '-m', 'tethered_ukf.nodes.bag_player']
 RECORDER = [sys.executable, '-m', 'tethered_ukf.nodes.recorder']
 LATCHED = '/latched'
+SHIPPED = Path(__file__).resolve().parents[1] / 'bags' / 'experiment1_seed1'
 
 
 def write_small_bag(path, seconds=0.5):
@@ -120,6 +123,47 @@ def test_played_bag_is_recorded_back_byte_for_byte_with_its_timing_and_clock(tmp
     assert np.all(np.diff(log_times) >= 0)
 
 
+def _rosbags_restamped(data, msgtype, offset_ns, little_endian=True):
+    msg = bag.TYPESTORE.deserialize_cdr(data, msgtype)
+    if msgtype == bag.CLOCK:
+        stamp = msg.clock
+    else:
+        stamp = msg.header.stamp
+    total = stamp.sec * 10 ** 9 + stamp.nanosec + offset_ns
+    stamp.sec, stamp.nanosec = divmod(total, 10 ** 9)
+    return bag.TYPESTORE.serialize_cdr(msg, msgtype, little_endian=little_endian)
+
+
+def test_restamping_shifts_the_stamp_in_place_as_rosbags_would():
+    from tethered_ukf.nodes.bag_player import restamped
+    with bag.BagReader(SHIPPED) as reader:
+        seen = {}
+        for topic, _, msgtype, data in reader.raw_messages(list(reader.topics)):
+            seen.setdefault(msgtype, data)
+    seen[bag.CLOCK] = bag.serialize(bag.clock_message(1_500_000_000))
+    assert {bag.IMU, bag.JOINT_STATE, bag.MAGNETIC_FIELD, bag.RANGE, bag.ODOMETRY} <= set(seen)
+    # a carry into the seconds, a borrow from them, a shift to before 1970
+    for offset in (1_797_000_000_999_999_999, -1_234_567_891, -10 ** 18):
+        for msgtype, data in seen.items():
+            if msgtype == 'tf2_msgs/msg/TFMessage':
+                continue
+            assert restamped(data, msgtype, offset) == _rosbags_restamped(data, msgtype,
+                                                                          offset), msgtype
+            big = bag.TYPESTORE.serialize_cdr(bag.TYPESTORE.deserialize_cdr(data, msgtype),
+                                              msgtype, little_endian=False)
+            assert restamped(big, msgtype, offset) == _rosbags_restamped(
+                big, msgtype, offset, little_endian=False), msgtype
+
+
+def test_lateness_figures_are_in_milliseconds():
+    from tethered_ukf.nodes.bag_player import lateness_ms
+    late = lateness_ms([0.001] * 98 + [0.010, 0.020])
+    assert late['median'] == pytest.approx(1.0)
+    assert late['max'] == pytest.approx(20.0)
+    assert 1.0 < late['p99'] < 20.0
+    assert all(np.isnan(v) for v in lateness_ms([]).values())
+
+
 @pytest.mark.ros
 def test_loop_and_restamp_keep_time_running_forward_from_now(tmp_path, start):
     write_small_bag(tmp_path / 'small', seconds=0.3)
@@ -137,6 +181,8 @@ def test_loop_and_restamp_keep_time_running_forward_from_now(tmp_path, start):
     status, err = finish(player, 20.0)
     assert status == 0, err
     assert 'stopped after' in err and 'looping, restamped' in err
+    assert re.search(r'published after their schedule by median [\d.]+ ms, p99 [\d.]+ ms',
+                     err), err
     recorder.send_signal(signal.SIGINT)
     status, rec_err = finish(recorder, 20.0)
     assert status == 0, rec_err

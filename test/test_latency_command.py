@@ -29,4 +29,8 @@ def test_latency_reports_rate_latency_and_the_node_s_cpu(tmp_path, executor):
     assert 0.0 < result['node_cpu_percent'] < 150.0
     assert result['node']['step_ms']['mean'] > 0.0
     assert result['latency_stamp_to_reception_ms']['median'] > 0.0
+    # the player's own share: published at or after each stamp, before the estimate came
+    late = result['player_late_ms']
+    assert 0.0 <= late['median'] <= late['p99'] <= late['max']
+    assert late['median'] < result['latency_stamp_to_reception_ms']['median']
     assert (tmp_path / 'estimator_node.log').is_file()

@@ -8,7 +8,9 @@ sample when it was taken), into ``estimator_node`` on the system clock, and subs
 
 * the output rate, in data time and in wall time;
 * the latency from the sensor stamp to the reception of the estimate by this subscriber
-  (median, p99, max): what a controller sees, DDS delivery included;
+  (median, p99, max): what a controller sees, DDS delivery included; and of it, how late
+  the player published each message after its stamp (its log's figure: what a sensor's
+  driver adds, not the node);
 * the node's own figures from its log: latency from stamp to publication and from the
   arrival of the IMU message to publication (median, p99), and the step time;
 * the node's CPU, in per cent of one core, from its first estimate plus 3 s (the kernel
@@ -47,6 +49,8 @@ from ..config import default_config_path, ESTIMATOR_PARAMS, load_parameters
 __all__ = ['add_arguments', 'run']
 
 _INPUTS = ['imu/data', 'tether/joint_states', 'magnetic_field', 'altimeter', 'platform/odom']
+_PLAYER = re.compile(r'published after their schedule by median ([\d.]+) ms, p99 ([\d.]+) ms, '
+                     r'max ([\d.]+) ms')
 _SUMMARY = re.compile(r'latency from stamp median ([\d.]+) ms, p99 ([\d.]+) ms; from arrival '
                       r'median ([\d.]+) ms, p99 ([\d.]+) ms; step mean ([\d.]+) ms, p99 '
                       r'([\d.]+) ms')
@@ -168,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
                 executor.spin_once(timeout_sec=0.05)
             statuses = procs.stop(['bag_player', 'estimator_node'])
             log = procs.log_tail('estimator_node', 40)
+            player_log = procs.log_tail('bag_player', 20)
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -195,6 +200,10 @@ def run(args: argparse.Namespace) -> int:
     if len(cpu) == 2 and cpu[0][1] is not None and cpu[1][1] is not None \
             and cpu[1][0] - cpu[0][0] > 1.0:
         result['node_cpu_percent'] = 100.0 * (cpu[1][1] - cpu[0][1]) / (cpu[1][0] - cpu[0][0])
+    match = _PLAYER.search(player_log)
+    if match:
+        v = [float(x) for x in match.groups()]
+        result['player_late_ms'] = {'median': v[0], 'p99': v[1], 'max': v[2]}
     match = _SUMMARY.search(log)
     if match:
         v = [float(x) for x in match.groups()]
@@ -209,6 +218,10 @@ def run(args: argparse.Namespace) -> int:
           f'at {result["rate_hz"]:.1f} Hz (data time), {result["rate_wall_hz"]:.1f} Hz (wall)')
     print(f'latency from sensor stamp to reception: median {r["median"]:.2f} ms, '
           f'p99 {r["p99"]:.2f} ms, max {r["max"]:.2f} ms')
+    if 'player_late_ms' in result:
+        p = result['player_late_ms']
+        print(f'of which the player, publishing after the stamp: median {p["median"]:.2f} ms, '
+              f'p99 {p["p99"]:.2f} ms, max {p["max"]:.2f} ms')
     if 'node' in result:
         n = result['node']
         print(f'in the node: stamp to publication median '

@@ -19,17 +19,26 @@ Header stamps are kept, except that ``--restamp`` shifts every header stamp (and
 ``/clock``) by one offset so that the first message is stamped at the wall-clock time it
 is played, as if the sensors were live; and ``--loop`` shifts each further pass by the
 bag's duration so that time keeps running forward (a filter rejects stamps that go back).
-A shifted message is deserialised, restamped and serialised again (``rosbags``).
+A message whose first field is its stamp (a ``std_msgs/Header`` or a ``Clock``) is shifted
+in its CDR bytes, where that stamp sits right after the encapsulation header; any other
+is deserialised, restamped and serialised again (``rosbags``).
 ``--wait-for`` holds playback until the named topics have a subscriber.
+
+At the end it logs how late each message went out against its schedule (median, p99,
+max): with ``--restamp`` the stamps are that schedule, so this is the part of a
+subscriber's latency from the stamp that the player itself adds, as a sensor's driver
+would (``tethered-ukf latency`` reports it).
 """
 
 from __future__ import annotations
 
 import argparse
+from array import array
 import itertools
+import struct
 import sys
 import time
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 from rclpy.duration import Duration
@@ -41,7 +50,7 @@ from tethered_ukf import bag
 from tethered_ukf.nodes.common import (message_class, node_arguments, node_parser,
                                        run_program, StopSignals)
 
-__all__ = ['BagPlayer', 'main', 'restamped']
+__all__ = ['BagPlayer', 'lateness_ms', 'main', 'restamped']
 
 _CLOCK_TOPIC = '/clock'
 _Time = bag.TYPESTORE.types['builtin_interfaces/msg/Time']
@@ -88,6 +97,16 @@ def restamped(data: bytes, msgtype: str, offset_ns: int) -> bytes:
     """
     if offset_ns == 0:
         return data
+    if len(data) >= 12 and data[0] == 0 and data[1] in (0, 1) and _stamp_first(msgtype):
+        # CDR (big or little endian): int32 sec, uint32 nanosec right after the
+        # encapsulation header, at their natural alignment
+        layout = '<iI' if data[1] == 1 else '>iI'
+        sec, nanosec = struct.unpack_from(layout, data, 4)
+        sec, nanosec = divmod(sec * 1_000_000_000 + nanosec + offset_ns, 1_000_000_000)
+        if -2 ** 31 <= sec < 2 ** 31:
+            out = bytearray(data)
+            struct.pack_into(layout, out, 4, sec, nanosec)
+            return bytes(out)
     try:
         msg = bag.TYPESTORE.deserialize_cdr(data, msgtype)
     except Exception:  # noqa: B902  a type rosbags cannot read is played unchanged
@@ -99,6 +118,28 @@ def restamped(data: bytes, msgtype: str, offset_ns: int) -> bytes:
     else:
         return data
     return bag.serialize(msg)
+
+
+_STAMP_FIRST: dict[str, bool] = {}
+
+
+def _stamp_first(msgtype: str) -> bool:
+    """Whether ``msgtype``'s first field is a header or a time, whose stamp leads its CDR."""
+    first = _STAMP_FIRST.get(msgtype)
+    if first is None:
+        fields = bag.TYPESTORE.fielddefs.get(msgtype, ((), ()))[1]
+        first = _STAMP_FIRST[msgtype] = bool(fields) and fields[0][1][1] in (
+            'std_msgs/msg/Header', 'builtin_interfaces/msg/Time')
+    return first
+
+
+def lateness_ms(late_s: Sequence[float]) -> dict[str, float]:
+    """Return the median, p99 and max of publication delays (s) in ms (empty: NaN)."""
+    if not len(late_s):
+        return {'median': float('nan'), 'p99': float('nan'), 'max': float('nan')}
+    ms = np.asarray(late_s, dtype=float) * 1e3
+    return {'median': float(np.median(ms)), 'p99': float(np.percentile(ms, 99)),
+            'max': float(ms.max())}
 
 
 class BagPlayer(Node):
@@ -146,6 +187,8 @@ class BagPlayer(Node):
                                                        reliability=ReliabilityPolicy.RELIABLE))
                       if clock else None)
         self.played = 0
+        #: How late each of the last 100000 messages went out against its schedule, s.
+        self.late_s: array[float] = array('d')
 
     def wait_for(self, topics: list[str], stop: StopSignals) -> bool:
         """
@@ -211,6 +254,7 @@ class BagPlayer(Node):
         shift0 = time.time_ns() - start_ns if restamp else 0
         wall0 = time.monotonic()
         span_ns = None
+        late = self.late_s
         for n_loop in itertools.count():
             first = last = None
             steps: list[int] = []
@@ -224,13 +268,16 @@ class BagPlayer(Node):
                 elif log_ns != last and len(steps) < 1000:
                     steps.append(log_ns - last)
                 last = log_ns
-                if not self._wait_until(wall0 + (log_ns - start_ns + loop_ns) * 1e-9 / rate,
-                                        stop):
+                due = wall0 + (log_ns - start_ns + loop_ns) * 1e-9 / rate
+                if not self._wait_until(due, stop):
                     return False
                 if self.clock is not None and log_ns != last_clock:
                     self.clock.publish(bag.serialize(bag.clock_message(log_ns + shift)))
                     last_clock = log_ns
                 self.publishers_by_topic[topic].publish(restamped(data, msgtype, shift))
+                late.append(time.monotonic() - due)
+                if len(late) >= 200_000:
+                    del late[:100_000]
                 self.played += 1
             if not loop or first is None:
                 return True
@@ -324,8 +371,10 @@ def _play(node: BagPlayer, cli: argparse.Namespace, stop: StopSignals) -> int:
     done = node.play(stop, cli.rate, cli.start_offset, cli.duration, cli.loop, cli.restamp)
     played_s = time.monotonic() - started
     node.flush()
+    late = lateness_ms(node.late_s[-100_000:])
     log.info(f'{"played" if done else "stopped after"} {node.played} messages in '
-             f'{played_s:.3f} s')
+             f'{played_s:.3f} s; published after their schedule by median '
+             f'{late["median"]:.3f} ms, p99 {late["p99"]:.3f} ms, max {late["max"]:.3f} ms')
     return 0
 
 
