@@ -85,7 +85,7 @@ def test_block_nis_is_the_quadratic_form_of_the_block_covariance():
                                Pxy=np.zeros((19, 6)))
     y = rng.standard_normal(6)
     P = Sy @ Sy.T
-    for rows in (slice(0, 2), slice(2, 3), slice(3, 6)):
+    for rows in (slice(0, 2), slice(2, 3), slice(3, 6), slice(0, 6), slice(None, 3), slice(0, 1)):
         e = (y - mp.y)[rows]
         expected = e @ np.linalg.inv(P[rows, rows]) @ e
         assert mp.nis(y, rows) == pytest.approx(expected, rel=1e-12)

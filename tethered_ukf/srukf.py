@@ -277,6 +277,16 @@ class MeasurementPrediction:
         """Normalised innovation squared of ``y`` (optionally of a block of rows)."""
         e = np.asarray(y, dtype=float) - self.y
         Sy = self.Sy
+        if rows is not None and not rows.start and rows.stop is not None:
+            # a leading block: Sy is lower triangular, so its first rows are zero beyond
+            # their own columns and the block's factor is Sy's leading triangle (the gate's
+            # every step: its first sensor, often its only one)
+            stop = rows.stop
+            if stop >= len(e):
+                z = _solve_lower(Sy, e)
+            else:
+                z = _solve_lower(Sy[:stop, :stop], e[:stop])
+            return float(z @ z)
         if rows is not None:
             # the block's covariance is that of its rows of Sy: (Sy Sy^T)[r, r] = Sy_r Sy_r^T,
             # whitened by its Cholesky factor (LAPACK directly: np.linalg.solve's machinery
