@@ -1,11 +1,13 @@
 """Help, usage errors and a missing bag import no numerical library (they are instant)."""
 
 import json
+from pathlib import Path
 import subprocess
 import sys
 
 import pytest
 
+ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ('numpy', 'scipy', 'rosbags', 'matplotlib')
 PROBE = """
 import json, sys
@@ -27,13 +29,31 @@ print(json.dumps({'status': status, 'loaded': [m for m in %r if m in sys.modules
     (['bench', '--help'], 0),
     (['bench', '--repeats', 'x'], 2),
     (['evaluate', '--help'], 0),
+    # bad values: refused before the libraries that would use them load
+    (['replay', 'bags/experiment1_seed1', '--set', 'no.such=1'], 2),
+    (['replay', 'bags/experiment1_seed1', '--set', 'noise.gyro_rms_deg_s=-1'], 2),
+    (['replay', 'bags/experiment1_seed1', '--config', '/nonexistent.yaml'], 2),
+    (['evaluate', '--seeds', '0'], 2),
+    (['evaluate', '--jobs', '0'], 2),
+    (['evaluate', '--scenario', 'no_such_scenario'], 2),
+    (['evaluate', '--set', 'no.such=1'], 2),
+    (['evaluate', '--faults', '--fault', 'no_such_fault'], 2),
+    (['simulate', '--duration', '-1'], 2),
+    (['simulate', '--scenario', 'no_such_scenario'], 2),
+    (['scenarios', '--seeds', '0'], 2),
+    (['demo', '--rate', '0'], 2),
+    (['latency', '--duration', '0'], 2),
 ])
 def test_startup_paths_import_no_numerical_library(words, status):
     done = subprocess.run([sys.executable, '-c', PROBE, *words], capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=120, cwd=ROOT)
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert report['status'] == status, done.stderr
-    assert report['loaded'] == [] or words[0] == 'evaluate' and report['loaded'] == ['numpy']
+    # numpy (0.1 s) is imported by a few command modules themselves; nothing heavier
+    allowed = [['numpy']] if words[0] in ('evaluate', 'demo', 'latency') else []
+    assert report['loaded'] in [[]] + allowed, (report, done.stderr)
+    if status == 2:
+        assert 'error:' in done.stderr
 
 
 def test_a_missing_bag_is_one_clear_line():

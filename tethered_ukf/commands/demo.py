@@ -36,7 +36,7 @@ import shutil
 import signal
 import sys
 import time
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 
@@ -45,9 +45,12 @@ from .. import bag
 from .. import quaternion as quat
 from ..cli import CommandError
 from ..config import default_config_path
-from ..conversions import TETHER_NAMES
-from ..estimator import EstimatorSettings
-from ..evaluation import EstimateSeries, pair_by_stamp, series_from_outputs
+
+if TYPE_CHECKING:
+    from ..evaluation import EstimateSeries
+
+# The estimator and the evaluation (scipy with them) are imported where they are used:
+# a bad option is refused before a second of imports.
 
 __all__ = ['SCENARIOS', 'SHIPPED_BAG', 'add_arguments', 'compare', 'recorded_diagnostics',
            'recorded_estimates', 'recorded_verticality', 'run']
@@ -100,6 +103,9 @@ def recorded_estimates(reader: bag.BagReader,
         :func:`tethered_ukf.evaluation.series_from_outputs`).
 
     """
+    from ..conversions import TETHER_NAMES
+    from ..evaluation import series_from_outputs
+
     tether = reader.arrays(topics[0], bag.JOINT_STATE)
     odom = reader.arrays(topics[1], bag.ODOMETRY)
     if not len(tether) or not len(odom):
@@ -162,6 +168,8 @@ def compare(live: EstimateSeries, offline: EstimateSeries, close_q3_m: float = 0
         ``attitude_median_deg``.
 
     """
+    from ..evaluation import pair_by_stamp
+
     i, j = pair_by_stamp(live.stamp_s, offline.stamp_s)
     a, b = live.state[i], offline.state[j]
     dp = np.abs(a[:, :3] - b[:, :3])
@@ -188,6 +196,7 @@ def _replay(path: str, platform: str) -> Any:
     from threadpoolctl import threadpool_limits
 
     from ..replay import replay
+    from ..settings import EstimatorSettings
     with threadpool_limits(limits=1):
         return replay(path, EstimatorSettings.load(overrides={'platform_motion': platform}))
 
@@ -393,6 +402,7 @@ def recorded_verticality(truth: Any, scenario: Any, epoch_s: float) -> dict[str,
 def _offline_closed_loop() -> Any:
     from ..closed_loop import run_closed_loop
     from ..sim.parameters import load_sim_parameters
+    from ..settings import EstimatorSettings
     from ..sim.scenario import Scenario
     settings = EstimatorSettings.load(overrides={'platform_motion': 'unknown'})
     return run_closed_loop(load_sim_parameters(), Scenario.load('experiment2'), settings,

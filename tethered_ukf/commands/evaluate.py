@@ -273,8 +273,7 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
 
 def _check_inputs(args: argparse.Namespace) -> dict[str, Any]:
     """Refuse, before any seed runs, what every seed's simulation would refuse."""
-    from ..config import ConfigError, parse_assignments
-    from ..estimator import EstimatorSettings
+    from ..config import ConfigError, ESTIMATOR_PARAMS, load_parameters, parse_assignments
     from ..sim.command import parse_overrides
     from ..sim.parameters import load_scenario_parameters, load_sim_parameters
 
@@ -283,7 +282,8 @@ def _check_inputs(args: argparse.Namespace) -> dict[str, Any]:
     duration = {} if args.duration is None else {'duration_s': args.duration}
     try:
         args.estimator_overrides = parse_assignments(args.set)
-        EstimatorSettings.load(args.config, args.estimator_overrides, '--set')
+        load_parameters(ESTIMATOR_PARAMS, args.config, 'estimator_node',
+                        args.estimator_overrides, '--set')
         load_sim_parameters(args.sim_config, overrides, '--sim-set')
         scenario = load_scenario_parameters(args.scenario, duration, '--duration')
     except ConfigError as exc:
@@ -404,9 +404,6 @@ def _nees_line(label: str, s: dict[str, Any], seeds: int, what: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the Monte Carlo and print the table."""
-    from ..evaluation import PAPER_TABLE_II, RMS_KEYS
-    from ..report import format_table, NEES_LEGEND
-
     try:
         seeds = parse_seeds(args.seeds or (['1'] if args.faults else ['20']))
     except ValueError as exc:
@@ -429,6 +426,9 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError('--bound is not available for the closed loop (experiment 2): '
                                'the bound is that of experiment 1, platform motion known')
         return _run_closed_loop(args, seeds)
+    from ..evaluation import PAPER_TABLE_II, RMS_KEYS
+    from ..report import format_table, NEES_LEGEND
+
     config = str(args.config) if args.config else None
     sim_config = str(args.sim_config) if args.sim_config else None
     runs = _monte_carlo(args, seeds, evaluate_seed, (config, args.ideal_sensors, args.sim_set),

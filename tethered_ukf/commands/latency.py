@@ -100,11 +100,10 @@ def run(args: argparse.Namespace) -> int:
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
         os.environ[key] = env[key]
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
 
-    from ..nodes.common import message_class
+    from ..nodes.common import make_executor, message_class
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('latency_probe')
@@ -120,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
     probe = node.create_subscription(
         message_class('nav_msgs/msg/Odometry'), 'tethered_ukf/odom', on_odom,
         QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-    executor = SingleThreadedExecutor()
+    # a subscriber as a Python controller would best run, on the EventsExecutor
+    executor = make_executor('events')
     executor.add_node(node)
     python = sys.executable
     if args.starts:

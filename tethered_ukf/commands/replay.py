@@ -55,22 +55,31 @@ def run(args: argparse.Namespace) -> int:
     if not args.bag.exists():
         # the reader's message, before a second of imports
         raise CommandError(f'no bag at {args.bag}')
-    from threadpoolctl import threadpool_limits
-    from tqdm import tqdm
-
-    from ..bag import BagError
-    from ..config import ConfigError, parse_assignments
-    from ..estimator import EstimatorSettings
+    # the parameters checked before the numerical libraries load: a bad value is an
+    # instant message
+    from ..config import ConfigError, ESTIMATOR_PARAMS, load_parameters, parse_assignments
     from ..output_dirs import default_output, OutputError, prepare_output
-    from ..replay import replay
-    from ..replay_diagnostics import verdict
-    from ..report import format_table, NEES_LEGEND, score
 
     try:
         overrides = parse_assignments(args.set)
         if args.platform:
             overrides['platform_motion'] = args.platform
-        settings = EstimatorSettings.load(args.config, overrides, '--set/--platform')
+        values = load_parameters(ESTIMATOR_PARAMS, args.config, 'estimator_node', overrides,
+                                 '--set/--platform')
+    except (ConfigError, ValueError) as exc:
+        raise CommandError(str(exc)) from None
+
+    from threadpoolctl import threadpool_limits
+    from tqdm import tqdm
+
+    from ..bag import BagError
+    from ..replay import replay
+    from ..replay_diagnostics import verdict
+    from ..report import format_table, NEES_LEGEND, score
+    from ..settings import EstimatorSettings
+
+    try:
+        settings = EstimatorSettings.from_parameters(values)
     except (ConfigError, ValueError) as exc:
         raise CommandError(str(exc)) from None
     out = None

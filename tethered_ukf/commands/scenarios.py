@@ -24,7 +24,6 @@ import sys
 import time
 from typing import Any
 
-from ..bound import BOUND_KEYS
 from ..config import default_config_path
 
 __all__ = ['SCENARIOS', 'Scenario', 'add_arguments', 'format_table', 'run',
@@ -103,6 +102,7 @@ def format_table(results: Sequence[tuple[Scenario, Mapping[str, Any], float]]) -
         The table: one row per scenario and mode.
 
     """
+    from ..bound import BOUND_KEYS
     from ..report import COLUMN_LABELS
 
     head = ['scenario', 'mode'] + [COLUMN_LABELS[k].replace('deg', '°') for k in BOUND_KEYS]
