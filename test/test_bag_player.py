@@ -141,6 +141,12 @@ def test_restamping_shifts_the_stamp_in_place_as_rosbags_would():
         for topic, _, msgtype, data in reader.raw_messages(list(reader.topics)):
             seen.setdefault(msgtype, data)
     seen[bag.CLOCK] = bag.serialize(bag.clock_message(1_500_000_000))
+    # a time first that is no header stamp: played unchanged, as the deserialising route does
+    log = bag.TYPESTORE.types['rcl_interfaces/msg/Log']
+    stamp = bag.TYPESTORE.types['builtin_interfaces/msg/Time'](sec=100, nanosec=5)
+    data = bag.TYPESTORE.serialize_cdr(log(stamp=stamp, level=20, name='n', msg='m', file='f',
+                                           function='g', line=1), 'rcl_interfaces/msg/Log')
+    assert restamped(data, 'rcl_interfaces/msg/Log', 10 ** 9) == data
     assert {bag.IMU, bag.JOINT_STATE, bag.MAGNETIC_FIELD, bag.RANGE, bag.ODOMETRY} <= set(seen)
     # a carry into the seconds, a borrow from them, a shift to before 1970
     for offset in (1_797_000_000_999_999_999, -1_234_567_891, -10 ** 18):
@@ -181,8 +187,8 @@ def test_loop_and_restamp_keep_time_running_forward_from_now(tmp_path, start):
     status, err = finish(player, 20.0)
     assert status == 0, err
     assert 'stopped after' in err and 'looping, restamped' in err
-    assert re.search(r'published after their schedule by median [\d.]+ ms, p99 [\d.]+ ms',
-                     err), err
+    assert re.search(r'/imu/data published after its schedule: median [\d.]+ ms, p99 [\d.]+ '
+                     r'ms, max [\d.]+ ms', err), err
     recorder.send_signal(signal.SIGINT)
     status, rec_err = finish(recorder, 20.0)
     assert status == 0, rec_err

@@ -37,6 +37,7 @@ print(json.dumps({'status': status, 'loaded': [m for m in %r if m in sys.modules
     (['evaluate', '--jobs', '0'], 2),
     (['evaluate', '--scenario', 'no_such_scenario'], 2),
     (['evaluate', '--set', 'no.such=1'], 2),
+    (['evaluate', '--set', 'wmm.decimal_year=2030'], 2),   # outside WMM2010's lifespan
     (['evaluate', '--faults', '--fault', 'no_such_fault'], 2),
     (['simulate', '--duration', '-1'], 2),
     (['simulate', '--scenario', 'no_such_scenario'], 2),

@@ -266,7 +266,12 @@ class Prediction:
 
 @dataclass(frozen=True)
 class MeasurementPrediction:
-    """Predicted measurement ``y-``, ``Sy`` and ``Pxy`` of one step (eqs. 19-23)."""
+    """
+    Predicted measurement ``y-``, ``Sy`` and ``Pxy`` of one step (eqs. 19-23).
+
+    ``Sy`` is lower triangular (``Sy Sy^T = Pyy``; both the numpy and the compiled step
+    make it so), which :meth:`nis` and the update's triangular solves rely on.
+    """
 
     prediction: Prediction
     y: np.ndarray
@@ -277,7 +282,8 @@ class MeasurementPrediction:
         """Normalised innovation squared of ``y`` (optionally of a block of rows)."""
         e = np.asarray(y, dtype=float) - self.y
         Sy = self.Sy
-        if rows is not None and not rows.start and rows.stop is not None:
+        if rows is not None and not rows.start and rows.stop is not None \
+                and rows.step in (None, 1):
             # a leading block: Sy is lower triangular, so its first rows are zero beyond
             # their own columns and the block's factor is Sy's leading triangle (the gate's
             # every step: its first sensor, often its only one)

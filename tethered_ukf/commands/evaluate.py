@@ -274,6 +274,7 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
 def _check_inputs(args: argparse.Namespace) -> dict[str, Any]:
     """Refuse, before any seed runs, what every seed's simulation would refuse."""
     from ..config import ConfigError, ESTIMATOR_PARAMS, load_parameters, parse_assignments
+    from ..settings import EstimatorSettings
     from ..sim.command import parse_overrides
     from ..sim.parameters import load_scenario_parameters, load_sim_parameters
 
@@ -282,11 +283,12 @@ def _check_inputs(args: argparse.Namespace) -> dict[str, Any]:
     duration = {} if args.duration is None else {'duration_s': args.duration}
     try:
         args.estimator_overrides = parse_assignments(args.set)
-        load_parameters(ESTIMATOR_PARAMS, args.config, 'estimator_node',
-                        args.estimator_overrides, '--set')
+        # the conversion too (the magnetic model refuses a date outside its lifespan)
+        EstimatorSettings.from_parameters(load_parameters(
+            ESTIMATOR_PARAMS, args.config, 'estimator_node', args.estimator_overrides, '--set'))
         load_sim_parameters(args.sim_config, overrides, '--sim-set')
         scenario = load_scenario_parameters(args.scenario, duration, '--duration')
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:
         raise CommandError(str(exc)) from None
     closed = scenario['feedback'] == 'estimate' or args.feedback is not None
     if closed and scenario['reference'] != 'tether_vertical':

@@ -9,8 +9,8 @@ sample when it was taken), into ``estimator_node`` on the system clock, and subs
 * the output rate, in data time and in wall time;
 * the latency from the sensor stamp to the reception of the estimate by this subscriber
   (median, p99, max): what a controller sees, DDS delivery included; and of it, how late
-  the player published each message after its stamp (its log's figure: what a sensor's
-  driver adds, not the node);
+  the player published each IMU message after its stamp (its log's figure: what a
+  sensor's driver adds, not the node);
 * the node's own figures from its log: latency from stamp to publication and from the
   arrival of the IMU message to publication (median, p99), and the step time;
 * the node's CPU, in per cent of one core, from its first estimate plus 3 s (the kernel
@@ -49,8 +49,8 @@ from ..config import default_config_path, ESTIMATOR_PARAMS, load_parameters
 __all__ = ['add_arguments', 'run']
 
 _INPUTS = ['imu/data', 'tether/joint_states', 'magnetic_field', 'altimeter', 'platform/odom']
-_PLAYER = re.compile(r'published after their schedule by median ([\d.]+) ms, p99 ([\d.]+) ms, '
-                     r'max ([\d.]+) ms')
+_PLAYER = re.compile(r'/imu/data published after its schedule: median ([\d.]+) ms, p99 ([\d.]+) '
+                     r'ms, max ([\d.]+) ms')
 _SUMMARY = re.compile(r'latency from stamp median ([\d.]+) ms, p99 ([\d.]+) ms; from arrival '
                       r'median ([\d.]+) ms, p99 ([\d.]+) ms; step mean ([\d.]+) ms, p99 '
                       r'([\d.]+) ms')
@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
         message_class('nav_msgs/msg/Odometry'), 'tethered_ukf/odom', on_odom,
         QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE), raw=True)
     # a subscriber as a Python controller would best run, on the EventsExecutor
-    executor = make_executor('events')
+    executor = make_executor('events', logger=node.get_logger())
     executor.add_node(node)
     python = sys.executable
     if args.starts:
@@ -220,7 +220,8 @@ def run(args: argparse.Namespace) -> int:
           f'p99 {r["p99"]:.2f} ms, max {r["max"]:.2f} ms')
     if 'player_late_ms' in result:
         p = result['player_late_ms']
-        print(f'of which the player, publishing after the stamp: median {p["median"]:.2f} ms, '
+        print(f'of which the player, publishing the IMU after its stamp: median '
+              f'{p["median"]:.2f} ms, '
               f'p99 {p["p99"]:.2f} ms, max {p["max"]:.2f} ms')
     if 'node' in result:
         n = result['node']

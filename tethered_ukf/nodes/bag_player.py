@@ -24,10 +24,10 @@ in its CDR bytes, where that stamp sits right after the encapsulation header; an
 is deserialised, restamped and serialised again (``rosbags``).
 ``--wait-for`` holds playback until the named topics have a subscriber.
 
-At the end it logs how late each message went out against its schedule (median, p99,
-max): with ``--restamp`` the stamps are that schedule, so this is the part of a
-subscriber's latency from the stamp that the player itself adds, as a sensor's driver
-would (``tethered-ukf latency`` reports it).
+At the end it logs, per topic, how late its messages went out against their schedule
+(median, p99, max): with ``--restamp`` the stamps are that schedule, so this is the part of
+a subscriber's latency from the stamp that the player itself adds, as a sensor's driver
+would (``tethered-ukf latency`` reports the IMU topic's).
 """
 
 from __future__ import annotations
@@ -79,6 +79,10 @@ def restamped(data: bytes, msgtype: str, offset_ns: int) -> bytes:
     """
     Shift a serialised message's header stamp (or a Clock's time) by ``offset_ns``.
 
+    A message that starts with its header, and a Clock, is shifted in its bytes (the stamp
+    follows the 4-byte encapsulation header); another type with a header through
+    ``rosbags``.
+
     Parameters
     ----------
     data
@@ -124,12 +128,15 @@ _STAMP_FIRST: dict[str, bool] = {}
 
 
 def _stamp_first(msgtype: str) -> bool:
-    """Whether ``msgtype``'s first field is a header or a time, whose stamp leads its CDR."""
+    """Whether ``msgtype`` is a Clock or starts with a header, whose stamp leads its CDR."""
     first = _STAMP_FIRST.get(msgtype)
     if first is None:
+        # exactly the types the deserialising route shifts (a Log's or a ParameterEvent's
+        # leading time is not a header stamp: played unchanged, as before)
         fields = bag.TYPESTORE.fielddefs.get(msgtype, ((), ()))[1]
-        first = _STAMP_FIRST[msgtype] = bool(fields) and fields[0][1][1] in (
-            'std_msgs/msg/Header', 'builtin_interfaces/msg/Time')
+        first = _STAMP_FIRST[msgtype] = msgtype == bag.CLOCK or (
+            bool(fields) and fields[0][0] == 'header'
+            and fields[0][1][1] == 'std_msgs/msg/Header')
     return first
 
 
@@ -187,8 +194,9 @@ class BagPlayer(Node):
                                                        reliability=ReliabilityPolicy.RELIABLE))
                       if clock else None)
         self.played = 0
-        #: How late each of the last 100000 messages went out against its schedule, s.
-        self.late_s: array[float] = array('d')
+        #: Per topic, how late its last 100000 to 200000 messages went out against their
+        #: schedule, s.
+        self.late_s: dict[str, array[float]] = {t: array('d') for t in self.publishers_by_topic}
 
     def wait_for(self, topics: list[str], stop: StopSignals) -> bool:
         """
@@ -254,7 +262,7 @@ class BagPlayer(Node):
         shift0 = time.time_ns() - start_ns if restamp else 0
         wall0 = time.monotonic()
         span_ns = None
-        late = self.late_s
+        late_s = self.late_s
         for n_loop in itertools.count():
             first = last = None
             steps: list[int] = []
@@ -275,6 +283,7 @@ class BagPlayer(Node):
                     self.clock.publish(bag.serialize(bag.clock_message(log_ns + shift)))
                     last_clock = log_ns
                 self.publishers_by_topic[topic].publish(restamped(data, msgtype, shift))
+                late = late_s[topic]
                 late.append(time.monotonic() - due)
                 if len(late) >= 200_000:
                     del late[:100_000]
@@ -371,10 +380,13 @@ def _play(node: BagPlayer, cli: argparse.Namespace, stop: StopSignals) -> int:
     done = node.play(stop, cli.rate, cli.start_offset, cli.duration, cli.loop, cli.restamp)
     played_s = time.monotonic() - started
     node.flush()
-    late = lateness_ms(node.late_s[-100_000:])
     log.info(f'{"played" if done else "stopped after"} {node.played} messages in '
-             f'{played_s:.3f} s; published after their schedule by median '
-             f'{late["median"]:.3f} ms, p99 {late["p99"]:.3f} ms, max {late["max"]:.3f} ms')
+             f'{played_s:.3f} s')
+    for topic, late_s in node.late_s.items():
+        if late_s:
+            late = lateness_ms(late_s[-100_000:])
+            log.info(f'{topic} published after its schedule: median {late["median"]:.3f} ms, '
+                     f'p99 {late["p99"]:.3f} ms, max {late["max"]:.3f} ms')
     return 0
 
 

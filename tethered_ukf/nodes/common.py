@@ -261,7 +261,7 @@ def node_arguments(parser: argparse.ArgumentParser,
 
 class StopSignals:
     """
-    SIGINT and SIGTERM as a request to stop, honoured between callbacks.
+    SIGINT and SIGTERM as a request to stop, honoured between callbacks, within a poll.
 
     rclpy's own handlers shut the context down at once, under a running callback, and
     a node then cannot log its summary or close its bag; start rclpy with
