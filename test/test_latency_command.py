@@ -14,10 +14,10 @@ import pytest
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
-@pytest.mark.parametrize('executor', ['events', 'single'])
-def test_latency_reports_rate_latency_and_the_node_s_cpu(tmp_path, executor):
+@pytest.mark.parametrize('executor, outputs', [('events', []), ('single', ['--all-outputs'])])
+def test_latency_reports_rate_latency_and_the_node_s_cpu(tmp_path, executor, outputs):
     done = subprocess.run([sys.executable, '-m', 'tethered_ukf', 'latency', '--duration', '6',
-                           '--executor', executor, '--out', str(tmp_path), '--json'],
+                           '--executor', executor, '--out', str(tmp_path), '--json', *outputs],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)
@@ -34,3 +34,11 @@ def test_latency_reports_rate_latency_and_the_node_s_cpu(tmp_path, executor):
     assert 0.0 <= late['median'] <= late['p99'] <= late['max']
     assert late['median'] < result['latency_stamp_to_reception_ms']['median']
     assert (tmp_path / 'estimator_node.log').is_file()
+    # what the node wrote: the outputs read, each estimate's (odom alone, or all five)
+    written = result['written']
+    assert written['odom'] == result['published']
+    others = [written[k] for k in ('pose', 'tether', 'pose_with_covariance', 'tether_std')]
+    if outputs:
+        assert result['outputs_read'] == 5 and others == [result['published']] * 4
+    else:
+        assert result['outputs_read'] == 1 and others == [0, 0, 0, 0]

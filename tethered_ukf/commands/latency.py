@@ -17,6 +17,8 @@ sample when it was taken), into ``estimator_node`` on the system clock, and subs
   loaded, the start's window run) to the end of the bag (Linux: ``/proc/PID/stat``).
 
 ``--executor`` chooses the node's executor (its ``executor`` parameter) to compare them.
+The probe reads ``tethered_ukf/odom`` only, as a controller would; ``--all-outputs`` also
+subscribes to the four others, which the node then encodes and writes too.
 
 With ``--starts N`` it measures the node's start instead: the bag plays on a loop, and
 ``estimator_node`` is started ``N`` times beside it; each time it prints the seconds from
@@ -69,6 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'time its start to its first estimate (--duration is unused)')
     parser.add_argument('--executor', choices=('events', 'single'), default=None,
                         help="the node's executor (default: its parameter file's, events)")
+    parser.add_argument('--all-outputs', action='store_true',
+                        help="also subscribe to the node's four other outputs (it encodes and "
+                             'writes only the outputs somebody reads)')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
 
 
@@ -119,6 +124,15 @@ def run(args: argparse.Namespace) -> int:
     probe = node.create_subscription(
         message_class('nav_msgs/msg/Odometry'), 'tethered_ukf/odom', on_odom,
         QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    others = []
+    if args.all_outputs:
+        from ..conversions import OUTPUT_TYPES
+        # the topics of the node's parameter file, as it publishes them
+        values = load_parameters(ESTIMATOR_PARAMS, default_config_path('estimator.yaml'))
+        others = [node.create_subscription(
+            message_class(msgtype), values[f'topics.{key}'], lambda data: None,
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+            for key, msgtype in OUTPUT_TYPES.items() if key != 'odom']
     # a subscriber as a Python controller would best run, on the EventsExecutor
     executor = make_executor('events', logger=node.get_logger())
     executor.add_node(node)
@@ -142,7 +156,9 @@ def run(args: argparse.Namespace) -> int:
             # Discovery of a new participant can take seconds: play once this probe hears
             # the node, or its first estimates are missed.
             deadline = time.monotonic() + 60.0
-            while probe.get_publisher_count() == 0 and time.monotonic() < deadline:
+            while (probe.get_publisher_count() == 0
+                   or not all(o.get_publisher_count() for o in others)) \
+                    and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.05)
                 if procs.procs['estimator_node'].poll() is not None:
                     raise CommandError('estimator_node stopped:\n'
@@ -196,10 +212,15 @@ def run(args: argparse.Namespace) -> int:
         'executor': args.executor or load_parameters(
             ESTIMATOR_PARAMS, default_config_path('estimator.yaml'))['executor'],
         'node_cpu_percent': None,
+        'outputs_read': 5 if args.all_outputs else 1,
     }
     if len(cpu) == 2 and cpu[0][1] is not None and cpu[1][1] is not None \
             and cpu[1][0] - cpu[0][0] > 1.0:
         result['node_cpu_percent'] = 100.0 * (cpu[1][1] - cpu[0][1]) / (cpu[1][0] - cpu[0][0])
+    written = re.search(r'messages written, by output \(only while read\): (.*)', log)
+    if written:
+        result['written'] = {k: int(n) for k, n in (
+            item.split() for item in written.group(1).strip().split(', '))}
     match = _PLAYER.search(player_log)
     if match:
         v = [float(x) for x in match.groups()]
@@ -232,8 +253,9 @@ def run(args: argparse.Namespace) -> int:
               f'p99 {n["latency_arrival_to_publication_ms"]["p99"]:.2f} ms; step mean '
               f'{n["step_ms"]["mean"]:.2f} ms, p99 {n["step_ms"]["p99"]:.2f} ms')
     if result['node_cpu_percent'] is not None:
-        print(f'node CPU ({result["executor"]} executor): {result["node_cpu_percent"]:.1f} % '
-              'of one core, from 3 s after its first estimate to the end of the bag')
+        print(f'node CPU ({result["executor"]} executor, {result["outputs_read"]} of its 5 '
+              f'outputs read): {result["node_cpu_percent"]:.1f} % of one core, from 3 s after '
+              'its first estimate to the end of the bag')
     return 0
 
 

@@ -806,6 +806,8 @@ class EstimatorNode(LifecycleNode):
             f'ms, p99 {s["step_ms"]["p99"]:.2f} ms, max {s["step_ms"]["max"]:.2f} ms; '
             f'rejected {sum(self.est.rejected.values())}, resets '
             f'{self.est.counts.get("resets", 0)}')
+        self.get_logger().info('messages written, by output (only while read): '
+                               + ', '.join(f'{k} {n}' for k, n in self.sent.items()))
 
 
 def _median(values: list[float]) -> float:
