@@ -189,6 +189,37 @@ def test_bound_of_a_short_run_is_below_the_filter_and_within_a_plausible_factor(
     assert 0.15 < first[3] < 0.4 and 0.15 < first[4] < 0.4
 
 
+def test_the_tuning_matched_to_the_run_in_all_its_assumptions_is_the_bound(short_run):
+    bag_dir, _, b = short_run
+    from tethered_ukf.estimator import EstimatorSettings
+
+    t = bound.trajectory_from_bag(bag_dir)
+    tuning = bound.FilterTuning.from_settings(
+        EstimatorSettings.load(None, {'platform_motion': 'known'}), at_rest=True)
+    m = bound.pcrb(t, tuning=tuning, matched=bound.TUNING_ASSUMPTIONS + ('all',))
+    # every assumption as the run drew it: the filter's gains are the bound's own
+    np.testing.assert_allclose(m.matched['all'], m.filtering, rtol=1e-9)
+    # the tuning itself, and each assumption alone, is above the bound, and none of them
+    # is the bound (each changes something the run contradicts)
+    ms = m.mean_square()
+    for name in bound.TUNING_ASSUMPTIONS:
+        for key in bound.BOUND_KEYS:
+            assert ms[f'tuned:{name}'][key] > ms['filtering'][key] * (1 - 1e-9), (name, key)
+        assert not np.allclose(m.matched[name], m.tuned), name
+    np.testing.assert_allclose(m.tuned, b.tuned, rtol=1e-12)
+    # the matching itself
+    one = bound.matched_tuning(t, tuning, ['bias_prior', 'start_velocity'])
+    np.testing.assert_array_equal(one.initial_std[9:], t.bias_prior_std)
+    np.testing.assert_array_equal(one.initial_std[3:6], 1e-3)
+    np.testing.assert_array_equal(one.process_noise_std, tuning.process_noise_std)
+    noise = bound.matched_tuning(t, tuning, ['process_noise', 'bias_walk'])
+    np.testing.assert_allclose(noise.process_noise_std[0:3], t.accel_std_m_s2 * 0.1)
+    np.testing.assert_allclose(noise.process_noise_std[3:6], t.gyro_std_rad_s * 0.1)
+    assert not noise.process_noise_std[6:].any()
+    with pytest.raises(ValueError, match='unknown tuning assumptions'):
+        bound.matched_tuning(t, tuning, ['wind'])
+
+
 def test_bound_refuses_a_bag_without_noise(tmp_path):
     from tethered_ukf.commands.evaluate import simulate_seed
 
@@ -221,9 +252,10 @@ def test_evaluate_bound_json_and_table(capsys):
             below = m['rms'][key]['mean'] < summary['paper'][mode][key]
             assert m['paper_percentile'][key] == (100.0 if below else 0.0)
     assert main(['evaluate', '--seeds', '1', '--jobs', '1', '--duration', '4',
-                 '--bound']) == 0
+                 '--bound', '--tuning-costs']) == 0
     out = capsys.readouterr().out
     assert 'filtering bound' in out and 'known: RMS / filtering bound' in out
+    assert '  start velocity as drawn' in out and '  all as drawn' in out
     # one seed has no distribution to place the paper's value in: the JSON only
     assert "the paper's value is above this percent of our seeds" not in out
 

@@ -35,6 +35,7 @@ print(json.dumps({'status': status, 'loaded': [m for m in %r if m in sys.modules
     (['replay', 'bags/experiment1_seed1', '--config', '/nonexistent.yaml'], 2),
     (['evaluate', '--seeds', '0'], 2),
     (['evaluate', '--jobs', '0'], 2),
+    (['evaluate', '--tuning-costs'], 2),            # needs --bound
     (['evaluate', '--scenario', 'no_such_scenario'], 2),
     (['evaluate', '--set', 'no.such=1'], 2),
     (['evaluate', '--set', 'wmm.decimal_year=2030'], 2),   # outside WMM2010's lifespan

@@ -74,9 +74,10 @@ from . import model
 from . import quaternion as quat
 from .initialisation import FirstSamples, start_inputs_covariance, start_jacobian, StartNoise
 
-__all__ = ['BOUND_KEYS', 'ERROR_SIZE', 'Bound', 'FilterTuning', 'Trajectory', 'bias_prior_std',
-           'difference', 'lagged_covariances', 'pcrb', 'retract', 'riccati', 'rts_smoother',
-           'summarise', 'trajectory_from_bag', 'tuned_filter']
+__all__ = ['BOUND_KEYS', 'ERROR_SIZE', 'TUNING_ASSUMPTIONS', 'Bound', 'FilterTuning',
+           'Trajectory', 'bias_prior_std', 'difference', 'lagged_covariances',
+           'matched_tuning', 'pcrb', 'retract', 'riccati', 'rts_smoother', 'summarise',
+           'trajectory_from_bag', 'tuned_filter']
 
 #: The error state's size and the published variables the bound is reported for (the keys
 #: of ``tethered-ukf evaluate``'s ``rms``).
@@ -161,13 +162,22 @@ class Bound:
     smoothing: np.ndarray
     lagged: np.ndarray | None = None
     tuned: np.ndarray | None = None
+    #: The same as ``tuned`` with one assumption of the tuning at a time set to what the
+    #: run drew (:data:`TUNING_ASSUMPTIONS`, and ``all`` of them), when asked for.
+    matched: Mapping[str, np.ndarray] | None = None
 
     def mean_square(self) -> dict[str, dict[str, float]]:
-        """Return the mean over the run of each variance, by bound kind and variable."""
-        kinds = ('filtering', 'smoothing') + tuple(
-            k for k in ('lagged', 'tuned') if getattr(self, k) is not None)
-        return {kind: dict(zip(BOUND_KEYS, (float(v) for v in getattr(self, kind).mean(0))))
-                for kind in kinds}
+        """
+        Return the mean over the run of each variance, by bound kind and variable.
+
+        The kinds: ``filtering``, ``smoothing``, and where computed ``lagged``, ``tuned``
+        and ``tuned:<assumption>`` for each of :attr:`matched`.
+        """
+        kinds = {k: getattr(self, k) for k in ('filtering', 'smoothing', 'lagged', 'tuned')
+                 if getattr(self, k) is not None}
+        kinds.update({f'tuned:{name}': v for name, v in (self.matched or {}).items()})
+        return {kind: dict(zip(BOUND_KEYS, (float(x) for x in v.mean(0))))
+                for kind, v in kinds.items()}
 
 
 def retract(x: np.ndarray, delta: np.ndarray) -> np.ndarray:
@@ -432,6 +442,58 @@ class FilterTuning:
                    int(settings.start_window_samples), acceleration)
 
 
+#: What a :class:`FilterTuning` assumes that the run may contradict, in the order
+#: :func:`matched_tuning` and ``tethered-ukf evaluate --tuning-costs`` give them.
+TUNING_ASSUMPTIONS = ('process_noise', 'measurement_noise', 'start_velocity',
+                      'start_acceleration', 'bias_prior', 'bias_walk')
+
+
+def matched_tuning(t: Trajectory, tuning: FilterTuning, assumptions: Sequence[str]
+                   ) -> FilterTuning:
+    """
+    Return ``tuning`` with the named assumptions set to what the run ``t`` drew.
+
+    ``process_noise``: the accelerometer and gyro noise of each axis (the simulator's
+    draw); ``measurement_noise``: the aiding sensors' (:attr:`Trajectory.measurement_std`);
+    ``start_velocity``: known at rest, as the bound's prior; ``start_acceleration``: no
+    vehicle acceleration over the start's window; ``bias_prior``: the bias draw's std;
+    ``bias_walk``: no bias random walk (the simulator's biases are constant). With all of
+    them the tuned filter is the bound's own Kalman filter: its error is the filtering
+    bound (with exact platform odometry; noisy odometry is not part of a tuning).
+
+    Raises
+    ------
+    ValueError
+        An unknown assumption.
+
+    """
+    unknown = sorted(set(assumptions) - set(TUNING_ASSUMPTIONS))
+    if unknown:
+        raise ValueError(f'unknown tuning assumptions {unknown}; known: '
+                         f'{", ".join(TUNING_ASSUMPTIONS)}')
+    process = np.array(tuning.process_noise_std, dtype=float)
+    measurement = np.array(tuning.measurement_noise_std, dtype=float)
+    initial = np.array(tuning.initial_std, dtype=float)
+    acceleration = tuning.start_acceleration_m_s2
+    if 'process_noise' in assumptions:
+        # the model's V is a density: a sample's std times the root of its step
+        root_dt = math.sqrt(float(np.median(np.diff(t.time_s))))
+        process[model.NA] = t.accel_std_m_s2 * root_dt
+        process[model.NG] = t.gyro_std_rad_s * root_dt
+    if 'bias_walk' in assumptions:
+        process[model.NG.stop:] = 0.0
+    if 'measurement_noise' in assumptions:
+        measurement = np.array(t.measurement_std, dtype=float)
+    if 'start_velocity' in assumptions:
+        initial[3:6] = _VELOCITY_PRIOR_STD
+    if 'bias_prior' in assumptions:
+        initial[9:] = t.bias_prior_std
+    if 'start_acceleration' in assumptions:
+        acceleration = 0.0
+    return FilterTuning(process, measurement, initial, tuning.start_window_samples,
+                        acceleration)
+
+
 def tuned_filter(P0: np.ndarray, F: np.ndarray, Q: np.ndarray, Q_assumed: np.ndarray,
                  rows: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray] | None],
                  P0_assumed: np.ndarray) -> np.ndarray:
@@ -510,7 +572,8 @@ def lagged_covariances(filtered: np.ndarray, F: np.ndarray, Q: np.ndarray,
     return P
 
 
-def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) -> Bound:
+def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None,
+         matched: Sequence[str] = ()) -> Bound:
     """
     Compute the filtering and smoothing bounds of one run (see the module notes).
 
@@ -526,6 +589,10 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
         (:attr:`Bound.tuned`, :func:`tuned_filter`); the prior then averages the
         accelerometer over the tuning's start window, as that filter's start does (without
         one: over one sample).
+    matched
+        With a tuning: also that filter with each of these assumptions
+        (:data:`TUNING_ASSUMPTIONS`, or ``all``) set alone to what the run drew
+        (:func:`matched_tuning`, :attr:`Bound.matched`): what each costs.
 
     Returns
     -------
@@ -542,7 +609,8 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
     H: list[np.ndarray | None] = [None] * steps
     rows: list[tuple[np.ndarray, np.ndarray] | None] = [None] * steps
     R_std: list[np.ndarray] = [t.measurement_std] * steps
-    Qa = np.zeros_like(Q) if tuning is not None else None
+    # the noise maps, for the tunings' process noise
+    Gs = np.zeros((steps, n, len(noise_var))) if tuning is not None else None
     for k in range(steps):
         pu, mu = _step_inputs(t, k)
         if k > 0:
@@ -555,9 +623,8 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
                 # a fresh, noisy odometry velocity every step: white noise on the input
                 Gv = _platform_velocity_map(m, t.state[k - 1], pu)
                 Q[k] += (Gv * t.platform_velocity_std_m_s ** 2) @ Gv.T
-            if Qa is not None:
-                # the tuning's std is already that of the model's V (a density)
-                Qa[k] = (G * tuning.process_noise_std ** 2) @ G.T
+            if Gs is not None:
+                Gs[k] = G
         if mu.size:
             std_k = t.measurement_std
             if t.platform_attitude_std_rad > 0.0 and mu.altimeter:
@@ -590,22 +657,33 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None) 
 
     lagged = (variances(lagged_covariances(filtered, F, Q, lag_steps)) if lag_steps > 0
               else None)
-    tuned = None
-    if tuning is not None and Qa is not None:
+
+    def tuned_variances(tn: FilterTuning) -> np.ndarray:
+        # the tuning's std is already that of the model's V (a density)
+        Qa = np.einsum('kij,j,klj->kil', Gs, tn.process_noise_std ** 2, Gs)
         triples = [None if r is None else
                    (r[0], (r[1] * std ** 2) @ r[1].T,
-                    (r[1] * tuning.measurement_noise_std ** 2) @ r[1].T)
+                    (r[1] * tn.measurement_noise_std ** 2) @ r[1].T)
                    for r, std in zip(rows, R_std)]
         # the filter's own start: the same construction with the noise it assumes
-        sn, rate_hz = tuning.measurement_noise_std, 1.0 / float(t.time_s[1] - t.time_s[0])
-        assumed = StartNoise(tuning.process_noise_std[model.NA] * math.sqrt(rate_hz),
+        sn, rate_hz = tn.measurement_noise_std, 1.0 / float(t.time_s[1] - t.time_s[0])
+        assumed = StartNoise(tn.process_noise_std[model.NA] * math.sqrt(rate_hz),
                              sn[3:6], float(sn[2]), sn[0:2],
-                             acceleration_m_s2=tuning.start_acceleration_m_s2)
-        P0a = _start_prior(m, t, assumed, tuning.initial_std[9:], tuning.initial_std[3:6],
-                           samples)
-        tuned = variances(tuned_filter(P0, F, Q, Qa, triples, P0a))
+                             acceleration_m_s2=tn.start_acceleration_m_s2)
+        P0a = _start_prior(m, t, assumed, tn.initial_std[9:], tn.initial_std[3:6], samples)
+        return variances(tuned_filter(P0, F, Q, Qa, triples, P0a))
+
+    tuned = matched_variances = None
+    if tuning is not None:
+        tuned = tuned_variances(tuning)
+        if matched:
+            matched_variances = {
+                name: tuned_variances(matched_tuning(
+                    t, tuning, TUNING_ASSUMPTIONS if name == 'all' else (name,)))
+                for name in matched}
     return Bound(time_s=t.time_s, filtering=variances(filtered),
-                 smoothing=variances(smoothed), lagged=lagged, tuned=tuned)
+                 smoothing=variances(smoothed), lagged=lagged, tuned=tuned,
+                 matched=matched_variances)
 
 
 def summarise(bounds: Sequence[Bound]) -> dict[str, dict[str, float]]:

@@ -22,7 +22,12 @@ gets the same bound, that of knowing the platform motion: a lower bound for it t
 tight one. The known mode also gets ``linearised_filter_rms``: not a bound, but the RMS
 error that a linearised Kalman filter with the estimator's noise settings would have
 (:func:`tethered_ukf.bound.tuned_filter`), which separates what the tuning costs (it
-assumes sigma, the seed drew up to sigma) from what the SR-UKF itself costs.
+assumes sigma, the seed drew up to sigma) from what the SR-UKF itself costs. With
+``--tuning-costs`` it also gets ``linearised_matched_rms``: the same filter with one of its
+assumptions at a time as the seed drew it (``process_noise``, ``measurement_noise``,
+``start_velocity``, ``start_acceleration``, ``bias_prior``, ``bias_walk``:
+:func:`tethered_ukf.bound.matched_tuning`) and with ``all`` of them, which is the bound:
+what each assumption costs, cell by cell.
 
 ``--faults`` runs the fault-injection suite instead (:mod:`tethered_ukf.commands.faults`).
 
@@ -115,6 +120,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--bound', action='store_true',
                         help='also compute the posterior Cramer-Rao bound (platform motion '
                              'known) and the efficiency, RMS / bound, per cell')
+    parser.add_argument('--tuning-costs', action='store_true',
+                        help='with --bound: also the linearised filter with each of its '
+                             'assumptions (noise, start, biases) set alone to what the '
+                             'seed drew, and with all of them (the bound itself)')
     parser.add_argument('--faults', action='store_true',
                         help='run the fault-injection suite: one clean run and one run per '
                              'fault of tethered_ukf/sim/faults.py per seed')
@@ -222,12 +231,13 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
                   duration_s: float | None = None,
                   sim_config: str | None = None,
                   overrides: dict[str, Any] | None = None,
-                  bound: bool = False) -> dict[str, Any]:
+                  bound: bool = False, tuning_costs: bool = False) -> dict[str, Any]:
     """
     Simulate one seed and replay it in both platform modes; return the scores.
 
     With ``bound``, ``out['bound']`` holds the mean over the run of the bound's variances
-    (:meth:`tethered_ukf.bound.Bound.mean_square`).
+    (:meth:`tethered_ukf.bound.Bound.mean_square`); with ``tuning_costs`` too, those of
+    the linearised filter with each assumption matched (``tuned:<assumption>``).
     """
     from threadpoolctl import threadpool_limits
 
@@ -249,7 +259,7 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
             out[mode] = seed_scores(result)
             results[mode] = result
         if bound:
-            from ..bound import FilterTuning, pcrb, trajectory_from_bag
+            from ..bound import FilterTuning, pcrb, trajectory_from_bag, TUNING_ASSUMPTIONS
             from ..replay import input_topics
 
             # the linearised filter of the settings the known mode ran, started as it was
@@ -261,7 +271,8 @@ def evaluate_seed(scenario: str, seed: int, config: str | None, ideal: bool,
             at_rest = '; at rest: ' in first
             lag_steps = round(settings.fusion_lag_s * settings.rate_hz)
             out['bound'] = pcrb(trajectory_from_bag(bag_dir, input_topics(settings)),
-                                lag_steps, FilterTuning.from_settings(settings, at_rest)
+                                lag_steps, FilterTuning.from_settings(settings, at_rest),
+                                TUNING_ASSUMPTIONS + ('all',) if tuning_costs else ()
                                 ).mean_square()
         if plots:
             from ..plots import experiment_figures, scenario_markers
@@ -414,6 +425,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError('--jobs must be at least 1')
     if not args.faults and (args.fault or args.fault_start is not None):
         raise CommandError('--fault and --fault-start need --faults')
+    if args.tuning_costs and not args.bound:
+        raise CommandError('--tuning-costs needs --bound')
     if args.bound and (args.faults or args.ideal_sensors):
         raise CommandError('--bound is not available with --faults or --ideal-sensors '
                            '(noise-free sensors have no bound)')
@@ -435,7 +448,8 @@ def run(args: argparse.Namespace) -> int:
     sim_config = str(args.sim_config) if args.sim_config else None
     runs = _monte_carlo(args, seeds, evaluate_seed, (config, args.ideal_sensors, args.sim_set),
                         duration_s=args.duration, sim_config=sim_config,
-                        overrides=args.estimator_overrides, bound=args.bound)
+                        overrides=args.estimator_overrides, bound=args.bound,
+                        tuning_costs=args.tuning_costs)
     summary: dict[str, Any] = {'scenario': args.scenario, 'seeds': seeds,
                                'duration_s': args.duration, 'sim_config': sim_config,
                                'estimator_overrides': args.estimator_overrides,
@@ -534,11 +548,16 @@ def _add_bound(summary: dict[str, Any], runs: list[dict[str, Any]]) -> None:
     root = {kind: {k: float(np.sqrt(np.mean([r['bound'][kind][k] for r in runs])))
                    for k in BOUND_KEYS}
             for kind in runs[0]['bound']}
-    # not a bound: what the linearised filter of our tuning would achieve (known mode)
+    # not a bound: what the linearised filter of our tuning would achieve (known mode),
+    # and with one assumption of it at a time as the seeds drew (--tuning-costs)
     tuned = root.pop('tuned', None)
+    matched = {kind.split(':', 1)[1]: root.pop(kind) for kind in list(root)
+               if kind.startswith('tuned:')}
     bound = root
     if tuned is not None:
         summary['modes']['known']['linearised_filter_rms'] = tuned
+    if matched:
+        summary['modes']['known']['linearised_matched_rms'] = matched
     for mode in MODES:
         s = summary['modes'][mode]
         s['bound'] = bound
@@ -563,6 +582,9 @@ def _format_bound(summary: dict[str, Any]) -> str:
         rows.append(('linearised filter / bound', {
             k: known['linearised_filter_rms'][k] / known['bound']['filtering'][k]
             for k in BOUND_KEYS}))
+    for name, rms in known.get('linearised_matched_rms', {}).items():
+        rows.append((f'  {name.replace("_", " ")} as drawn', {
+            k: rms[k] / known['bound']['filtering'][k] for k in BOUND_KEYS}))
     lines = ['posterior Cramer-Rao bound, platform motion known (root mean square over the '
              'run and the seeds; RMS as the root mean square over the seeds):',
              f'{"":30}' + ''.join(f'{COLUMN_LABELS[k]:>12}' for k in BOUND_KEYS)]
