@@ -9,7 +9,8 @@ from tethered_ukf import bag
 from tethered_ukf.bag import cdr
 from tethered_ukf.bag.records import record_from_cdr
 from tethered_ukf.bag.tf import tf_message, Transform
-from tethered_ukf.conversions import estimate_cdr, estimate_messages, Frames
+from tethered_ukf.conversions import (estimate_cdr, estimate_cdr_with_tf, estimate_messages,
+                                      estimate_transforms, Frames)
 from tethered_ukf.estimator import Estimator, EstimatorSettings
 from tethered_ukf.mounting import SampleConverter
 from tethered_ukf.replay import input_topics
@@ -181,3 +182,37 @@ def test_transforms_and_joint_states_are_the_bytes_of_their_messages():
         bag.odometry_message(1, 'a', 'b', p, q, p, p, np.ones(6), np.eye(6)))
     with pytest.raises(ValueError, match='expected 43 values'):
         cdr.pose_with_covariance_stamped_cdr(1, 'a', p, q, np.eye(5))
+
+
+@pytest.mark.parametrize('anchor, base_link, names', [
+    ('', '', ('', '', '')),
+    ('a', 'bc', ('q1', 'q2', 'q3')),
+    ('tether_anchor', 'base_link', ('tether_q1', 'tether_q2', 'tether_q3')),
+    ('anchor_of_seventeen', 'b' * 8, ('x' * 5, '', 'y' * 12)),
+])
+def test_estimate_layout_is_rosbags_for_any_frame_ids(estimates, anchor, base_link, names):
+    # every string length modulo 4 and 8 moves the padding before the doubles
+    frames = Frames(anchor, base_link, names)
+    for e in estimates[::50] + estimates[-1:]:
+        data, tf_data = estimate_cdr_with_tf(e, frames)
+        messages = estimate_messages(e, frames)
+        assert list(data) == list(messages)
+        for key, msg in messages.items():
+            assert data[key] == bag.serialize(msg), key
+        assert tf_data == bag.serialize(tf_message(estimate_transforms(e, frames)))
+        # the layout and the encoders one by one agree (the fallback)
+        assert data == {k: estimate_cdr(e, frames, keys=[k])[k] for k in data}
+
+
+def test_estimate_layout_declines_values_of_other_sizes():
+    layout = cdr.EstimateLayout('a', 'b', ('q1', 'q2', 'q3'))
+    p, q = np.arange(3.0), np.array([1.0, 0.0, 0.0, 0.0])
+    whole = layout.encode(7, p, q, p, p, np.eye(6), np.eye(6), p, p)
+    # a 6-entry covariance is its diagonal, as the encoders take it
+    assert layout.encode(7, p, q, p, p, np.ones(6), np.ones(6), p, p) == whole
+    assert whole[0] == cdr.odometry_cdr(7, 'a', 'b', p, q, p, p, np.eye(6), np.eye(6))
+    assert layout.encode(7, p, q, p, p, np.eye(5), np.eye(6), p, p) is None
+    assert layout.encode(7, p, q[:3], p, p, np.eye(6), np.eye(6), p, p) is None
+    assert layout.encode(7, p, q, p, p, np.eye(6), np.eye(6), p[:2], p) is None
+    with pytest.raises(ValueError, match='three tether names'):
+        cdr.EstimateLayout('a', 'b', ('q1', 'q2'))

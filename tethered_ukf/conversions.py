@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -42,7 +43,8 @@ from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSam
                       PlatformSample, Sample)
 
 __all__ = ['INPUT_TOPIC_PARAMETERS', 'INPUT_TYPES', 'OUTPUT_TYPES', 'TETHER_NAMES', 'Frames',
-           'estimate_cdr', 'estimate_messages', 'estimate_transforms', 'sample_from_record']
+           'estimate_cdr', 'estimate_cdr_with_tf', 'estimate_messages', 'estimate_transforms',
+           'sample_from_record']
 
 #: Estimator input -> its message type.
 INPUT_TYPES: dict[str, str] = {
@@ -180,8 +182,41 @@ def estimate_cdr(estimate: Estimate, frames: Frames = Frames(),
     subscriber.
     """
     if keys is None:
-        keys = _ESTIMATE_CDR
+        return estimate_cdr_with_tf(estimate, frames)[0]
     return {key: _ESTIMATE_CDR[key](estimate, frames) for key in keys}
+
+
+def estimate_cdr_with_tf(estimate: Estimate, frames: Frames = Frames()
+                         ) -> tuple[dict[str, bytes], bytes]:
+    """
+    Return :func:`estimate_cdr` of all five outputs and the CDR of the estimate's ``/tf``.
+
+    The ``/tf`` message is :func:`tethered_ukf.bag.tf.tf_message` of
+    :func:`estimate_transforms`. All six come from one buffer of the estimate's values
+    (:class:`tethered_ukf.bag.cdr.EstimateLayout`), or, for values of other sizes, from
+    the encoders one by one, which say what is wrong.
+    """
+    try:
+        layout = _layout(frames)
+    except TypeError:            # unhashable names (a list): laid out message by message
+        layout = None
+    e = estimate
+    data = layout.encode(e.stamp_ns, e.position_enu_m, e.quaternion, e.velocity_body_m_s,
+                         e.angular_rate_body_rad_s, e.pose_covariance, e.twist_covariance,
+                         e.tether, e.tether_std) if layout is not None else None
+    if data is None:
+        return ({key: encode(e, frames) for key, encode in _ESTIMATE_CDR.items()},
+                cdr.tf_cdr(estimate_transforms(e, frames)))
+    return dict(zip(_ESTIMATE_CDR, data[:5])), data[5]
+
+
+@lru_cache(maxsize=16)
+def _layout(frames: Frames) -> cdr.EstimateLayout | None:
+    """Return the output layout of ``frames`` (None: not three tether names)."""
+    try:
+        return cdr.EstimateLayout(frames.anchor, frames.base_link, frames.tether_names)
+    except ValueError:
+        return None
 
 
 def _odom_cdr(e: Estimate, frames: Frames) -> bytes:

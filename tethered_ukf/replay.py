@@ -33,8 +33,8 @@ from threadpoolctl import threadpool_limits
 
 from . import bag
 from . import quaternion as quat
-from .bag.tf import odometry_transforms, TfWriter
-from .conversions import (estimate_cdr, estimate_transforms, Frames,
+from .bag.tf import odometry_transforms, TF_TOPIC, TfWriter
+from .conversions import (estimate_cdr_with_tf, Frames,
                           INPUT_TOPIC_PARAMETERS, INPUT_TYPES, OUTPUT_TYPES)
 from .estimator import Estimate, Estimator, EstimatorSettings, Event
 from .evaluation import EstimateSeries, SeriesRecorder, TruthSeries
@@ -289,11 +289,13 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                     if estimates is not None:
                         estimates.append(e)
                     if writer is not None:
-                        for key, data in estimate_cdr(e, frames).items():
-                            writer.write(outputs[key], e.stamp_ns, data)
+                        data, tf_data = estimate_cdr_with_tf(e, frames)
+                        for key, cdr in data.items():
+                            writer.write(outputs[key], e.stamp_ns, cdr)
                         for topic_out, stamp_ns, msg in diagnostics.estimate(e, est):
                             writer.write(topic_out, stamp_ns, msg)
-                        tf.write(estimate_transforms(e, frames))
+                        # the CDR of tf.write(estimate_transforms(e, frames))'s message
+                        writer.write(TF_TOPIC, e.stamp_ns, tf_data)
                 if progress is not None and n % 2000 == 0:
                     progress((log_ns - start_ns) / span_ns)
             if writer is not None:
