@@ -33,6 +33,7 @@ from threadpoolctl import threadpool_limits
 
 from . import bag
 from . import quaternion as quat
+from .bag import cdr
 from .bag.tf import odometry_transforms, TF_TOPIC, TfWriter
 from .conversions import (estimate_cdr_with_tf, Frames,
                           INPUT_TOPIC_PARAMETERS, INPUT_TYPES, OUTPUT_TYPES)
@@ -115,21 +116,26 @@ def read_truth(reader: bag.BagReader,
     """
     if not all(t in reader.topics for t in TRUTH_TOPICS.values()):
         return None
-    # One pass over the three topics (the bag's chunks read once, not once a topic).
+    # One pass over the three topics (the bag's chunks read once, not once a topic), a
+    # block of a topic's messages at a time: most come as arrays of one layout.
+    tether_names = (*joint_names, _TETHER_NAMES[2])
     tether_rows = _TruthRows(reader, TRUTH_TOPICS['tether'], 3,
-                             lambda r: r.positions((*joint_names, _TETHER_NAMES[2])))
+                             lambda r: r.positions(tether_names),
+                             lambda b: b.values[:, _joint_columns(b.record, tether_names)])
     odom_rows = _TruthRows(reader, TRUTH_TOPICS['odom'], 7, lambda r: (
-        *r.orientation_wxyz, *r.linear_velocity_m_s))
+        *r.orientation_wxyz, *r.linear_velocity_m_s), lambda b: b.values[:, _ODOM_COLUMNS])
     by_topic = {TRUTH_TOPICS['tether']: tether_rows, TRUTH_TOPICS['odom']: odom_rows}
     first = None
-    for topic, _, record in reader.records({TRUTH_TOPICS['tether']: bag.JOINT_STATE,
-                                            TRUTH_TOPICS['odom']: bag.ODOMETRY,
-                                            TRUTH_TOPICS['biases']: bag.JOINT_STATE}):
+    for topic, block in reader.blocks({TRUTH_TOPICS['tether']: bag.JOINT_STATE,
+                                       TRUTH_TOPICS['odom']: bag.ODOMETRY,
+                                       TRUTH_TOPICS['biases']: bag.JOINT_STATE},
+                                      size=_TRUTH_BLOCK):
         if topic in by_topic:
-            by_topic[topic].add(record)
+            by_topic[topic].add_block(block)
         elif first is None:
             # The constant drawn errors: the first message holds them all.
-            first = record
+            first = block.record if isinstance(block, cdr.DoublesBlock) else \
+                next(iter(block), None)
     tether_ns, tether = tether_rows.arrays()
     odom_ns, odom = odom_rows.arrays()
     if not len(tether_ns) or first is None:
@@ -158,21 +164,52 @@ def read_truth(reader: bag.BagReader,
                        biases=np.broadcast_to(bias, (len(rows), len(bias))))
 
 
+#: Truth messages decoded at once: a block holds its messages' bytes three times (read,
+#: joined, cut into columns), 1 kB each; 4096 put 80 kB a second of flight on the peak of
+#: a replay shorter than a block (test/test_replay_growth.py); 256, 31 kB as before.
+_TRUTH_BLOCK = 256
+#: Odometry doubles (pose, covariance, twist, covariance) of [w, x, y, z, vx, vy, vz].
+_ODOM_COLUMNS = [6, 3, 4, 5, 43, 44, 45]
+
+
+def _joint_columns(record: Any, names: tuple[str, ...]) -> np.ndarray:
+    """Return the positions' columns of ``names`` in a JointState block's values."""
+    record.positions(names)         # no such names, or no positions: its error
+    index = {n: i for i, n in enumerate(record.names)}
+    return np.array([index[n] for n in names], dtype=int)
+
+
 class _TruthRows:
     """Header stamps (int ns) and ``row(record)`` of one topic's messages, as they come."""
 
     def __init__(self, reader: bag.BagReader, topic: str, width: int,
-                 row: Callable[[Any], Any]) -> None:
+                 row: Callable[[Any], Any],
+                 rows: Callable[[cdr.DoublesBlock], np.ndarray]) -> None:
         capacity = max(reader.message_count(topic), 1)
         self.stamps = np.empty(capacity, dtype=np.int64)
         self.values = np.empty((capacity, width))
         self.row = row
+        self.rows = rows
         self.n = 0
 
-    def add(self, record: Any) -> None:
-        if self.n == len(self.stamps):        # more messages than the bag's count said
+    def _reserve(self, count: int) -> None:
+        while self.n + count > len(self.stamps):    # more messages than the bag's count said
             self.stamps = np.concatenate((self.stamps, np.empty_like(self.stamps)))
             self.values = np.concatenate((self.values, np.empty_like(self.values)))
+
+    def add_block(self, block: cdr.DoublesBlock | list[Any]) -> None:
+        if not isinstance(block, cdr.DoublesBlock):
+            for record in block:
+                self.add(record)
+            return
+        count = len(block.stamp_ns)
+        self._reserve(count)
+        self.stamps[self.n:self.n + count] = block.stamp_ns
+        self.values[self.n:self.n + count] = self.rows(block)
+        self.n += count
+
+    def add(self, record: Any) -> None:
+        self._reserve(1)
         self.stamps[self.n] = record.stamp_ns
         self.values[self.n] = self.row(record)
         self.n += 1
@@ -290,8 +327,8 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                         estimates.append(e)
                     if writer is not None:
                         data, tf_data = estimate_cdr_with_tf(e, frames)
-                        for key, cdr in data.items():
-                            writer.write(outputs[key], e.stamp_ns, cdr)
+                        for key, encoded in data.items():
+                            writer.write(outputs[key], e.stamp_ns, encoded)
                         for topic_out, stamp_ns, msg in diagnostics.estimate(e, est):
                             writer.write(topic_out, stamp_ns, msg)
                         # the CDR of tf.write(estimate_transforms(e, frames))'s message

@@ -23,6 +23,7 @@ only for connections whose message definitions are the Jazzy ones
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 import struct
 from typing import Any, Union
@@ -33,9 +34,10 @@ from .messages import IMU, jazzy_typestore, JOINT_STATE, MAGNETIC_FIELD, ODOMETR
 from .records import (ImuRecord, JointStateRecord, MagneticFieldRecord, OdometryRecord,
                       RangeRecord, Record)
 
-__all__ = ['decode_record', 'EstimateLayout', 'joint_state_cdr', 'odometry_cdr',
-           'pose_stamped_cdr', 'pose_with_covariance_stamped_cdr', 'same_definitions',
-           'tf_cdr', 'vector3_stamped_cdr']
+__all__ = ['decode_doubles', 'decode_record', 'DoublesBlock', 'EstimateLayout',
+           'joint_state_cdr', 'odometry_cdr', 'pose_stamped_cdr',
+           'pose_with_covariance_stamped_cdr', 'same_definitions', 'tf_cdr',
+           'vector3_stamped_cdr']
 
 _LE = b'\x00\x01'
 _ENCAPSULATION = b'\x00\x01\x00\x00'
@@ -230,6 +232,76 @@ def decode_record(raw: bytes | memoryview, msgtype: str) -> Record | None:
         _LAYOUTS.clear()
     _LAYOUTS[key] = (raw[12:end], build)
     return record
+
+
+@dataclass
+class DoublesBlock:
+    """
+    Messages of one type and one layout: their stamps and runs of doubles as arrays.
+
+    ``record`` is the first message's record (its frame ids, names and counts are every
+    message's); ``stamp_ns`` (N,) int64 the header stamps; ``values`` (N, K) the doubles
+    of each message in the order they lie in it (an Odometry's 85: pose, its covariance,
+    twist, its covariance; a JointState's positions, velocities, efforts).
+    """
+
+    record: Record
+    stamp_ns: np.ndarray
+    values: np.ndarray
+
+
+def _double_runs(raw: bytes, msgtype: str) -> list[tuple[int, int]]:
+    """Return ``(offset, count)`` of each run of doubles of a message in its layout."""
+    if msgtype == ODOMETRY:
+        return [(_odometry(raw)[0], 85)]
+    _, frame, pos = _header(raw)
+    pos = _align(pos, 4)
+    (count,) = _U32.unpack_from(raw, pos)
+    pos += 4
+    for _ in range(count):
+        pos = _string(raw, _align(pos, 4))[1]
+    runs = []
+    for _ in range(3):
+        n, _, start = _sequence(raw, pos)
+        runs.append((start, n))
+        pos = start + 8 * n
+    return runs
+
+
+def decode_doubles(raws: Sequence[bytes], msgtype: str) -> DoublesBlock | None:
+    """
+    Decode messages of one layout at once (Odometry, JointState), or None.
+
+    None means: not all of ``raws`` are the first message's layout, byte for byte but for
+    the stamp and the doubles, or the first is not one :func:`decode_record` takes, or
+    another type; decode them one by one then. When a block is returned, each message's
+    record is the first's with its own stamp and values: every other byte, the encoding,
+    strings, counts and padding, is the first message's, checked over the whole block.
+    """
+    if msgtype not in (ODOMETRY, JOINT_STATE) or not raws:
+        return None
+    size = len(raws[0])
+    if any(len(r) != size for r in raws):
+        return None
+    first = bytes(raws[0])
+    record = decode_record(first, msgtype)
+    if record is None:
+        return None
+    runs = _double_runs(first, msgtype)
+    buffer = np.frombuffer(b''.join(raws), dtype=np.uint8).reshape(len(raws), size)
+    fixed = np.ones(size, dtype=bool)
+    fixed[4:12] = False                         # the stamp
+    for start, n in runs:
+        fixed[start:start + 8 * n] = False
+    if not np.array_equal(buffer[:, fixed], np.broadcast_to(buffer[0, fixed],
+                                                            (len(raws), int(fixed.sum())))):
+        return None
+    sec = buffer[:, 4:8].copy().view('<i4')[:, 0].astype(np.int64)
+    nanosec = buffer[:, 8:12].copy().view('<u4')[:, 0].astype(np.int64)
+    values = np.concatenate([buffer[:, start:start + 8 * n] for start, n in runs]
+                            + [np.empty((len(raws), 0), dtype=np.uint8)], axis=1)
+    return DoublesBlock(record, sec * _NS + nanosec,
+                        np.ascontiguousarray(values).view('<f8').astype(float, copy=False))
 
 
 def same_definitions(typestore: Any, msgtype: str) -> bool:
@@ -444,8 +516,9 @@ class EstimateLayout:
     the frame ids and names, and runs of those doubles (the pose is the odometry's first
     7, its covariance pose the first 43, the transform the first 7 again). The bytes
     between the stamp and each run are taken from the encoders themselves, once; an
-    estimate then costs one concatenation, one ``tobytes`` and six joins (the replay's
-    five encoders and the transform's took 25 µs an estimate, this 7 µs).
+    estimate then costs one concatenation, one ``tobytes`` and six joins (the five
+    encoders and :func:`tf_cdr` one by one took 80 µs an estimate on the 2-core test
+    machine, this 31 µs).
 
     Parameters
     ----------

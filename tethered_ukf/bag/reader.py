@@ -10,7 +10,7 @@ truncation is reported there too.
 
 from __future__ import annotations
 
-from collections.abc import Collection, Iterable, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
@@ -21,7 +21,7 @@ from rosbags.interfaces import Connection, Qos
 import yaml
 
 from .arrays import _concatenate, _stack, TopicArrays
-from .cdr import decode_record, same_definitions
+from .cdr import decode_doubles, decode_record, DoublesBlock, same_definitions
 from .chunks import IndexedMcap
 from .errors import BagError, RecordError
 from .messages import jazzy_typestore, topic_name
@@ -305,6 +305,16 @@ class BagReader:
             self.require(topics)
             names = [topic_name(t) for t in topics]
         connections = [c for t in names for c in self._connections[t]]
+        decode = self._decoder(connections)
+        for connection, log_time, raw in self._messages(connections):
+            topic, log_time = topic_name(connection.topic), int(log_time)
+            record = decode(connection, topic, log_time, raw)
+            if record is not None:
+                yield topic, log_time, record
+
+    def _decoder(self, connections: Collection[Connection]
+                 ) -> Callable[[Connection, str, int, bytes], Record | None]:
+        """Return what decodes a message of ``connections`` (None: skipped, counted)."""
         # The fixed-layout decoder where the bag defines the type as Jazzy does (rosbags'
         # generic one costs 25 us a message); whatever it does not take, rosbags decodes.
         typestore = getattr(self._reader, 'typestore', None)
@@ -312,8 +322,9 @@ class BagReader:
             typestore = jazzy_typestore()
         fast = {id(c): same_definitions(typestore, c.msgtype) for c in connections}
         ordinal: dict[tuple[str, int], int] = {}
-        for connection, log_time, raw in self._messages(connections):
-            topic, log_time = topic_name(connection.topic), int(log_time)
+
+        def decode(connection: Connection, topic: str, log_time: int,
+                   raw: bytes) -> Record | None:
             record = decode_record(raw, connection.msgtype) if fast[id(connection)] else None
             if record is None:
                 try:
@@ -321,8 +332,65 @@ class BagReader:
                                              self._reader.deserialize)
                 except RecordError as exc:
                     self._skip(topic, exc.reason, log_time, ordinal, exc)
-                    continue
-            yield topic, log_time, record
+                    return None
+            return record
+        decode.fast = fast  # type: ignore[attr-defined]
+        return decode
+
+    def blocks(self, topics: Mapping[str, str], size: int = _ARRAYS_CHUNK
+               ) -> Iterator[tuple[str, DoublesBlock | list[Record]]]:
+        """
+        Yield the records of some topics, up to ``size`` messages of a topic at a time.
+
+        Each topic's messages come in their log-time order (as :meth:`records` gives
+        them), the topics' blocks interleaved as their messages fill them. A block whose
+        messages share one fixed layout (Odometry, JointState; every byte but the stamp
+        and the doubles the same) comes as one :class:`~tethered_ukf.bag.cdr.DoublesBlock`
+        (:func:`~tethered_ukf.bag.cdr.decode_doubles`: 0.3-0.7 µs a message against
+        16-38 µs one by one, the shipped bag's truth on the 2-core test machine); any
+        other as the list of its records, decoded and skipped as
+        :meth:`records` does.
+
+        Parameters
+        ----------
+        topics
+            Topic -> expected type, each checked first (:meth:`require`).
+        size
+            Messages per block (memory: one block's messages per topic).
+
+        Yields
+        ------
+        tuple
+            ``(topic, block)`` with the topic fully qualified.
+
+        """
+        self.require(topics)
+        names = [topic_name(t) for t in topics]
+        connections = [c for t in names for c in self._connections[t]]
+        decode = self._decoder(connections)
+        fast = decode.fast  # type: ignore[attr-defined]
+        pending: dict[str, list[tuple[Connection, int, bytes]]] = {t: [] for t in names}
+
+        def flush(topic: str) -> tuple[str, DoublesBlock | list[Record]]:
+            items = pending[topic]
+            pending[topic] = []
+            kinds = {id(c) for c, _, _ in items}
+            first = items[0][0]
+            if len(kinds) == 1 and fast[id(first)]:
+                block = decode_doubles([raw for _, _, raw in items], first.msgtype)
+                if block is not None:
+                    return topic, block
+            records = [decode(c, topic, log_time, raw) for c, log_time, raw in items]
+            return topic, [r for r in records if r is not None]
+
+        for connection, log_time, raw in self._messages(connections):
+            topic = topic_name(connection.topic)
+            pending[topic].append((connection, int(log_time), bytes(raw)))
+            if len(pending[topic]) == size:
+                yield flush(topic)
+        for topic in names:
+            if pending[topic]:
+                yield flush(topic)
 
     def _skip(self, topic: str, reason: str, log_time: int,
               ordinal: dict[tuple[str, int], int], exc: Exception) -> None:
