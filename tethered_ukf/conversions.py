@@ -115,10 +115,30 @@ def sample_from_record(sensor: str, record: Any,
     if sensor == 'platform':
         q = record.orientation_wxyz
         norm = float(np.linalg.norm(q))
-        velocity = quat.rotate(q / norm, record.linear_velocity_m_s) if norm > 0 else \
+        velocity = _rotate(q / norm, record.linear_velocity_m_s) if norm > 0 else \
             np.full(3, np.nan)
         return PlatformSample(t, velocity, q)
     raise ValueError(f'unknown sensor {sensor!r}; one of {", ".join(INPUT_TYPES)}')
+
+
+def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """
+    Return :func:`tethered_ukf.quaternion.rotate` of one quaternion and one vector, bit for bit.
+
+    The same operations in the same order (``t = 2 u × v``, ``v + q0 t + u × t``) on
+    Python floats, which round as numpy's float64 scalars do: quaternion.rotate's two
+    column-wise cross products of (3,) arrays cost 15 µs a platform sample, this 3.7 µs.
+    Any other shape goes to quaternion.rotate.
+    """
+    if np.shape(q) != (4,) or np.shape(v) != (3,):
+        return quat.rotate(q, v)
+    q0, u0, u1, u2 = np.asarray(q, dtype=float).tolist()
+    v0, v1, v2 = np.asarray(v, dtype=float).tolist()
+    t0 = 2.0 * (u1 * v2 - u2 * v1)
+    t1 = 2.0 * (u2 * v0 - u0 * v2)
+    t2 = 2.0 * (u0 * v1 - u1 * v0)
+    return np.array((v0 + q0 * t0 + (u1 * t2 - u2 * t1), v1 + q0 * t1 + (u2 * t0 - u0 * t2),
+                     v2 + q0 * t2 + (u0 * t1 - u1 * t0)))
 
 
 @dataclass(frozen=True)
