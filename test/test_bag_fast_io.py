@@ -90,6 +90,35 @@ def test_the_writer_writes_the_bytes_rosbags_writes(tmp_path, compress):
         assert len(reader._indexed._chunks) >= 2
 
 
+@pytest.mark.parametrize('compress', [True, False])
+def test_writing_many_at_once_writes_the_bytes_rosbags_writes(tmp_path, compress):
+    items = messages()
+    with bag.BagWriter(tmp_path / 'a' / 'bag', TOPICS, compress=compress) as writer:
+        # batches of 1 to 12 (chunks close inside them), topics given without the slash
+        # too, a message object among the bytes, and single writes between batches
+        i, size = 0, 1
+        while i < len(items):
+            batch = [(t.lstrip('/') if j % 2 else t, n, d) for j, (t, n, d) in
+                     enumerate(items[i:i + size])]
+            if size == 4:
+                topic, log_ns, data = batch[0]
+                batch[0] = (topic, log_ns, bag.TYPESTORE.deserialize_cdr(
+                    data, {t: m for t, m, _ in TOPICS}['/' + topic.lstrip('/')]))
+            writer.write_many(batch)
+            i += size
+            if i < len(items):
+                writer.write(*items[i])
+                i += 1
+            size = size % 12 + 1
+        with pytest.raises(bag.BagError, match='not declared'):
+            writer.write_many([('/odom', EPOCH_NS, b'x'), ('/nowhere', EPOCH_NS, b'x')])
+        assert writer.counts == {'/odom': 2000, '/joints': 2000, '/pose': 2000}
+    rosbags_write(tmp_path / 'b' / 'bag', TOPICS, items, compress)
+    assert files(tmp_path / 'a' / 'bag') == files(tmp_path / 'b' / 'bag')
+    with bag.BagReader(tmp_path / 'a' / 'bag') as reader:
+        assert len(reader._indexed._chunks) >= 2
+
+
 def test_the_writer_writes_what_rosbags_writes_after_an_error(tmp_path):
     items = messages(300)
     with pytest.raises(ZeroDivisionError):

@@ -327,12 +327,12 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                         estimates.append(e)
                     if writer is not None:
                         data, tf_data = estimate_cdr_with_tf(e, frames)
-                        for key, encoded in data.items():
-                            writer.write(outputs[key], e.stamp_ns, encoded)
-                        for topic_out, stamp_ns, msg in diagnostics.estimate(e, est):
-                            writer.write(topic_out, stamp_ns, msg)
+                        stamp = e.stamp_ns
+                        batch = [(outputs[key], stamp, encoded) for key, encoded in data.items()]
+                        batch += diagnostics.estimate(e, est)
                         # the CDR of tf.write(estimate_transforms(e, frames))'s message
-                        writer.write(TF_TOPIC, e.stamp_ns, tf_data)
+                        batch.append((TF_TOPIC, stamp, tf_data))
+                        writer.write_many(batch)
                 if progress is not None and n % 2000 == 0:
                     progress((log_ns - start_ns) / span_ns)
             if writer is not None:

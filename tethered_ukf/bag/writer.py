@@ -103,6 +103,32 @@ class _McapAppender:
         if bio.tell() > _CHUNK_BYTES:
             storage.close_chunk()
 
+    def write_many(self, entries: Iterable[tuple[int, int, bytes]]) -> None:
+        """Append ``(connection id, log time, data)`` records, each as :meth:`write` does."""
+        storage = self._storage
+        counts = self._counts
+        pack = _MESSAGE.pack
+        chunk = storage.chunk
+        bio, msgs = chunk.bio, chunk.msgs
+        for connection_id, log_ns, data in entries:
+            if log_ns < chunk.message_start_time:
+                chunk.message_start_time = log_ns
+            if log_ns > chunk.message_end_time:
+                chunk.message_end_time = log_ns
+            msgs[connection_id].append((log_ns, bio.tell()))
+            size = data.nbytes if isinstance(data, memoryview) else len(data)
+            bio.write(pack(0x05, 22 + size, connection_id, 0, log_ns, log_ns))
+            bio.write(data)
+            counts[connection_id] = counts.get(connection_id, 0) + 1
+            if log_ns < self._first_ns:
+                self._first_ns = log_ns
+            if log_ns > self._last_ns:
+                self._last_ns = log_ns
+            if bio.tell() > _CHUNK_BYTES:
+                storage.close_chunk()
+                chunk = storage.chunk       # a new pending chunk
+                bio, msgs = chunk.bio, chunk.msgs
+
     def flush(self) -> None:
         """Hand the counts and the time span to ``rosbags``, which writes them on closing."""
         storage, writer = self._storage, self._writer
@@ -157,6 +183,8 @@ class BagWriter:
         self._connections: dict[str, Any] = {}
         self._ids: dict[str, int] = {}
         self._appender: _McapAppender | None = None
+        #: topic as given -> (stored name, connection id), for write_many
+        self._resolved: dict[str, tuple[str, int]] = {}
         self.counts: dict[str, int] = {}
 
     def __enter__(self) -> BagWriter:
@@ -217,3 +245,32 @@ class BagWriter:
         else:
             self._writer.write(connection, int(stamp_ns), data)
         self.counts[name] += 1
+
+    def write_many(self, entries: Iterable[tuple[str, int, Any]]) -> None:
+        """
+        Write ``(topic, stamp_ns, msg)`` messages in order, as :meth:`write` writes each.
+
+        One call for the replay's eight or so messages of an estimate: each topic's name
+        and id looked up once per writer, the records appended in one loop.
+        """
+        if self._appender is None:
+            for topic, stamp_ns, msg in entries:
+                self.write(topic, stamp_ns, msg)
+            return
+        resolved = self._resolved
+        names, records = [], []
+        # all resolved and serialised first: an undeclared topic writes none of them
+        for topic, stamp_ns, msg in entries:
+            known = resolved.get(topic)
+            if known is None:
+                name = topic_name(topic)
+                if name not in self._ids:
+                    raise BagError(f'topic {name!r} was not declared to the writer')
+                known = resolved[topic] = (name, self._ids[name])
+            data = msg if isinstance(msg, (bytes, bytearray, memoryview)) else serialize(msg)
+            names.append(known[0])
+            records.append((known[1], int(stamp_ns), data))
+        self._appender.write_many(records)
+        counts = self.counts
+        for name in names:
+            counts[name] += 1
