@@ -216,3 +216,21 @@ def test_estimate_layout_declines_values_of_other_sizes():
     assert layout.encode(7, p, q, p, p, np.eye(6), np.eye(6), p[:2], p) is None
     with pytest.raises(ValueError, match='three tether names'):
         cdr.EstimateLayout('a', 'b', ('q1', 'q2'))
+
+
+def test_transforms_of_cached_frame_layouts_are_rosbags_bytes():
+    rng = np.random.default_rng(9)
+    assert cdr.tf_cdr([]) == bag.serialize(tf_message([]))
+    # the same ids again (the cached layout) with new values and stamps, and ids of every
+    # length modulo 8 in between
+    for parent, child in [('world', 'platform'), ('', ''), ('abc', 'abcdefgh'),
+                          ('world', 'platform')]:
+        for stamp in (0, 1, -1, 10 ** 9 - 1, 12 * 10 ** 9 + 5):
+            transforms = [Transform(stamp, parent, child, rng.standard_normal(3),
+                                    rng.standard_normal(4)),
+                          Transform(stamp + 3, child, 'anchor', np.zeros(3),
+                                    rng.standard_normal(4))]
+            assert cdr.tf_cdr(transforms) == bag.serialize(tf_message(transforms))
+    bad = Transform(0, 'a', 'b', np.zeros(2), np.ones(4))
+    with pytest.raises(ValueError, match='expected 7 values, got 6'):
+        cdr.tf_cdr([bad])

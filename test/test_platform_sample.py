@@ -32,3 +32,24 @@ def test_a_platform_sample_is_the_normalised_attitude_and_the_enu_velocity():
     # 90 degrees about up: body x is north
     np.testing.assert_allclose(sample.velocity_enu_m_s, [0.0, 1.0, 0.0], atol=1e-15)
     np.testing.assert_array_equal(sample.quat, [2.0, 0.0, 0.0, 2.0])
+
+
+def test_the_platform_attitude_is_normalised_as_numpy_linalg_norm_does():
+    from tethered_ukf.bag.tf import odometry_transforms
+    rng = np.random.default_rng(5)
+    for k in range(300):
+        q = rng.standard_normal(4) * 10.0 ** rng.integers(-150, 150)
+        v = rng.standard_normal(3)
+        record = bag.record_from_message(bag.odometry_message(
+            k, 'world', 'platform', v, q, v, v, np.zeros(36), np.zeros(36)))
+        q = record.orientation_wxyz
+        unit = q / float(np.linalg.norm(q))
+        world, anchor = odometry_transforms(record, 'tether_anchor')
+        assert world.rotation_wxyz.tobytes() == unit.tobytes()
+        assert anchor.rotation_wxyz.tobytes() == (unit * [1.0, -1.0, -1.0, -1.0]).tobytes()
+        sample = sample_from_record('platform', record)
+        assert sample.velocity_enu_m_s.tobytes() == quat.rotate(unit, v).tobytes()
+    for bad in ([0.0, 0.0, 0.0, 0.0], [np.nan, 1.0, 0.0, 0.0], [np.inf, 0.0, 0.0, 0.0]):
+        record = bag.record_from_message(bag.odometry_message(
+            0, 'world', 'platform', v, bad, v, v, np.zeros(36), np.zeros(36)))
+        assert odometry_transforms(record, 'tether_anchor') == []

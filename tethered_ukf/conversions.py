@@ -30,6 +30,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+import math
 from typing import Any
 
 import numpy as np
@@ -114,7 +115,9 @@ def sample_from_record(sensor: str, record: Any,
         return AltimeterSample(t, record.range_m, record.min_range_m, record.max_range_m)
     if sensor == 'platform':
         q = record.orientation_wxyz
-        norm = float(np.linalg.norm(q))
+        # numpy.linalg.norm without its wrapper: the same dot of the raveled array, and sqrt
+        flat = np.asarray(q, dtype=float).ravel()
+        norm = math.sqrt(flat.dot(flat))
         velocity = _rotate(q / norm, record.linear_velocity_m_s) if norm > 0 else \
             np.full(3, np.nan)
         return PlatformSample(t, velocity, q)

@@ -481,6 +481,53 @@ def joint_state_cdr(stamp_ns: int, frame_id: str, names: Sequence[str], position
 
 def tf_cdr(transforms: Sequence[Any]) -> bytes:
     """Return the CDR of :func:`~tethered_ukf.bag.tf.tf_message` of the same transforms."""
+    try:
+        layout = _tf_layout(tuple((t.parent, t.child) for t in transforms))
+    except TypeError:                   # a frame id that is no string: laid out below
+        layout = None
+    values: list[np.ndarray] = []
+    for t in transforms:
+        values += (_rows(t.translation_m), *_quaternion_xyzw(t.rotation_wxyz))
+    if layout is None or any(values[i].size + values[i + 1].size + values[i + 2].size != 7
+                             for i in range(0, len(values), 3)):
+        return _tf_cdr_parts(transforms)
+    doubles = np.concatenate(values).astype('<f8', copy=False).tobytes() if values else b''
+    parts = [layout[0]]
+    for i, t in enumerate(transforms):
+        sec, nanosec = divmod(int(t.stamp_ns), _NS)
+        before, after = layout[1][i]
+        parts += (before, _TIME.pack(sec, nanosec), after, doubles[56 * i:56 * i + 56])
+    return b''.join(parts)
+
+
+@lru_cache(maxsize=256)
+def _tf_layout(frames: tuple[tuple[str, str], ...]
+               ) -> tuple[bytes, tuple[tuple[bytes, bytes], ...]]:
+    """
+    Return a TFMessage's bytes around its stamps and doubles, for its (parent, child) ids.
+
+    The encapsulation header and count, then for each transform the padding before its
+    stamp and the frame ids and padding between the stamp and its seven doubles: what
+    :func:`_tf_cdr_parts` lays out, depending only on the ids (the replay writes two
+    platform transforms 5000 times a 50 s bag).
+    """
+    n = 4
+    around = []
+    for parent, child in frames:
+        before = _PADDING[-n % 4]
+        n += len(before) + 8
+        frame = _string_bytes(parent)
+        n += len(frame)
+        parts: list[bytes] = [frame]
+        n = _append_string(parts, n, child)
+        parts.append(_PADDING[-n % 8])
+        n += (-n % 8) + 56
+        around.append((before, b''.join(parts)))
+    return _ENCAPSULATION + _U32.pack(len(frames)), tuple(around)
+
+
+def _tf_cdr_parts(transforms: Sequence[Any]) -> bytes:
+    """Return :func:`tf_cdr`, laid out part by part (and any size error raised)."""
     parts = [_ENCAPSULATION + _U32.pack(len(transforms))]
     n = 4
     for t in transforms:

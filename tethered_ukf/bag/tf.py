@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+import math
 from typing import Any, TYPE_CHECKING
 
 import numpy as np
@@ -32,6 +33,8 @@ TF_TOPIC = '/tf'
 TF_STATIC_TOPIC = '/tf_static'
 #: ``(topic, msgtype, qos)`` for :class:`~tethered_ukf.bag.BagWriter`.
 TF_TOPICS = ((TF_TOPIC, TF_MESSAGE, 'reliable'), (TF_STATIC_TOPIC, TF_MESSAGE, 'latched'))
+#: Scalar-first quaternion -> its conjugate, elementwise.
+_CONJUGATE = np.array([1.0, -1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True)
@@ -93,8 +96,10 @@ def odometry_transforms(record: OdometryRecord, anchor: str | None = None,
 
     """
     q = np.asarray(record.orientation_wxyz, dtype=float)
-    norm = float(np.linalg.norm(q))
-    if not np.all(np.isfinite(q)) or norm == 0.0:
+    # numpy.linalg.norm without its wrapper: the same dot of the raveled array, and sqrt
+    flat = q.ravel()
+    norm = math.sqrt(flat.dot(flat))
+    if not np.isfinite(q).all() or norm == 0.0:
         return []
     q = q / norm
     out = []
@@ -103,7 +108,7 @@ def odometry_transforms(record: OdometryRecord, anchor: str | None = None,
                              np.asarray(record.position_m, dtype=float), q))
     if anchor is not None and anchor != record.child_frame_id:
         out.append(Transform(record.stamp_ns, record.child_frame_id, anchor, np.zeros(3),
-                             q * np.array([1.0, -1.0, -1.0, -1.0])))
+                             q * _CONJUGATE))
     return out
 
 
