@@ -142,5 +142,7 @@ class TfWriter:
     def write_static(self, transforms: Sequence[Transform], log_ns: int) -> None:
         """Write the one ``/tf_static`` message (latched: a late subscriber still gets it)."""
         if transforms:
-            self._writer.write(TF_STATIC_TOPIC, log_ns, tf_message(transforms))
+            # tf_message(transforms)'s CDR (rosbags' serialiser for it is generated on its
+            # first use, 33 ms here)
+            self._writer.write(TF_STATIC_TOPIC, log_ns, tf_cdr(transforms))
             self.written_static = True
