@@ -131,3 +131,30 @@ def test_blocks_are_the_records_of_each_topic():
                                   [r.orientation_wxyz for r in slow['/sim/truth/odom']])
     np.testing.assert_array_equal(values[:, 43:46],
                                   [r.linear_velocity_m_s for r in slow['/sim/truth/odom']])
+
+
+def test_a_block_with_a_damaged_message_is_read_one_by_one_and_skips_as_records(tmp_path):
+    path = tmp_path / 'damaged'
+    good = [bag.serialize(bag.joint_state_message(10 ** 9 * j, 'f', ('a', 'b'),
+                                                  (float(j), -float(j)))) for j in range(20)]
+    raws = list(good)
+    raws[7] = good[7][:-9]                        # cut short: rosbags cannot read it
+    raws[13] = raws[13][:20] + b'\xff' * 8 + raws[13][28:]   # a name's count out of range
+    with bag.BagWriter(path, [('/joints', bag.JOINT_STATE)]) as writer:
+        for j, raw in enumerate(raws):
+            writer.write('/joints', 10 ** 9 * j, raw)
+    with bag.BagReader(path) as reader:
+        want = [r for _, _, r in reader.records({'/joints': bag.JOINT_STATE})]
+        want_problems = dict(reader.problems.skipped)
+    with bag.BagReader(path) as reader:
+        got = list(reader.blocks({'/joints': bag.JOINT_STATE}, size=8))
+        problems = dict(reader.problems.skipped)
+    assert [type(b).__name__ for _, b in got] == ['list', 'list', 'DoublesBlock']
+    assert sum(sum(1 for _ in b) if isinstance(b, list) else len(b.stamp_ns)
+               for _, b in got) == len(want) == 18
+    one_by_one = sum((b for _, b in got[:2]), [])
+    assert [r.stamp_ns for r in one_by_one] == [r.stamp_ns for r in want[:14]]
+    np.testing.assert_array_equal([r.position for r in one_by_one],
+                                  [r.position for r in want[:14]])
+    np.testing.assert_array_equal(got[2][1].stamp_ns, [r.stamp_ns for r in want[14:]])
+    assert problems == want_problems and sum(problems.values()) == 2

@@ -305,7 +305,7 @@ class BagReader:
             self.require(topics)
             names = [topic_name(t) for t in topics]
         connections = [c for t in names for c in self._connections[t]]
-        decode = self._decoder(connections)
+        decode, _ = self._decoder(connections)
         for connection, log_time, raw in self._messages(connections):
             topic, log_time = topic_name(connection.topic), int(log_time)
             record = decode(connection, topic, log_time, raw)
@@ -313,8 +313,14 @@ class BagReader:
                 yield topic, log_time, record
 
     def _decoder(self, connections: Collection[Connection]
-                 ) -> Callable[[Connection, str, int, bytes], Record | None]:
-        """Return what decodes a message of ``connections`` (None: skipped, counted)."""
+                 ) -> tuple[Callable[[Connection, str, int, bytes], Record | None],
+                            dict[int, bool]]:
+        """
+        Return what decodes a message of ``connections`` (None: skipped, counted).
+
+        And, by ``id`` of each connection, whether its messages are the Jazzy fixed layouts
+        of :mod:`.cdr` (the bag defines their types as Jazzy does).
+        """
         # The fixed-layout decoder where the bag defines the type as Jazzy does (rosbags'
         # generic one costs 25 us a message); whatever it does not take, rosbags decodes.
         typestore = getattr(self._reader, 'typestore', None)
@@ -334,8 +340,7 @@ class BagReader:
                     self._skip(topic, exc.reason, log_time, ordinal, exc)
                     return None
             return record
-        decode.fast = fast  # type: ignore[attr-defined]
-        return decode
+        return decode, fast
 
     def blocks(self, topics: Mapping[str, str], size: int = _ARRAYS_CHUNK
                ) -> Iterator[tuple[str, DoublesBlock | list[Record]]]:
@@ -367,8 +372,7 @@ class BagReader:
         self.require(topics)
         names = [topic_name(t) for t in topics]
         connections = [c for t in names for c in self._connections[t]]
-        decode = self._decoder(connections)
-        fast = decode.fast  # type: ignore[attr-defined]
+        decode, fast = self._decoder(connections)
         pending: dict[str, list[tuple[Connection, int, bytes]]] = {t: [] for t in names}
 
         def flush(topic: str) -> tuple[str, DoublesBlock | list[Record]]:
