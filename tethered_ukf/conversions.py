@@ -29,6 +29,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
+import math
 from typing import Any
 
 import numpy as np
@@ -42,7 +44,8 @@ from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSam
                       PlatformSample, Sample)
 
 __all__ = ['INPUT_TOPIC_PARAMETERS', 'INPUT_TYPES', 'OUTPUT_TYPES', 'TETHER_NAMES', 'Frames',
-           'estimate_cdr', 'estimate_messages', 'estimate_transforms', 'sample_from_record']
+           'estimate_cdr', 'estimate_cdr_with_tf', 'estimate_messages', 'estimate_transforms',
+           'sample_from_record']
 
 #: Estimator input -> its message type.
 INPUT_TYPES: dict[str, str] = {
@@ -112,11 +115,33 @@ def sample_from_record(sensor: str, record: Any,
         return AltimeterSample(t, record.range_m, record.min_range_m, record.max_range_m)
     if sensor == 'platform':
         q = record.orientation_wxyz
-        norm = float(np.linalg.norm(q))
-        velocity = quat.rotate(q / norm, record.linear_velocity_m_s) if norm > 0 else \
+        # numpy.linalg.norm without its wrapper: the same dot of the raveled array, and sqrt
+        flat = np.asarray(q, dtype=float).ravel()
+        norm = math.sqrt(flat.dot(flat))
+        velocity = _rotate(q / norm, record.linear_velocity_m_s) if norm > 0 else \
             np.full(3, np.nan)
         return PlatformSample(t, velocity, q)
     raise ValueError(f'unknown sensor {sensor!r}; one of {", ".join(INPUT_TYPES)}')
+
+
+def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """
+    Return :func:`tethered_ukf.quaternion.rotate` of one quaternion and one vector, bit for bit.
+
+    The same operations in the same order (``t = 2 u × v``, ``v + q0 t + u × t``) on
+    Python floats, which round as numpy's float64 scalars do: quaternion.rotate's two
+    column-wise cross products of (3,) arrays cost 15 µs a platform sample, this 3.7 µs.
+    Any other shape goes to quaternion.rotate.
+    """
+    if np.shape(q) != (4,) or np.shape(v) != (3,):
+        return quat.rotate(q, v)
+    q0, u0, u1, u2 = np.asarray(q, dtype=float).tolist()
+    v0, v1, v2 = np.asarray(v, dtype=float).tolist()
+    t0 = 2.0 * (u1 * v2 - u2 * v1)
+    t1 = 2.0 * (u2 * v0 - u0 * v2)
+    t2 = 2.0 * (u0 * v1 - u1 * v0)
+    return np.array((v0 + q0 * t0 + (u1 * t2 - u2 * t1), v1 + q0 * t1 + (u2 * t0 - u0 * t2),
+                     v2 + q0 * t2 + (u0 * t1 - u1 * t0)))
 
 
 @dataclass(frozen=True)
@@ -180,8 +205,41 @@ def estimate_cdr(estimate: Estimate, frames: Frames = Frames(),
     subscriber.
     """
     if keys is None:
-        keys = _ESTIMATE_CDR
+        return estimate_cdr_with_tf(estimate, frames)[0]
     return {key: _ESTIMATE_CDR[key](estimate, frames) for key in keys}
+
+
+def estimate_cdr_with_tf(estimate: Estimate, frames: Frames = Frames()
+                         ) -> tuple[dict[str, bytes], bytes]:
+    """
+    Return :func:`estimate_cdr` of all five outputs and the CDR of the estimate's ``/tf``.
+
+    The ``/tf`` message is :func:`tethered_ukf.bag.tf.tf_message` of
+    :func:`estimate_transforms`. All six come from one buffer of the estimate's values
+    (:class:`tethered_ukf.bag.cdr.EstimateLayout`), or, for values of other sizes, from
+    the encoders one by one, which say what is wrong.
+    """
+    try:
+        layout = _layout(frames)
+    except TypeError:            # unhashable names (a list): laid out message by message
+        layout = None
+    e = estimate
+    data = layout.encode(e.stamp_ns, e.position_enu_m, e.quaternion, e.velocity_body_m_s,
+                         e.angular_rate_body_rad_s, e.pose_covariance, e.twist_covariance,
+                         e.tether, e.tether_std) if layout is not None else None
+    if data is None:
+        return ({key: encode(e, frames) for key, encode in _ESTIMATE_CDR.items()},
+                cdr.tf_cdr(estimate_transforms(e, frames)))
+    return dict(zip(_ESTIMATE_CDR, data[:5])), data[5]
+
+
+@lru_cache(maxsize=16)
+def _layout(frames: Frames) -> cdr.EstimateLayout | None:
+    """Return the output layout of ``frames`` (None: not three tether names)."""
+    try:
+        return cdr.EstimateLayout(frames.anchor, frames.base_link, frames.tether_names)
+    except ValueError:
+        return None
 
 
 def _odom_cdr(e: Estimate, frames: Frames) -> bytes:
