@@ -526,8 +526,14 @@ def test_estimates_carry_their_imu_stamp_exactly_even_in_unix_time(flight):
 def test_an_output_nobody_reads_is_not_sent_and_a_late_reader_gets_it(flight):
     # The node encodes and writes only the outputs with a subscriber (volatile topics: an
     # output without one reaches nobody), and starts on one as soon as a reader matches.
-    harness = Harness(outputs=('odom',))
+    # the outputs on topics of their own: the module's other harness (the live fixture)
+    # reads and writes the usual ones in this process
+    own = {key: f'/lazy_test/{key}' for key in ('odom', 'pose', 'tether',
+                                                'pose_with_covariance', 'tether_std')}
+    harness = Harness(overrides=[Parameter(f'topics.{k}', value=t) for k, t in own.items()],
+                      outputs=())
     try:
+        harness.subscribe('odom', own['odom'], bag.ODOMETRY)
         harness.play(flight['ticks'][:150])
         assert harness.spin_until(lambda: len(harness.received['odom']) >= 150 - MISSING, 60.0)
         outputs = harness.node._outputs
@@ -535,7 +541,7 @@ def test_an_output_nobody_reads_is_not_sent_and_a_late_reader_gets_it(flight):
         assert harness.received['tether_std'] == []
         assert harness.node.sent == {'odom': 150 - MISSING, 'pose': 0, 'tether': 0,
                                      'pose_with_covariance': 0, 'tether_std': 0}
-        harness.subscribe('tether_std', '/tethered_ukf/tether_std', bag.VECTOR3_STAMPED)
+        harness.subscribe('tether_std', own['tether_std'], bag.VECTOR3_STAMPED)
         harness.play(flight['ticks'][150:250])
         assert harness.spin_until(lambda: len(harness.received['odom']) >= 250 - MISSING, 60.0)
         assert harness.spin_until(lambda: len(harness.received['tether_std']) >= 100, 60.0)
