@@ -653,7 +653,11 @@ class EstimatorNode(LifecycleNode):
         for text in w.resets:
             reasons.append((_WARN, text))
         rejected = sum(est.rejected.values())
-        lost = sum(st.lost for st in self.inputs.values()) + est.horizon.dropped + self.imu_gaps
+        # an IMU sample the middleware dropped (its message_lost event) is also a gap in the
+        # accepted stamps: counted once, as the larger of the two
+        lost = (sum(st.lost for sensor, st in self.inputs.items() if sensor != 'imu')
+                + max(self.inputs['imu'].lost if 'imu' in self.inputs else 0, self.imu_gaps)
+                + est.horizon.dropped)
         mean_step = float(np.mean(w.step_s)) if w.step_s else math.nan
         if w.step_s and mean_step > 0.8 * self._period_s:
             reasons.append((_WARN, f'mean step time {mean_step * 1e3:.2f} ms leaves no margin '
