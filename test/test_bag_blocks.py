@@ -158,3 +158,14 @@ def test_a_block_with_a_damaged_message_is_read_one_by_one_and_skips_as_records(
                                   [r.position for r in want[:14]])
     np.testing.assert_array_equal(got[2][1].stamp_ns, [r.stamp_ns for r in want[14:]])
     assert problems == want_problems and sum(problems.values()) == 2
+
+
+def test_blocks_refuse_an_empty_size_and_tf_takes_an_iterator():
+    from tethered_ukf.bag.tf import tf_message, Transform
+
+    with bag.BagReader(SHIPPED) as reader:
+        with pytest.raises(ValueError, match='at least 1'):
+            next(reader.blocks({'/sim/truth/odom': bag.ODOMETRY}, size=0))
+    transforms = [Transform(10 ** 9 + k, 'a', f'child{k}', np.arange(3.0) + k,
+                            np.array([1.0, 0.0, 0.0, 0.0])) for k in range(3)]
+    assert cdr.tf_cdr(iter(transforms)) == bag.serialize(tf_message(transforms))

@@ -481,6 +481,7 @@ def joint_state_cdr(stamp_ns: int, frame_id: str, names: Sequence[str], position
 
 def tf_cdr(transforms: Sequence[Any]) -> bytes:
     """Return the CDR of :func:`~tethered_ukf.bag.tf.tf_message` of the same transforms."""
+    transforms = list(transforms)       # read twice below: an iterator must not run dry
     try:
         layout = _tf_layout(tuple((t.parent, t.child) for t in transforms))
     except TypeError:                   # a frame id that is no string: laid out below

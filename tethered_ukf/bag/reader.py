@@ -369,6 +369,8 @@ class BagReader:
             ``(topic, block)`` with the topic fully qualified.
 
         """
+        if size < 1:
+            raise ValueError(f'blocks: size {size} must be at least 1')
         self.require(topics)
         names = [topic_name(t) for t in topics]
         connections = [c for t in names for c in self._connections[t]]
