@@ -1,6 +1,7 @@
 """The bag reader's chunk reading and the writer's record appending against ``rosbags``."""
 
 from pathlib import Path
+import re
 
 import numpy as np
 import pytest
@@ -212,6 +213,10 @@ def first_seconds(source, target, seconds):
     return target
 
 
+#: The diagnostics' reason that the replay's own wall-clock step time is long.
+_SLOW = re.compile(r'mean step time [\d.]+ ms leaves no margin in the [\d.]+ ms period(; )?')
+
+
 def test_a_replay_writes_the_same_bag_with_rosbags_reading_and_writing(
         tmp_path, monkeypatch):
     source = first_seconds(SHIPPED, tmp_path / 'input', 8.0)
@@ -234,11 +239,14 @@ def test_a_replay_writes_the_same_bag_with_rosbags_reading_and_writing(
         if topic != '/diagnostics':
             assert data == reference
             continue
-        # the same diagnostics but for the tick's wall time, which no two runs share
+        # the same diagnostics but for the tick's wall time, which no two runs share (on a
+        # loaded machine it may also add its warning to one run's message and level)
         a, b = (bag.TYPESTORE.deserialize_cdr(d, msgtype) for d in (data, reference))
         assert len(a.status) == len(b.status) == 6
         for x, y in zip(a.status, b.status):
-            assert (x.level, x.name, x.message) == (y.level, y.name, y.message)
+            assert (x.name, _SLOW.sub('', x.message)) == (y.name, _SLOW.sub('', y.message))
+            if not (_SLOW.search(x.message) or _SLOW.search(y.message)):
+                assert x.level == y.level
             assert [(v.key, v.value) for v in x.values if 'step time' not in v.key] == \
                 [(v.key, v.value) for v in y.values if 'step time' not in v.key]
     assert counts['/tethered_ukf/odom'] == counts['/tethered_ukf/pose'] == fast.count

@@ -31,8 +31,7 @@ whole chunk, and :attr:`BagReader.problems` (:class:`ReadProblems`) says what wa
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import Any, TYPE_CHECKING
+from typing import TYPE_CHECKING
 
 from .arrays import TopicArrays
 from .errors import BagError, RecordError
@@ -45,6 +44,7 @@ from .messages import (CLOCK, clock_message, IMU, imu_message, jazzy_typestore, 
 from .records import (ClockRecord, ImuRecord, JointStateRecord, MagneticFieldRecord,
                       OdometryRecord, PoseRecord, RangeRecord, Record, record_from_cdr,
                       record_from_message, SUPPORTED_TYPES)
+from ..lazy_names import lazy_names
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -60,15 +60,7 @@ if TYPE_CHECKING:
 _LAZY = {'BagReader': 'reader', 'ReadProblems': 'reader', 'BagWriter': 'writer',
          'QOS_PROFILES': 'writer', 'TYPESTORE': 'messages'}
 
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(import_module(f'.{_LAZY[name]}', __name__), name)
-    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+__getattr__, __dir__ = lazy_names(__name__, _LAZY, globals())
 
 
 __all__ = [

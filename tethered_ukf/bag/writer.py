@@ -84,24 +84,7 @@ class _McapAppender:
     def write(self, connection_id: int, log_ns: int, data: bytes | bytearray | memoryview
               ) -> None:
         """Append one message record to the pending chunk."""
-        storage = self._storage
-        chunk = storage.chunk
-        if log_ns < chunk.message_start_time:
-            chunk.message_start_time = log_ns
-        if log_ns > chunk.message_end_time:
-            chunk.message_end_time = log_ns
-        bio = chunk.bio
-        chunk.msgs[connection_id].append((log_ns, bio.tell()))
-        size = data.nbytes if isinstance(data, memoryview) else len(data)
-        bio.write(_MESSAGE.pack(0x05, 22 + size, connection_id, 0, log_ns, log_ns))
-        bio.write(data)
-        self._counts[connection_id] = self._counts.get(connection_id, 0) + 1
-        if log_ns < self._first_ns:
-            self._first_ns = log_ns
-        if log_ns > self._last_ns:
-            self._last_ns = log_ns
-        if bio.tell() > _CHUNK_BYTES:
-            storage.close_chunk()
+        self.write_many(((connection_id, log_ns, data),))
 
     def write_many(self, entries: Iterable[tuple[int, int, bytes]]) -> None:
         """Append ``(connection id, log time, data)`` records, each as :meth:`write` does."""

@@ -10,8 +10,7 @@ starts trimmed in the wind of t=0 (:mod:`tethered_ukf.sim.trim`).
 bag; ``sim_node`` publishes it live. Both step the same :class:`Simulation`.
 """
 
-from importlib import import_module
-from typing import Any
+from tethered_ukf.lazy_names import lazy_names
 
 # Imported when first asked for: the simulator pulls in scipy (0.8 s), and the commands
 # that only check a scenario's or the simulator's parameters (sim.parameters) must not
@@ -20,15 +19,7 @@ _LAZY = {'load_scenario_parameters': 'parameters', 'load_sim_parameters': 'param
          'SCENARIO_PARAMS': 'parameters', 'SIM_PARAMS': 'parameters', 'Scenario': 'scenario',
          'Batch': 'simulator', 'Simulation': 'simulator', 'SimulationError': 'simulator'}
 
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(import_module(f'.{_LAZY[name]}', __name__), name)
-    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+__getattr__, __dir__ = lazy_names(__name__, _LAZY, globals())
 
 
 __all__ = ['Batch', 'SCENARIO_PARAMS', 'SIM_PARAMS', 'Scenario', 'Simulation',
