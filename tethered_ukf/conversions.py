@@ -202,10 +202,15 @@ def estimate_cdr(estimate: Estimate, frames: Frames = Frames(),
     What the replay writes (:mod:`tethered_ukf.bag.cdr`: building and serialising the five
     messages with ``rosbags`` cost 60 µs an estimate). ``keys`` (of :data:`OUTPUT_TYPES`;
     None: all five) picks the outputs to encode: the node encodes only those with a
-    subscriber.
+    subscriber. Two or more come from :func:`estimate_cdr_with_tf`'s one buffer (31 µs for
+    all six messages against about 16 µs for each encoder by itself).
     """
     if keys is None:
         return estimate_cdr_with_tf(estimate, frames)[0]
+    keys = list(keys)
+    if len(keys) > 1:
+        every = estimate_cdr_with_tf(estimate, frames)[0]
+        return {key: every[key] for key in keys}
     return {key: _ESTIMATE_CDR[key](estimate, frames) for key in keys}
 
 

@@ -124,11 +124,11 @@ def run(args: argparse.Namespace) -> int:
     probe = node.create_subscription(
         message_class('nav_msgs/msg/Odometry'), 'tethered_ukf/odom', on_odom,
         QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    # the node's parameter file, as it runs with it
+    values = load_parameters(ESTIMATOR_PARAMS, default_config_path('estimator.yaml'))
     others = []
     if args.all_outputs:
         from ..conversions import OUTPUT_TYPES
-        # the topics of the node's parameter file, as it publishes them
-        values = load_parameters(ESTIMATOR_PARAMS, default_config_path('estimator.yaml'))
         others = [node.create_subscription(
             message_class(msgtype), values[f'topics.{key}'], lambda data: None,
             QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE), raw=True)
@@ -209,8 +209,7 @@ def run(args: argparse.Namespace) -> int:
         'rate_hz': (len(recv) - 1) / span_data,
         'rate_wall_hz': (len(recv) - 1) / span_wall,
         'latency_stamp_to_reception_ms': _percentiles(latency_ms),
-        'executor': args.executor or load_parameters(
-            ESTIMATOR_PARAMS, default_config_path('estimator.yaml'))['executor'],
+        'executor': args.executor or values['executor'],
         'node_cpu_percent': None,
         'outputs_read': 5 if args.all_outputs else 1,
     }

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 from array import array
+import functools
 import itertools
 import struct
 import sys
@@ -124,20 +125,14 @@ def restamped(data: bytes, msgtype: str, offset_ns: int) -> bytes:
     return bag.serialize(msg)
 
 
-_STAMP_FIRST: dict[str, bool] = {}
-
-
+@functools.lru_cache(maxsize=None)
 def _stamp_first(msgtype: str) -> bool:
     """Whether ``msgtype`` is a Clock or starts with a header, whose stamp leads its CDR."""
-    first = _STAMP_FIRST.get(msgtype)
-    if first is None:
-        # exactly the types the deserialising route shifts (a Log's or a ParameterEvent's
-        # leading time is not a header stamp: played unchanged, as before)
-        fields = bag.TYPESTORE.fielddefs.get(msgtype, ((), ()))[1]
-        first = _STAMP_FIRST[msgtype] = msgtype == bag.CLOCK or (
-            bool(fields) and fields[0][0] == 'header'
-            and fields[0][1][1] == 'std_msgs/msg/Header')
-    return first
+    # exactly the types the deserialising route shifts (a Log's or a ParameterEvent's
+    # leading time is not a header stamp: played unchanged, as before)
+    fields = bag.TYPESTORE.fielddefs.get(msgtype, ((), ()))[1]
+    return msgtype == bag.CLOCK or (bool(fields) and fields[0][0] == 'header'
+                                    and fields[0][1][1] == 'std_msgs/msg/Header')
 
 
 def lateness_ms(late_s: Sequence[float]) -> dict[str, float]:

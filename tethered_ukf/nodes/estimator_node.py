@@ -656,7 +656,7 @@ class EstimatorNode(LifecycleNode):
         # an IMU sample the middleware dropped (its message_lost event) is also a gap in the
         # accepted stamps: counted once, as the larger of the two
         lost = (sum(st.lost for sensor, st in self.inputs.items() if sensor != 'imu')
-                + max(self.inputs['imu'].lost if 'imu' in self.inputs else 0, self.imu_gaps)
+                + max(self.inputs['imu'].lost, self.imu_gaps)
                 + est.horizon.dropped)
         mean_step = float(np.mean(w.step_s)) if w.step_s else math.nan
         if w.step_s and mean_step > 0.8 * self._period_s:
