@@ -27,8 +27,12 @@ $(STAMP): setup.py setup.cfg package.xml
 demo: $(STAMP)
 	$(BIN)/tethered-ukf demo --scenario $(SCENARIO)
 
+# The suite on every core, at most four workers, a test module per worker at a time (its
+# module-scoped fixtures, the live nodes, started once): `make test TEST_JOBS=0` runs it
+# in one process.
+TEST_JOBS ?= auto
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --maxprocesses 4 --dist loadfile --no-loadscope-reorder
 
 bench: $(STAMP)
 	$(BIN)/tethered-ukf bench

@@ -7,7 +7,18 @@ import os
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
+
+
+def _domain_id() -> int:
+    """Return a DDS domain of this test process: 1-100, distinct per pytest-xdist worker."""
+    worker = os.environ.get('PYTEST_XDIST_WORKER')      # gw0, gw1, ... under make test
+    if worker is None:
+        return 1 + os.getpid() % 100
+    # the workers of one run are children of its controller: neighbouring domains
+    return 1 + (os.getppid() + int(worker.removeprefix('gw'))) % 100
+
+
+os.environ['ROS_DOMAIN_ID'] = str(_domain_id())
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
 
 from pathlib import Path  # noqa: E402,I100  after the environment, before numpy loads
@@ -46,3 +57,15 @@ def distribution():
         return run_setup('setup.py', stop_after='config')
     finally:
         os.chdir(here)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """
+    Run the modules holding a ``slow`` test first, the others after, each in its own order.
+
+    ``make test`` hands whole modules to its workers in this order
+    (``--no-loadscope-reorder``): the long ones started first keep one worker from running
+    the longest alone at the end.
+    """
+    slow = {item.path for item in items if item.get_closest_marker('slow') is not None}
+    items.sort(key=lambda item: item.path not in slow)

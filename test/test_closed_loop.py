@@ -57,6 +57,7 @@ def test_verticality_settle_times_and_bounds():
     assert not verticality(t, np.radians(deg), length, 10.0, [5.0])['stable']
 
 
+@pytest.mark.slow
 def test_the_loop_holds_the_tether_vertical_on_the_estimate_and_on_the_truth(runs):
     for (feedback, seed), r in runs.items():
         v = r.verticality

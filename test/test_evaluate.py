@@ -29,6 +29,7 @@ def test_bad_seeds_are_refused(text):
         parse_seeds(text)
 
 
+@pytest.mark.slow
 def test_two_seed_monte_carlo_json(tmp_path):
     done = subprocess.run([sys.executable, '-m', 'tethered_ukf', 'evaluate', '--scenario',
                            'experiment1', '--duration', '12', '--seeds', '11', '12', '--jobs',

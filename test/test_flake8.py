@@ -24,6 +24,7 @@ _FLAKE8 = ('import json; from ament_flake8.main import main_with_errors; '
 
 @pytest.mark.flake8
 @pytest.mark.linter
+@pytest.mark.slow
 def test_flake8():
     # In a fresh process: flake8 forks its checkers, and a fork of a test process where
     # rclpy and Fast DDS have run can crash in the child and hang the pool.

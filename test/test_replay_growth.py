@@ -44,6 +44,7 @@ def bags(tmp_path_factory):
     return made
 
 
+@pytest.mark.slow
 def test_replay_keeps_a_bounded_amount_per_second_of_flight(bags, capsys):
     # A first replay loads what every one needs once (modules, the compiled step).
     traced_peak(bags[SHORT_S], capsys)

@@ -231,10 +231,12 @@ def answer_clock(ears, commands, process, epoch_ns, height_at):
 
 def test_closed_loop_holds_trim_until_the_first_command_then_flies_on_them(tmp_path, listener):
     from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import TimeReference
     scenario = tmp_path / 'closed.yaml'
     scenario.write_text(default_config_path('experiment2.yaml').read_text()
                         .replace('duration_s: 70.0', 'duration_s: 3.0'))
     wanted = {t: topics()[t] for t in ('/imu/data', '/sim/truth/odom', '/clock')}
+    wanted['/sim/closed_loop/flown'] = (TimeReference, RELIABLE, 100)
     ears = listener(wanted)
     commands = ears.node.create_publisher(Odometry, '/tether_controller/command', RELIABLE)
     epoch_ns = 1000 * 10 ** 9                     # config/sim.yaml epoch_s
@@ -255,8 +257,15 @@ def test_closed_loop_holds_trim_until_the_first_command_then_flies_on_them(tmp_p
     received = int(numbers.split(' commands received')[0])
     flown = int(numbers.split('; ')[1].split(' controller steps')[0])
     held = int(numbers.split('on them, ')[1].split(' held trim')[0])
-    # All but the answers to the last ticks, which come after the end.
-    assert len(sent) - 6 <= received <= len(sent) - 1 and received > 50, (summary, len(sent))
+    # Every command up to the newest one flown arrived (reliable, in order), the first, not
+    # finite, counted as rejected, not received; the answers this test process sent later,
+    # behind the simulation on a loaded machine, came after its end (the last tick's always).
+    flown_refs = [m.time_ref.sec * 10 ** 9 + m.time_ref.nanosec
+                  for _, _, m in ears.received['/sim/closed_loop/flown'] if m.source == 'command']
+    assert flown_refs, summary
+    before_last_flown = sum(stamp <= max(flown_refs) for stamp in sent)
+    assert before_last_flown - 1 <= received <= len(sent) - 1 and received > 50, (
+        summary, len(sent), before_last_flown)
     # 300 controller steps and the reference at 0 s; the first second at least held.
     assert flown + held == 301 and held >= 100 and flown > 50, summary
     truth = [(s, m.pose.pose.position.z) for _, s, m in ears.received['/sim/truth/odom']]

@@ -66,6 +66,7 @@ def test_seville_s_field_at_trondheim_is_an_error_the_diagnostics_name(flight):
         > 2500
 
 
+@pytest.mark.slow
 def test_the_frd_imu_left_unconfigured_never_initialises(flight, capsys):
     # the mounting line left out: gravity reads upside down, no attitude fits it
     result = replay(flight, EstimatorSettings.load(CONFIG, {
