@@ -167,6 +167,121 @@ def test_each_phase_equals_the_numpy_path_with_the_stacked_h_of_the_fusion(
     assert min(fractions) < 0.9 and max(fractions) == 1.0      # inside the step and at its end
 
 
+def random_parts(rng, settings, x, process, q_platform, sensors):
+    """Return ``(batch, parts)``: a sample per sensor stamped inside the step or at its end."""
+    start, end = 10.0, 10.0 + process.dt_s
+    samples = []
+    for sensor in sensors:
+        stamp = end if rng.uniform() < 0.3 else rng.uniform(start, end)
+        if sensor == 'encoders':
+            samples.append((sensor, EncoderSample(stamp, *(x[:2] + rng.normal(0.0, 0.01, 2)))))
+        elif sensor == 'altimeter':
+            height = model.altimeter_range(x[model.P], x[model.Q], q_platform, settings.model)
+            samples.append((sensor, AltimeterSample(stamp, float(height) + rng.normal(0.0, 0.01))))
+        else:
+            field = (quat.rotate_inverse(x[model.Q], settings.model.earth_field_enu_T)
+                     + x[model.BM])
+            samples.append((sensor, MagnetometerSample(stamp, field + rng.normal(0.0, 5e-8, 3))))
+    samples.sort(key=lambda s: s[1].stamp_s)
+    (batch,) = fusion.batches(start, end, samples)
+    return batch, fusion.measurement_parts(batch, start, q_platform)
+
+
+@pytest.mark.parametrize('sensors', [('encoders',), ('encoders', 'altimeter'),
+                                     ('encoders', 'magnetometer'), ('altimeter', 'magnetometer'),
+                                     ('encoders', 'altimeter', 'magnetometer')])
+def test_the_gated_step_is_its_phases_in_one_call_and_judges_each_part_as_numpy(
+        kernel, settings, sensors):
+    tethered = model.TetheredHelicopterModel(settings.model)
+    rng = np.random.default_rng(11 + len(sensors) + len(sensors[0]))
+    worst = {}
+    for trial in range(8):
+        x, S = random_filter(rng, settings, angle_rad=0.2)
+        process, q_platform = random_inputs(rng, settings)
+        batch, parts = random_parts(rng, settings, x, process, q_platform, sensors)
+        y = fusion.stacked_y(parts)
+        ends = np.cumsum([fusion.MEASUREMENT_ROWS[p.sensor] for p in parts], dtype=np.int64)
+        numpy_ukf = pair(x, S, settings, kernel)[0]
+        phases, fused = pair(x, S, settings, kernel)[1], pair(x, S, settings, kernel)[1]
+        # the numpy path's NIS of each part, as the gate judges it (its rows of the stack)
+        p_ref = numpy_ukf.predict(tethered.f, process)
+        mp_ref = numpy_ukf.predict_measurement(p_ref, fusion.stacked_h(tethered, p_ref, parts))
+        starts = np.concatenate(([0], ends[:-1]))
+        values = [mp_ref.nis(y, slice(a, b)) for a, b in zip(starts, ends)]
+        # every gate open (trial 0-3) or the last part's just below its NIS: gated
+        gates = np.full(len(parts), 1e9)
+        gated = trial >= 4
+        if gated:
+            gates[-1] = 0.5 * values[-1]
+        x0, S0 = fused.x.copy(), fused.S.copy()
+        served = kernel.served
+        nis, prediction = kernel.gated_step(fused, tethered, process, parts, y, ends, gates)
+        assert kernel.served - served == 1                       # one compiled call
+        np.testing.assert_allclose(nis, values, rtol=1e-10, atol=1e-14)
+        p_new = phases.predict(tethered.f, process)
+        if gated:
+            # nothing committed: the time update is the caller's, equal to predict's
+            assert prediction is not None
+            assert np.array_equal(fused.x, x0) and np.array_equal(fused.S, S0)
+            for name in ('prior', 'points', 'deviations', 'x', 'S', 'noise'):
+                assert_close(getattr(prediction, name), getattr(p_new, name), name)
+            continue
+        assert prediction is None
+        mp_new = phases.predict_measurement(p_new, fusion.stacked_h(tethered, p_new, parts))
+        phases.update(mp_new, y)
+        # the same compiled phases, one after the other (compiled together: to rounding)
+        for name in ('x', 'S', 'innovation', 'Sy', 'y_predicted'):
+            new, ref = getattr(fused, name), getattr(phases, name)
+            assert_close(new if new.ndim == 2 else new[:, None],
+                         ref if ref.ndim == 2 else ref[:, None], name)
+            worst[name] = max(worst.get(name, 0.0), float(np.abs(new - ref).max()))
+        assert fused.nis() == pytest.approx(phases.nis(), rel=1e-12)
+    print('largest differences from the phases one by one:', worst)
+
+
+@pytest.mark.parametrize('spiked', ['encoders', 'altimeter', 'magnetometer'])
+def test_a_gated_part_is_judged_counted_and_left_out_on_both_paths(kernel, settings, spiked):
+    from collections import Counter
+
+    from tethered_ukf.gating import InnovationGates
+    from tethered_ukf.integrity import IntegrityMonitor
+    tethered = model.TetheredHelicopterModel(settings.model)
+    rng = np.random.default_rng(len(spiked))
+    sensors = ('encoders', 'altimeter', 'magnetometer')
+    x, S = random_filter(rng, settings, angle_rad=0.2)
+    S = S * 0.2                              # a filter that has converged somewhat
+    process, q_platform = random_inputs(rng, settings)
+    batch, parts = random_parts(rng, settings, x, process, q_platform, sensors)
+    # the spiked sensor's rows far beyond any gate
+    spike = {'encoders': np.array([0.3, -0.3]), 'altimeter': np.array([20.0]),
+             'magnetometer': np.array([0.5, -0.5])}[spiked]
+    parts = [dataclasses.replace(p, y=p.y + spike) if p.sensor == spiked else p
+             for p in parts]
+    results = []
+    for k in (None, kernel):
+        ukf = pair(x, S, settings, kernel)[0 if k is None else 1]
+        rejected = Counter()
+        gates = InnovationGates(IntegrityMonitor(1.0, 3.0, 10.0, dict.fromkeys(sensors, 1.0)),
+                                rejected)
+        nis = {}
+        served = kernel.served
+        fused = gates.step(ukf, tethered, process, parts, batch, dict.fromkeys(sensors, 25.0),
+                           nis)
+        if k is not None:
+            # the gated step, then the kept parts' prediction and update: all compiled
+            assert kernel.served - served == 3
+        results.append((fused, ukf.x, ukf.S, ukf.innovation, dict(rejected), nis))
+    (f_ref, x_ref, S_ref, e_ref, r_ref, n_ref), (f_new, x_new, S_new, e_new, r_new, n_new) = \
+        results
+    assert f_ref and f_new and r_ref == r_new == {(spiked, 'innovation gate'): 1}, (r_ref, n_ref)
+    assert set(n_ref) == set(n_new) == set(sensors) - {spiked}
+    for sensor in n_ref:
+        assert n_new[sensor] == pytest.approx(n_ref[sensor], rel=1e-10)
+    assert len(e_new) == len(e_ref) == 5 - fusion.MEASUREMENT_ROWS[spiked]
+    assert_close(x_new[:, None], x_ref[:, None], 'x')
+    assert_close(S_new, S_ref, 'S')
+
+
 def test_a_negative_zeroth_weight_takes_the_downdate_of_eq_18_on_both_paths(kernel, settings):
     # alpha 0.5, L = 40: Wc_0 = -0.25, so eqs. 18 and 22 are downdates after the QR
     tethered = model.TetheredHelicopterModel(settings.model)
@@ -193,11 +308,17 @@ def test_a_chained_run_on_the_shipped_bag_equals_the_numpy_path(kernel, platform
     served, declined = kernel.served, kernel.declined
     est, new = run_bag(dataclasses.replace(numpy_settings, kernel='numba'))
     assert est.kernel is kernel and est._ukf.kernel is kernel
-    # every step of the run compiled: 1500 IMU steps, each a predict, most with an update
-    assert kernel.served - served > 3 * 1400 and kernel.declined == declined
+    # every step of the run compiled: 1500 IMU steps, each a gated step (predict, the
+    # measurement's prediction, its NIS and the update in one call) or a predict alone,
+    # and the output predictor's follow
+    assert kernel.served - served > 2 * 1400 and kernel.declined == declined
     assert len(new) == len(ref) > 1400
     assert [e.stamp_s for e in new] == [e.stamp_s for e in ref]
     assert [e.sensors for e in new] == [e.sensors for e in ref]
+    # the gates' NIS, computed in the compiled step, as the numpy path's
+    nis_new = np.array([v for e in new for v in e.nis.values()])
+    nis_ref = np.array([v for e in ref for v in e.nis.values()])
+    assert len(nis_ref) > 1400 and np.allclose(nis_new, nis_ref, rtol=1e-9, atol=1e-12)
     served = kernel.served
     for key in ('state', 'covariance', 'pose_covariance', 'twist_covariance') + PUBLISHED:
         a = np.array([getattr(e, key) for e in new])

@@ -537,17 +537,11 @@ class Estimator:
                     gyro_prev_rad_s=previous.gyro_rad_s, dt_s=batch.end_s - start,
                     platform_velocity_enu_m_s=v_platform, platform_quat=q_platform,
                     angular_accel_rad_s2=angular_accel)
-                prediction = ukf.predict(self._model.f, process)
                 parts = fusion.measurement_parts(batch, start, q_platform)
-                mp = None
-                if parts:
-                    mp, parts = self._gates.gate(ukf, self._model, prediction, parts, batch,
-                                                 s.faults.nis_gate, nis)
-                if mp is not None:
-                    ukf.update(mp, fusion.stacked_y(parts))
+                if self._gates.step(ukf, self._model, process, parts, batch,
+                                    s.faults.nis_gate, nis):
                     innovation = ukf.innovation.copy()
                 else:
-                    ukf.commit(prediction)
                     self.counts['time_updates_only'] += 1
                 if own_sn is not None:
                     ukf.Sn = noise.measurement_noise(s)

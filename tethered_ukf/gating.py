@@ -5,7 +5,9 @@ The fault handling of the measurement update (README "Faults", parameters ``gati
 and ``limits.*``), kept apart from the filter's control flow as PX4's EKF2 keeps its
 control, fusion and reset logic in separate files:
 
-* :class:`InnovationGates`: each aiding sensor's NIS is judged against its chi^2 gate
+* :class:`InnovationGates`: a filter step through the gates (:meth:`InnovationGates.step`:
+  the time update, the gates, the update with the sensors kept; with the compiled kernel
+  one call when nothing is gated); each aiding sensor's NIS is judged against its chi^2 gate
   (``gating.<sensor>_nis_gate``, 0: off) in its own rows of the stacked measurement
   prediction; a gated sensor is counted (``innovation gate``), reported to the integrity
   monitor (:mod:`tethered_ukf.integrity`) and left out of the update. The gates remember
@@ -61,11 +63,50 @@ class InnovationGates:
         # latest gated sample: what a lock-out resets the states it observes to
         self._since: dict[str, float] = {}
         self._sample: dict[str, Sample] = {}
+        # the parts' (sensor, gate) pairs -> their row ends and gates (gated_step's inputs)
+        self._layouts: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
     def clear(self) -> None:
         """Forget the lock-outs (a filter reset)."""
         self._since = {}
         self._sample = {}
+
+    def step(self, ukf: SquareRootUKF, tethered: model.TetheredHelicopterModel, u: Any,
+             parts: list, batch: fusion.Batch, nis_gate: Mapping[str, float],
+             nis: dict[str, float]) -> bool:
+        """
+        Step ``ukf`` over ``batch`` through the gates; return whether a measurement was fused.
+
+        The time update with the process input ``u``, each part of ``parts`` judged as
+        :meth:`gate` judges it, and the update with the parts kept (or the time update
+        alone). With the compiled kernel the whole step is one call when no part is gated
+        (``Kernel.gated_step``), the same arithmetic as the phases one by one.
+        """
+        kernel = ukf.kernel
+        if parts and kernel is not None:
+            done = kernel.gated_step(ukf, tethered, u, parts, fusion.stacked_y(parts),
+                                     *self._rows_and_gates(parts, nis_gate))
+            if done is not None:
+                values, prediction = done
+                kept = self._judge(parts, values.tolist(), batch, nis_gate, nis)
+                if prediction is None:               # fused and committed: nothing gated
+                    return True
+                if not kept:
+                    ukf.commit(prediction)
+                    return False
+                mp = ukf.predict_measurement(prediction,
+                                             fusion.stacked_h(tethered, prediction, kept))
+                ukf.update(mp, fusion.stacked_y(kept))
+                return True
+        prediction = ukf.predict(tethered.f, u)
+        mp = None
+        if parts:
+            mp, parts = self.gate(ukf, tethered, prediction, parts, batch, nis_gate, nis)
+        if mp is None:
+            ukf.commit(prediction)
+            return False
+        ukf.update(mp, fusion.stacked_y(parts))
+        return True
 
     def gate(self, ukf: SquareRootUKF, tethered: model.TetheredHelicopterModel,
              prediction: Any, parts: list, batch: fusion.Batch,
@@ -78,21 +119,34 @@ class InnovationGates:
         is made again without it). The NIS of each fused sensor is written to ``nis``.
         Returns ``(prediction, parts)`` or ``(None, [])``.
         """
-        gates = nis_gate
         mp = ukf.predict_measurement(prediction, fusion.stacked_h(tethered, prediction,
                                                                   parts))
         y = fusion.stacked_y(parts)
-        samples = dict(batch.samples)        # one sample per sensor in a batch
-        kept, row = [], 0
+        values, row = [], 0
         for part in parts:
             size = MEASUREMENT_ROWS[part.sensor]
-            value = mp.nis(y, slice(row, row + size))
+            values.append(mp.nis(y, slice(row, row + size)))
             row += size
+        kept = self._judge(parts, values, batch, nis_gate, nis)
+        if len(kept) == len(parts):
+            return mp, parts
+        if not kept:
+            return None, []
+        return ukf.predict_measurement(prediction, fusion.stacked_h(tethered, prediction,
+                                                                    kept)), kept
+
+    def _judge(self, parts: list, values: list[float], batch: fusion.Batch,
+               nis_gate: Mapping[str, float], nis: dict[str, float]) -> list:
+        """Judge each part's NIS ``values`` against its gate; count, report; return the kept."""
+        samples = dict(batch.samples)        # one sample per sensor in a batch
+        kept = []
+        for part, value in zip(parts, values):
             sample = samples[part.sensor]
             stamp = sample.stamp_s
-            gate = gates[part.sensor]
+            gate = nis_gate[part.sensor]
             fused = not (gate > 0.0 and value > gate)
-            self._integrity.predicted(part.sensor, stamp, value / size, fused)
+            self._integrity.predicted(part.sensor, stamp, value / MEASUREMENT_ROWS[part.sensor],
+                                      fused)
             if fused:
                 nis[part.sensor] = value
                 kept.append(part)
@@ -101,12 +155,18 @@ class InnovationGates:
                 self._rejected[(part.sensor, 'innovation gate')] += 1
                 self._since.setdefault(part.sensor, stamp)
                 self._sample[part.sensor] = sample
-        if len(kept) == len(parts):
-            return mp, parts
-        if not kept:
-            return None, []
-        return ukf.predict_measurement(prediction, fusion.stacked_h(tethered, prediction,
-                                                                    kept)), kept
+        return kept
+
+    def _rows_and_gates(self, parts: list, nis_gate: Mapping[str, float]
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """Return the parts' last rows (exclusive) in the stacked measurement and their gates."""
+        key = tuple((part.sensor, nis_gate[part.sensor]) for part in parts)
+        cached = self._layouts.get(key)
+        if cached is None:
+            sizes = [MEASUREMENT_ROWS[sensor] for sensor, _ in key]
+            cached = self._layouts[key] = (np.cumsum(sizes, dtype=np.int64),
+                                           np.array([float(gate) for _, gate in key]))
+        return cached
 
     def locked_out(self, stamp_s: float, reset_after_s: Mapping[str, float]) -> list[str]:
         """Return the sensors gated out for longer than their ``reset_after_s`` at ``stamp_s``."""

@@ -8,7 +8,10 @@ the tethered model only (``TetheredHelicopterModel.f`` and ``.h``, and the fusio
 ``h`` of :func:`tethered_ukf.fusion.stacked_h`); it declines any other ``f`` or ``h``,
 any step while it is not loaded yet, and any step whose compiled result says "failed" (a
 non-finite ``f``, an impossible downdate, ...), which the numpy path then repeats and
-reports with its own error. The same kernel computes an estimate's published covariances
+reports with its own error. The estimator's step through its innovation gates
+(:meth:`tethered_ukf.gating.InnovationGates.step`) first offers the three phases and the
+gates' NIS as one call (:meth:`Kernel.gated_step`): in the live node the Python between
+the phases, cold after each 10 ms pause, cost more than the phases themselves. The same kernel computes an estimate's published covariances
 (:meth:`Kernel.published_covariances`: the unscented transform of
 :mod:`tethered_ukf.outputs`), the output predictor's per-tick arithmetic
 (:meth:`Kernel.follow`) and its step of the mean (:meth:`Kernel.propagate_mean`, after a
@@ -35,7 +38,7 @@ and otherwise starts on numpy and switches when the kernel is ready.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 import logging
 import os
 import threading
@@ -84,9 +87,10 @@ class Kernel:
     load_s
         Seconds the load took (import and compile, or read from the cache), once done.
     served, declined
-        Phases (predict, predict_measurement, update) and published covariances the
-        compiled code did, and those it left to the numpy path although it was loaded
-        (another model, a failed result).
+        Phases (predict, predict_measurement, update, or the three in one
+        :meth:`gated_step`) and published covariances the compiled code did, and those
+        it left to the numpy path although it was loaded (another model, a failed
+        result).
 
     """
 
@@ -168,21 +172,10 @@ class Kernel:
         """
         parts = getattr(h, 'parts', None)
         if parts is not None:        # fusion.stacked_h
-            if getattr(h, 'prediction', None) is not prediction or not parts:
+            if getattr(h, 'prediction', None) is not prediction:
                 return None
-            quat = parts[0].inputs.platform_quat
-            spec, ny, basis = [], 0, _NO_BASIS
-            for p in parts:
-                if p.inputs.platform_quat is not quat:
-                    return None
-                kind = _KINDS[p.sensor]
-                if p.basis is not None:
-                    if kind != 2.0 or basis is not _NO_BASIS:
-                        return None
-                    basis = p.basis
-                spec += (kind, p.fraction, 0.0 if p.basis is None else 1.0)
-                ny += _ROWS[kind] if p.basis is None else 2
-        elif getattr(h, '__func__', None) is model.TetheredHelicopterModel.h:
+            return Kernel._spec(parts)
+        if getattr(h, '__func__', None) is model.TetheredHelicopterModel.h:
             mu = getattr(u, 'measurement', u)
             quat, basis = mu.platform_quat, _NO_BASIS
             spec, ny = [], 0
@@ -193,6 +186,25 @@ class Kernel:
                     ny += _ROWS[kind]
         else:
             return None
+        return np.array(spec), quat, basis, ny
+
+    @staticmethod
+    def _spec(parts: Sequence[Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
+        """``(spec, platform_quat, basis, ny)`` of the fusion's measurement parts, or None."""
+        if not parts:
+            return None
+        quat = parts[0].inputs.platform_quat
+        spec, ny, basis = [], 0, _NO_BASIS
+        for p in parts:
+            if p.inputs.platform_quat is not quat:
+                return None
+            kind = _KINDS[p.sensor]
+            if p.basis is not None:
+                if kind != 2.0 or basis is not _NO_BASIS:
+                    return None
+                basis = p.basis
+            spec += (kind, p.fraction, 0.0 if p.basis is None else 1.0)
+            ny += _ROWS[kind] if p.basis is None else 2
         return np.array(spec), quat, basis, ny
 
     # -- the three phases (None / False: the numpy path runs) ---------------------------
@@ -258,11 +270,50 @@ class Kernel:
         if done is None:
             return False
         x, S, innovation, white = done
-        # the commit of SquareRootUKF.update
-        ukf._x, ukf._S = x, S
-        ukf.innovation, ukf.Sy, ukf.y_predicted = innovation, mp.Sy, mp.y
-        ukf._white, ukf._white_of = white, innovation
+        _commit(ukf, x, S, innovation, mp.Sy, mp.y, white)
         return True
+
+    def gated_step(self, ukf: SquareRootUKF, tethered: model.TetheredHelicopterModel,
+                   u: Any, parts: Sequence[Any], y: np.ndarray, ends: np.ndarray,
+                   gates: np.ndarray) -> tuple[np.ndarray, Prediction | None] | None:
+        """
+        Step ``tethered`` through its innovation gates in one compiled call.
+
+        The time update (eqs. 14-18), the fusion's stacked ``parts`` predicted (eqs.
+        19-23), each part's NIS (its rows ending at ``ends``, judged against ``gates``, 0
+        off) and, when no part is beyond its gate, the update and commit of :meth:`update`
+        (eqs. 24-27): the same compiled phases as :meth:`predict`,
+        :meth:`predict_measurement` and :meth:`update` one after the other.
+
+        Returns ``(nis, prediction)``: ``prediction`` None when the measurement was fused
+        and committed, otherwise the time update, uncommitted, for the caller to fuse the
+        parts it keeps. None (declined: the phases run one by one) while the code is not
+        loaded, for parts it does not know and for a failed result.
+        """
+        if not self.ready:
+            return None
+        spec = self._spec(parts)
+        if spec is None:
+            self.declined += 1
+            return None
+        kinds, quat, basis, ny = spec
+        pu = getattr(u, 'process', u)
+        wdot = pu.angular_accel_rad_s2
+        done = self._call(lambda: self._code.gated_step(
+            ukf.x, ukf.S, ukf._chi, ukf.gamma, ukf.Wm, ukf.Wc, ukf._sqrt_wc,
+            self._parameters(tethered.params), pu.accel_m_s2, pu.gyro_rad_s,
+            pu.gyro_prev_rad_s if wdot is None else wdot, wdot is None,
+            pu.platform_velocity_enu_m_s, float(pu.dt_s), kinds, quat, basis, ny, y, ends,
+            gates))
+        if done is None:
+            return None
+        prior, X, dX, x_pred, S_pred, noise, y_pred, Sy, _, nis, updated, x, S, innovation, \
+            white = done
+        if updated:
+            _commit(ukf, x, S, innovation, Sy, y_pred, white)
+            return nis, None
+        return nis, _record(Prediction, prior=prior, points=X, deviations=dX, x=x_pred,
+                            S=S_pred, noise=noise)
 
     # -- the output predictor's step (None: the numpy path runs) -----------------------
     def propagate_mean(self, params: model.ModelParameters, x: np.ndarray,
@@ -344,6 +395,14 @@ class Kernel:
         return self._call(lambda: self._outputs.published_covariances(
             x_horizon, S, float(com_above_joint_m), float(gyro_noise_rms_rad_s),
             _OUTPUT_GAMMA, _OUTPUT_WM, _OUTPUT_WC))
+
+
+def _commit(ukf: SquareRootUKF, x: np.ndarray, S: np.ndarray, innovation: np.ndarray,
+            Sy: np.ndarray, y_pred: np.ndarray, white: np.ndarray) -> None:
+    """Commit a measurement update as ``SquareRootUKF.update`` does (``white = Sy^-1 e``)."""
+    ukf._x, ukf._S = x, S
+    ukf.innovation, ukf.Sy, ukf.y_predicted = innovation, Sy, y_pred
+    ukf._white, ukf._white_of = white, innovation
 
 
 def _record(cls: type, **fields: Any) -> Any:

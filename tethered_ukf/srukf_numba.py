@@ -31,7 +31,7 @@ from numba import boolean, float64, int64
 from numba.np.linalg import _LAPACK, ensure_lapack
 import numpy as np
 
-__all__ = ['measure', 'predict', 'update']
+__all__ = ['gated_step', 'measure', 'predict', 'update']
 
 _JIT = {'cache': True, 'nogil': True, 'error_model': 'numpy'}
 # LAPACK's dgeqrf through numba's own binding (scipy's cython_lapack, the LAPACK the numpy
@@ -523,3 +523,106 @@ def update(x_pred, S_pred, Pxy, Sy, y_pred, y):
             s += U[i, r] * white[r]
         x_new[i] = x_pred[i] + s
     return x_new, S_new, innovation, white, status
+
+
+@numba.njit(**_JIT)
+def _block_nis(Sy: np.ndarray, e: np.ndarray, start: int, stop: int) -> tuple[float, int]:
+    """
+    NIS of the rows ``start:stop`` of the innovation ``e`` (srukf's ``MeasurementPrediction.nis``).
+
+    A leading block is whitened by ``Sy``'s leading triangle (``Sy`` is lower triangular);
+    any other by the Cholesky factor of its rows' covariance ``Sy_r Sy_r^T``.
+    """
+    if start == 0:
+        z = np.empty(stop)
+        total = 0.0
+        for i in range(stop):
+            d = Sy[i, i]
+            if d == 0.0:
+                return 0.0, SINGULAR
+            s = e[i]
+            for k in range(i):
+                s -= Sy[i, k] * z[k]
+            z[i] = s / d
+            total += z[i] * z[i]
+        return total, OK
+    n = stop - start
+    C = np.zeros((n, n))
+    for a in range(n):
+        for b in range(a + 1):
+            s = 0.0
+            for k in range(stop):
+                s += Sy[start + a, k] * Sy[start + b, k]
+            C[a, b] = s
+    for j in range(n):                                   # C's lower Cholesky factor, in place
+        d = C[j, j]
+        for k in range(j):
+            d -= C[j, k] * C[j, k]
+        if not d > 0.0:
+            return 0.0, NOT_POSITIVE
+        cjj = math.sqrt(d)
+        C[j, j] = cjj
+        for i in range(j + 1, n):
+            s = C[i, j]
+            for k in range(j):
+                s -= C[i, k] * C[j, k]
+            C[i, j] = s / cjj
+    z = np.empty(n)
+    total = 0.0
+    for i in range(n):
+        s = e[start + i]
+        for k in range(i):
+            s -= C[i, k] * z[k]
+        z[i] = s / C[i, i]
+        total += z[i] * z[i]
+    return total, OK
+
+
+@numba.njit((_VEC, _MAT, _MAT, float64, _VEC, _VEC, _VEC, _VEC, _VEC, _VEC, _VEC, boolean,
+             _VEC, float64, _VEC, _VEC, _MAT, int64, _VEC, int64[::1], _VEC), **_JIT)
+def gated_step(x, S, chi, gamma, Wm, Wc, sqrt_wc, prm, accel, gyro, wdot, derive, vp, dt,
+               parts, platform_quat, basis, ny, y, ends, gates):
+    """
+    Step through the innovation gates in one call.
+
+    :func:`predict`, :func:`measure`, each part's NIS and, when no part is beyond its gate,
+    :func:`update`.
+
+    ``ends`` are the parts' last rows (exclusive) in the stacked ``y``, ``gates`` their
+    chi^2 gates (0: off). Returns ``(prior, X, dX, x_pred, S_pred, noise, y_pred, Sy, Pxy,
+    nis, updated, x, S, innovation, white, status)``: with ``updated`` the measurement was
+    fused (the last four as :func:`update`'s), without it some part was beyond its gate and
+    the caller judges and fuses the others from the prediction.
+    """
+    empty, none = np.empty((0, 0)), np.empty(0)
+    prior, X, dX, x_pred, S_pred, noise, status = predict(
+        x, S, chi, gamma, Wm, Wc, sqrt_wc, prm, accel, gyro, wdot, derive, vp, dt)
+    nis = np.zeros(ends.shape[0])
+    if status != OK:
+        return (prior, X, dX, x_pred, S_pred, noise, none, empty, empty, nis, False, none,
+                empty, none, none, status)
+    y_pred, Sy, Pxy, status = measure(X, prior, noise, dX, parts, platform_quat, basis, ny,
+                                      Wm, Wc, sqrt_wc, prm)
+    if status != OK:
+        return (prior, X, dX, x_pred, S_pred, noise, y_pred, Sy, Pxy, nis, False, none, empty,
+                none, none, status)
+    e = np.empty(ny)
+    for r in range(ny):
+        e[r] = y[r] - y_pred[r]
+    gated = False
+    start = 0
+    for p in range(ends.shape[0]):
+        value, status = _block_nis(Sy, e, start, ends[p])
+        if status != OK:
+            return (prior, X, dX, x_pred, S_pred, noise, y_pred, Sy, Pxy, nis, False, none,
+                    empty, none, none, status)
+        nis[p] = value
+        if gates[p] > 0.0 and value > gates[p]:
+            gated = True
+        start = ends[p]
+    if gated:
+        return (prior, X, dX, x_pred, S_pred, noise, y_pred, Sy, Pxy, nis, False, none, empty,
+                none, none, OK)
+    x_new, S_new, innovation, white, status = update(x_pred, S_pred, Pxy, Sy, y_pred, y)
+    return (prior, X, dX, x_pred, S_pred, noise, y_pred, Sy, Pxy, nis, True, x_new, S_new,
+            innovation, white, status)
