@@ -11,7 +11,8 @@ non-finite ``f``, an impossible downdate, ...), which the numpy path then repeat
 reports with its own error. The estimator's step through its innovation gates
 (:meth:`tethered_ukf.gating.InnovationGates.step`) first offers the three phases and the
 gates' NIS as one call (:meth:`Kernel.gated_step`): in the live node the Python between
-the phases, cold after each 10 ms pause, cost more than the phases themselves. The same kernel computes an estimate's published covariances
+the phases, cold after each 10 ms pause, cost more than the phases themselves. The same
+kernel computes an estimate's published covariances
 (:meth:`Kernel.published_covariances`: the unscented transform of
 :mod:`tethered_ukf.outputs`), the output predictor's per-tick arithmetic
 (:meth:`Kernel.follow`) and its step of the mean (:meth:`Kernel.propagate_mean`, after a
