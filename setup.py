@@ -43,8 +43,9 @@ setup(
         'fast': ['numba>=0.60'],
         'test': [
             'pytest>=8',
-            # make test runs the suite on every core (-n auto): CI's 15 minutes on 2 cores
-            'pytest-xdist>=3.5',
+            # make test runs the suite on every core (-n auto): CI's 15 minutes on 2 cores;
+            # 3.8 brought --no-loadscope-reorder, which make test passes
+            'pytest-xdist>=3.8',
             'hypothesis>=6.100',
             # test_bag.py decodes the written bags with mcap_ros2, not rosbags.
             'mcap-ros2-support>=0.5',
