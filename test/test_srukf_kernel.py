@@ -282,6 +282,51 @@ def test_a_gated_part_is_judged_counted_and_left_out_on_both_paths(kernel, setti
     assert_close(S_new, S_ref, 'S')
 
 
+def test_all_parts_gated_commit_the_time_update_and_foreign_rows_are_declined(kernel, settings):
+    from collections import Counter
+
+    from tethered_ukf.gating import InnovationGates
+    from tethered_ukf.integrity import IntegrityMonitor
+    tethered = model.TetheredHelicopterModel(settings.model)
+    rng = np.random.default_rng(21)
+    sensors = ('encoders', 'altimeter', 'magnetometer')
+    x, S = random_filter(rng, settings, angle_rad=0.2)
+    S = S * 0.2
+    process, q_platform = random_inputs(rng, settings)
+    batch, parts = random_parts(rng, settings, x, process, q_platform, sensors)
+    spike = {'encoders': np.array([0.3, -0.3]), 'altimeter': np.array([20.0]),
+             'magnetometer': np.array([0.5, -0.5])}
+    spiked = [dataclasses.replace(p, y=p.y + spike[p.sensor]) for p in parts]
+    results = []
+    for k in (None, kernel):
+        ukf = pair(x, S, settings, kernel)[0 if k is None else 1]
+        reference = pair(x, S, settings, None)[0].predict(tethered.f, process)
+        rejected = Counter()
+        gates = InnovationGates(IntegrityMonitor(1.0, 3.0, 10.0, dict.fromkeys(sensors, 1.0)),
+                                rejected)
+        nis = {}
+        served = kernel.served
+        fused = gates.step(ukf, tethered, process, spiked, batch, dict.fromkeys(sensors, 25.0),
+                           nis)
+        # every part beyond its gate: the time update alone, committed
+        assert not fused and nis == {} and ukf.innovation is None
+        assert dict(rejected) == {(s, 'innovation gate'): 1 for s in sensors}
+        assert_close(ukf.x[:, None], reference.x[:, None], 'x')
+        assert_close(ukf.S, reference.S, 'S')
+        assert kernel.served - served == (k is not None)          # the gated step alone
+        results.append(ukf.x.copy())
+    assert_close(results[1][:, None], results[0][:, None], 'x')
+    # rows that are not the parts' (one too many): declined, nothing read or committed
+    ukf = pair(x, S, settings, kernel)[1]
+    y = fusion.stacked_y(parts)
+    declined = kernel.declined
+    for ends, gates in ((np.array([2, 3, 6]), np.full(3, 1e9)),
+                        (np.array([2, 3, 5]), np.full(2, 1e9))):
+        assert kernel.gated_step(ukf, tethered, process, parts, y, ends, gates) is None
+    assert kernel.declined == declined + 2
+    assert np.array_equal(ukf.x, x) and np.array_equal(ukf.S, S)
+
+
 def test_a_negative_zeroth_weight_takes_the_downdate_of_eq_18_on_both_paths(kernel, settings):
     # alpha 0.5, L = 40: Wc_0 = -0.25, so eqs. 18 and 22 are downdates after the QR
     tethered = model.TetheredHelicopterModel(settings.model)

@@ -289,7 +289,8 @@ class Kernel:
         Returns ``(nis, prediction)``: ``prediction`` None when the measurement was fused
         and committed, otherwise the time update, uncommitted, for the caller to fuse the
         parts it keeps. None (declined: the phases run one by one) while the code is not
-        loaded, for parts it does not know and for a failed result.
+        loaded, for parts it does not know, for ``ends`` and ``gates`` that are not one per
+        part ending at the stacked rows' count, and for a failed result.
         """
         if not self.ready:
             return None
@@ -298,6 +299,10 @@ class Kernel:
             self.declined += 1
             return None
         kinds, quat, basis, ny = spec
+        if not (len(ends) == len(gates) == len(parts) and ends[-1] == ny):
+            # rows that are not the parts' own: the compiled loop does not check its bounds
+            self.declined += 1
+            return None
         pu = getattr(u, 'process', u)
         wdot = pu.angular_accel_rad_s2
         done = self._call(lambda: self._code.gated_step(
