@@ -1,21 +1,44 @@
 """Test-wide set-up: isolate DDS traffic and keep BLAS single-threaded."""
 
+import fcntl
 import os
+import tempfile
 
 # Before any test imports numpy or rclpy: one BLAS thread, and DDS traffic confined to
-# this machine and to a domain of this test run, so parallel runs never cross.
+# this machine and to a domain of this test process, so parallel runs never cross.
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+# the open lock file of this process's domain (see _domain_id), held until it exits
+_DOMAIN_LOCK: list[int] = []
 
 
 def _domain_id() -> int:
-    """Return a DDS domain of this test process: 1-100, distinct per pytest-xdist worker."""
-    worker = os.environ.get('PYTEST_XDIST_WORKER')      # gw0, gw1, ... under make test
-    if worker is None:
-        return 1 + os.getpid() % 100
-    # the workers of one run are children of its controller: neighbouring domains
-    return 1 + (os.getppid() + int(worker.removeprefix('gw'))) % 100
+    """
+    Return a DDS domain, 1-100, that no other test process on this machine holds.
+
+    Each test process (plain pytest, colcon test, each pytest-xdist worker) locks a
+    domain's file in the temporary directory for its lifetime (flock: released when it
+    exits, killed too): the workers of one run and concurrent runs (other checkouts, other
+    users) never share a domain, where pid arithmetic only made a clash unlikely.
+    """
+    first = os.getpid() % 100
+    for k in range(100):
+        domain = 1 + (first + k) % 100
+        path = os.path.join(tempfile.gettempdir(), f'tethered_ukf_test_domain_{domain}.lock')
+        try:
+            # read-only: another user's lock file locks as well as one's own
+            fd = os.open(path, os.O_RDONLY | os.O_CREAT, 0o666)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:                     # held by a live test process
+            os.close(fd)
+            continue
+        _DOMAIN_LOCK.append(fd)
+        return domain
+    raise RuntimeError('every DDS domain 1-100 is held by a test process on this machine')
 
 
 os.environ['ROS_DOMAIN_ID'] = str(_domain_id())
