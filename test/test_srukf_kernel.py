@@ -10,6 +10,7 @@ the numpy path's errors when the compiled result fails. The kernel is loaded onc
 module (compiled on a machine's first run, about 6 s, then read from numba's cache).
 """
 
+from collections import Counter
 import dataclasses
 import math
 import subprocess
@@ -22,6 +23,8 @@ from tethered_ukf import fusion, model, srukf_kernel
 from tethered_ukf import quaternion as quat
 from tethered_ukf.config import ConfigError, ESTIMATOR_PARAMS, load_parameters
 from tethered_ukf.estimator import Estimator, EstimatorSettings
+from tethered_ukf.gating import InnovationGates
+from tethered_ukf.integrity import IntegrityMonitor
 from tethered_ukf.samples import AltimeterSample, EncoderSample, MagnetometerSample
 from tethered_ukf.srukf import DowndateError, SquareRootUKF
 
@@ -239,12 +242,18 @@ def test_the_gated_step_is_its_phases_in_one_call_and_judges_each_part_as_numpy(
     print('largest differences from the phases one by one:', worst)
 
 
+def gated(ukf, tethered, process, parts, batch):
+    """Step ``ukf`` through fresh gates of 25; return ``(fused, rejections, NIS)``."""
+    sensors = ('encoders', 'altimeter', 'magnetometer')
+    rejected, nis = Counter(), {}
+    gates = InnovationGates(IntegrityMonitor(1.0, 3.0, 10.0, dict.fromkeys(sensors, 1.0)),
+                            rejected)
+    fused = gates.step(ukf, tethered, process, parts, batch, dict.fromkeys(sensors, 25.0), nis)
+    return fused, rejected, nis
+
+
 @pytest.mark.parametrize('spiked', ['encoders', 'altimeter', 'magnetometer'])
 def test_a_gated_part_is_judged_counted_and_left_out_on_both_paths(kernel, settings, spiked):
-    from collections import Counter
-
-    from tethered_ukf.gating import InnovationGates
-    from tethered_ukf.integrity import IntegrityMonitor
     tethered = model.TetheredHelicopterModel(settings.model)
     rng = np.random.default_rng(len(spiked))
     sensors = ('encoders', 'altimeter', 'magnetometer')
@@ -260,13 +269,8 @@ def test_a_gated_part_is_judged_counted_and_left_out_on_both_paths(kernel, setti
     results = []
     for k in (None, kernel):
         ukf = pair(x, S, settings, kernel)[0 if k is None else 1]
-        rejected = Counter()
-        gates = InnovationGates(IntegrityMonitor(1.0, 3.0, 10.0, dict.fromkeys(sensors, 1.0)),
-                                rejected)
-        nis = {}
         served = kernel.served
-        fused = gates.step(ukf, tethered, process, parts, batch, dict.fromkeys(sensors, 25.0),
-                           nis)
+        fused, rejected, nis = gated(ukf, tethered, process, parts, batch)
         if k is not None:
             # the gated step, then the kept parts' prediction and update: all compiled
             assert kernel.served - served == 3
@@ -283,10 +287,6 @@ def test_a_gated_part_is_judged_counted_and_left_out_on_both_paths(kernel, setti
 
 
 def test_all_parts_gated_commit_the_time_update_and_foreign_rows_are_declined(kernel, settings):
-    from collections import Counter
-
-    from tethered_ukf.gating import InnovationGates
-    from tethered_ukf.integrity import IntegrityMonitor
     tethered = model.TetheredHelicopterModel(settings.model)
     rng = np.random.default_rng(21)
     sensors = ('encoders', 'altimeter', 'magnetometer')
@@ -301,13 +301,8 @@ def test_all_parts_gated_commit_the_time_update_and_foreign_rows_are_declined(ke
     for k in (None, kernel):
         ukf = pair(x, S, settings, kernel)[0 if k is None else 1]
         reference = pair(x, S, settings, None)[0].predict(tethered.f, process)
-        rejected = Counter()
-        gates = InnovationGates(IntegrityMonitor(1.0, 3.0, 10.0, dict.fromkeys(sensors, 1.0)),
-                                rejected)
-        nis = {}
         served = kernel.served
-        fused = gates.step(ukf, tethered, process, spiked, batch, dict.fromkeys(sensors, 25.0),
-                           nis)
+        fused, rejected, nis = gated(ukf, tethered, process, spiked, batch)
         # every part beyond its gate: the time update alone, committed
         assert not fused and nis == {} and ukf.innovation is None
         assert dict(rejected) == {(s, 'innovation gate'): 1 for s in sensors}

@@ -208,6 +208,16 @@ class Kernel:
             ny += _ROWS[kind] if p.basis is None else 2
         return np.array(spec), quat, basis, ny
 
+    def _predict_args(self, ukf: SquareRootUKF, tethered: model.TetheredHelicopterModel,
+                      u: Any) -> tuple:
+        """Return srukf_numba.predict's arguments: the filter's, the model's and ``u``'s."""
+        pu = getattr(u, 'process', u)
+        wdot = pu.angular_accel_rad_s2
+        return (ukf.x, ukf.S, ukf._chi, ukf.gamma, ukf.Wm, ukf.Wc, ukf._sqrt_wc,
+                self._parameters(tethered.params), pu.accel_m_s2, pu.gyro_rad_s,
+                pu.gyro_prev_rad_s if wdot is None else wdot, wdot is None,
+                pu.platform_velocity_enu_m_s, float(pu.dt_s))
+
     # -- the three phases (None / False: the numpy path runs) ---------------------------
     def predict(self, ukf: SquareRootUKF, f: Any, u: Any) -> Prediction | None:
         """Time update of the tethered model (eqs. 14-18), or None for another ``f``."""
@@ -217,13 +227,7 @@ class Kernel:
         if getattr(f, '__func__', None) is not model.TetheredHelicopterModel.f:
             self.declined += 1
             return None
-        pu = getattr(u, 'process', u)
-        wdot = pu.angular_accel_rad_s2
-        done = self._call(lambda: self._code.predict(
-            ukf.x, ukf.S, ukf._chi, ukf.gamma, ukf.Wm, ukf.Wc, ukf._sqrt_wc,
-            self._parameters(tethered.params), pu.accel_m_s2, pu.gyro_rad_s,
-            pu.gyro_prev_rad_s if wdot is None else wdot, wdot is None,
-            pu.platform_velocity_enu_m_s, float(pu.dt_s)))
+        done = self._call(lambda: self._code.predict(*self._predict_args(ukf, tethered, u)))
         if done is None:
             return None
         prior, X, dX, x, S, noise = done
@@ -303,14 +307,8 @@ class Kernel:
             # rows that are not the parts' own: the compiled loop does not check its bounds
             self.declined += 1
             return None
-        pu = getattr(u, 'process', u)
-        wdot = pu.angular_accel_rad_s2
         done = self._call(lambda: self._code.gated_step(
-            ukf.x, ukf.S, ukf._chi, ukf.gamma, ukf.Wm, ukf.Wc, ukf._sqrt_wc,
-            self._parameters(tethered.params), pu.accel_m_s2, pu.gyro_rad_s,
-            pu.gyro_prev_rad_s if wdot is None else wdot, wdot is None,
-            pu.platform_velocity_enu_m_s, float(pu.dt_s), kinds, quat, basis, ny, y, ends,
-            gates))
+            *self._predict_args(ukf, tethered, u), kinds, quat, basis, ny, y, ends, gates))
         if done is None:
             return None
         prior, X, dX, x_pred, S_pred, noise, y_pred, Sy, _, nis, updated, x, S, innovation, \
