@@ -266,3 +266,30 @@ def test_published_covariances_are_symmetric_positive_definite(settings):
         for C in (e.covariance, e.pose_covariance, e.twist_covariance):
             np.testing.assert_allclose(C, C.T, atol=1e-12 * np.abs(C).max())
             assert np.linalg.eigvalsh(0.5 * (C + C.T)).min() > 0.0
+
+
+def test_a_run_time_change_reaches_every_monitor_that_holds_a_threshold():
+    # the node's parameter change: Estimator.set_noise with the new settings
+    est, unchanged = Estimator(EstimatorSettings.load()), Estimator(EstimatorSettings.load())
+    motion, vibration = est.motion, est.vibration
+    t, accel, gyro = 1000.0, np.array([0.0, 0.0, 9.8]), np.zeros(3)
+    for k in range(5):
+        assert est.add(ImuSample(t + 0.01 * k, accel, gyro))
+        assert unchanged.add(ImuSample(t + 0.01 * k, accel, gyro))
+    est.set_noise(EstimatorSettings.load(overrides={
+        'imu.max_angular_accel_rad_s2': 10.0, 'imu.max_accel_step_m_s2': 5.0,
+        'imu.implausible_confirm': 3, 'integrity.nis_warn': 2.0, 'integrity.nis_error': 6.0,
+        'integrity.encoders_stale_s': 0.3, 'stuck.encoders_s': 0.5}))
+    # a gyro step of 20 rad/s^2: plausible under the default 300, held under the new 10
+    jump = ImuSample(t + 0.05, accel, np.array([0.2, 0.0, 0.0]))
+    assert est.add(jump) and unchanged.add(jump)
+    assert est.counts['imu_samples_held'] == 1 and unchanged.counts['imu_samples_held'] == 0
+    check, integrity = est._imu_check, est.integrity
+    assert (check.max_accel_step_m_s2, check.confirm) == (5.0, 3)
+    assert (integrity.nis_warn, integrity.nis_error) == (2.0, 6.0)
+    assert integrity.stale_s['encoders'] == 0.3 and est._stuck['encoders'].stuck_s == 0.5
+    # the IMU noise unchanged: the monitors measuring against it keep their history
+    assert est.motion is motion and est.vibration is vibration
+    est.set_noise(EstimatorSettings.load(overrides={'noise.gyro_rms_deg_s': 0.2}))
+    assert est.motion is not motion and est.vibration is not vibration
+    assert est._imu_check.max_angular_accel_rad_s2 == 300.0 and integrity.nis_warn == 3.0

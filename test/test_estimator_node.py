@@ -387,10 +387,11 @@ def test_reset_service_reinitialises_from_the_next_measurements(live, flight):
     assert live.node.est.initialised
     # The first estimate after the reset is a fresh initialisation: wide again, q3 as
     # uncertain as the start window's altimeter samples make it (0.1 m noise: 0.090 m
-    # measured; 0.105 m, one sample's, before the start ran through its window), over
-    # twice the settled filter's before the reset (0.039 m measured).
+    # measured after the module's other tests; 0.102 m run alone, where these ticks are a
+    # forward time jump (below); 0.105 m, one sample's, before the start ran through its
+    # window), over twice the settled filter's before the reset (0.039 m measured).
     restarted, settled = live.received['tether'][before], live.received['tether'][before - 1]
-    assert restarted.effort[2] == pytest.approx(0.090, rel=0.1)
+    assert 0.08 <= restarted.effort[2] <= 0.11
     assert restarted.effort[2] > 2.0 * settled.effort[2]
     # One estimate per tick; run alone, this test's ticks start 1 s after the last ones the
     # node saw: a forward time jump too (confirmed on its third sample), after which the

@@ -515,7 +515,7 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _p('max_imu_gap_s', 0.5,
        'An IMU gap longer than this reinitialises the filter (the estimate is reported '
        'lost); IMU stamps further than this from the stream are a glitch until confirmed',
-       's', low=0.02, high=60.0),
+       's', low=0.02, high=60.0, read_only=True),
     _p('initialising_s', 3.0,
        'Estimates are flagged as initialising for this long after an initialisation', 's',
        low=0.0, high=600.0),
@@ -610,7 +610,7 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        low=1e-3, high=500.0),
     _p('integrity.window_s', 1.0,
        'The integrity monitor judges each sensor over its innovations of this long', 's',
-       low=0.05, high=60.0),
+       low=0.05, high=60.0, read_only=True),
     _p('integrity.nis_warn', 3.0,
        "WARN while a sensor's mean NIS per degree of freedom over the window exceeds this",
        low=1.0, high=1e6),

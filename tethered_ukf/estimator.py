@@ -168,22 +168,48 @@ class Estimator:
             s: t for s, t in f.stale_s.items() if s not in settings.switched_off})
         self._gates = InnovationGates(self.integrity, self.rejected)
         # Across resets: the vibration is the airframe's, not the filter's.
-        accel_std = init.StartNoise.from_settings(settings).accel_m_s2[0]   # per sample
-        self.motion = MotionLevel(settings.gyro_noise_rms_rad_s, accel_std)
-        self.vibration = VibrationMonitor(
-            accel_std, settings.gyro_noise_rms_rad_s,
-            settings.rate_hz, f.window_s, f.vibration_warn_ratio)
+        self._imu_monitors(settings)
         # Across resets (a stuck sensor must not initialise the filter), not time jumps.
         self._stuck = {sensor: StuckSensor(f.stuck_s[sensor]) for sensor in AIDING}
         self.reset('start')
 
     # -- configuration ------------------------------------------------------------------
     def set_noise(self, settings: EstimatorSettings) -> None:
-        """Adopt the noise of ``settings`` (run-time change); the state is kept."""
-        self.settings = settings
+        """
+        Adopt the run-time changeable settings of ``settings`` (a node's parameter change).
+
+        The state is kept. The noise, the gates, their reset times and the bias limits are
+        read at each step; the IMU plausibility bounds, the integrity thresholds, the stale
+        times and the stuck-sensor times are handed to the monitors that hold them; the
+        motion level and the vibration monitor, which measure the IMU against its noise,
+        start again when that noise changed. Read-only parameters (``config.py``: the
+        horizon's lag and gap, the integrity window, the model, ...) never change here.
+        """
+        old, self.settings = self.settings, settings
+        f = settings.faults
+        check = self._imu_check
+        check.max_angular_accel_rad_s2 = float(f.max_angular_accel_rad_s2)
+        check.max_accel_step_m_s2 = float(f.max_accel_step_m_s2)
+        check.confirm = int(f.implausible_confirm)
+        self.integrity.nis_warn, self.integrity.nis_error = float(f.nis_warn), float(f.nis_error)
+        self.integrity.stale_s = {s: t for s, t in f.stale_s.items()
+                                  if s not in settings.switched_off}
+        for sensor, stuck in self._stuck.items():
+            stuck.stuck_s = float(f.stuck_s[sensor])
+        if (_imu_noise(settings), f.vibration_warn_ratio) != (_imu_noise(old),
+                                                              old.faults.vibration_warn_ratio):
+            self._imu_monitors(settings)
         if self._ukf is not None:
             self._ukf.Sv = noise.process_noise(self.settings, self._sv_known)
             self._ukf.Sn = noise.measurement_noise(settings)
+
+    def _imu_monitors(self, settings: EstimatorSettings) -> None:
+        """Make the motion level and the vibration monitor for the IMU noise of ``settings``."""
+        gyro_std, accel_std = _imu_noise(settings)
+        self.motion = MotionLevel(gyro_std, accel_std)
+        self.vibration = VibrationMonitor(accel_std, gyro_std, settings.rate_hz,
+                                          settings.faults.window_s,
+                                          settings.faults.vibration_warn_ratio)
 
     def _use_process_noise(self, platform_known: bool) -> None:
         """Switch Sv when the platform motion becomes known or unknown."""
@@ -738,6 +764,12 @@ class Estimator:
         self._start(ukf, imu, '(warm start from the pre-jump state, which the first '
                     f'samples confirm: {self._warm.describe()})')
         return False
+
+
+def _imu_noise(settings: EstimatorSettings) -> tuple[float, float]:
+    """Return the IMU's per-sample noise: gyroscope (rad/s) and accelerometer (m/s^2)."""
+    return (float(settings.gyro_noise_rms_rad_s),
+            float(init.StartNoise.from_settings(settings).accel_m_s2[0]))
 
 
 def finite_state(x: np.ndarray, S: np.ndarray) -> bool:
