@@ -72,6 +72,7 @@ class TopicCounter:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from tethered_ukf.nodes.common import message_class
         self.count = 0
+        self._topic = topic
         self._context = rclpy.Context()
         rclpy.init(context=self._context)
         self._node = rclpy.create_node('topic_counter', context=self._context)
@@ -96,6 +97,13 @@ class TopicCounter:
     def _spin(self):
         while not self._stop.is_set():
             self._executor.spin_once(timeout_sec=0.05)
+
+    def wait_for_subscribers(self, n, timeout_s):
+        """Wait until the topic has ``n`` subscribers, this one included; return how many."""
+        deadline = time.monotonic() + timeout_s
+        while self._node.count_subscribers(self._topic) < n and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return self._node.count_subscribers(self._topic)
 
     def wait_for(self, n, timeout_s):
         """Wait until ``n`` messages have come (``timeout_s`` at most); return the count."""

@@ -175,10 +175,12 @@ def test_loop_and_restamp_keep_time_running_forward_from_now(tmp_path, start):
     write_small_bag(tmp_path / 'small', seconds=0.3)
     recorder = start(RECORDER, '--out', str(tmp_path / 'copy'), '--topics',
                      'imu/data:sensor_msgs/msg/Imu', '--discovery-timeout', '0')
-    time.sleep(2.0)                                # the recorder subscribed
-    played_at = time.time()
     # the sensor-data QoS the bag's IMU topic was recorded with
     with TopicCounter('/imu/data', bag.IMU, sensor_qos(), matched=False) as played:
+        # the recorder subscribed (it and this counter), however long a loaded machine
+        # takes to start it: it records from the player's first pass on
+        assert played.wait_for_subscribers(2, 60.0) >= 2
+        played_at = time.time()
         player = start(PLAYER, str(tmp_path / 'small'), '--loop', '--restamp', '--topics',
                        'imu/data', '--wait-for', 'imu/data', '--delay', '0.3')
         # over four passes of 30, however long a loaded machine takes to start the player
