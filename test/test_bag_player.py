@@ -183,8 +183,8 @@ def test_loop_and_restamp_keep_time_running_forward_from_now(tmp_path, start):
         played_at = time.time()
         player = start(PLAYER, str(tmp_path / 'small'), '--loop', '--restamp', '--topics',
                        'imu/data', '--wait-for', 'imu/data', '--delay', '0.3')
-        # over four passes of 30, however long a loaded machine takes to start the player
-        played.wait_for(130, 60.0)
+        # over six passes of 30, however long a loaded machine takes to start the player
+        played.wait_for(200, 60.0)
     player.send_signal(signal.SIGINT)
     status, err = finish(player, 20.0)
     assert status == 0, err
@@ -196,7 +196,9 @@ def test_loop_and_restamp_keep_time_running_forward_from_now(tmp_path, start):
     assert status == 0, rec_err
     with bag.BagReader(tmp_path / 'copy') as reader:
         stamps = reader.arrays('/imu/data', bag.IMU).stamp_ns
-    assert len(stamps) > 90                        # more than three passes of 30
+    # more than two passes of 30, so their joins are in it: a recorder starved on a loaded
+    # machine keeps fewer than were played (72 of 130 once, with a busy process per core)
+    assert len(stamps) > 60
     steps = np.diff(stamps)
     # One pass is 30 samples 10 ms apart; the next starts 10 ms after it ends: every stamp
     # on the 10 ms grid of the first, forward. A best-effort sample a loaded machine drops
