@@ -248,7 +248,10 @@ def test_sim_node_publishes_a_delayed_magnetometer_after_newer_imu_messages(shor
     process = subprocess.Popen(
         [sys.executable, '-m', 'tethered_ukf.nodes.sim_node', '--ros-args',
          '-p', f'scenario:={short_scenario("experiment1", 2.0)}',
-         '-p', 'real_time_factor:=1.0', '-p', 'wait_for_subscribers:=1',
+         # at half real time: this listener must take each message before the next
+         # arrives to see their order, on a loaded machine too (the order, not the pace,
+         # is what is asserted)
+         '-p', 'real_time_factor:=0.5', '-p', 'wait_for_subscribers:=1',
          '-p', 'timing.magnetometer.delay_s:=0.05'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
