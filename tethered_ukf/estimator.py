@@ -164,8 +164,8 @@ class Estimator:
         f = settings.faults
         self._imu_check = ImuPlausibility(f.max_angular_accel_rad_s2, f.max_accel_step_m_s2,
                                           f.implausible_confirm)
-        self.integrity = IntegrityMonitor(f.window_s, f.nis_warn, f.nis_error, {
-            s: t for s, t in f.stale_s.items() if s not in settings.switched_off})
+        self.integrity = IntegrityMonitor(f.window_s, f.nis_warn, f.nis_error,
+                                          _stale_s(settings))
         self._gates = InnovationGates(self.integrity, self.rejected)
         # Across resets: the vibration is the airframe's, not the filter's.
         self._imu_monitors(settings)
@@ -192,8 +192,7 @@ class Estimator:
         check.max_accel_step_m_s2 = float(f.max_accel_step_m_s2)
         check.confirm = int(f.implausible_confirm)
         self.integrity.nis_warn, self.integrity.nis_error = float(f.nis_warn), float(f.nis_error)
-        self.integrity.stale_s = {s: t for s, t in f.stale_s.items()
-                                  if s not in settings.switched_off}
+        self.integrity.stale_s = _stale_s(settings)
         for sensor, stuck in self._stuck.items():
             stuck.stuck_s = float(f.stuck_s[sensor])
         if (_imu_noise(settings), f.vibration_warn_ratio) != (_imu_noise(old),
@@ -764,6 +763,11 @@ class Estimator:
         self._start(ukf, imu, '(warm start from the pre-jump state, which the first '
                     f'samples confirm: {self._warm.describe()})')
         return False
+
+
+def _stale_s(settings: EstimatorSettings) -> dict[str, float]:
+    """Return the integrity monitor's stale time (s) of each aiding sensor switched on."""
+    return {s: t for s, t in settings.faults.stale_s.items() if s not in settings.switched_off}
 
 
 def _imu_noise(settings: EstimatorSettings) -> tuple[float, float]:

@@ -83,25 +83,20 @@ class InnovationGates:
         (``Kernel.gated_step``), the same arithmetic as the phases one by one.
         """
         kernel = ukf.kernel
+        prediction = None
         if parts and kernel is not None:
             done = kernel.gated_step(ukf, tethered, u, parts, fusion.stacked_y(parts),
                                      *self._rows_and_gates(parts, nis_gate))
             if done is not None:
                 values, prediction = done
-                kept = self._judge(parts, values.tolist(), batch, nis_gate, nis)
+                parts = self._judge(parts, values.tolist(), batch, nis_gate, nis)
                 if prediction is None:               # fused and committed: nothing gated
                     return True
-                if not kept:
-                    ukf.commit(prediction)
-                    return False
-                mp = ukf.predict_measurement(prediction,
-                                             fusion.stacked_h(tethered, prediction, kept))
-                ukf.update(mp, fusion.stacked_y(kept))
-                return True
-        prediction = ukf.predict(tethered.f, u)
-        mp = None
-        if parts:
-            mp, parts = self.gate(ukf, tethered, prediction, parts, batch, nis_gate, nis)
+                mp = _predicted(ukf, tethered, prediction, parts)
+        if prediction is None:
+            prediction = ukf.predict(tethered.f, u)
+            mp, parts = (self.gate(ukf, tethered, prediction, parts, batch, nis_gate, nis)
+                         if parts else (None, []))
         if mp is None:
             ukf.commit(prediction)
             return False
@@ -130,10 +125,7 @@ class InnovationGates:
         kept = self._judge(parts, values, batch, nis_gate, nis)
         if len(kept) == len(parts):
             return mp, parts
-        if not kept:
-            return None, []
-        return ukf.predict_measurement(prediction, fusion.stacked_h(tethered, prediction,
-                                                                    kept)), kept
+        return _predicted(ukf, tethered, prediction, kept), kept
 
     def _judge(self, parts: list, values: list[float], batch: fusion.Batch,
                nis_gate: Mapping[str, float], nis: dict[str, float]) -> list:
@@ -178,6 +170,14 @@ class InnovationGates:
         sample = self._sample.pop(sensor)
         self._since.pop(sensor, None)
         return sample
+
+
+def _predicted(ukf: SquareRootUKF, tethered: model.TetheredHelicopterModel,
+               prediction: Any, parts: list) -> Any:
+    """Return the measurement prediction of ``parts`` (the ones kept), or None if none are."""
+    if not parts:
+        return None
+    return ukf.predict_measurement(prediction, fusion.stacked_h(tethered, prediction, parts))
 
 
 def limit_biases(x: np.ndarray, limits: np.ndarray) -> bool:
