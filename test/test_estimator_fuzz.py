@@ -2,7 +2,7 @@
 
 import math
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import example, given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 from tethered_ukf.estimator import Estimator, EstimatorSettings
@@ -41,12 +41,13 @@ def good(k):
 
 def counted_twice(est):
     """
-    Count the samples counted twice: accepted, then rejected at fusion, or held.
+    Count the samples counted twice: accepted, then rejected at fusion.
 
-    A gated or superseded sample was accepted into the horizon first; a non-finite IMU
-    sample that is held has its values rejected and the last plausible ones accepted.
+    A gated or superseded sample was accepted into the horizon first. A non-finite IMU
+    sample that is held is one message and one count (rejected 'non-finite (held)'), not
+    two, though the last plausible values stand in at its stamp.
     """
-    late = ('innovation gate', 'superseded (same instant)', 'non-finite (held)')
+    late = ('innovation gate', 'superseded (same instant)')
     return sum(n for (_, reason), n in est.rejected.items() if reason in late)
 
 
@@ -59,6 +60,11 @@ def warm():
 @settings(max_examples=150, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(bad=st.lists(samples, min_size=1, max_size=30))
+# a non-finite IMU sample held one tick after the warm stream (a CI fresh-clone run found
+# the count off by one when held samples were still reckoned as counted twice)
+@example(bad=[('imu', ImuSample(990.0, np.zeros(3), np.array([0.0, 0.0, 1.0]), None)),
+              ('imu', ImuSample(1001.0, np.zeros(3), np.array([0.0, 0.0, np.inf]), None))])
+@example(bad=[('imu', ImuSample(1001.0, np.zeros(3), np.array([0.0, 0.0, np.nan]), None))])
 def test_random_samples_never_raise_and_are_all_accounted_for(warm, bad):
     est = Estimator(SETTINGS)
     for sensor, sample in warm:
