@@ -23,7 +23,10 @@ MODULE = [sys.executable, '-m', 'tethered_ukf.nodes.sim_node']
 # test process does not drop what it has not yet handled (the machine is shared).
 SENSOR = QoSProfile(depth=500, reliability=qos_profile_sensor_data.reliability)
 RELIABLE = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+# Transient local as the publisher, so that a late subscriber gets the newest; deep, as the
+# others: at depth 1 a lagging test process lost the 1 Hz sample that the next one replaced
+# before it was taken (CI: stamps 1000, 1001, 1003 s).
+LATCHED = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
