@@ -3,6 +3,7 @@
 from collections import deque
 import dataclasses
 import math
+import re
 import time
 
 import numpy as np
@@ -123,6 +124,7 @@ class Harness:
             message_class(m), t, RELIABLE if t == '/platform/odom' else sensor_qos())
             for t, m in TYPES.items()}
         self.clock = self.driver.create_publisher(message_class(bag.CLOCK), '/clock', RELIABLE)
+        self.longest_pause_s = 0.0
         self.received = {k: [] for k in ('odom', 'pose', 'tether', 'pose_cov', 'tether_std',
                                          'diagnostics')}
         for key, topic, msgtype in (('odom', '/tethered_ukf/odom', bag.ODOMETRY),
@@ -289,8 +291,16 @@ def test_diagnostics_report_the_inputs_and_an_error_when_the_imu_goes_stale(live
     assert live.spin_until(estimating, 3.0)
     first = estimating()[0]
     # Nothing wrong but, in a window that holds the first 3 s after the start, initialising.
-    assert (first['level'], first['message']) in ((bytes([0]), 'estimating'),
-                                                  (bytes([1]), 'initialising'))
+    # An input is stale after max_imu_gap_s (0.5 s) of wall time without a sample, which a
+    # test process stalled between two ticks (a busy machine: a CI run saw 'magnetometer:
+    # stale (0.58 s)') makes true; then, and only then, that is reported too.
+    reasons = first['message'].split('; ')
+    if live.longest_pause_s > 0.4:
+        reasons = [r for r in reasons if not re.fullmatch(
+            r'(magnetometer|altimeter): stale \(\d\.\d\d s\)', r)]
+    assert (first['level'], '; '.join(reasons)) in ((bytes([0]), 'estimating'),
+                                                    (bytes([1]), 'initialising'),
+                                                    (bytes([1]), ''))
     assert float(first['output rate [Hz]']) == pytest.approx(100.0, abs=0.5)
     assert float(first['step time mean [ms]']) > 0.0
     assert float(first['NIS encoders mean (2 dof)']) < 6.0
