@@ -154,6 +154,7 @@ def test_without_arguments_it_runs_experiment1_in_real_time_and_stops_on_ctrl_c(
     clock = {'/clock': topics()['/clock']}
     ears = listener(clock)
     entry = shutil.which('sim_node', path=str(Path(sys.executable).parent))
+    spawned = time.monotonic()
     process = subprocess.Popen([entry] if entry else MODULE, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
     ears.spin_while(lambda: len(ears.received['/clock']) < 250 and process.poll() is None,
@@ -167,8 +168,10 @@ def test_without_arguments_it_runs_experiment1_in_real_time_and_stops_on_ctrl_c(
     wall = np.array([w for w, _, _ in got])
     stamps = np.array([s for _, s, _ in got])
     assert stamps[0] >= 1000 * 10 ** 9 and np.median(np.diff(stamps)) == 10 ** 7
-    speed = (stamps[-1] - stamps[0]) * 1e-9 / (wall[-1] - wall[0])
-    assert 0.8 < speed < 1.25                  # real time
+    # Paced at real time: never faster, from its start at 1000 s (a loaded machine may make
+    # it slower, and the listener's reception times, which a lagging test process bunches,
+    # say nothing finer: a rate between receptions read 1.28x beside two busy loops).
+    assert wall[-1] - spawned > 0.95 * (stamps[-1] * 1e-9 - 1000.0)
 
 
 @pytest.mark.parametrize('args, message', [
