@@ -3,7 +3,6 @@
 from collections import deque
 import dataclasses
 import math
-import re
 import time
 
 import numpy as np
@@ -124,7 +123,6 @@ class Harness:
             message_class(m), t, RELIABLE if t == '/platform/odom' else sensor_qos())
             for t, m in TYPES.items()}
         self.clock = self.driver.create_publisher(message_class(bag.CLOCK), '/clock', RELIABLE)
-        self.longest_pause_s = 0.0
         self.received = {k: [] for k in ('odom', 'pose', 'tether', 'pose_cov', 'tether_std',
                                          'diagnostics')}
         for key, topic, msgtype in (('odom', '/tethered_ukf/odom', bag.ODOMETRY),
@@ -291,16 +289,8 @@ def test_diagnostics_report_the_inputs_and_an_error_when_the_imu_goes_stale(live
     assert live.spin_until(estimating, 3.0)
     first = estimating()[0]
     # Nothing wrong but, in a window that holds the first 3 s after the start, initialising.
-    # An input is stale after max_imu_gap_s (0.5 s) of wall time without a sample, which a
-    # test process stalled between two ticks (a busy machine: a CI run saw 'magnetometer:
-    # stale (0.58 s)') makes true; then, and only then, that is reported too.
-    reasons = first['message'].split('; ')
-    if live.longest_pause_s > 0.4:
-        reasons = [r for r in reasons if not re.fullmatch(
-            r'(magnetometer|altimeter): stale \(\d\.\d\d s\)', r)]
-    assert (first['level'], '; '.join(reasons)) in ((bytes([0]), 'estimating'),
-                                                    (bytes([1]), 'initialising'),
-                                                    (bytes([1]), ''))
+    assert (first['level'], first['message']) in ((bytes([0]), 'estimating'),
+                                                  (bytes([1]), 'initialising'))
     assert float(first['output rate [Hz]']) == pytest.approx(100.0, abs=0.5)
     assert float(first['step time mean [ms]']) > 0.0
     assert float(first['NIS encoders mean (2 dof)']) < 6.0
@@ -314,6 +304,37 @@ def test_diagnostics_report_the_inputs_and_an_error_when_the_imu_goes_stale(live
         s.level == bytes([2]) and 'stale IMU' in s.message
         for m in live.received['diagnostics'][count:] for s in m.status
         if s.name.endswith(': filter')), 3.0)
+
+
+def input_messages(array, topic):
+    return [s.message for s in array.status if s.name.endswith(f'input {topic}')]
+
+
+@pytest.mark.ros
+def test_a_stream_slower_than_real_time_is_not_stale_but_a_missing_sensor_is(flight):
+    # A 10 Hz magnetometer played at 0.17x real time: its samples 0.6 s of wall time apart,
+    # none missing, and the IMU's every 60 ms: in data time the magnetometer keeps up. (A
+    # busy machine made the shared harness that slow: 'magnetometer: stale (0.75 s)'.)
+    harness = Harness()
+    try:
+        ticks = flight['ticks']
+        harness.play(ticks[:60], period_s=0.06)
+        slow = list(harness.received['diagnostics'])
+        assert len(slow) >= 2
+        for array in slow:
+            assert not any('stale' in m for m in input_messages(array, '/magnetic_field'))
+        # Then the magnetometer stops while the IMU goes on: stale, on the wall clock and in
+        # data time, while the IMU is arriving.
+        count = len(harness.received['diagnostics'])
+        silent = [(n, [m for m in messages if m[0] != '/magnetic_field'])
+                  for n, messages in ticks[60:210]]
+        harness.play(silent, period_s=0.02)
+        during = harness.received['diagnostics'][count:]
+        assert any(input_messages(a, '/imu/data') == ['arriving']
+                   and any('stale' in m for m in input_messages(a, '/magnetic_field'))
+                   for a in during), [input_messages(a, '/magnetic_field') for a in during]
+    finally:
+        harness.close()
 
 
 @pytest.mark.ros

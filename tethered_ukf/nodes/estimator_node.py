@@ -107,6 +107,7 @@ class _Input:
     lost: int = 0
     last_stamp_s: float | None = None
     last_accepted_wall_s: float | None = None
+    last_accepted_stamp_s: float | None = None
     window_received: int = 0
     window_first_stamp_s: float | None = None
     reported_rejected: int = 0
@@ -490,6 +491,7 @@ class EstimatorNode(LifecycleNode):
         estimate = feed(self.est, sensor, sample)
         if self.est.accepted[sensor] != accepted:
             stats.last_accepted_wall_s = received
+            stats.last_accepted_stamp_s = sample.stamp_s
             if sensor == 'imu':
                 self._count_imu_gaps(sample.stamp_s)
             elif sensor == 'platform' and self.tf_broadcaster is not None:
@@ -707,13 +709,33 @@ class EstimatorNode(LifecycleNode):
         self._report_level(level, message)
         return [filter_status] + inputs
 
+    def _keeping_up_with_the_imu(self, stats: _Input, wall: float, stale_s: float) -> bool:
+        """
+        Say whether an aiding input is fresh in data time though late on the wall clock.
+
+        A stream slower than real time (a bag played at 0.1x, a simulation or a test
+        process that cannot keep up) brings a 10 Hz sensor's samples more than
+        ``stale_s`` of wall time apart while no sample is missing: the input is not stale
+        when the IMU arrives (within ``stale_s`` of wall time) and the input's newest
+        accepted stamp is within ``stale_s`` of the IMU's.
+        """
+        imu = self.inputs['imu']
+        return (imu.last_accepted_wall_s is not None
+                and wall - imu.last_accepted_wall_s <= stale_s
+                and imu.last_accepted_stamp_s is not None
+                and stats.last_accepted_stamp_s is not None
+                and imu.last_accepted_stamp_s - stats.last_accepted_stamp_s <= stale_s)
+
     def _input_status(self, sensor: str, stats: _Input, wall: float, now_s: float,
                       stale_s: float) -> tuple[int, str, list[tuple[str, str]]]:
         est = self.est
         rejected = {r: n for (x, r), n in est.rejected.items() if x == sensor}
         since = None if stats.last_accepted_wall_s is None else wall - stats.last_accepted_wall_s
         optional = sensor == 'platform' and self.settings.platform_motion != 'known'
-        if since is None or since > stale_s:
+        stale = since is None or since > stale_s
+        if stale and since is not None and sensor != 'imu':
+            stale = not self._keeping_up_with_the_imu(stats, wall, stale_s)
+        if stale:
             what = 'no valid sample' if since is None else f'stale ({since:.2f} s)'
             if rejected:
                 what += ' (rejected: ' + ', '.join(f'{r} x{n}' for r, n in rejected.items()) + ')'
