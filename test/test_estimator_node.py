@@ -338,6 +338,24 @@ def test_a_stream_slower_than_real_time_is_not_stale_but_a_missing_sensor_is(fli
 
 
 @pytest.mark.ros
+def test_diagnostics_give_the_noise_measured_from_the_streams_with_noise_adaptive(flight):
+    harness = Harness(overrides=[Parameter('noise.adaptive', value=True),
+                                 Parameter('noise.adaptive_min_samples', value=20)])
+    try:
+        harness.play(flight['ticks'][:300])
+        count = len(harness.received['diagnostics'])
+        assert harness.spin_until(lambda: len(harness.received['diagnostics']) > count, 5.0)
+        values = {v.key: v.value for v in harness.filter_statuses()[-1].values}
+        gyro = [float(x) for x in values['measured noise.gyro_rms_deg_s'].split('/')]
+        # the shipped bag's gyro drew its noise in (0, 0.05] deg/s per axis
+        assert len(gyro) == 3 and all(0.0 < g < 0.05 * 1.15 for g in gyro)
+        assert len(values['measured noise.magnetometer_rms_ut'].split('/')) == 3
+        assert float(values['measured noise.altimeter_rms_m']) < 0.1 * 1.15
+    finally:
+        harness.close()
+
+
+@pytest.mark.ros
 def test_bad_sensor_messages_are_counted_and_the_node_keeps_estimating(live, flight):
     ticks = flight['ticks'][600:700]
     t = ticks[0][0] - 5_000_000                       # between two ticks: not out of order

@@ -553,6 +553,24 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
        'Gyroscope bias random walk', 'deg/s/sqrt(s)', low=0.0, high=10.0),
     _p('noise.mag_bias_walk_ut_rts', 1.0e-3,
        'Magnetometer bias random walk', 'uT/sqrt(s)', low=0.0, high=10.0),
+    # The noise measured from the streams (tethered_ukf/noise_estimation.py).
+    _p('noise.adaptive', False,
+       "The filter takes each IMU axis's and aiding sensor's noise std measured from its own "
+       'samples (second differences over the last noise.adaptive_window_samples), clamped '
+       'to [noise.adaptive_min_ratio, noise.adaptive_max_ratio] times the noise.* setting; '
+       'false: the noise.* settings', read_only=True),
+    _p('noise.adaptive_window_samples', 1000,
+       'Samples of each sensor a measured noise std is taken over (the newest)',
+       low=20, high=100000, read_only=True),
+    _p('noise.adaptive_min_samples', 100,
+       'Samples of a sensor needed before its measured noise replaces the noise.* setting',
+       low=10, high=100000, read_only=True),
+    _p('noise.adaptive_min_ratio', 0.1,
+       'Smallest measured noise std the filter takes, times the noise.* setting',
+       low=1e-3, high=1.0, read_only=True),
+    _p('noise.adaptive_max_ratio', 3.0,
+       'Largest measured noise std the filter takes, times the noise.* setting',
+       low=1.0, high=100.0, read_only=True),
     *GEOMETRY_PARAMS,
     # SR-UKF scaling (DESIGN §5).
     _p('ukf.alpha', 1.0,

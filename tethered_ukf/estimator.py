@@ -81,6 +81,7 @@ from .fusion import MEASUREMENT_ROWS
 from .gating import InnovationGates
 from .horizon import FusionHorizon, Interval, TimeJump
 from .integrity import IntegrityMonitor
+from .noise_estimation import NoiseEstimates
 from .outputs import describe, Estimate, OutputPredictor
 from .plausibility import ImuPlausibility, MotionLevel, stuck_value, StuckSensor
 from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSample,
@@ -171,6 +172,11 @@ class Estimator:
         self._imu_monitors(settings)
         # Across resets (a stuck sensor must not initialise the filter), not time jumps.
         self._stuck = {sensor: StuckSensor(f.stuck_s[sensor]) for sensor in AIDING}
+        # The noise the filter runs on (noise.adaptive: measured from the streams, kept
+        # across resets: it is the sensors', not the filter's).
+        self._noise_estimates = (NoiseEstimates.from_settings(settings)
+                                 if settings.adaptive_noise else None)
+        self._noise = settings
         self.reset('start')
 
     # -- configuration ------------------------------------------------------------------
@@ -198,9 +204,23 @@ class Estimator:
         if (_imu_noise(settings), f.vibration_warn_ratio) != (_imu_noise(old),
                                                               old.faults.vibration_warn_ratio):
             self._imu_monitors(settings)
+        self._noise = settings
+        if self._noise_estimates is not None:
+            self._noise_estimates.retune(settings)
+            self._noise = self._noise_estimates.settings_for(settings)
         if self._ukf is not None:
-            self._ukf.Sv = noise.process_noise(self.settings, self._sv_known)
-            self._ukf.Sn = noise.measurement_noise(settings)
+            self._ukf.Sv = noise.process_noise(self._noise, self._sv_known)
+            self._ukf.Sn = noise.measurement_noise(self._noise)
+
+    @property
+    def noise_settings(self) -> EstimatorSettings:
+        """Return the settings whose ``noise`` the filter runs on (measured: noise.adaptive)."""
+        return self._noise
+
+    def measured_noise(self) -> dict[str, list[float] | None] | None:
+        """Return the noise measured from the streams (noise.adaptive), or None when off."""
+        estimates = self._noise_estimates
+        return None if estimates is None else estimates.report()
 
     def _imu_monitors(self, settings: EstimatorSettings) -> None:
         """Make the motion level and the vibration monitor for the IMU noise of ``settings``."""
@@ -213,7 +233,7 @@ class Estimator:
     def _use_process_noise(self, platform_known: bool) -> None:
         """Switch Sv when the platform motion becomes known or unknown."""
         if platform_known != self._sv_known:
-            self._ukf.Sv = noise.process_noise(self.settings, platform_known)
+            self._ukf.Sv = noise.process_noise(self._noise, platform_known)
             self._sv_known = platform_known
 
     def reset(self, reason: str = 'requested') -> None:
@@ -539,12 +559,12 @@ class Estimator:
         steps = fusion.batches(start, imu.stamp_s, aiding)
         if len(steps) > 1:
             self.counts['split_steps'] += len(steps) - 1
-        ukf, s = self._ukf, self.settings
-        own_sv = None if imu.held else noise.message_process_noise(s, imu, known)
+        ukf, s, n = self._ukf, self.settings, self._noise
+        own_sv = None if imu.held else noise.message_process_noise(n, imu, known)
         if imu.held:
             since, motion = imu.held_since_s, self.motion
             ukf.Sv = noise.held_process_noise(
-                s, self._sv_known, dt, 0.0 if since is None else imu.stamp_s - since,
+                n, self._sv_known, dt, 0.0 if since is None else imu.stamp_s - since,
                 motion.angular_accel_rad_s2, motion.jerk_m_s3)
         elif own_sv is not None:
             ukf.Sv = own_sv
@@ -554,7 +574,7 @@ class Estimator:
                     for sensor, _ in batch.samples:
                         self.rejected[(sensor, 'superseded (same instant)')] += 1
                     continue
-                own_sn = noise.message_measurement_noise(s, batch)
+                own_sn = noise.message_measurement_noise(n, batch)
                 if own_sn is not None:
                     ukf.Sn = own_sn
                 process = model.ProcessInput.trusted(
@@ -569,7 +589,7 @@ class Estimator:
                 else:
                     self.counts['time_updates_only'] += 1
                 if own_sn is not None:
-                    ukf.Sn = noise.measurement_noise(s)
+                    ukf.Sn = noise.measurement_noise(n)
                 x = ukf.x.copy()
                 _normalise_attitude(x)
                 if gating.limit_biases(x, s.faults.bias_limits):
@@ -584,8 +604,13 @@ class Estimator:
             self.reset(f'filter failure: {exc}')
             return None
         if imu.held or own_sv is not None:
-            ukf.Sv = noise.process_noise(s, self._sv_known)
+            ukf.Sv = noise.process_noise(n, self._sv_known)
         self._filter_imu = imu
+        estimates = self._noise_estimates
+        if estimates is not None and estimates.take(imu, aiding):
+            self._noise = estimates.settings_for(s)
+            ukf.Sv = noise.process_noise(self._noise, self._sv_known)
+            ukf.Sn = noise.measurement_noise(self._noise)
         for sensor in self._gates.locked_out(imu.stamp_s, s.faults.reset_after_s):
             self._reset_observed(sensor, imu)
         return nis, innovation
@@ -675,7 +700,8 @@ class Estimator:
                         f'noise over the {len(window)} samples of the start (vibration or '
                         'motion): the start takes the scatter; check noise.accel_density_ug_rthz'
                         ' and the IMU mounting dampers')
-        ukf = SquareRootUKF(x0, S0, noise.process_noise(s, known), noise.measurement_noise(s),
+        ukf = SquareRootUKF(x0, S0, noise.process_noise(self._noise, known),
+                            noise.measurement_noise(self._noise),
                             s.alpha, s.beta, s.kappa)
         if replay:
             ukf = self._run_window(ukf, [*recent.values(), *fields], latest_platform)
@@ -756,7 +782,7 @@ class Estimator:
             self._warm = None
             return True
         ukf = self._warm.ukf
-        ukf.Sv = noise.process_noise(self.settings, known)
+        ukf.Sv = noise.process_noise(self._noise, known)
         self._sv_known = known
         self._carried_biases = None
         self.counts['warm_starts'] += 1

@@ -80,6 +80,8 @@ class ReplayResult:
     series: EstimateSeries | None = field(default=None, repr=False)
     #: What the bag reader skipped or salvaged (empty for a whole bag).
     problems: bag.ReadProblems = field(default_factory=bag.ReadProblems)
+    #: The noise measured from the streams at the end (noise.adaptive), or None.
+    measured_noise: Mapping[str, list[float] | None] | None = None
 
     def __post_init__(self) -> None:
         if self.estimates and self.series is None:
@@ -348,7 +350,7 @@ def _replay(path: str | os.PathLike, settings: EstimatorSettings,
                         rejected=dict(est.rejected), counts=dict(est.counts), events=events,
                         platform_motion=mode, wall_s=wall, data_s=float(data_s),
                         output=Path(out) if out is not None else None, series=series,
-                        problems=reader.problems)
+                        problems=reader.problems, measured_noise=est.measured_noise())
 
 
 def output_topics(settings: EstimatorSettings) -> dict[str, str]:

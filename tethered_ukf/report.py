@@ -38,7 +38,8 @@ def score(result: ReplayResult) -> dict[str, Any]:
     dict
         JSON-ready: ``estimates``, ``platform_motion``, ``speed``, ``step_time_ms``,
         ``nis`` (per sensor), ``rejected``, ``resets``, ``frame_id_mismatches`` (per
-        sensor), ``health`` (the fraction of
+        sensor), ``measured_noise`` (noise.adaptive: the noise the streams showed, by
+        ``noise.*`` name and in its units), ``health`` (the fraction of
         estimates at each level and the estimates per reason) and, when the bag had truth,
         ``rms`` (keys of Table II) and ``nees`` (``mean``, ``band95`` for one run).
 
@@ -58,6 +59,8 @@ def score(result: ReplayResult) -> dict[str, Any]:
                                 if k.startswith('frame_id_mismatch.')},
         'events': [f'{e.stamp_s:.2f} s {e.level}: {e.message}' for e in result.events],
     }
+    if result.measured_noise is not None:
+        out['measured_noise'] = dict(result.measured_noise)
     if series is None:
         return out
     ms = series.step_time_s * 1e3

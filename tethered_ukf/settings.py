@@ -148,6 +148,10 @@ class EstimatorSettings:
         are ignored, uncounted as rejections, and nothing waits for them or misses them.
     initial_yaw_rad, initial_tether_length_m
         Where the heading and q3 start without the magnetometer or the altimeter.
+    adaptive_noise, adaptive_window_samples, adaptive_min_samples, adaptive_ratio
+        The noise measured from the streams (``noise.adaptive*``,
+        :mod:`tethered_ukf.noise_estimation`): on, its window and the samples it needs, and
+        the clamp (smallest, largest) relative to the configured std.
     parameters : Mapping
         The validated parameter values it was built from (dotted names).
 
@@ -180,6 +184,10 @@ class EstimatorSettings:
     rest_velocity_m_s: float = 0.5
     rest_acceleration_m_s2: float = 0.01
     replay_window: bool = False
+    adaptive_noise: bool = False
+    adaptive_window_samples: int = 1000
+    adaptive_min_samples: int = 100
+    adaptive_ratio: tuple[float, float] = (0.1, 3.0)
     parameters: Mapping[str, Any] = field(default_factory=dict)
     kernel: str = 'auto'
 
@@ -241,6 +249,10 @@ class EstimatorSettings:
                    rest_velocity_m_s=v['initial.rest_velocity_m_s'],
                    rest_acceleration_m_s2=v['initial.rest_acceleration_m_s2'],
                    replay_window=v['initial.replay_window'],
+                   adaptive_noise=v['noise.adaptive'],
+                   adaptive_window_samples=v['noise.adaptive_window_samples'],
+                   adaptive_min_samples=v['noise.adaptive_min_samples'],
+                   adaptive_ratio=(v['noise.adaptive_min_ratio'], v['noise.adaptive_max_ratio']),
                    parameters=dict(values), kernel=v['ukf.kernel'])
 
     @classmethod

@@ -142,6 +142,12 @@ def run(args: argparse.Namespace) -> int:
                                      for level in ('ok', 'warn', 'error')))
         for reason, count in health['reasons'].items():
             print(f'  {count} estimates: {reason}')
+    measured = summary.get('measured_noise')
+    if measured:
+        shown = {name.split('.', 1)[1]: 'too few samples' if v is None else
+                 '/'.join(f'{x:.3g}' for x in v) for name, v in measured.items()}
+        print('noise measured from the streams (noise.adaptive; per axis): '
+              + ', '.join(f'{name} {text}' for name, text in shown.items()))
     if summary['rejected']:
         print('rejected samples: ' + ', '.join(f'{k} x{v}' for k, v in
                                                summary['rejected'].items()))

@@ -703,6 +703,10 @@ class EstimatorNode(LifecycleNode):
             ('time updates only', str(est.counts.get('time_updates_only', 0))),
             ('BLAS threads', str(self._blas_threads())),
         ]
+        # noise.adaptive: the noise the filter runs on, as measured (its noise.* names)
+        for key, measured in (est.measured_noise() or {}).items():
+            values.append((f'measured {key}', 'too few samples' if measured is None else
+                           '/'.join(f'{v:.3g}' for v in measured)))
         filter_status = _status(level, f'{name}: filter', message, values,
                                 self.get_fully_qualified_name())
         filter_status.values.extend(nis_values)

@@ -1,0 +1,199 @@
+"""The noise measured from the sensor streams (noise.adaptive) and the filter that takes it."""
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tethered_ukf import model
+from tethered_ukf.bound import trajectory_from_bag
+from tethered_ukf.estimator import Estimator, EstimatorSettings
+from tethered_ukf.noise_estimation import ChannelNoise, NoiseEstimates
+from tethered_ukf.replay import input_topics, replay
+from tethered_ukf.report import score
+from tethered_ukf.samples import ImuSample
+
+BAG = Path(__file__).resolve().parents[1] / 'bags' / 'experiment1_seed1'
+
+
+def smooth_stream(std, n=3000, rate_hz=100.0, seed=0):
+    """Return stamps and a slow sine (amplitude 10, 0.2 Hz) plus white noise of ``std``."""
+    rng = np.random.default_rng(seed)
+    t = 1000.0 + np.arange(n) / rate_hz
+    signal = 10.0 * np.sin(2 * math.pi * 0.2 * t)[:, None] * np.ones(len(std))
+    return t, signal + rng.normal(0.0, 1.0, (n, len(std))) * np.asarray(std)
+
+
+def measured(t, x, window=2000, min_samples=100):
+    channel = ChannelNoise(x.shape[1], window, min_samples)
+    for stamp, values in zip(t, x):
+        channel.add(stamp, values)
+    return channel
+
+
+def test_white_noise_on_a_moving_signal_is_measured_within_five_percent():
+    # 10000 differences: the estimate's own scatter is about 1 % (5 % is five of it)
+    t, x = smooth_stream([0.5, 2.0, 0.01], n=10000)
+    assert measured(t, x, window=10000).std() == pytest.approx([0.5, 2.0, 0.01], rel=0.05)
+
+
+def test_nothing_is_said_before_min_samples_and_the_window_keeps_the_newest():
+    t, x = smooth_stream([1.0], n=60)
+    assert measured(t, x, min_samples=100).std() is None
+    # the noise changes from 1 to 0.1: a window of 500 sees only the new one
+    t1, x1 = smooth_stream([1.0], n=2000)
+    t2, x2 = smooth_stream([0.1], n=600, seed=1)
+    channel = measured(np.concatenate((t1, t2 + 20.0)), np.vstack((x1, x2)), window=500)
+    assert channel.std() == pytest.approx([0.1], rel=0.1)
+    assert channel.count == 500
+
+
+def test_spikes_and_steps_hardly_move_the_estimate():
+    t, x = smooth_stream([0.2], n=3000)
+    spiked = x.copy()
+    spiked[::100] += 50.0            # 1 % of the samples, 250 sigma
+    spiked[1500:1600] += 5.0         # a 1 s step of 25 sigma
+    assert measured(t, spiked, window=3000).std() == pytest.approx([0.2], rel=0.1)
+
+
+def test_a_quantised_sensor_at_rest_gets_its_quantisation_noise_not_zero():
+    rng = np.random.default_rng(3)
+    step = 0.088                                        # a 12-bit encoder, deg
+    t = 1000.0 + np.arange(3000) / 100.0
+    level = 114 * step                                  # at rest on a level's centre
+    raw = level + rng.normal(0.0, 0.4 * step, 3000)
+    x = (np.round(raw / step) * step)[:, None]
+    actual = np.std(x[:, 0] - level)
+    # about half the differences are 0: a median of them would say 0 or one step
+    assert 0.4 < np.mean(np.diff(x[:, 0], 2) == 0.0) < 0.6
+    assert measured(t, x, window=3000).std() == pytest.approx([actual], rel=0.15)
+
+
+def test_gaps_and_uneven_or_non_finite_samples_break_the_run_instead_of_counting():
+    t = 1000.0 + np.arange(400) / 100.0
+    x = np.zeros((400, 1))
+    x[200:, 0] = 100.0 * (t[200:] - t[200])            # a ramp: no second difference
+    t[200:] += 0.5                                      # after a gap of half a second
+    channel = ChannelNoise(1, 1000, 10)
+    for stamp, values in zip(t, x):
+        channel.add(stamp, values)
+    assert channel.count == 398 - 2                     # the two triplets over the gap
+    assert channel.std() == pytest.approx([0.0], abs=1e-9)
+    channel.add(t[-1] + 0.01, [math.nan])
+    channel.add(t[-1] + 0.02, [0.0])
+    channel.add(t[-1] + 0.03, [0.0])
+    assert channel.count == 396                         # a new run needs three samples
+    channel.add(t[-1] + 0.01, [0.0])                    # not after the last: a new run
+    assert channel.count == 396
+
+
+def settings(**extra):
+    return EstimatorSettings.load(None, {'noise.adaptive': True, **extra})
+
+
+def feed_imu(estimates, std_accel, std_gyro, n=200, seed=0):
+    rng = np.random.default_rng(seed)
+    for k in range(n):
+        estimates.take(ImuSample(1000.0 + 0.01 * k,
+                                 np.array([0.0, 0.0, 9.8]) + rng.normal(0, std_accel, 3),
+                                 rng.normal(0, std_gyro, 3)), [])
+
+
+def test_each_estimate_is_clamped_to_its_ratio_range_of_the_configured_noise():
+    s = settings(**{'noise.adaptive_min_samples': 50})
+    configured = s.process_noise_std[model.NG] * math.sqrt(s.rate_hz)     # per sample
+    accel = s.process_noise_std[model.NA] * math.sqrt(s.rate_hz)
+    quiet = NoiseEstimates.from_settings(s)
+    feed_imu(quiet, 1e-4 * accel[0], 1e-4 * configured[0])
+    loud = NoiseEstimates.from_settings(s)
+    feed_imu(loud, 10.0 * accel[0], 10.0 * configured[0])
+    np.testing.assert_allclose(quiet.process_std()[0:6], 0.1 * s.process_noise_std[0:6])
+    np.testing.assert_allclose(loud.process_std()[0:6], 3.0 * s.process_noise_std[0:6])
+    # the bias walks are not measured
+    np.testing.assert_array_equal(loud.process_std()[6:], s.process_noise_std[6:])
+    # in between, taken as measured: half the configured
+    half = NoiseEstimates.from_settings(s)
+    feed_imu(half, 0.5 * accel[0], 0.5 * configured[0], n=2000)
+    np.testing.assert_allclose(half.process_std()[0:6], 0.5 * s.process_noise_std[0:6],
+                               rtol=0.08)
+
+
+def test_the_unknown_platform_keeps_the_anchor_acceleration_added_to_the_measured_noise():
+    s = settings(**{'noise.adaptive_min_samples': 50})
+    estimates = NoiseEstimates.from_settings(s)
+    accel = s.process_noise_std[model.NA] * math.sqrt(s.rate_hz)
+    feed_imu(estimates, 0.5 * accel[0], 1e-9, n=2000)
+    view = estimates.settings_for(s)
+    added = (s.process_noise_std_unknown_platform[model.NA] ** 2
+             - s.process_noise_std[model.NA] ** 2)
+    np.testing.assert_allclose(view.process_noise_std_unknown_platform[model.NA] ** 2
+                               - view.process_noise_std[model.NA] ** 2, added, rtol=1e-12)
+    assert view.process_noise_std[model.NA] == pytest.approx(
+        0.5 * s.process_noise_std[model.NA], rel=0.08)
+    assert view.parameters is s.parameters and view.faults is s.faults
+
+
+@pytest.fixture(scope='module')
+def truth_std():
+    return trajectory_from_bag(BAG, input_topics(EstimatorSettings.load()))
+
+
+def feed_bag(est, bag):
+    """Feed a bag's inputs to ``est`` as the replay does (its converter and scheduling)."""
+    from tethered_ukf import bag as bags
+    from tethered_ukf.replay import INPUT_TYPES
+    from tethered_ukf.mounting import SampleConverter
+    from tethered_ukf.scheduling import feed
+    s = est.settings
+    topics = input_topics(s)
+    by_topic = {topics[k]: k for k in INPUT_TYPES}
+    converter = SampleConverter.from_parameters(s.parameters)
+    with bags.BagReader(bag) as reader:
+        for topic, _, record in reader.records({topics[k]: INPUT_TYPES[k] for k in INPUT_TYPES}):
+            feed(est, by_topic[topic], converter.convert(est, by_topic[topic], record))
+
+
+def test_the_filter_runs_on_the_noise_its_sensors_show(truth_std):
+    s = EstimatorSettings.load(None, {'platform_motion': 'known', 'noise.adaptive': True})
+    est = Estimator(s)
+    feed_bag(est, BAG)
+    t, per_sample = truth_std, np.sqrt(s.rate_hz)
+    # the bag's sensors drew their noise in (0, sigma]: the filter runs on what they drew
+    ukf_sn, ukf_sv = np.diag(est._ukf.Sn), np.diag(est._ukf.Sv)
+    np.testing.assert_allclose(ukf_sn, t.measurement_std, rtol=0.12)
+    np.testing.assert_allclose(ukf_sv[model.NG] * per_sample, t.gyro_std_rad_s, rtol=0.12)
+    np.testing.assert_allclose(ukf_sv[model.NA] * per_sample, t.accel_std_m_s2, rtol=0.12)
+    np.testing.assert_array_equal(est.noise_settings.measurement_noise_std, ukf_sn)
+    reported = est.measured_noise()
+    assert reported['noise.encoder_rms_deg'] == pytest.approx(
+        np.degrees(t.measurement_std[0:2]), rel=0.12)
+    assert reported['noise.gyro_rms_deg_s'] == pytest.approx(np.degrees(t.gyro_std_rad_s),
+                                                             rel=0.12)
+    # and off, on the configured noise, and nothing measured
+    plain = Estimator(dataclasses.replace(s, adaptive_noise=False))
+    feed_bag(plain, BAG)
+    np.testing.assert_array_equal(np.diag(plain._ukf.Sn), s.measurement_noise_std)
+    assert plain.measured_noise() is None
+
+
+def test_replay_json_reports_the_measured_noise():
+    s = EstimatorSettings.load(None, {'noise.adaptive': True})
+    summary = score(replay(BAG, s))
+    assert set(summary['measured_noise']) == {
+        'noise.accel_density_ug_rthz', 'noise.gyro_rms_deg_s', 'noise.encoder_rms_deg',
+        'noise.altimeter_rms_m', 'noise.magnetometer_rms_ut'}
+    # Table I's sigmas bound every draw (0, sigma]; the measurement comes within 12 %
+    assert max(summary['measured_noise']['noise.gyro_rms_deg_s']) < 0.05 * 1.12
+    assert 'measured_noise' not in score(replay(BAG, EstimatorSettings.load()))
+
+
+def test_the_shipped_measured_noise_config_tells_the_filter_the_simulators_bias_draw():
+    from tethered_ukf.bound import bias_prior_std
+    from tethered_ukf.config import default_config_path
+    from tethered_ukf.sim.parameters import load_sim_parameters
+    s = EstimatorSettings.load(default_config_path('estimator_measured_noise.yaml'))
+    assert s.adaptive_noise and s.rest_velocity_m_s == 0.02
+    # the filter's bias prior (the last nine of initial_std) is the draw's spread, to 0.1 %
+    np.testing.assert_allclose(s.initial_std[10:], bias_prior_std(load_sim_parameters()),
+                               rtol=1e-3)
