@@ -56,6 +56,10 @@ def test_every_row_has_its_files_and_the_table_its_cells():
         for option, value in zip(args, args[1:]):
             if option in ('--config', '--sim-config'):
                 assert default_config_path(value).is_file(), value
+    # an override for every row comes after the row's own configuration
+    miscalibrated = next(s for s in hard_scenarios.SCENARIOS if 'miscalibration' in s.name)
+    args = hard_scenarios.scenario_arguments(miscalibrated, 5, 2, ['noise.adaptive=true'])
+    assert args[-2:] == ['--set', 'noise.adaptive=true'] and args.index('--config') < len(args) - 2
     keys = ('q1_deg', 'q2_deg', 'q3_m', 'roll_deg', 'pitch_deg', 'yaw_deg')
     mode = {'rms': {k: {'per_seed': [0.03, 0.04]} for k in keys},
             'bound': {'filtering': dict.fromkeys(keys, 0.03)},

@@ -73,14 +73,20 @@ SCENARIOS: tuple[Scenario, ...] = (
 )
 
 
-def scenario_arguments(scenario: Scenario, seeds: int, jobs: int) -> list[str]:
-    """Return the ``tethered-ukf evaluate`` arguments of one scenario (files resolved)."""
+def scenario_arguments(scenario: Scenario, seeds: int, jobs: int,
+                       sets: Sequence[str] = ()) -> list[str]:
+    """
+    Return the ``tethered-ukf evaluate`` arguments of one scenario (files resolved).
+
+    ``sets``: estimator overrides (``NAME=VALUE``) for every row, after the row's own
+    ``--config``.
+    """
     options = list(scenario.options)
     for i, option in enumerate(options[:-1]):
         if option in ('--sim-config', '--config'):
             options[i + 1] = _config(options[i + 1])
     return ['evaluate', '--seeds', str(seeds), '--jobs', str(jobs), '--bound', '--json',
-            *options]
+            *options, *(x for item in sets for x in ('--set', item))]
 
 
 def _root_mean_square(values: Sequence[float]) -> float:
@@ -130,6 +136,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--only', action='append', default=[], metavar='TEXT',
                         help='only the scenarios whose label contains TEXT (repeatable)')
     parser.add_argument('--out', type=Path, help='also write each JSON into this directory')
+    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                        help='estimator parameter override for every row, after its own '
+                             'configuration (repeatable)')
 
 
 def run(args: argparse.Namespace) -> int:
@@ -147,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
     for i, scenario in enumerate(chosen):
         start = time.monotonic()
         command = [sys.executable, '-m', 'tethered_ukf',
-                   *scenario_arguments(scenario, args.seeds, args.jobs)]
+                   *scenario_arguments(scenario, args.seeds, args.jobs, args.set)]
         print(f'[{i + 1}/{len(chosen)}] {scenario.name}: tethered-ukf ' + ' '.join(command[3:]),
               file=sys.stderr, flush=True)
         done = subprocess.run(command, stdout=subprocess.PIPE, check=False,
