@@ -71,9 +71,10 @@
       mag_bias_walk_ut_rts: 1.0e-3
       adaptive: false              # true: each axis's noise measured from its own samples
       adaptive_window_samples: 1000  # (tethered_ukf/noise_estimation.py), clamped to
-      adaptive_min_samples: 100      # [min_ratio, max_ratio] x the settings above
+      adaptive_min_samples: 100      # [min_ratio, max_ratio] x the settings above (WARN
+                                     # beyond integrity.vibration_warn_ratio x)
       adaptive_min_ratio: 0.1
-      adaptive_max_ratio: 3.0
+      adaptive_max_ratio: 30.0     # rotor vibration reads as 10-30x a data sheet
     geometry:
       com_above_joint_m: 0.30      # d: HO above the tether joint PH along h3
       imu_from_com_m: [0.05, 0.0, 0.10]

@@ -107,9 +107,9 @@ def test_each_estimate_is_clamped_to_its_ratio_range_of_the_configured_noise():
     quiet = NoiseEstimates.from_settings(s)
     feed_imu(quiet, 1e-4 * accel[0], 1e-4 * configured[0])
     loud = NoiseEstimates.from_settings(s)
-    feed_imu(loud, 10.0 * accel[0], 10.0 * configured[0])
+    feed_imu(loud, 100.0 * accel[0], 100.0 * configured[0])
     np.testing.assert_allclose(quiet.process_std()[0:6], 0.1 * s.process_noise_std[0:6])
-    np.testing.assert_allclose(loud.process_std()[0:6], 3.0 * s.process_noise_std[0:6])
+    np.testing.assert_allclose(loud.process_std()[0:6], 30.0 * s.process_noise_std[0:6])
     # the bias walks are not measured
     np.testing.assert_array_equal(loud.process_std()[6:], s.process_noise_std[6:])
     # in between, taken as measured: half the configured
@@ -197,3 +197,29 @@ def test_the_shipped_measured_noise_config_tells_the_filter_the_simulators_bias_
     # the filter's bias prior (the last nine of initial_std) is the draw's spread, to 0.1 %
     np.testing.assert_allclose(s.initial_std[10:], bias_prior_std(load_sim_parameters()),
                                rtol=1e-3)
+
+
+def late_q1_error_deg(result, after_s=10.0):
+    """Return the largest q1 error (deg) of a replay's estimates ``after_s`` into the run."""
+    from tethered_ukf.evaluation import pair_by_stamp
+    est, truth = result.series, result.truth
+    i, j = pair_by_stamp(est.stamp_s, truth.stamp_s)
+    late = est.stamp_s[i] - est.stamp_s[0] > after_s
+    return float(np.degrees(np.max(np.abs(est.state[i, 0] - truth.tether[j, 0])[late])))
+
+
+def test_a_noise_setting_far_below_the_measured_is_reported_and_replaced():
+    # the shipped bag's encoders drew 0.18 and 0.36 deg; told 0.02 deg the filter is ten to
+    # twenty times overconfident in them: its start goes 4 deg wrong and the gates lock the
+    # encoders out. Measured, the noise is taken after a second; the lock-out's reset at 5 s
+    # then holds (q1 within 0.14 deg after 10 s, 0.03 rms), reported all along.
+    told = {'noise.encoder_rms_deg': 0.02}
+    result = replay(BAG, EstimatorSettings.load(None, {'noise.adaptive': True, **told}))
+    summary = score(result)
+    reasons = summary['health']['reasons']
+    loud = [r for r in reasons if r.startswith('encoders noise measured')]
+    assert loud and reasons[loud[0]] > 0.9 * (summary['estimates'] - 150)
+    assert late_q1_error_deg(result) < 0.2
+    # unmeasured, the same setting never recovers: q1 tens of degrees off
+    assert late_q1_error_deg(replay(BAG, EstimatorSettings.load(None, told))) > 5.0
+    assert NoiseEstimates.from_settings(EstimatorSettings.load()).louder_than(3.0) == []

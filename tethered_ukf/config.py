@@ -568,9 +568,11 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _p('noise.adaptive_min_ratio', 0.1,
        'Smallest measured noise std the filter takes, times the noise.* setting',
        low=1e-3, high=1.0, read_only=True),
-    _p('noise.adaptive_max_ratio', 3.0,
-       'Largest measured noise std the filter takes, times the noise.* setting',
-       low=1.0, high=100.0, read_only=True),
+    _p('noise.adaptive_max_ratio', 30.0,
+       'Largest measured noise std the filter takes, times the noise.* setting (rotor '
+       'vibration reads as 10-30x a data sheet; an aiding sensor measured beyond '
+       'integrity.vibration_warn_ratio times its setting is reported WARN)',
+       low=1.0, high=1000.0, read_only=True),
     *GEOMETRY_PARAMS,
     # SR-UKF scaling (DESIGN §5).
     _p('ukf.alpha', 1.0,

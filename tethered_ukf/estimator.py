@@ -611,6 +611,9 @@ class Estimator:
             self._noise = estimates.settings_for(s)
             ukf.Sv = noise.process_noise(self._noise, self._sv_known)
             ukf.Sn = noise.measurement_noise(self._noise)
+            for sensor, ratio in estimates.louder_than(s.faults.vibration_warn_ratio):
+                self.integrity.hold(f'{sensor} noise measured {ratio:.1f}x its noise.* setting '
+                                    '(the filter takes the measured noise)', imu.stamp_s)
         for sensor in self._gates.locked_out(imu.stamp_s, s.faults.reset_after_s):
             self._reset_observed(sensor, imu)
         return nis, innovation

@@ -256,6 +256,22 @@ class NoiseEstimates:
             out[0:6] = self._clamp(std / math.sqrt(self.rate_hz), out[0:6])
         return out
 
+    def louder_than(self, ratio: float) -> list[tuple[str, float]]:
+        """
+        Return the aiding sensors whose measured noise exceeds ``ratio`` times the configured.
+
+        ``(sensor, largest measured / configured)`` each (the IMU has its own monitor,
+        :mod:`tethered_ukf.vibration_monitor`).
+        """
+        out = []
+        for sensor, rows in self._ROWS.items():
+            std = self.aiding[sensor].std()
+            if std is not None:
+                worst = float(np.max(std / self.configured_measurement[rows]))
+                if worst > ratio:
+                    out.append((sensor, worst))
+        return out
+
     def measurement_std(self) -> np.ndarray:
         """Return the (6,) measurement noise std, estimated where known."""
         out = self.configured_measurement.copy()

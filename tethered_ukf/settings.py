@@ -187,7 +187,7 @@ class EstimatorSettings:
     adaptive_noise: bool = False
     adaptive_window_samples: int = 1000
     adaptive_min_samples: int = 100
-    adaptive_ratio: tuple[float, float] = (0.1, 3.0)
+    adaptive_ratio: tuple[float, float] = (0.1, 30.0)
     parameters: Mapping[str, Any] = field(default_factory=dict)
     kernel: str = 'auto'
 
