@@ -84,7 +84,10 @@ class ChannelNoise:
         self._count = 0
         self._next = 0
         self.min_samples = max(min(int(min_samples), int(window)), 3)
-        self._last: list[tuple[float, np.ndarray]] = []
+        # the run's last two samples (stamp s, values) as floats: this runs per IMU sample
+        self._t0 = self._t1 = -math.inf
+        self._x0: list[float] | None = None
+        self._x1: list[float] | None = None
 
     @property
     def count(self) -> int:
@@ -93,22 +96,26 @@ class ChannelNoise:
 
     def add(self, stamp_s: float, values: Sequence[float] | np.ndarray) -> None:
         """Take one sample (stamps increasing; a non-finite value breaks the run)."""
-        x = np.asarray(values, dtype=float)
-        last = self._last
-        if not np.all(np.isfinite(x)) or (last and stamp_s <= last[-1][0]):
-            last.clear()
+        x = values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+        t = float(stamp_s)
+        # a sum is non-finite when a value is (or when they overflow: no noise either)
+        if not math.isfinite(sum(x)) or not t > self._t1:
+            self.clear_run()
             return
-        last.append((float(stamp_s), x))
-        if len(last) < 3:
+        x0, x1 = self._x0, self._x1
+        h0, h1 = self._t1 - self._t0, t - self._t1
+        self._t0, self._x0, self._t1, self._x1 = self._t1, x1, t, x
+        if x0 is None or x1 is None or abs(h1 - h0) > SPACING_TOLERANCE * max(h0, h1):
             return
-        (t0, x0), (t1, x1), (t2, x2) = last[-3:]
-        del last[0]
-        h0, h1 = t1 - t0, t2 - t1
-        if abs(h1 - h0) > SPACING_TOLERANCE * max(h0, h1):
-            return
-        self._squares[self._next] = (x2 - 2.0 * x1 + x0) ** 2
+        self._squares[self._next] = [(c - 2.0 * b + a) ** 2 for a, b, c in zip(x0, x1, x)]
         self._next = (self._next + 1) % len(self._squares)
-        self._count = min(self._count + 1, len(self._squares))
+        if self._count < len(self._squares):
+            self._count += 1
+
+    def clear_run(self) -> None:
+        """Forget the run of samples (the window stays): the next needs three again."""
+        self._t0 = self._t1 = -math.inf
+        self._x0 = self._x1 = None
 
     def std(self) -> np.ndarray | None:
         """Return the noise std of each channel (the values' units), or None (too few yet)."""
@@ -123,7 +130,7 @@ class ChannelNoise:
     def clear(self) -> None:
         """Forget everything (a new sensor, a new time base)."""
         self._count = self._next = 0
-        self._last.clear()
+        self.clear_run()
 
 
 class NoiseEstimates:
@@ -236,7 +243,7 @@ class NoiseEstimates:
 
     def add_imu(self, stamp_s: float, accel_m_s2: np.ndarray, gyro_rad_s: np.ndarray) -> None:
         """Take a measured IMU sample (not a held one)."""
-        self.imu.add(stamp_s, np.concatenate((accel_m_s2, gyro_rad_s)))
+        self.imu.add(stamp_s, np.asarray(accel_m_s2).tolist() + np.asarray(gyro_rad_s).tolist())
 
     def add(self, sensor: str, stamp_s: float, values: Sequence[float] | np.ndarray) -> None:
         """Take an aiding sample's values (encoders rad, altimeter m, magnetometer T)."""
