@@ -338,6 +338,29 @@ def test_a_stream_slower_than_real_time_is_not_stale_but_a_missing_sensor_is(fli
 
 
 @pytest.mark.ros
+def test_a_sensor_that_stops_when_the_imu_stamps_jump_back_is_stale(flight):
+    # The clock and the IMU's stamps go back 2 s (a restarted simulator) and the
+    # magnetometer sends nothing more: its newest stamp is then ahead of the IMU's, which
+    # is no sign that it keeps up with the IMU in data time.
+    harness = Harness()
+    try:
+        ticks = flight['ticks']
+        harness.play(ticks[:300])
+        count = len(harness.received['diagnostics'])
+        replayed = [(n, [m for m in messages if m[0] != '/magnetic_field'])
+                    for n, messages in ticks[100:300]]
+        harness.play(replayed, period_s=0.02)
+        during = harness.received['diagnostics'][count:]
+        assert len(during) >= 2
+        assert any(input_messages(a, '/imu/data') == ['arriving']
+                   and any('stale' in m for m in input_messages(a, '/magnetic_field'))
+                   for a in during), [(input_messages(a, '/imu/data'),
+                                       input_messages(a, '/magnetic_field')) for a in during]
+    finally:
+        harness.close()
+
+
+@pytest.mark.ros
 def test_diagnostics_give_the_noise_measured_from_the_streams_with_noise_adaptive(flight):
     harness = Harness(overrides=[Parameter('noise.adaptive', value=True),
                                  Parameter('noise.adaptive_min_samples', value=20)])

@@ -721,14 +721,17 @@ class EstimatorNode(LifecycleNode):
         process that cannot keep up) brings a 10 Hz sensor's samples more than
         ``stale_s`` of wall time apart while no sample is missing: the input is not stale
         when the IMU arrives (within ``stale_s`` of wall time) and the input's newest
-        accepted stamp is within ``stale_s`` of the IMU's.
+        accepted stamp is within ``stale_s`` of the IMU's, before or after it (a stamp
+        further ahead is no sign of keeping up: after the IMU's stamps jumped back, a
+        sensor that died with them read 'arriving' until the IMU's new stamps caught up
+        with its last, 2-3 s for a 2 s jump).
         """
         imu = self.inputs['imu']
         return (imu.last_accepted_wall_s is not None
                 and wall - imu.last_accepted_wall_s <= stale_s
                 and imu.last_accepted_stamp_s is not None
                 and stats.last_accepted_stamp_s is not None
-                and imu.last_accepted_stamp_s - stats.last_accepted_stamp_s <= stale_s)
+                and abs(imu.last_accepted_stamp_s - stats.last_accepted_stamp_s) <= stale_s)
 
     def _input_status(self, sensor: str, stats: _Input, wall: float, now_s: float,
                       stale_s: float) -> tuple[int, str, list[tuple[str, str]]]:
