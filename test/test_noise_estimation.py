@@ -197,3 +197,44 @@ def test_the_shipped_measured_noise_config_tells_the_filter_the_simulators_bias_
     # the filter's bias prior (the last nine of initial_std) is the draw's spread, to 0.1 %
     np.testing.assert_allclose(s.initial_std[10:], bias_prior_std(load_sim_parameters()),
                                rtol=1e-3)
+
+
+def first_covariance_after_a_reset(s, reset_at_s=25.0):
+    """Feed BAG to an Estimator, reset it at ``reset_at_s``; return P when it restarted."""
+    from tethered_ukf import bag as bags
+    from tethered_ukf.mounting import SampleConverter
+    from tethered_ukf.replay import INPUT_TYPES
+    from tethered_ukf.scheduling import feed
+    est = Estimator(s)
+    topics = input_topics(s)
+    by_topic = {topics[k]: k for k in INPUT_TYPES}
+    converter = SampleConverter.from_parameters(s.parameters)
+    was_reset = False
+    with bags.BagReader(BAG) as reader:
+        for topic, _, record in reader.records({topics[k]: INPUT_TYPES[k]
+                                                for k in INPUT_TYPES}):
+            sensor = by_topic[topic]
+            sample = converter.convert(est, sensor, record)
+            feed(est, sensor, sample)
+            if not was_reset and sensor == 'imu' and sample.stamp_s - 1000.0 >= reset_at_s:
+                est.reset('test')
+                was_reset = True
+            elif was_reset and est.initialised:
+                return est, est._ukf.P.copy()
+    raise AssertionError('the filter did not restart')
+
+
+def test_after_a_reset_the_first_state_takes_the_measured_noise_not_the_configured():
+    # The altimeter configured 2.5x quieter than the bag's: once measured (clamped at 3x,
+    # so not held), the filter runs on the measured noise, and so must the first state's
+    # covariance after a reset. Then the configured value no longer matters.
+    base = EstimatorSettings.load(None, {'platform_motion': 'known', 'noise.adaptive': True})
+    est, p_measured = first_covariance_after_a_reset(base)
+    drawn = est.measured_noise()['noise.altimeter_rms_m'][0]
+    assert drawn < 0.1                                   # (0, sigma] of Table I
+    quiet = EstimatorSettings.load(None, {'platform_motion': 'known', 'noise.adaptive': True,
+                                          'noise.altimeter_rms_m': drawn / 2.5})
+    other, p_quiet = first_covariance_after_a_reset(quiet)
+    np.testing.assert_allclose(np.diag(other._ukf.Sn), np.diag(est._ukf.Sn), rtol=1e-9)
+    np.testing.assert_allclose(np.sqrt(np.diag(p_quiet)), np.sqrt(np.diag(p_measured)),
+                               rtol=1e-6)

@@ -677,7 +677,10 @@ class Estimator:
                 if nearest['magnetometer'].stamp_s < window[0].stamp_s:
                     fields.insert(0, nearest['magnetometer'])
         try:
-            x0, S0, scatter, rest = init.cold_start(s, window, recent, given,
+            # on the noise the filter runs on (noise.adaptive: measured, kept across the
+            # reset), not the configured: else a sensor noisier than its setting starts
+            # overconfident after every reset
+            x0, S0, scatter, rest = init.cold_start(self._noise, window, recent, given,
                                                     self._carried_biases, v_platform,
                                                     q_platform, imu, at_first=replay,
                                                     fields=fields)
