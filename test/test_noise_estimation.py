@@ -238,3 +238,21 @@ def test_after_a_reset_the_first_state_takes_the_measured_noise_not_the_configur
     np.testing.assert_allclose(np.diag(other._ukf.Sn), np.diag(est._ukf.Sn), rtol=1e-9)
     np.testing.assert_allclose(np.sqrt(np.diag(p_quiet)), np.sqrt(np.diag(p_measured)),
                                rtol=1e-6)
+
+
+def test_the_published_angular_rate_covariance_takes_the_measured_gyro_noise():
+    # The gyro configured 2.5x quieter than the bag's draw: the twist covariance's angular
+    # block (bias uncertainty plus the gyro's white noise) must hold the measured noise.
+    drawn = max(score(replay(BAG, settings()))['measured_noise']['noise.gyro_rms_deg_s'])
+    s = EstimatorSettings.load(None, {'platform_motion': 'known', 'noise.adaptive': True,
+                                      'noise.gyro_rms_deg_s': drawn / 2.5})
+    est = Estimator(s)
+    feed_bag(est, BAG)
+    measured = math.radians(max(est.measured_noise()['noise.gyro_rms_deg_s']))
+    assert measured == pytest.approx(math.radians(drawn), rel=0.02)
+    # (the filter's noise is the one measured at the last whole second of IMU samples)
+    taken = est.noise_settings.gyro_noise_rms_rad_s
+    assert taken == pytest.approx(measured, rel=0.02)
+    angular = np.sqrt(np.diag(est.last_estimate.twist_covariance)[3:6])
+    assert np.all(angular >= taken)
+    assert np.all(angular < 1.2 * taken)

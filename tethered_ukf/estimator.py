@@ -484,7 +484,8 @@ class Estimator:
         x_out = self._output.follow(ukf.x, self._filter_imu, self.horizon.pending_imu())
         s = self.settings
         estimate = describe(
-            x_out, ukf.x, ukf.S, newest, s.model.com_above_joint_m, s.gyro_noise_rms_rad_s,
+            x_out, ukf.x, ukf.S, newest, s.model.com_above_joint_m,
+            self._noise.gyro_noise_rms_rad_s,
             platform_known=bool(self._platform_known), sensors=tuple(fused),
             innovation=innovation, nis=fused, step_time_s=time.perf_counter() - started,
             fusion_stamp_s=self._filter_imu.stamp_s, initialising=initialising,

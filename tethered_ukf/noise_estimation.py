@@ -193,16 +193,22 @@ class NoiseEstimates:
         Return ``settings`` with the measured noise in place of the configured.
 
         With the platform motion unknown the accelerometer rows keep the anchor's
-        acceleration density added (``noise.platform_accel_density_m_s2_rthz``).
+        acceleration density added (``noise.platform_accel_density_m_s2_rthz``). The
+        gyroscope's per-sample rms (``gyro_noise_rms_rad_s``, rad/s: the published
+        angular-rate covariance, the start's rest test) is its noisiest axis's, measured.
         """
         process = self.process_std()
         unknown = np.array(settings.process_noise_std_unknown_platform, dtype=float)
         extra = unknown[model.NA] ** 2 - np.asarray(settings.process_noise_std)[model.NA] ** 2
         unknown[model.NA] = np.sqrt(process[model.NA] ** 2 + np.maximum(extra, 0.0))
         unknown[model.NG] = process[model.NG]
+        # one value for the three axes: the largest, so that no axis is overconfident
+        gyro_rms = (settings.gyro_noise_rms_rad_s if self.imu.std() is None
+                    else float(np.max(process[model.NG])) * math.sqrt(self.rate_hz))
         return dataclasses.replace(settings, process_noise_std=process,
                                    process_noise_std_unknown_platform=unknown,
-                                   measurement_noise_std=self.measurement_std())
+                                   measurement_noise_std=self.measurement_std(),
+                                   gyro_noise_rms_rad_s=gyro_rms)
 
     def report(self) -> dict[str, list[float] | None]:
         """
