@@ -66,12 +66,16 @@ class ChannelNoise:
     """
     The white-noise std of one sensor's channels, from a window of second differences.
 
+    The samples are kept as they come and differenced only when :meth:`std` is asked
+    (once a second): taking a sample is a row written, a few microseconds on the IMU's
+    every step, where differencing each one cost about 20 us.
+
     Parameters
     ----------
     channels
         Values per sample.
     window
-        Second differences kept (the newest).
+        Second differences kept (of the newest ``window`` + 2 samples).
     min_samples
         Second differences needed before :meth:`std` answers (at most ``window``).
 
@@ -80,50 +84,90 @@ class ChannelNoise:
     def __init__(self, channels: int, window: int, min_samples: int) -> None:
         if window < 3:
             raise ValueError(f'a noise window needs 3 or more samples, got {window}')
-        self._squares = np.zeros((int(window), int(channels)))
-        self._count = 0
+        size = int(window) + 2
+        # a channel a row: the differences and the partition run along contiguous rows
+        self._values = np.zeros((int(channels), size))
+        # NaN: no sample (the run is broken there)
+        self._stamps = np.full(size, np.nan)
         self._next = 0
+        self._stored = 0
+        self._last_s = -math.inf
         self.min_samples = max(min(int(min_samples), int(window)), 3)
-        self._last: list[tuple[float, np.ndarray]] = []
 
     @property
     def count(self) -> int:
         """Return the second differences in the window."""
-        return self._count
+        return int(np.count_nonzero(self._differences()[1]))
+
+    def _slot(self, stamp_s: float) -> np.ndarray | None:
+        """Return the row for a sample at ``stamp_s``, or None (not after the last)."""
+        i = self._next
+        self._next = (i + 1) % len(self._stamps)
+        self._stored = min(self._stored + 1, len(self._stamps))
+        stamp_s = float(stamp_s)
+        if not stamp_s > self._last_s:       # a new run starts after it
+            self._stamps[i] = math.nan
+            self._last_s = -math.inf
+            return None
+        self._stamps[i] = self._last_s = stamp_s
+        return self._values[:, i]
 
     def add(self, stamp_s: float, values: Sequence[float] | np.ndarray) -> None:
         """Take one sample (stamps increasing; a non-finite value breaks the run)."""
-        x = np.asarray(values, dtype=float)
-        last = self._last
-        if not np.all(np.isfinite(x)) or (last and stamp_s <= last[-1][0]):
-            last.clear()
-            return
-        last.append((float(stamp_s), x))
-        if len(last) < 3:
-            return
-        (t0, x0), (t1, x1), (t2, x2) = last[-3:]
-        del last[0]
-        h0, h1 = t1 - t0, t2 - t1
-        if abs(h1 - h0) > SPACING_TOLERANCE * max(h0, h1):
-            return
-        self._squares[self._next] = (x2 - 2.0 * x1 + x0) ** 2
-        self._next = (self._next + 1) % len(self._squares)
-        self._count = min(self._count + 1, len(self._squares))
+        row = self._slot(stamp_s)
+        if row is not None:
+            # a non-finite value makes its three differences non-finite: left out
+            row[:] = values
+
+    def add_parts(self, stamp_s: float, *parts: np.ndarray) -> None:
+        """Take one sample given as consecutive parts (an IMU's accelerometer and gyro)."""
+        row = self._slot(stamp_s)
+        if row is not None:
+            start = 0
+            for part in parts:
+                row[start:start + len(part)] = part
+                start += len(part)
+
+    def _differences(self) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the (channels, n) second differences of the window and which are valid.
+
+        Valid: of three samples of one run (no break between), evenly spaced, finite.
+        """
+        n = self._stored
+        if n < 3:
+            return self._values[:, :0], np.zeros(0, dtype=bool)
+        if n < len(self._stamps):
+            t, x = self._stamps[:n], self._values[:, :n]
+        else:                                # oldest first
+            i = self._next
+            t = np.concatenate((self._stamps[i:], self._stamps[:i]))
+            x = np.concatenate((self._values[:, i:], self._values[:, :i]), axis=1)
+        h0, h1 = t[1:-1] - t[:-2], t[2:] - t[1:-1]
+        with np.errstate(invalid='ignore'):
+            d = x[:, 2:] - 2.0 * x[:, 1:-1] + x[:, :-2]
+            # (NaN stamps, a break, compare False; a sum is finite when every term is)
+            valid = (np.abs(h1 - h0) <= SPACING_TOLERANCE * np.maximum(h0, h1)) \
+                & np.isfinite(d.sum(axis=0))
+        return d, valid
 
     def std(self) -> np.ndarray | None:
         """Return the noise std of each channel (the values' units), or None (too few yet)."""
-        n = self._count
+        d, valid = self._differences()
+        n = int(np.count_nonzero(valid))
         if n < self.min_samples:
             return None
-        squares = self._squares[:n]
         kept = max(int(round((1.0 - TRIM) * n)), 1)
-        smallest = np.partition(squares, kept - 1, axis=0)[:kept]
-        return np.sqrt(smallest.mean(axis=0) / (6.0 * TRIM_CORRECTION))
+        # the invalid ones as the largest: never among the kept smallest
+        squares = np.where(valid, d * d, np.inf)
+        smallest = np.partition(squares, kept - 1, axis=1)[:, :kept]
+        return np.sqrt(smallest.mean(axis=1) / (6.0 * TRIM_CORRECTION))
 
     def clear(self) -> None:
         """Forget everything (a new sensor, a new time base)."""
-        self._count = self._next = 0
-        self._last.clear()
+        self._stamps[:] = math.nan
+        self._next = self._stored = 0
+        self._last_s = -math.inf
 
 
 class NoiseEstimates:
@@ -158,6 +202,11 @@ class NoiseEstimates:
                        'altimeter': ChannelNoise(1, window, min_samples),
                        'magnetometer': ChannelNoise(3, window, min_samples)}
         self._since_update = 0
+        # the std of each window at the last update (None: too few), and the windows not
+        # yet differenced in the update under way: one a step, so that no step takes them
+        # all (about 50-100 us each)
+        self._std: dict[str, np.ndarray | None] = dict.fromkeys(('imu', *self.aiding))
+        self._pending: list[str] = []
 
     @classmethod
     def from_settings(cls, settings: EstimatorSettings) -> NoiseEstimates:
@@ -171,7 +220,8 @@ class NoiseEstimates:
         Take one filter step's samples; return whether a new estimate is due.
 
         ``imu`` is skipped when held (its values were not measured). Due once per second
-        of IMU samples: the estimates move slowly, and the filter's noise is set then.
+        of IMU samples (the estimates move slowly, and the filter's noise is set then),
+        each sensor's window differenced on its own step of the four before it.
         """
         if not imu.held:
             self.add_imu(imu.stamp_s, imu.accel_m_s2, imu.gyro_rad_s)
@@ -183,31 +233,36 @@ class NoiseEstimates:
             elif isinstance(sample, MagnetometerSample):
                 self.add(sensor, sample.stamp_s, sample.field_T)
         self._since_update += 1
-        if self._since_update < self.rate_hz:
+        if self._since_update >= self.rate_hz and not self._pending:
+            self._since_update = 0
+            self._pending = list(self._std)
+        if not self._pending:
             return False
-        self._since_update = 0
-        return True
+        name = self._pending.pop(0)
+        self._std[name] = (self.imu if name == 'imu' else self.aiding[name]).std()
+        return not self._pending
 
     def settings_for(self, settings: EstimatorSettings) -> EstimatorSettings:
         """
-        Return ``settings`` with the measured noise in place of the configured.
+        Return ``settings`` with the noise measured at the last update (:meth:`take`).
 
         With the platform motion unknown the accelerometer rows keep the anchor's
         acceleration density added (``noise.platform_accel_density_m_s2_rthz``). The
         gyroscope's per-sample rms (``gyro_noise_rms_rad_s``, rad/s: the published
         angular-rate covariance, the start's rest test) is its noisiest axis's, measured.
         """
-        process = self.process_std()
+        imu = self._std['imu']
+        process = self._process(imu)
         unknown = np.array(settings.process_noise_std_unknown_platform, dtype=float)
         extra = unknown[model.NA] ** 2 - np.asarray(settings.process_noise_std)[model.NA] ** 2
         unknown[model.NA] = np.sqrt(process[model.NA] ** 2 + np.maximum(extra, 0.0))
         unknown[model.NG] = process[model.NG]
         # one value for the three axes: the largest, so that no axis is overconfident
-        gyro_rms = (settings.gyro_noise_rms_rad_s if self.imu.std() is None
+        gyro_rms = (settings.gyro_noise_rms_rad_s if imu is None
                     else float(np.max(process[model.NG])) * math.sqrt(self.rate_hz))
         return dataclasses.replace(settings, process_noise_std=process,
                                    process_noise_std_unknown_platform=unknown,
-                                   measurement_noise_std=self.measurement_std(),
+                                   measurement_noise_std=self._measurement(self._std),
                                    gyro_noise_rms_rad_s=gyro_rms)
 
     def report(self) -> dict[str, list[float] | None]:
@@ -242,7 +297,7 @@ class NoiseEstimates:
 
     def add_imu(self, stamp_s: float, accel_m_s2: np.ndarray, gyro_rad_s: np.ndarray) -> None:
         """Take a measured IMU sample (not a held one)."""
-        self.imu.add(stamp_s, np.concatenate((accel_m_s2, gyro_rad_s)))
+        self.imu.add_parts(stamp_s, accel_m_s2, gyro_rad_s)
 
     def add(self, sensor: str, stamp_s: float, values: Sequence[float] | np.ndarray) -> None:
         """Take an aiding sample's values (encoders rad, altimeter m, magnetometer T)."""
@@ -255,8 +310,10 @@ class NoiseEstimates:
 
     def process_std(self) -> np.ndarray:
         """Return the (15,) process noise std: the IMU rows estimated where known."""
+        return self._process(self.imu.std())
+
+    def _process(self, std: np.ndarray | None) -> np.ndarray:
         out = self.configured_process.copy()
-        std = self.imu.std()
         if std is not None:
             # a sample's std over the root of the rate: the model's density
             out[0:6] = self._clamp(std / math.sqrt(self.rate_hz), out[0:6])
@@ -264,15 +321,20 @@ class NoiseEstimates:
 
     def measurement_std(self) -> np.ndarray:
         """Return the (6,) measurement noise std, estimated where known."""
+        return self._measurement({name: c.std() for name, c in self.aiding.items()})
+
+    def _measurement(self, stds: dict[str, np.ndarray | None]) -> np.ndarray:
         out = self.configured_measurement.copy()
         for sensor, rows in self._ROWS.items():
-            std = self.aiding[sensor].std()
+            std = stds[sensor]
             if std is not None:
                 out[rows] = self._clamp(std, out[rows])
         return out
 
     def clear(self) -> None:
         """Forget every window (a new time base)."""
+        self._std = dict.fromkeys(self._std)
+        self._pending = []
         self.imu.clear()
         for channel in self.aiding.values():
             channel.clear()
