@@ -256,3 +256,24 @@ def test_the_published_angular_rate_covariance_takes_the_measured_gyro_noise():
     angular = np.sqrt(np.diag(est.last_estimate.twist_covariance)[3:6])
     assert np.all(angular >= taken)
     assert np.all(angular < 1.2 * taken)
+
+
+def test_a_frozen_imu_repeating_its_last_sample_does_not_make_the_filter_trust_it_more():
+    # A driver that republishes its last IMU reading (no stuck test guards the IMU): its
+    # differences are all 0, and taken as noise they brought the IMU rows down to the
+    # clamp's floor (0.1x) within half a window: a filter overconfident in a dead sensor.
+    s = settings(**{'noise.adaptive_min_samples': 50})
+    estimates = NoiseEstimates.from_settings(s)
+    accel = s.process_noise_std[model.NA] * math.sqrt(s.rate_hz)
+    gyro = s.process_noise_std[model.NG] * math.sqrt(s.rate_hz)
+    feed_imu(estimates, 0.5 * accel[0], 0.5 * gyro[0], n=1000)
+    np.testing.assert_allclose(estimates.process_std()[0:6], 0.5 * s.process_noise_std[0:6],
+                               rtol=0.1)
+    last = ImuSample(1000.0 + 0.01 * 999, np.array([0.0, 0.0, 9.8]), np.zeros(3))
+    for k in range(1000, 2500):
+        estimates.take(dataclasses.replace(last, stamp_s=1000.0 + 0.01 * k), [])
+    # no longer measured (the window holds no difference): the configured noise
+    assert estimates.imu.std() is None
+    np.testing.assert_array_equal(estimates.process_std(), s.process_noise_std)
+    np.testing.assert_array_equal(estimates.settings_for(s).process_noise_std,
+                                  s.process_noise_std)

@@ -78,10 +78,16 @@ class ChannelNoise:
         Second differences kept (of the newest ``window`` + 2 samples).
     min_samples
         Second differences needed before :meth:`std` answers (at most ``window``).
+    skip_repeats
+        Leave out the triplets whose three samples are identical in every channel: a
+        frozen driver republishing its last reading, not noise (for the IMU, whose six
+        live axes practically never all repeat; a quantised aiding sensor at rest does,
+        legitimately, and :class:`tethered_ukf.plausibility.StuckSensor` judges those).
 
     """
 
-    def __init__(self, channels: int, window: int, min_samples: int) -> None:
+    def __init__(self, channels: int, window: int, min_samples: int,
+                 skip_repeats: bool = False) -> None:
         if window < 3:
             raise ValueError(f'a noise window needs 3 or more samples, got {window}')
         size = int(window) + 2
@@ -93,6 +99,7 @@ class ChannelNoise:
         self._stored = 0
         self._last_s = -math.inf
         self.min_samples = max(min(int(min_samples), int(window)), 3)
+        self.skip_repeats = bool(skip_repeats)
 
     @property
     def count(self) -> int:
@@ -149,6 +156,9 @@ class ChannelNoise:
             # (NaN stamps, a break, compare False; a sum is finite when every term is)
             valid = (np.abs(h1 - h0) <= SPACING_TOLERANCE * np.maximum(h0, h1)) \
                 & np.isfinite(d.sum(axis=0))
+        if self.skip_repeats:
+            middle = x[:, 1:-1]
+            valid &= ~((x[:, 2:] == middle) & (middle == x[:, :-2])).all(axis=0)
         return d, valid
 
     def std(self) -> np.ndarray | None:
@@ -197,7 +207,9 @@ class NoiseEstimates:
         self.configured_measurement = np.array(measurement_std, dtype=float)
         self.rate_hz = float(rate_hz)
         self.min_ratio, self.max_ratio = float(min_ratio), float(max_ratio)
-        self.imu = ChannelNoise(6, window, min_samples)  # accelerometer m/s^2, gyro rad/s
+        # accelerometer m/s^2, gyro rad/s; a frozen IMU (no stuck test guards it), taken
+        # as noise, brought its rows to the clamp's floor within half a window
+        self.imu = ChannelNoise(6, window, min_samples, skip_repeats=True)
         self.aiding = {'encoders': ChannelNoise(2, window, min_samples),
                        'altimeter': ChannelNoise(1, window, min_samples),
                        'magnetometer': ChannelNoise(3, window, min_samples)}
