@@ -150,6 +150,24 @@ def test_every_topic_arrives_at_its_rate(tmp_path, listener):
     assert odom.pose.pose.position.z == pytest.approx(10.3, abs=0.01)
 
 
+@pytest.mark.slow
+def test_a_run_at_real_time_is_never_faster_by_its_own_clock(tmp_path, listener):
+    # The wall times a test takes hold the process's start (its import alone took 2.8 s
+    # on a loaded machine) and the receptions' lag, which only hide a run too fast; the
+    # node's own wall time of the run, from its first message, does not ('done: 2 s
+    # simulated in Y s (Zx real time)'). Unpaced, such runs went at 1.3-1.9x on a loaded
+    # 2-core machine.
+    ears = listener(topics())
+    process = start('-p', f'scenario:={short_scenario(tmp_path, 2.0)}',
+                    '-p', 'real_time_factor:=1.0', '-p', 'wait_for_subscribers:=1')
+    ears.spin_while(lambda: process.poll() is None, 60.0)
+    status, _, err = finish(process)
+    assert status == 0, err
+    pace = re.search(r'done: 2 s simulated in [0-9.]+ s \(([0-9.]+)x real time\)', err)
+    assert pace is not None, err
+    assert float(pace.group(1)) <= 1.05, err
+
+
 def test_without_arguments_it_runs_experiment1_in_real_time_and_stops_on_ctrl_c(listener):
     clock = {'/clock': topics()['/clock']}
     ears = listener(clock)
