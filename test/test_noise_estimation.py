@@ -223,3 +223,109 @@ def test_a_noise_setting_far_below_the_measured_is_reported_and_replaced():
     # unmeasured, the same setting never recovers: q1 tens of degrees off
     assert late_q1_error_deg(replay(BAG, EstimatorSettings.load(None, told))) > 5.0
     assert NoiseEstimates.from_settings(EstimatorSettings.load()).louder_than(3.0) == []
+
+
+def first_covariance_after_a_reset(s, reset_at_s=25.0):
+    """Feed BAG to an Estimator, reset it at ``reset_at_s``; return P when it restarted."""
+    from tethered_ukf import bag as bags
+    from tethered_ukf.mounting import SampleConverter
+    from tethered_ukf.replay import INPUT_TYPES
+    from tethered_ukf.scheduling import feed
+    est = Estimator(s)
+    topics = input_topics(s)
+    by_topic = {topics[k]: k for k in INPUT_TYPES}
+    converter = SampleConverter.from_parameters(s.parameters)
+    was_reset = False
+    with bags.BagReader(BAG) as reader:
+        for topic, _, record in reader.records({topics[k]: INPUT_TYPES[k]
+                                                for k in INPUT_TYPES}):
+            sensor = by_topic[topic]
+            sample = converter.convert(est, sensor, record)
+            feed(est, sensor, sample)
+            if not was_reset and sensor == 'imu' and sample.stamp_s - 1000.0 >= reset_at_s:
+                est.reset('test')
+                was_reset = True
+            elif was_reset and est.initialised:
+                return est, est._ukf.P.copy()
+    raise AssertionError('the filter did not restart')
+
+
+def test_after_a_reset_the_first_state_takes_the_measured_noise_not_the_configured():
+    # The altimeter configured 2.5x quieter than the bag's: once measured (clamped at 3x,
+    # so not held), the filter runs on the measured noise, and so must the first state's
+    # covariance after a reset. Then the configured value no longer matters.
+    base = EstimatorSettings.load(None, {'platform_motion': 'known', 'noise.adaptive': True})
+    est, p_measured = first_covariance_after_a_reset(base)
+    drawn = est.measured_noise()['noise.altimeter_rms_m'][0]
+    assert drawn < 0.1                                   # (0, sigma] of Table I
+    quiet = EstimatorSettings.load(None, {'platform_motion': 'known', 'noise.adaptive': True,
+                                          'noise.altimeter_rms_m': drawn / 2.5})
+    other, p_quiet = first_covariance_after_a_reset(quiet)
+    np.testing.assert_allclose(np.diag(other._ukf.Sn), np.diag(est._ukf.Sn), rtol=1e-9)
+    np.testing.assert_allclose(np.sqrt(np.diag(p_quiet)), np.sqrt(np.diag(p_measured)),
+                               rtol=1e-6)
+
+
+def test_the_published_angular_rate_covariance_takes_the_measured_gyro_noise():
+    # The gyro configured 2.5x quieter than the bag's draw: the twist covariance's angular
+    # block (bias uncertainty plus the gyro's white noise) must hold the measured noise.
+    drawn = max(score(replay(BAG, settings()))['measured_noise']['noise.gyro_rms_deg_s'])
+    s = EstimatorSettings.load(None, {'platform_motion': 'known', 'noise.adaptive': True,
+                                      'noise.gyro_rms_deg_s': drawn / 2.5})
+    est = Estimator(s)
+    feed_bag(est, BAG)
+    measured = math.radians(max(est.measured_noise()['noise.gyro_rms_deg_s']))
+    assert measured == pytest.approx(math.radians(drawn), rel=0.02)
+    # (the filter's noise is the one measured at the last whole second of IMU samples)
+    taken = est.noise_settings.gyro_noise_rms_rad_s
+    assert taken == pytest.approx(measured, rel=0.02)
+    angular = np.sqrt(np.diag(est.last_estimate.twist_covariance)[3:6])
+    assert np.all(angular >= taken)
+    assert np.all(angular < 1.2 * taken)
+
+
+def test_a_frozen_imu_repeating_its_last_sample_does_not_make_the_filter_trust_it_more():
+    # A driver that republishes its last IMU reading (no stuck test guards the IMU): its
+    # differences are all 0, and taken as noise they brought the IMU rows down to the
+    # clamp's floor (0.1x) within half a window: a filter overconfident in a dead sensor.
+    s = settings(**{'noise.adaptive_min_samples': 50})
+    estimates = NoiseEstimates.from_settings(s)
+    accel = s.process_noise_std[model.NA] * math.sqrt(s.rate_hz)
+    gyro = s.process_noise_std[model.NG] * math.sqrt(s.rate_hz)
+    feed_imu(estimates, 0.5 * accel[0], 0.5 * gyro[0], n=1000)
+    np.testing.assert_allclose(estimates.process_std()[0:6], 0.5 * s.process_noise_std[0:6],
+                               rtol=0.1)
+    last = ImuSample(1000.0 + 0.01 * 999, np.array([0.0, 0.0, 9.8]), np.zeros(3))
+    for k in range(1000, 2500):
+        estimates.take(dataclasses.replace(last, stamp_s=1000.0 + 0.01 * k), [])
+    # no longer measured (the window holds no difference): the configured noise
+    assert estimates.imu.std() is None
+    np.testing.assert_array_equal(estimates.process_std(), s.process_noise_std)
+    np.testing.assert_array_equal(estimates.settings_for(s).process_noise_std,
+                                  s.process_noise_std)
+
+
+def test_a_sensor_that_smooths_its_noise_may_raise_the_setting_but_never_lower_it():
+    # a 4-sample moving average (DC gain 1) of white noise of std 1: at the low frequencies
+    # a filter uses it is still noise of about std 1, but the narrow second differences see
+    # a fifth of it (0.2). The wide ones tell it from white noise (variance ratio 2).
+    rng = np.random.default_rng(5)
+    raw = rng.normal(0.0, 1.0, 4003)
+    smoothed = np.convolve(raw, np.ones(4) / 4, mode='valid')[:, None]
+    t = 1000.0 + np.arange(len(smoothed)) / 100.0
+    channel = measured(t, smoothed, window=4000)
+    std, not_white = channel.measure()
+    assert not_white.all() and 0.2 < std[0] < 0.4
+    white = measured(*smooth_stream([1.0], n=4000), window=4000)
+    assert not white.measure()[1].any()
+    # told 1.0 (right), the smoothed sensor keeps 1.0, where the white one at 0.3 would go
+    s = settings(**{'noise.altimeter_rms_m': 1.0, 'noise.adaptive_min_samples': 50})
+    estimates = NoiseEstimates.from_settings(s)
+    for stamp, value in zip(t, smoothed[:, 0]):
+        estimates.add('altimeter', stamp, (value,))
+    assert estimates.measurement_std()[2] == pytest.approx(1.0)
+    quiet = NoiseEstimates.from_settings(s)
+    _, x = smooth_stream([0.3], n=4000)
+    for stamp, value in zip(t, x[:, 0]):
+        quiet.add('altimeter', stamp, (value,))
+    assert quiet.measurement_std()[2] == pytest.approx(0.3, rel=0.05)

@@ -484,7 +484,8 @@ class Estimator:
         x_out = self._output.follow(ukf.x, self._filter_imu, self.horizon.pending_imu())
         s = self.settings
         estimate = describe(
-            x_out, ukf.x, ukf.S, newest, s.model.com_above_joint_m, s.gyro_noise_rms_rad_s,
+            x_out, ukf.x, ukf.S, newest, s.model.com_above_joint_m,
+            self._noise.gyro_noise_rms_rad_s,
             platform_known=bool(self._platform_known), sensors=tuple(fused),
             innovation=innovation, nis=fused, step_time_s=time.perf_counter() - started,
             fusion_stamp_s=self._filter_imu.stamp_s, initialising=initialising,
@@ -680,7 +681,10 @@ class Estimator:
                 if nearest['magnetometer'].stamp_s < window[0].stamp_s:
                     fields.insert(0, nearest['magnetometer'])
         try:
-            x0, S0, scatter, rest = init.cold_start(s, window, recent, given,
+            # on the noise the filter runs on (noise.adaptive: measured, kept across the
+            # reset), not the configured: else a sensor noisier than its setting starts
+            # overconfident after every reset
+            x0, S0, scatter, rest = init.cold_start(self._noise, window, recent, given,
                                                     self._carried_biases, v_platform,
                                                     q_platform, imu, at_first=replay,
                                                     fields=fields)

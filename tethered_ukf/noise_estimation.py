@@ -22,8 +22,18 @@ Gaussian (:data:`TRIM_CORRECTION`). A quantised sensor at rest, half of whose di
 are 0, still gets about its quantisation noise (a median would give 0), down to a noise
 of about 0.4 quantisation steps; below that the clamp's floor holds it.
 
+Only white noise shows whole in the second differences: a sensor that smooths its noise
+(a low-pass filter inside it) shows a fraction of it there, though a filter sees all of it
+at the low frequencies it works at. So each estimate is also taken at twice the spacing
+(every other sample), which white noise gives the same: where it is more than
+:data:`WHITE_LIMIT` times the narrow one, the noise is not white (smoothed; or narrow-band
+vibration, or a signal's curvature), the wider (larger) estimate is taken, and it may only
+raise the configured noise, never lower it. Slow errors (an encoder's nonlinearity, a
+misalignment) show in neither: a setting that covers them should keep
+``noise.adaptive_min_ratio`` at the share of it that is white.
+
 The filter takes each estimate clamped to ``[min_ratio, max_ratio]`` times the configured
-``noise.*`` (``adaptive_noise.*`` in the configuration; README "The filter"). Imports no
+``noise.*`` (``noise.adaptive*`` in the configuration; README "Measured noise"). Imports no
 rclpy.
 """
 
@@ -41,12 +51,17 @@ from . import model
 from .samples import AltimeterSample, EncoderSample, ImuSample, MagnetometerSample
 from .settings import EstimatorSettings
 
-__all__ = ['ChannelNoise', 'NoiseEstimates', 'SPACING_TOLERANCE', 'TRIM', 'TRIM_CORRECTION']
+__all__ = ['ChannelNoise', 'NoiseEstimates', 'SPACING_TOLERANCE', 'TRIM', 'TRIM_CORRECTION',
+           'WHITE_LIMIT']
 
 #: Largest relative difference of a triplet's two spacings.
 SPACING_TOLERANCE = 0.1
 #: Share of the largest squared differences left out of the mean.
 TRIM = 0.1
+#: Largest ratio of the wide differences' variance to the narrow's still taken as white
+#: noise (white: 1, within 0.1-0.25 over 500-1000 samples; a sensor's internal smoothing,
+#: vibration or gust-driven curvature 2 and more).
+WHITE_LIMIT = 1.5
 _G0 = 9.80665      # the unit g of ug/sqrt(Hz) (config.py's noise.accel_density_ug_rthz)
 
 
@@ -66,71 +81,165 @@ class ChannelNoise:
     """
     The white-noise std of one sensor's channels, from a window of second differences.
 
+    The samples are kept as they come and differenced only when :meth:`std` is asked
+    (once a second): taking a sample is a row written, a few microseconds on the IMU's
+    every step, where differencing each one cost about 20 us.
+
     Parameters
     ----------
     channels
         Values per sample.
     window
-        Second differences kept (the newest).
+        Second differences kept (of the newest ``window`` + 2 samples).
     min_samples
         Second differences needed before :meth:`std` answers (at most ``window``).
+    skip_repeats
+        Leave out the triplets whose three samples are identical in every channel: a
+        frozen driver republishing its last reading, not noise (for the IMU, whose six
+        live axes practically never all repeat; a quantised aiding sensor at rest does,
+        legitimately, and :class:`tethered_ukf.plausibility.StuckSensor` judges those).
 
     """
 
-    def __init__(self, channels: int, window: int, min_samples: int) -> None:
+    def __init__(self, channels: int, window: int, min_samples: int,
+                 skip_repeats: bool = False) -> None:
         if window < 3:
             raise ValueError(f'a noise window needs 3 or more samples, got {window}')
-        self._squares = np.zeros((int(window), int(channels)))
-        self._count = 0
+        size = int(window) + 2
+        # a channel a row: the differences and the partition run along contiguous rows
+        self._values = np.zeros((int(channels), size))
+        # NaN: no sample (the run is broken there)
+        self._stamps = np.full(size, np.nan)
         self._next = 0
+        self._stored = 0
+        self._last_s = -math.inf
         self.min_samples = max(min(int(min_samples), int(window)), 3)
-        # the run's last two samples (stamp s, values) as floats: this runs per IMU sample
-        self._t0 = self._t1 = -math.inf
-        self._x0: list[float] | None = None
-        self._x1: list[float] | None = None
+        self.skip_repeats = bool(skip_repeats)
+        #: The channels whose noise was not white at the last :meth:`std`.
+        self.not_white = np.zeros(int(channels), dtype=bool)
 
     @property
     def count(self) -> int:
         """Return the second differences in the window."""
-        return self._count
+        return int(np.count_nonzero(self._differences()[1]))
+
+    def _slot(self, stamp_s: float) -> np.ndarray | None:
+        """Return the row for a sample at ``stamp_s``, or None (not after the last)."""
+        i = self._next
+        self._next = (i + 1) % len(self._stamps)
+        self._stored = min(self._stored + 1, len(self._stamps))
+        stamp_s = float(stamp_s)
+        if not stamp_s > self._last_s:       # a new run starts after it
+            self._stamps[i] = math.nan
+            self._last_s = -math.inf
+            return None
+        self._stamps[i] = self._last_s = stamp_s
+        return self._values[:, i]
 
     def add(self, stamp_s: float, values: Sequence[float] | np.ndarray) -> None:
         """Take one sample (stamps increasing; a non-finite value breaks the run)."""
-        x = values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
-        t = float(stamp_s)
-        # a sum is non-finite when a value is (or when they overflow: no noise either)
-        if not math.isfinite(sum(x)) or not t > self._t1:
-            self.clear_run()
-            return
-        x0, x1 = self._x0, self._x1
-        h0, h1 = self._t1 - self._t0, t - self._t1
-        self._t0, self._x0, self._t1, self._x1 = self._t1, x1, t, x
-        if x0 is None or x1 is None or abs(h1 - h0) > SPACING_TOLERANCE * max(h0, h1):
-            return
-        self._squares[self._next] = [(c - 2.0 * b + a) ** 2 for a, b, c in zip(x0, x1, x)]
-        self._next = (self._next + 1) % len(self._squares)
-        if self._count < len(self._squares):
-            self._count += 1
+        row = self._slot(stamp_s)
+        if row is not None:
+            # a non-finite value makes its three differences non-finite: left out
+            row[:] = values
 
-    def clear_run(self) -> None:
-        """Forget the run of samples (the window stays): the next needs three again."""
-        self._t0 = self._t1 = -math.inf
-        self._x0 = self._x1 = None
+    def add_parts(self, stamp_s: float, *parts: np.ndarray) -> None:
+        """Take one sample given as consecutive parts (an IMU's accelerometer and gyro)."""
+        row = self._slot(stamp_s)
+        if row is not None:
+            start = 0
+            for part in parts:
+                row[start:start + len(part)] = part
+                start += len(part)
+
+    def _differences(self) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the (channels, n) second differences of the window and which are valid.
+
+        Valid: of three samples of one run (no break between), evenly spaced, finite.
+        """
+        n = self._stored
+        if n < 3:
+            return self._values[:, :0], np.zeros(0, dtype=bool)
+        if n < len(self._stamps):
+            t, x = self._stamps[:n], self._values[:, :n]
+        else:                                # oldest first
+            i = self._next
+            t = np.concatenate((self._stamps[i:], self._stamps[:i]))
+            x = np.concatenate((self._values[:, i:], self._values[:, :i]), axis=1)
+        h0, h1 = t[1:-1] - t[:-2], t[2:] - t[1:-1]
+        with np.errstate(invalid='ignore'):
+            d = x[:, 2:] - 2.0 * x[:, 1:-1] + x[:, :-2]
+            # (NaN stamps, a break, compare False; a sum is finite when every term is)
+            valid = (np.abs(h1 - h0) <= SPACING_TOLERANCE * np.maximum(h0, h1)) \
+                & np.isfinite(d.sum(axis=0))
+        if self.skip_repeats:
+            middle = x[:, 1:-1]
+            valid &= ~((x[:, 2:] == middle) & (middle == x[:, :-2])).all(axis=0)
+        return d, valid
+
+    def _wide_differences(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return the second differences at twice the spacing (every other sample), valid."""
+        n = self._stored
+        if n < 5:
+            return self._values[:, :0], np.zeros(0, dtype=bool)
+        if n < len(self._stamps):
+            t, x = self._stamps[:n], self._values[:, :n]
+        else:
+            i = self._next
+            t = np.concatenate((self._stamps[i:], self._stamps[:i]))
+            x = np.concatenate((self._values[:, i:], self._values[:, :i]), axis=1)
+        h0, h1 = t[2:-2] - t[:-4], t[4:] - t[2:-2]
+        with np.errstate(invalid='ignore'):
+            d = x[:, 4:] - 2.0 * x[:, 2:-2] + x[:, :-4]
+            valid = (np.abs(h1 - h0) <= SPACING_TOLERANCE * np.maximum(h0, h1)) \
+                & np.isfinite(d.sum(axis=0)) & np.isfinite(t[1:-3]) & np.isfinite(t[3:-1])
+        return d, valid
+
+    def _mean_squares(self, wide: bool) -> np.ndarray | None:
+        """Return each channel's trimmed mean of squared differences, or None (too few)."""
+        d, valid = self._wide_differences() if wide else self._differences()
+        n = int(np.count_nonzero(valid))
+        if n < self.min_samples:
+            return None
+        kept = max(int(round((1.0 - TRIM) * n)), 1)
+        # the invalid ones as the largest: never among the kept smallest
+        squares = np.where(valid, d * d, np.inf)
+        return np.partition(squares, kept - 1, axis=1)[:, :kept].mean(axis=1)
 
     def std(self) -> np.ndarray | None:
         """Return the noise std of each channel (the values' units), or None (too few yet)."""
-        n = self._count
-        if n < self.min_samples:
+        measured = self.measure()
+        return None if measured is None else measured[0]
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """
+        Return each channel's noise std and whether it is not white, or None (too few).
+
+        Also kept in :attr:`not_white`: the channels whose wide differences (every other sample)
+        vary more than :data:`WHITE_LIMIT` times the narrow ones. White noise gives 1; a
+        sensor that smooths its noise (a low-pass filter inside it) gives more, and so
+        do narrow-band vibration and a signal's curvature. Their std is the wide
+        differences' (the larger), and :class:`NoiseEstimates` lets it raise the
+        configured noise only, never lower it: the narrow differences of a smoothed
+        sensor see a fraction of its noise (a 4-sample average: a fifth).
+        """
+        narrow = self._mean_squares(False)
+        if narrow is None:
+            self.not_white = np.zeros(self._values.shape[0], dtype=bool)
             return None
-        squares = self._squares[:n]
-        kept = max(int(round((1.0 - TRIM) * n)), 1)
-        smallest = np.partition(squares, kept - 1, axis=0)[:kept]
-        return np.sqrt(smallest.mean(axis=0) / (6.0 * TRIM_CORRECTION))
+        wide = self._mean_squares(True)
+        if wide is None:
+            wide = narrow
+        self.not_white = wide > WHITE_LIMIT * narrow
+        std = np.sqrt(np.where(self.not_white, wide, narrow) / (6.0 * TRIM_CORRECTION))
+        return std, self.not_white.copy()
 
     def clear(self) -> None:
         """Forget everything (a new sensor, a new time base)."""
-        self._count = self._next = 0
-        self.clear_run()
+        self._stamps[:] = math.nan
+        self._next = self._stored = 0
+        self._last_s = -math.inf
 
 
 class NoiseEstimates:
@@ -160,11 +269,19 @@ class NoiseEstimates:
         self.configured_measurement = np.array(measurement_std, dtype=float)
         self.rate_hz = float(rate_hz)
         self.min_ratio, self.max_ratio = float(min_ratio), float(max_ratio)
-        self.imu = ChannelNoise(6, window, min_samples)  # accelerometer m/s^2, gyro rad/s
+        # accelerometer m/s^2, gyro rad/s; a frozen IMU (no stuck test guards it), taken
+        # as noise, brought its rows to the clamp's floor within half a window
+        self.imu = ChannelNoise(6, window, min_samples, skip_repeats=True)
         self.aiding = {'encoders': ChannelNoise(2, window, min_samples),
                        'altimeter': ChannelNoise(1, window, min_samples),
                        'magnetometer': ChannelNoise(3, window, min_samples)}
         self._since_update = 0
+        # the std of each window at the last update (None: too few), and the windows not
+        # yet differenced in the update under way: one a step, so that no step takes them
+        # all (about 50-100 us each)
+        self._std: dict[str, tuple[np.ndarray, np.ndarray] | None] = dict.fromkeys(
+            ('imu', *self.aiding))
+        self._pending: list[str] = []
 
     @classmethod
     def from_settings(cls, settings: EstimatorSettings) -> NoiseEstimates:
@@ -178,7 +295,8 @@ class NoiseEstimates:
         Take one filter step's samples; return whether a new estimate is due.
 
         ``imu`` is skipped when held (its values were not measured). Due once per second
-        of IMU samples: the estimates move slowly, and the filter's noise is set then.
+        of IMU samples (the estimates move slowly, and the filter's noise is set then),
+        each sensor's window differenced on its own step of the four before it.
         """
         if not imu.held:
             self.add_imu(imu.stamp_s, imu.accel_m_s2, imu.gyro_rad_s)
@@ -190,26 +308,37 @@ class NoiseEstimates:
             elif isinstance(sample, MagnetometerSample):
                 self.add(sensor, sample.stamp_s, sample.field_T)
         self._since_update += 1
-        if self._since_update < self.rate_hz:
+        if self._since_update >= self.rate_hz and not self._pending:
+            self._since_update = 0
+            self._pending = list(self._std)
+        if not self._pending:
             return False
-        self._since_update = 0
-        return True
+        name = self._pending.pop(0)
+        self._std[name] = (self.imu if name == 'imu' else self.aiding[name]).measure()
+        return not self._pending
 
     def settings_for(self, settings: EstimatorSettings) -> EstimatorSettings:
         """
-        Return ``settings`` with the measured noise in place of the configured.
+        Return ``settings`` with the noise measured at the last update (:meth:`take`).
 
         With the platform motion unknown the accelerometer rows keep the anchor's
-        acceleration density added (``noise.platform_accel_density_m_s2_rthz``).
+        acceleration density added (``noise.platform_accel_density_m_s2_rthz``). The
+        gyroscope's per-sample rms (``gyro_noise_rms_rad_s``, rad/s: the published
+        angular-rate covariance, the start's rest test) is its noisiest axis's, measured.
         """
-        process = self.process_std()
+        imu = self._std['imu']
+        process = self._process(imu)
         unknown = np.array(settings.process_noise_std_unknown_platform, dtype=float)
         extra = unknown[model.NA] ** 2 - np.asarray(settings.process_noise_std)[model.NA] ** 2
         unknown[model.NA] = np.sqrt(process[model.NA] ** 2 + np.maximum(extra, 0.0))
         unknown[model.NG] = process[model.NG]
+        # one value for the three axes: the largest, so that no axis is overconfident
+        gyro_rms = (settings.gyro_noise_rms_rad_s if imu is None
+                    else float(np.max(process[model.NG])) * math.sqrt(self.rate_hz))
         return dataclasses.replace(settings, process_noise_std=process,
                                    process_noise_std_unknown_platform=unknown,
-                                   measurement_noise_std=self.measurement_std())
+                                   measurement_noise_std=self._measurement(self._std),
+                                   gyro_noise_rms_rad_s=gyro_rms)
 
     def report(self) -> dict[str, list[float] | None]:
         """
@@ -243,7 +372,7 @@ class NoiseEstimates:
 
     def add_imu(self, stamp_s: float, accel_m_s2: np.ndarray, gyro_rad_s: np.ndarray) -> None:
         """Take a measured IMU sample (not a held one)."""
-        self.imu.add(stamp_s, np.asarray(accel_m_s2).tolist() + np.asarray(gyro_rad_s).tolist())
+        self.imu.add_parts(stamp_s, accel_m_s2, gyro_rad_s)
 
     def add(self, sensor: str, stamp_s: float, values: Sequence[float] | np.ndarray) -> None:
         """Take an aiding sample's values (encoders rad, altimeter m, magnetometer T)."""
@@ -251,29 +380,36 @@ class NoiseEstimates:
         if channel is not None:
             channel.add(stamp_s, values)
 
-    def _clamp(self, estimate: np.ndarray, configured: np.ndarray) -> np.ndarray:
-        return np.clip(estimate, self.min_ratio * configured, self.max_ratio * configured)
+    def _clamp(self, estimate: np.ndarray, configured: np.ndarray,
+               not_white: np.ndarray) -> np.ndarray:
+        # noise that is not white may only raise the configured (ChannelNoise.measure)
+        lowest = np.where(not_white, 1.0, self.min_ratio) * configured
+        return np.clip(estimate, lowest, self.max_ratio * configured)
 
     def process_std(self) -> np.ndarray:
         """Return the (15,) process noise std: the IMU rows estimated where known."""
+        return self._process(self.imu.measure())
+
+    def _process(self, measured: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
         out = self.configured_process.copy()
-        std = self.imu.std()
-        if std is not None:
+        if measured is not None:
+            std, not_white = measured
             # a sample's std over the root of the rate: the model's density
-            out[0:6] = self._clamp(std / math.sqrt(self.rate_hz), out[0:6])
+            out[0:6] = self._clamp(std / math.sqrt(self.rate_hz), out[0:6], not_white)
         return out
 
     def louder_than(self, ratio: float) -> list[tuple[str, float]]:
         """
-        Return the aiding sensors whose measured noise exceeds ``ratio`` times the configured.
+        Return the aiding sensors measured (at the last update) beyond ``ratio`` x configured.
 
         ``(sensor, largest measured / configured)`` each (the IMU has its own monitor,
         :mod:`tethered_ukf.vibration_monitor`).
         """
         out = []
         for sensor, rows in self._ROWS.items():
-            std = self.aiding[sensor].std()
-            if std is not None:
+            measured = self._std[sensor]
+            if measured is not None:
+                std = measured[0]
                 worst = float(np.max(std / self.configured_measurement[rows]))
                 if worst > ratio:
                     out.append((sensor, worst))
@@ -281,15 +417,21 @@ class NoiseEstimates:
 
     def measurement_std(self) -> np.ndarray:
         """Return the (6,) measurement noise std, estimated where known."""
+        return self._measurement({name: c.measure() for name, c in self.aiding.items()})
+
+    def _measurement(self, measured: dict[str, tuple[np.ndarray, np.ndarray] | None]
+                     ) -> np.ndarray:
         out = self.configured_measurement.copy()
         for sensor, rows in self._ROWS.items():
-            std = self.aiding[sensor].std()
-            if std is not None:
-                out[rows] = self._clamp(std, out[rows])
+            if measured[sensor] is not None:
+                std, not_white = measured[sensor]
+                out[rows] = self._clamp(std, out[rows], not_white)
         return out
 
     def clear(self) -> None:
         """Forget every window (a new time base)."""
+        self._std = dict.fromkeys(self._std)
+        self._pending = []
         self.imu.clear()
         for channel in self.aiding.values():
             channel.clear()
