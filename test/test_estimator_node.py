@@ -109,19 +109,22 @@ def test_a_lagging_executor_still_gives_the_replay_estimates(flight):
 class Harness:
     """The node under test and a driver node publishing the flight, in one executor."""
 
-    def __init__(self, overrides=(), args=None, outputs=None):
+    def __init__(self, overrides=(), args=None, outputs=None, namespace=''):
+        """``namespace``: the node's (its relative topics under it), apart from another's."""
         self.context = rclpy.Context()
         rclpy.init(context=self.context, args=args)
-        self.node = EstimatorNode(context=self.context, parameter_overrides=[
-            Parameter('use_sim_time', value=True), *overrides])
+        self.node = EstimatorNode(context=self.context, namespace=namespace or None,
+                                  parameter_overrides=[Parameter('use_sim_time', value=True),
+                                                       *overrides])
+        self.namespace = namespace
         self.driver = rclpy.create_node('driver', context=self.context)
         # the executor the node spins on when run (its executor parameter)
         self.executor = make_executor(self.node.values['executor'], context=self.context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.driver)
         self.pubs = {t: self.driver.create_publisher(
-            message_class(m), t, RELIABLE if t == '/platform/odom' else sensor_qos())
-            for t, m in TYPES.items()}
+            message_class(m), namespace + t,
+            RELIABLE if t == '/platform/odom' else sensor_qos()) for t, m in TYPES.items()}
         self.clock = self.driver.create_publisher(message_class(bag.CLOCK), '/clock', RELIABLE)
         self.received = {k: [] for k in ('odom', 'pose', 'tether', 'pose_cov', 'tether_std',
                                          'diagnostics')}
@@ -135,7 +138,8 @@ class Harness:
                                     ('diagnostics', '/diagnostics',
                                      'diagnostic_msgs/msg/DiagnosticArray')):
             if outputs is None or key in outputs:
-                self.subscribe(key, topic, msgtype)
+                self.subscribe(key, topic if key == 'diagnostics' else namespace + topic,
+                               msgtype)
         self.spin_until(lambda: all(p.get_subscription_count() for p in self.pubs.values()),
                         10.0)
 
@@ -187,7 +191,12 @@ class Harness:
 
     def filter_statuses(self):
         return [s for m in self.received['diagnostics'] for s in m.status
-                if s.name.endswith(': filter')]
+                if s.name.endswith(': filter') and s.hardware_id == self.hardware_id]
+
+    @property
+    def hardware_id(self):
+        """Return what this node's statuses carry (/diagnostics is every node's)."""
+        return self.node.get_fully_qualified_name()
 
     def close(self):
         self.executor.shutdown()
@@ -304,78 +313,6 @@ def test_diagnostics_report_the_inputs_and_an_error_when_the_imu_goes_stale(live
         s.level == bytes([2]) and 'stale IMU' in s.message
         for m in live.received['diagnostics'][count:] for s in m.status
         if s.name.endswith(': filter')), 3.0)
-
-
-def input_messages(array, topic):
-    return [s.message for s in array.status if s.name.endswith(f'input {topic}')]
-
-
-@pytest.mark.ros
-def test_a_stream_slower_than_real_time_is_not_stale_but_a_missing_sensor_is(flight):
-    # A 10 Hz magnetometer played at 0.17x real time: its samples 0.6 s of wall time apart,
-    # none missing, and the IMU's every 60 ms: in data time the magnetometer keeps up. (A
-    # busy machine made the shared harness that slow: 'magnetometer: stale (0.75 s)'.)
-    harness = Harness()
-    try:
-        ticks = flight['ticks']
-        harness.play(ticks[:60], period_s=0.06)
-        slow = list(harness.received['diagnostics'])
-        assert len(slow) >= 2
-        for array in slow:
-            assert not any('stale' in m for m in input_messages(array, '/magnetic_field'))
-        # Then the magnetometer stops while the IMU goes on: stale, on the wall clock and in
-        # data time, while the IMU is arriving.
-        count = len(harness.received['diagnostics'])
-        silent = [(n, [m for m in messages if m[0] != '/magnetic_field'])
-                  for n, messages in ticks[60:210]]
-        harness.play(silent, period_s=0.02)
-        during = harness.received['diagnostics'][count:]
-        assert any(input_messages(a, '/imu/data') == ['arriving']
-                   and any('stale' in m for m in input_messages(a, '/magnetic_field'))
-                   for a in during), [input_messages(a, '/magnetic_field') for a in during]
-    finally:
-        harness.close()
-
-
-@pytest.mark.ros
-def test_a_sensor_that_stops_when_the_imu_stamps_jump_back_is_stale(flight):
-    # The clock and the IMU's stamps go back 2 s (a restarted simulator) and the
-    # magnetometer sends nothing more: its newest stamp is then ahead of the IMU's, which
-    # is no sign that it keeps up with the IMU in data time.
-    harness = Harness()
-    try:
-        ticks = flight['ticks']
-        harness.play(ticks[:300])
-        count = len(harness.received['diagnostics'])
-        replayed = [(n, [m for m in messages if m[0] != '/magnetic_field'])
-                    for n, messages in ticks[100:300]]
-        harness.play(replayed, period_s=0.02)
-        during = harness.received['diagnostics'][count:]
-        assert len(during) >= 2
-        assert any(input_messages(a, '/imu/data') == ['arriving']
-                   and any('stale' in m for m in input_messages(a, '/magnetic_field'))
-                   for a in during), [(input_messages(a, '/imu/data'),
-                                       input_messages(a, '/magnetic_field')) for a in during]
-    finally:
-        harness.close()
-
-
-@pytest.mark.ros
-def test_diagnostics_give_the_noise_measured_from_the_streams_with_noise_adaptive(flight):
-    harness = Harness(overrides=[Parameter('noise.adaptive', value=True),
-                                 Parameter('noise.adaptive_min_samples', value=20)])
-    try:
-        harness.play(flight['ticks'][:300])
-        count = len(harness.received['diagnostics'])
-        assert harness.spin_until(lambda: len(harness.received['diagnostics']) > count, 5.0)
-        values = {v.key: v.value for v in harness.filter_statuses()[-1].values}
-        gyro = [float(x) for x in values['measured noise.gyro_rms_deg_s'].split('/')]
-        # the shipped bag's gyro drew its noise in (0, 0.05] deg/s per axis
-        assert len(gyro) == 3 and all(0.0 < g < 0.05 * 1.15 for g in gyro)
-        assert len(values['measured noise.magnetometer_rms_ut'].split('/')) == 3
-        assert float(values['measured noise.altimeter_rms_m']) < 0.1 * 1.15
-    finally:
-        harness.close()
 
 
 @pytest.mark.ros
@@ -502,6 +439,90 @@ def test_set_state_service_takes_a_state_or_refuses_it_with_the_reason(live):
     assert 'initialises from it' in done[0].reason
     # reset, waiting for the next IMU sample (test_set_state.py: what it initialises to)
     assert live.node.est.counts['resets'] == resets + 1 and not live.node.est.initialised
+
+
+# The tests below start harnesses of their own. Those in a namespace of their own are
+# apart from the live fixture's node; the others' drivers publish on the usual input
+# topics in this process, which it hears: they all come after the last test that uses it
+# (a stamp jump back from one broke its later tests).
+
+
+def input_messages(array, topic, harness):
+    name = f'input {harness.namespace}{topic}'
+    return [s.message for s in array.status
+            if s.name.endswith(name) and s.hardware_id == harness.hardware_id]
+
+
+@pytest.mark.ros
+def test_a_stream_slower_than_real_time_is_not_stale_but_a_missing_sensor_is(flight):
+    # A 10 Hz magnetometer played at 0.17x real time: its samples 0.6 s of wall time apart,
+    # none missing, and the IMU's every 60 ms: in data time the magnetometer keeps up. (A
+    # busy machine made the shared harness that slow: 'magnetometer: stale (0.75 s)'.)
+    harness = Harness(namespace='/apart')
+    try:
+        ticks = flight['ticks']
+        harness.play(ticks[:60], period_s=0.06)
+        slow = list(harness.received['diagnostics'])
+        assert len(slow) >= 2
+        for array in slow:
+            assert not any('stale' in m
+                           for m in input_messages(array, '/magnetic_field', harness))
+        # Then the magnetometer stops while the IMU goes on: stale, on the wall clock and in
+        # data time, while the IMU is arriving.
+        count = len(harness.received['diagnostics'])
+        silent = [(n, [m for m in messages if m[0] != '/magnetic_field'])
+                  for n, messages in ticks[60:210]]
+        harness.play(silent, period_s=0.02)
+        during = harness.received['diagnostics'][count:]
+        assert any(input_messages(a, '/imu/data', harness) == ['arriving']
+                   and any('stale' in m for m in input_messages(a, '/magnetic_field', harness))
+                   for a in during), [input_messages(a, '/magnetic_field', harness)
+                                      for a in during]
+    finally:
+        harness.close()
+
+
+@pytest.mark.ros
+def test_a_sensor_that_stops_when_the_imu_stamps_jump_back_is_stale(flight):
+    # The clock and the IMU's stamps go back 2 s (a restarted simulator) and the
+    # magnetometer sends nothing more: its newest stamp is then ahead of the IMU's, which
+    # is no sign that it keeps up with the IMU in data time.
+    harness = Harness(namespace='/apart')
+    try:
+        ticks = flight['ticks']
+        harness.play(ticks[:300])
+        count = len(harness.received['diagnostics'])
+        replayed = [(n, [m for m in messages if m[0] != '/magnetic_field'])
+                    for n, messages in ticks[100:300]]
+        harness.play(replayed, period_s=0.02)
+        during = harness.received['diagnostics'][count:]
+        assert len(during) >= 2
+        assert any(input_messages(a, '/imu/data', harness) == ['arriving']
+                   and any('stale' in m for m in input_messages(a, '/magnetic_field', harness))
+                   for a in during), [(input_messages(a, '/imu/data', harness),
+                                       input_messages(a, '/magnetic_field', harness))
+                                      for a in during]
+    finally:
+        harness.close()
+
+
+@pytest.mark.ros
+def test_diagnostics_give_the_noise_measured_from_the_streams_with_noise_adaptive(flight):
+    harness = Harness(overrides=[Parameter('noise.adaptive', value=True),
+                                 Parameter('noise.adaptive_min_samples', value=20)],
+                      namespace='/apart')
+    try:
+        harness.play(flight['ticks'][:300])
+        count = len(harness.received['diagnostics'])
+        assert harness.spin_until(lambda: len(harness.received['diagnostics']) > count, 5.0)
+        values = {v.key: v.value for v in harness.filter_statuses()[-1].values}
+        gyro = [float(x) for x in values['measured noise.gyro_rms_deg_s'].split('/')]
+        # the shipped bag's gyro drew its noise in (0, 0.05] deg/s per axis
+        assert len(gyro) == 3 and all(0.0 < g < 0.05 * 1.15 for g in gyro)
+        assert len(values['measured noise.magnetometer_rms_ut'].split('/')) == 3
+        assert float(values['measured noise.altimeter_rms_m']) < 0.1 * 1.15
+    finally:
+        harness.close()
 
 
 @pytest.mark.ros

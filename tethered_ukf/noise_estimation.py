@@ -42,10 +42,10 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 import dataclasses
 import math
+from statistics import NormalDist
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from . import model
 from .samples import AltimeterSample, EncoderSample, ImuSample, MagnetometerSample
@@ -67,10 +67,12 @@ _G0 = 9.80665      # the unit g of ug/sqrt(Hz) (config.py's noise.accel_density_
 
 def _trim_correction(trim: float) -> float:
     """Return E[z^2 | |z| <= a] for a standard normal z, P(|z| > a) = ``trim``."""
-    a = float(stats.norm.isf(trim / 2.0))
+    # the standard library's normal: scipy.stats would load scipy.spatial into the node
+    normal = NormalDist()
+    a = normal.inv_cdf(1.0 - trim / 2.0)
     kept = 1.0 - trim
     # E[z^2; |z| <= a] = P(|z| <= a) - 2 a phi(a)
-    return (kept - 2.0 * a * float(stats.norm.pdf(a))) / kept
+    return (kept - 2.0 * a * normal.pdf(a)) / kept
 
 
 #: The trimmed mean of squares of a Gaussian over its variance.
