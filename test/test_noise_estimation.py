@@ -329,3 +329,21 @@ def test_a_sensor_that_smooths_its_noise_may_raise_the_setting_but_never_lower_i
     for stamp, value in zip(t, x[:, 0]):
         quiet.add('altimeter', stamp, (value,))
     assert quiet.measurement_std()[2] == pytest.approx(0.3, rel=0.05)
+
+
+def test_a_sensor_the_gate_rejects_stops_lowering_its_noise(tmp_path):
+    # Fast platform moves with the platform motion unknown: the encoders' innovations hold
+    # the anchor's unseen acceleration, which their measured noise (seed 4's q1 drew
+    # 0.03 deg) does not, and which the 0.5 deg setting covers. On the measured noise alone
+    # the gate rejected them for 10 s and q1 went 40 deg off. The first rejections now
+    # make the measured noise raise-only for the flight.
+    from tethered_ukf.commands.evaluate import simulate_seed
+    bag = simulate_seed('hard_fast_moves', 4, False, [], 16.0, str(tmp_path / 'fast'))
+    s = EstimatorSettings.load(None, {'platform_motion': 'unknown', 'noise.adaptive': True})
+    result = replay(bag, s)
+    told = [e for e in result.events if e.message.startswith('encoders rejected by its '
+                                                             'innovation gate: its measured')]
+    assert told and told[0].level == 'warn' and result.counts['noise_distrusted'] >= 1
+    assert late_q1_error_deg(result, after_s=0.0) < 5.0
+    plain = replay(bag, dataclasses.replace(s, adaptive_noise=False))
+    assert late_q1_error_deg(plain, after_s=0.0) < 5.0

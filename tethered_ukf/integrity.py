@@ -98,6 +98,10 @@ class IntegrityMonitor:
         else:
             self._gated[sensor].append(stamp_s)
 
+    def gated(self, sensor: str) -> int:
+        """Return how many of ``sensor``'s measurements the gate rejected in the window."""
+        return len(self._gated.get(sensor, ()))
+
     def hold(self, reason: str, stamp_s: float) -> None:
         """Report ``reason`` as a warning for one window from ``stamp_s``."""
         self._held[reason] = stamp_s

@@ -278,6 +278,8 @@ class NoiseEstimates:
                        'altimeter': ChannelNoise(1, window, min_samples),
                        'magnetometer': ChannelNoise(3, window, min_samples)}
         self._since_update = 0
+        #: Aiding sensors whose measured noise may only raise the setting (:meth:`distrust`).
+        self.distrusted: set[str] = set()
         # the std of each window at the last update (None: too few), and the windows not
         # yet differenced in the update under way: one a step, so that no step takes them
         # all (about 50-100 us each)
@@ -427,8 +429,25 @@ class NoiseEstimates:
         for sensor, rows in self._ROWS.items():
             if measured[sensor] is not None:
                 std, not_white = measured[sensor]
-                out[rows] = self._clamp(std, out[rows], not_white)
+                out[rows] = self._clamp(std, out[rows], not_white | (sensor in self.distrusted))
         return out
+
+    def distrust(self, sensor: str) -> bool:
+        """
+        Let ``sensor``'s measured noise only raise its setting from now on; say if it did lower it.
+
+        For a sensor the gates locked out (:mod:`tethered_ukf.gating`): its measured noise
+        is its own, but the innovations hold the model's errors too (an anchor's unseen
+        acceleration, a miscalibration), which the setting covers and the measurement does
+        not. A filter told the measured 0.03 deg of an encoder in fast platform moves with
+        the platform motion unknown gated it out for most of the flight (q1 8.8 deg rms).
+        """
+        if sensor not in self._ROWS or sensor in self.distrusted:
+            return False
+        self.distrusted.add(sensor)
+        measured = self._std.get(sensor)
+        return measured is not None and bool(np.any(
+            measured[0] < self.configured_measurement[self._ROWS[sensor]]))
 
     def clear(self) -> None:
         """Forget every window (a new time base)."""
