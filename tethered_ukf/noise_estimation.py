@@ -154,21 +154,24 @@ class ChannelNoise:
                 row[start:start + len(part)] = part
                 start += len(part)
 
+    def _window(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return the stored stamps (n,) and values (channels, n), oldest first."""
+        n = self._stored
+        if n < len(self._stamps):
+            return self._stamps[:n], self._values[:, :n]
+        i = self._next
+        return (np.concatenate((self._stamps[i:], self._stamps[:i])),
+                np.concatenate((self._values[:, i:], self._values[:, :i]), axis=1))
+
     def _differences(self) -> tuple[np.ndarray, np.ndarray]:
         """
         Return the (channels, n) second differences of the window and which are valid.
 
         Valid: of three samples of one run (no break between), evenly spaced, finite.
         """
-        n = self._stored
-        if n < 3:
+        if self._stored < 3:
             return self._values[:, :0], np.zeros(0, dtype=bool)
-        if n < len(self._stamps):
-            t, x = self._stamps[:n], self._values[:, :n]
-        else:                                # oldest first
-            i = self._next
-            t = np.concatenate((self._stamps[i:], self._stamps[:i]))
-            x = np.concatenate((self._values[:, i:], self._values[:, :i]), axis=1)
+        t, x = self._window()
         h0, h1 = t[1:-1] - t[:-2], t[2:] - t[1:-1]
         with np.errstate(invalid='ignore'):
             d = x[:, 2:] - 2.0 * x[:, 1:-1] + x[:, :-2]
@@ -182,15 +185,9 @@ class ChannelNoise:
 
     def _wide_differences(self) -> tuple[np.ndarray, np.ndarray]:
         """Return the second differences at twice the spacing (every other sample), valid."""
-        n = self._stored
-        if n < 5:
+        if self._stored < 5:
             return self._values[:, :0], np.zeros(0, dtype=bool)
-        if n < len(self._stamps):
-            t, x = self._stamps[:n], self._values[:, :n]
-        else:
-            i = self._next
-            t = np.concatenate((self._stamps[i:], self._stamps[:i]))
-            x = np.concatenate((self._values[:, i:], self._values[:, :i]), axis=1)
+        t, x = self._window()
         h0, h1 = t[2:-2] - t[:-4], t[4:] - t[2:-2]
         with np.errstate(invalid='ignore'):
             d = x[:, 4:] - 2.0 * x[:, 2:-2] + x[:, :-4]
