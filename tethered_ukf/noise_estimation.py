@@ -163,41 +163,34 @@ class ChannelNoise:
         return (np.concatenate((self._stamps[i:], self._stamps[:i])),
                 np.concatenate((self._values[:, i:], self._values[:, :i]), axis=1))
 
-    def _differences(self) -> tuple[np.ndarray, np.ndarray]:
+    def _differences(self, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """
         Return the (channels, n) second differences of the window and which are valid.
 
-        Valid: of three samples of one run (no break between), evenly spaced, finite.
+        ``step``: 1, of consecutive samples; 2, of every other sample (the wide ones).
+        Valid: of samples of one run (no break between), evenly spaced, finite.
         """
-        if self._stored < 3:
+        k = int(step)
+        if self._stored < 2 * k + 1:
             return self._values[:, :0], np.zeros(0, dtype=bool)
         t, x = self._window()
-        h0, h1 = t[1:-1] - t[:-2], t[2:] - t[1:-1]
+        h0, h1 = t[k:-k] - t[:-2 * k], t[2 * k:] - t[k:-k]
         with np.errstate(invalid='ignore'):
-            d = x[:, 2:] - 2.0 * x[:, 1:-1] + x[:, :-2]
+            d = x[:, 2 * k:] - 2.0 * x[:, k:-k] + x[:, :-2 * k]
             # (NaN stamps, a break, compare False; a sum is finite when every term is)
             valid = (np.abs(h1 - h0) <= SPACING_TOLERANCE * np.maximum(h0, h1)) \
                 & np.isfinite(d.sum(axis=0))
+        for skipped in range(1, k):          # the samples between: no break there either
+            valid &= np.isfinite(t[skipped:len(t) - 2 * k + skipped]) \
+                & np.isfinite(t[k + skipped:len(t) - k + skipped])
         if self.skip_repeats:
-            middle = x[:, 1:-1]
-            valid &= ~((x[:, 2:] == middle) & (middle == x[:, :-2])).all(axis=0)
-        return d, valid
-
-    def _wide_differences(self) -> tuple[np.ndarray, np.ndarray]:
-        """Return the second differences at twice the spacing (every other sample), valid."""
-        if self._stored < 5:
-            return self._values[:, :0], np.zeros(0, dtype=bool)
-        t, x = self._window()
-        h0, h1 = t[2:-2] - t[:-4], t[4:] - t[2:-2]
-        with np.errstate(invalid='ignore'):
-            d = x[:, 4:] - 2.0 * x[:, 2:-2] + x[:, :-4]
-            valid = (np.abs(h1 - h0) <= SPACING_TOLERANCE * np.maximum(h0, h1)) \
-                & np.isfinite(d.sum(axis=0)) & np.isfinite(t[1:-3]) & np.isfinite(t[3:-1])
+            middle = x[:, k:-k]
+            valid &= ~((x[:, 2 * k:] == middle) & (middle == x[:, :-2 * k])).all(axis=0)
         return d, valid
 
     def _mean_squares(self, wide: bool) -> np.ndarray | None:
         """Return each channel's trimmed mean of squared differences, or None (too few)."""
-        d, valid = self._wide_differences() if wide else self._differences()
+        d, valid = self._differences(2 if wide else 1)
         n = int(np.count_nonzero(valid))
         if n < self.min_samples:
             return None
