@@ -512,7 +512,8 @@ def test_diagnostics_give_the_noise_measured_from_the_streams_with_noise_adaptiv
                                  Parameter('noise.adaptive_min_samples', value=20)],
                       namespace='/apart')
     try:
-        harness.play(flight['ticks'][:300])
+        # 4 s: the magnetometer's 20 differences in the window at the 3 s update
+        harness.play(flight['ticks'][:400])
         count = len(harness.received['diagnostics'])
         assert harness.spin_until(lambda: len(harness.received['diagnostics']) > count, 5.0)
         values = {v.key: v.value for v in harness.filter_statuses()[-1].values}

@@ -338,11 +338,17 @@ class NoiseEstimates:
         """
         Return the measured noise (unclamped) under the ``noise.*`` names and in their units.
 
-        Per axis or channel; None where a sensor has too few samples yet. The IMU's
+        Per axis or channel, as measured at the last once-a-second update (:meth:`take`:
+        what the filter runs on, and no window differenced again here, 0.25-0.5 ms in the
+        node's 1 Hz diagnostics); None where a sensor had too few samples then. The IMU's
         accelerometer as a density (ug/sqrt(Hz)), its gyro per sample (deg/s).
         """
-        imu = self.imu.std()
-        aiding = {name: channel.std() for name, channel in self.aiding.items()}
+        def std(name: str) -> np.ndarray | None:
+            measured = self._std[name]
+            return None if measured is None else measured[0]
+
+        imu = std('imu')
+        aiding = {name: std(name) for name in self.aiding}
 
         def listed(values: np.ndarray | None, scale: float) -> list[float] | None:
             return None if values is None else [float(v) * scale for v in values]
