@@ -48,11 +48,12 @@ from typing import Any
 import numpy as np
 
 from . import model
-from .samples import AltimeterSample, EncoderSample, ImuSample, MagnetometerSample
+from .plausibility import stuck_value
+from .samples import ImuSample
 from .settings import EstimatorSettings
 
-__all__ = ['ChannelNoise', 'NoiseEstimates', 'SPACING_TOLERANCE', 'TRIM', 'TRIM_CORRECTION',
-           'WHITE_LIMIT']
+__all__ = ['ChannelNoise', 'measured_text', 'NoiseEstimates', 'SPACING_TOLERANCE', 'TRIM',
+           'TRIM_CORRECTION', 'WHITE_LIMIT']
 
 #: Largest relative difference of a triplet's two spacings.
 SPACING_TOLERANCE = 0.1
@@ -63,6 +64,11 @@ TRIM = 0.1
 #: vibration or gust-driven curvature 2 and more).
 WHITE_LIMIT = 1.5
 _G0 = 9.80665      # the unit g of ug/sqrt(Hz) (config.py's noise.accel_density_ug_rthz)
+
+
+def measured_text(values: Sequence[float] | None) -> str:
+    """Return one measured noise as ``/diagnostics`` and the replay summary show it."""
+    return 'too few samples' if values is None else '/'.join(f'{v:.3g}' for v in values)
 
 
 def _trim_correction(trim: float) -> float:
@@ -117,8 +123,6 @@ class ChannelNoise:
         self._last_s = -math.inf
         self.min_samples = max(min(int(min_samples), int(window)), 3)
         self.skip_repeats = bool(skip_repeats)
-        #: The channels whose noise was not white at the last :meth:`std`.
-        self.not_white = np.zeros(int(channels), dtype=bool)
 
     @property
     def count(self) -> int:
@@ -208,8 +212,8 @@ class ChannelNoise:
         """
         Return each channel's noise std and whether it is not white, or None (too few).
 
-        Also kept in :attr:`not_white`: the channels whose wide differences (every other sample)
-        vary more than :data:`WHITE_LIMIT` times the narrow ones. White noise gives 1; a
+        Not white: the channels whose wide differences (every other sample) vary more
+        than :data:`WHITE_LIMIT` times the narrow ones. White noise gives 1; a
         sensor that smooths its noise (a low-pass filter inside it) gives more, and so
         do narrow-band vibration and a signal's curvature. Their std is the wide
         differences' (the larger), and :class:`NoiseEstimates` lets it raise the
@@ -218,20 +222,12 @@ class ChannelNoise:
         """
         narrow = self._mean_squares(False)
         if narrow is None:
-            self.not_white = np.zeros(self._values.shape[0], dtype=bool)
             return None
         wide = self._mean_squares(True)
         if wide is None:
             wide = narrow
-        self.not_white = wide > WHITE_LIMIT * narrow
-        std = np.sqrt(np.where(self.not_white, wide, narrow) / (6.0 * TRIM_CORRECTION))
-        return std, self.not_white.copy()
-
-    def clear(self) -> None:
-        """Forget everything (a new sensor, a new time base)."""
-        self._stamps[:] = math.nan
-        self._next = self._stored = 0
-        self._last_s = -math.inf
+        not_white = wide > WHITE_LIMIT * narrow
+        return np.sqrt(np.where(not_white, wide, narrow) / (6.0 * TRIM_CORRECTION)), not_white
 
 
 class NoiseEstimates:
@@ -295,12 +291,9 @@ class NoiseEstimates:
         if not imu.held:
             self.add_imu(imu.stamp_s, imu.accel_m_s2, imu.gyro_rad_s)
         for sensor, sample in aiding:
-            if isinstance(sample, EncoderSample):
-                self.add(sensor, sample.stamp_s, (sample.q1_rad, sample.q2_rad))
-            elif isinstance(sample, AltimeterSample):
-                self.add(sensor, sample.stamp_s, (sample.range_m,))
-            elif isinstance(sample, MagnetometerSample):
-                self.add(sensor, sample.stamp_s, sample.field_T)
+            if sensor in self.aiding:
+                # the sample's values as floats, as the stuck test takes them
+                self.aiding[sensor].add(sample.stamp_s, stuck_value(sensor, sample))
         self._since_update += 1
         if self._since_update >= self.rate_hz and not self._pending:
             self._since_update = 0
@@ -444,11 +437,3 @@ class NoiseEstimates:
         measured = self._std.get(sensor)
         return measured is not None and bool(np.any(
             measured[0] < self.configured_measurement[self._ROWS[sensor]]))
-
-    def clear(self) -> None:
-        """Forget every window (a new time base)."""
-        self._std = dict.fromkeys(self._std)
-        self._pending = []
-        self.imu.clear()
-        for channel in self.aiding.values():
-            channel.clear()

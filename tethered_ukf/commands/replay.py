@@ -73,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..bag import BagError
+    from ..noise_estimation import measured_text
     from ..replay import replay
     from ..replay_diagnostics import verdict
     from ..report import format_table, NEES_LEGEND, score
@@ -144,10 +145,8 @@ def run(args: argparse.Namespace) -> int:
             print(f'  {count} estimates: {reason}')
     measured = summary.get('measured_noise')
     if measured:
-        shown = {name.split('.', 1)[1]: 'too few samples' if v is None else
-                 '/'.join(f'{x:.3g}' for x in v) for name, v in measured.items()}
-        print('noise measured from the streams (noise.adaptive; per axis): '
-              + ', '.join(f'{name} {text}' for name, text in shown.items()))
+        print('noise measured from the streams (noise.adaptive; per axis): ' + ', '.join(
+            f'{name.split(".", 1)[1]} {measured_text(v)}' for name, v in measured.items()))
     if summary['rejected']:
         print('rejected samples: ' + ', '.join(f'{k} x{v}' for k, v in
                                                summary['rejected'].items()))

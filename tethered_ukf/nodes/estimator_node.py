@@ -80,6 +80,7 @@ from tethered_ukf.mounting import (MOUNTED_SENSORS, mounting_parameters_from_tra
 from tethered_ukf.nodes.common import (descriptor, message_class, node_arguments, node_parser,
                                        RELIABLE_QOS, run_program, sensor_qos, spin_node,
                                        StopSignals)
+from tethered_ukf.noise_estimation import measured_text
 from tethered_ukf.scheduling import feed
 from tethered_ukf.set_state import state_from_values
 from threadpoolctl import threadpool_info, threadpool_limits
@@ -705,8 +706,7 @@ class EstimatorNode(LifecycleNode):
         ]
         # noise.adaptive: the noise the filter runs on, as measured (its noise.* names)
         for key, measured in (est.measured_noise() or {}).items():
-            values.append((f'measured {key}', 'too few samples' if measured is None else
-                           '/'.join(f'{v:.3g}' for v in measured)))
+            values.append((f'measured {key}', measured_text(measured)))
         filter_status = _status(level, f'{name}: filter', message, values,
                                 self.get_fully_qualified_name())
         filter_status.values.extend(nis_values)
