@@ -609,16 +609,12 @@ class Estimator:
         self._filter_imu = imu
         estimates = self._noise_estimates
         if estimates is not None and estimates.take(imu, aiding):
-            self._noise = estimates.settings_for(s)
-            ukf.Sv = noise.process_noise(self._noise, self._sv_known)
-            ukf.Sn = noise.measurement_noise(self._noise)
+            # a gate rejection: the innovations hold more than the sensor's own noise
+            distrusted = [x for x in AIDING if self.integrity.gated(x) and estimates.distrust(x)]
+            self._take_measured_noise(imu.stamp_s, distrusted, 'rejected by its innovation gate')
             for sensor, ratio in estimates.louder_than(s.faults.vibration_warn_ratio):
                 self.integrity.hold(f'{sensor} noise measured {ratio:.1f}x its noise.* setting '
                                     '(the filter takes the measured noise)', imu.stamp_s)
-            for sensor in AIDING:
-                # a gate rejection: the innovations hold more than the sensor's own noise
-                if self.integrity.gated(sensor) and estimates.distrust(sensor):
-                    self._distrusted(sensor, imu.stamp_s, 'rejected by its innovation gate')
         for sensor in self._gates.locked_out(imu.stamp_s, s.faults.reset_after_s):
             self._reset_observed(sensor, imu)
         return nis, innovation
@@ -634,18 +630,25 @@ class Estimator:
         message = f'{sensor} gated out for too long: the states it observes reset to it'
         estimates = self._noise_estimates
         if estimates is not None and estimates.distrust(sensor):
-            self._distrusted(sensor, imu.stamp_s, 'gated out')
+            self._take_measured_noise(imu.stamp_s, [sensor], 'gated out')
         self.integrity.hold(message, imu.stamp_s)
         self._event(imu.stamp_s, 'warn', message)
 
-    def _distrusted(self, sensor: str, stamp_s: float, why: str) -> None:
-        """Take ``sensor``'s noise at its setting or above (NoiseEstimates.distrust)."""
+    def _take_measured_noise(self, stamp_s: float, distrusted: list[str], why: str) -> None:
+        """
+        Run the filter on the noise measured at the last update (noise.adaptive).
+
+        ``distrusted``: the aiding sensors just made raise-only (NoiseEstimates.distrust),
+        each reported with ``why``.
+        """
         self._noise = self._noise_estimates.settings_for(self.settings)
+        self._ukf.Sv = noise.process_noise(self._noise, self._sv_known)
         self._ukf.Sn = noise.measurement_noise(self._noise)
-        self.counts['noise_distrusted'] += 1
-        self._event(stamp_s, 'warn', f'{sensor} {why}: its measured noise, below its noise.* '
-                    'setting, no longer lowers it (the setting covers model errors the sensor '
-                    'does not show)')
+        for sensor in distrusted:
+            self.counts['noise_distrusted'] += 1
+            self._event(stamp_s, 'warn', f'{sensor} {why}: its measured noise, below its '
+                        'noise.* setting, no longer lowers it (the setting covers model errors '
+                        'the sensor does not show)')
 
     def _is_stuck(self, sensor: str, sample: Sample) -> bool:
         """Judge a released sample in stamp order; a stuck one is counted and reported."""
