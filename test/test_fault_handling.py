@@ -515,3 +515,113 @@ def test_a_magnetometer_reset_keeps_the_tilt_and_its_covariance():
     np.testing.assert_allclose(ukf.P[model.BM, model.BM],
                                np.diag(s.initial_std[model.BM] ** 2), rtol=1e-12)
     assert not np.any(ukf.P[model.BM, :model.BM.start])
+
+
+def test_a_held_value_is_the_recent_average_that_errs_least():
+    from tethered_ukf.plausibility import StandIn
+    rng = np.random.default_rng(11)
+    accel_std, gyro_std, jerk = 0.039, math.radians(0.05), 0.1   # 100 Hz
+    # a still vehicle: the accelerometer's best window is (2 sigma^2 / (rate m^2))^(1/3)
+    # = 0.14 s, its error sqrt(sigma^2 / n + (m lag)^2) = 0.012 m/s^2, a third of one
+    # sample's noise; the gyro's noise is small against its floor of motion: 1-2 samples
+    errors, reported = [], []
+    for trial in range(300):
+        stand_in = StandIn(gyro_std, accel_std, None, 0.05, jerk)
+        for k in range(40):
+            stand_in.add(ImuSample(0.01 * k, np.array([0.0, 0.0, 9.8])
+                                   + accel_std * rng.standard_normal(3),
+                                   gyro_std * rng.standard_normal(3)))
+        held = stand_in.held(ImuSample(0.40, np.full(3, np.nan), np.full(3, np.nan)))
+        errors.append(held.accel_m_s2 - [0.0, 0.0, 9.8])
+        reported.append(held.held_accel_error_m_s2)
+    rms = np.sqrt(np.mean(np.square(errors)))
+    assert rms == pytest.approx(0.011, rel=0.15) and rms < 0.35 * accel_std
+    assert np.mean(reported) == pytest.approx(0.012, rel=0.1)     # noise and its lag
+    assert held.held and held.stamp_s == 0.40 and held.held_since_s == pytest.approx(0.39)
+    assert held.held_gyro_error_rad_s[0] <= gyro_std
+    # A steady ramp of jerk 2 m/s^3 with no noise: an average would only lag, the last
+    # sample stands in, its error nil.
+    ramp = StandIn(gyro_std, 0.0, None, 0.0, 2.0)
+    for k in range(40):
+        ramp.add(ImuSample(0.01 * k, np.array([0.0, 0.0, 9.8 + 0.02 * k]), np.zeros(3)))
+    held = ramp.held(ImuSample(0.40, np.full(3, np.nan), np.full(3, np.nan)))
+    assert held.accel_m_s2[2] == pytest.approx(9.8 + 0.02 * 39) and np.all(
+        held.held_accel_error_m_s2 == 0.0)
+
+
+def test_a_held_values_own_error_grows_the_covariance_for_the_whole_hold():
+    # a constant error e held for tau: the velocity is e tau off, so its variance after
+    # 0.5 s is (e 0.5)^2 beside the drift's (jerk tau^2 / 2)^2, not e^2 dt tau
+    from tethered_ukf import model, noise
+    settings = EstimatorSettings.load()
+    dt, error = 0.01, 0.012
+    var_vel = var_drift = 0.0
+    for k in range(1, 51):
+        with_error = np.diag(noise.held_process_noise(
+            settings, True, dt, k * dt, 0.0, 0.0, np.zeros(3), np.full(3, error)))
+        without = np.diag(noise.held_process_noise(settings, True, dt, k * dt, 0.0, 0.0))
+        var_vel += with_error[model.NA][2] ** 2 * dt
+        var_drift += without[model.NA][2] ** 2 * dt
+    assert math.sqrt(var_vel - var_drift) == pytest.approx(error * 0.5, rel=0.05)
+
+
+def test_a_nan_burst_after_a_noisy_sample_leaves_no_velocity_error(flight):
+    # The sample before a 0.5 s NaN burst reads the vertical specific force 0.06 m/s^2
+    # high (1.5 sigma of its noise): held alone it put 3 cm/s into the vertical velocity
+    # over the hold (2 sigma of the filter's); the stand-in averages it away.
+    samples, _ = flight
+    before = max(s.stamp_s for sensor, s in samples
+                 if sensor == 'imu' and s.stamp_s < T0 + 8.0 - 1e-6)
+
+    def burst(sensor, s):
+        if sensor == 'imu' and T0 + 8.0 <= s.stamp_s < T0 + 8.5 - 1e-6:
+            return replace(s, accel_m_s2=np.full(3, np.nan))
+        return s
+
+    def noisy_then_burst(sensor, s):
+        if sensor == 'imu' and abs(s.stamp_s - before) < 1e-9:
+            return replace(s, accel_m_s2=np.asarray(s.accel_m_s2) + [0.0, 0.0, 0.06])
+        return burst(sensor, s)
+
+    _, plain, t, _ = run(flight, burst)
+    _, noisy, _, _ = run(flight, noisy_then_burst)
+    end = np.flatnonzero(t >= 8.5)[0]
+    # the vertical velocity's difference the one sample makes: 0.06 x 0.5 s / 14 samples
+    assert abs(noisy[end].state[5] - plain[end].state[5]) < 0.006
+
+
+def test_a_noisy_sensors_repeated_reading_is_refused_as_no_new_measurement(flight):
+    # A driver republishing its last encoder reading at a new stamp now and then (every
+    # 12th sample): the repeat is the old noise again, not an independent measurement, so
+    # the estimate is the one without those samples at all (before: fused, counted twice).
+    def every_12th(sensor, s, seen):
+        if sensor != 'encoders':
+            return False
+        seen['k'] = seen.get('k', -1) + 1
+        return seen['k'] % 12 == 11 and T0 + 3.0 < s.stamp_s < T0 + SECONDS - 1.0
+
+    republished, last = {'n': 0}, {}
+
+    def republish(sensor, s):
+        if every_12th(sensor, s, republished):
+            republished['n'] += 1
+            return replace(s, q1_rad=last['s'].q1_rad, q2_rad=last['s'].q2_rad)
+        if sensor == 'encoders':
+            last['s'] = s
+        return s
+
+    seen = {}
+    est, estimates, _, _ = run(flight, republish)
+    _, dropped, _, _ = run(flight, lambda sensor, s: None if every_12th(sensor, s, seen)
+                           else s)
+    assert republished['n'] > 80
+    assert est.rejected[('encoders', 'repeated')] == republished['n']
+    assert est.rejected.get(('encoders', 'stuck'), 0) == 0
+    assert len(estimates) == len(dropped)
+    np.testing.assert_allclose([e.state for e in estimates], [e.state for e in dropped],
+                               rtol=0.0, atol=1e-12)
+    # a quantised sensor repeats legitimately: fused (the stuck test's noisy rule)
+    check = StuckSensor(0.25)
+    for k in range(200):
+        check.judge(k * 0.01, (round(0.3 * math.sin(k / 7.0), 1),))
+        assert not check.repeated

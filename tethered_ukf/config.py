@@ -600,8 +600,8 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
       for sensor, after in (('encoders', 5.0), ('altimeter', 5.0), ('magnetometer', 10.0))),
     _p('imu.max_angular_accel_rad_s2', 300.0,
        'A gyro sample implying a larger angular acceleration than this from the previous '
-       'one is implausible: held (the previous sample used instead), counted', 'rad/s^2',
-       low=1.0, high=1e6),
+       'one is implausible: held (the recent plausible samples averaged instead), counted',
+       'rad/s^2', low=1.0, high=1e6),
     _p('imu.max_accel_step_m_s2', 30.0,
        'An accelerometer sample differing from the previous one by more than this is '
        'implausible: held, counted', 'm/s^2', low=0.1, high=1e4),

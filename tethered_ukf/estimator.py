@@ -83,7 +83,7 @@ from .horizon import FusionHorizon, Interval, TimeJump
 from .integrity import IntegrityMonitor
 from .noise_estimation import NoiseEstimates
 from .outputs import describe, Estimate, OutputPredictor
-from .plausibility import ImuPlausibility, MotionLevel, stuck_value, StuckSensor
+from .plausibility import ImuPlausibility, MotionLevel, StandIn, stuck_value, StuckSensor
 from .samples import (AltimeterSample, EncoderSample, ImuSample, MagnetometerSample,
                       PlatformSample, Sample)
 from .settings import AIDING, EstimatorSettings, FaultSettings
@@ -163,13 +163,16 @@ class Estimator:
         self._output = OutputPredictor(self._propagate_mean, self._follow_compiled,
                                        self._kernel_ready)
         f = settings.faults
-        self._imu_check = ImuPlausibility(f.max_angular_accel_rad_s2, f.max_accel_step_m_s2,
-                                          f.implausible_confirm)
         self.integrity = IntegrityMonitor(f.window_s, f.nis_warn, f.nis_error,
                                           _stale_s(settings))
         self._gates = InnovationGates(self.integrity, self.rejected)
         # Across resets: the vibration is the airframe's, not the filter's.
         self._imu_monitors(settings)
+        gyro_std, accel_std = _imu_noise(settings)
+        self._imu_check = ImuPlausibility(
+            f.max_angular_accel_rad_s2, f.max_accel_step_m_s2, f.implausible_confirm,
+            StandIn(gyro_std, accel_std, self.motion, f.held_angular_accel_rad_s2,
+                    f.held_jerk_m_s3))
         # Across resets (a stuck sensor must not initialise the filter), not time jumps.
         self._stuck = {sensor: StuckSensor(f.stuck_s[sensor]) for sensor in AIDING}
         # The noise the filter runs on (noise.adaptive: measured from the streams, kept
@@ -197,6 +200,9 @@ class Estimator:
         check.max_angular_accel_rad_s2 = float(f.max_angular_accel_rad_s2)
         check.max_accel_step_m_s2 = float(f.max_accel_step_m_s2)
         check.confirm = int(f.implausible_confirm)
+        stand_in = check.stand_in
+        stand_in.angular_accel_floor_rad_s2 = float(f.held_angular_accel_rad_s2)
+        stand_in.jerk_floor_m_s3 = float(f.held_jerk_m_s3)
         self.integrity.nis_warn, self.integrity.nis_error = float(f.nis_warn), float(f.nis_error)
         self.integrity.stale_s = _stale_s(settings)
         for sensor, stuck in self._stuck.items():
@@ -204,6 +210,8 @@ class Estimator:
         if (_imu_noise(settings), f.vibration_warn_ratio) != (_imu_noise(old),
                                                               old.faults.vibration_warn_ratio):
             self._imu_monitors(settings)
+            stand_in.gyro_std_rad_s, stand_in.accel_std_m_s2 = _imu_noise(settings)
+            stand_in.motion = self.motion
         self._noise = settings
         if self._noise_estimates is not None:
             self._noise_estimates.retune(settings)
@@ -566,7 +574,8 @@ class Estimator:
             since, motion = imu.held_since_s, self.motion
             ukf.Sv = noise.held_process_noise(
                 n, self._sv_known, dt, 0.0 if since is None else imu.stamp_s - since,
-                motion.angular_accel_rad_s2, motion.jerk_m_s3)
+                motion.angular_accel_rad_s2, motion.jerk_m_s3, imu.held_gyro_error_rad_s,
+                imu.held_accel_error_m_s2)
         elif own_sv is not None:
             ukf.Sv = own_sv
         try:
@@ -651,9 +660,16 @@ class Estimator:
                         'the sensor does not show)')
 
     def _is_stuck(self, sensor: str, sample: Sample) -> bool:
-        """Judge a released sample in stamp order; a stuck one is counted and reported."""
+        """
+        Judge a released sample in stamp order: True to refuse it (:class:`StuckSensor`).
+
+        A noisy sensor's repeated reading is refused and counted; a stuck one reported too.
+        """
         check = self._stuck[sensor]
         if check.judge(sample.stamp_s, stuck_value(sensor, sample)) is None:
+            if check.repeated:      # the old reading again: no new measurement
+                self.rejected[(sensor, 'repeated')] += 1
+                return True
             return False
         self.rejected[(sensor, 'stuck')] += 1
         self.integrity.hold(f'{sensor} stuck: the same value for {check.stuck_s:g} s or more, '

@@ -48,7 +48,8 @@ def measurement_noise(settings: EstimatorSettings) -> np.ndarray:
 
 def held_process_noise(settings: EstimatorSettings, platform_known: bool,
                        dt_s: float, held_for_s: float = 0.0, angular_accel_rad_s2: float = 0.0,
-                       jerk_m_s3: float = 0.0) -> np.ndarray:
+                       jerk_m_s3: float = 0.0, gyro_error_rad_s: np.ndarray | None = None,
+                       accel_error_m_s2: np.ndarray | None = None) -> np.ndarray:
     """
     Return Sv for a held IMU sample over ``dt_s`` s: its values were not measured.
 
@@ -63,17 +64,34 @@ def held_process_noise(settings: EstimatorSettings, platform_known: bool,
     sqrt(dt), the step's variance density^2 dt), and so for the velocity. A constant
     per-sample noise (the ``imu.held_*_std`` floor alone) let a 0.5 s NaN burst in gusts
     end 1.9 deg off with a sigma of 0.4 deg.
+
+    ``gyro_error_rad_s``, ``accel_error_m_s2`` (3,): the expected error of the held value
+    itself when the hold began (:class:`tethered_ukf.plausibility.StandIn`: its noise and
+    lag), the same error every step of the hold: an attitude (velocity) error ``e tau``,
+    whose variance grows by ``2 e^2 tau dt`` a step, the density ``e sqrt(2 tau)``. As
+    white noise of the per-sample size it would grow as ``e sqrt(dt tau)``, a tenth of
+    that after 0.5 s at 100 Hz.
     """
     f, std = settings.faults, np.diag(process_noise(settings, platform_known)).copy()
     # density = per-sample std * sqrt(dt) (tethered_ukf.model's noise convention)
     grow = max(float(held_for_s), 0.0) ** 1.5
     jerk = max(f.held_jerk_m_s3, jerk_m_s3)
     angular = max(f.held_angular_accel_rad_s2, angular_accel_rad_s2)
-    std[model.NA] = np.maximum(std[model.NA], math.hypot(
-        f.held_accel_std_m_s2 * math.sqrt(dt_s), jerk * grow))
-    std[model.NG] = np.maximum(std[model.NG], math.hypot(
-        f.held_gyro_std_rad_s * math.sqrt(dt_s), angular * grow))
+    tau = max(float(held_for_s), 0.0)
+    accel = np.hypot(math.hypot(f.held_accel_std_m_s2 * math.sqrt(dt_s), jerk * grow),
+                     _constant_error_density(accel_error_m_s2, tau))
+    gyro = np.hypot(math.hypot(f.held_gyro_std_rad_s * math.sqrt(dt_s), angular * grow),
+                    _constant_error_density(gyro_error_rad_s, tau))
+    std[model.NA] = np.maximum(std[model.NA], accel)
+    std[model.NG] = np.maximum(std[model.NG], gyro)
     return np.diag(std)
+
+
+def _constant_error_density(error: np.ndarray | None, tau_s: float) -> np.ndarray | float:
+    """Return the density of a held value's constant ``error`` after ``tau_s`` s of hold."""
+    if error is None:
+        return 0.0
+    return np.asarray(error, dtype=float) * math.sqrt(2.0 * tau_s)
 
 
 def message_process_noise(settings: EstimatorSettings, imu: ImuSample,

@@ -6,14 +6,25 @@ A gyro sample that differs from the last plausible one by more than
 that differs by more than ``imu.max_accel_step_m_s2``, cannot come from the vehicle: a
 bit flip, a bus glitch, a saturating spike. Integrated, one +10 rad/s gyro sample turns
 the attitude by 5.7 degrees in 10 ms, and the filter then spends tens of seconds
-explaining it with the biases. Such a sample is replaced by the last plausible one (a
-zero-order hold at the new stamp), counted and reported, and the filter integrates it
-with the larger noise of a value that was not measured (``imu.held_gyro_std_rad_s``,
-``imu.held_accel_std_m_s2`` per sample), growing with the hold as the held value drifts
-from the truth at the vehicle's own recent angular acceleration and jerk
-(:class:`MotionLevel`, :func:`tethered_ukf.noise.held_process_noise`), so its covariance
-covers the hold and the aiding sensors pull the state back afterwards (instead of the
-biases). When
+explaining it with the biases. Such a sample is replaced by a stand-in (:class:`StandIn`:
+the average of the last plausible samples, at the new stamp), counted and reported, and
+the filter integrates it with the larger noise of a value that was not measured
+(``imu.held_gyro_std_rad_s``, ``imu.held_accel_std_m_s2`` per sample), growing with the
+hold as the held value drifts from the truth at the vehicle's own recent angular
+acceleration and jerk (:class:`MotionLevel`), and with the stand-in's own error, constant
+over the hold (:func:`tethered_ukf.noise.held_process_noise`), so its covariance covers
+the hold and the aiding sensors pull the state back afterwards (instead of the biases).
+
+Why an average, not the last sample: a held value's noise does not average out over the
+hold as a measured sample's does, it is the same error every step. The last sample of
+seed 2's experiment-1 flight before a 0.5 s NaN burst read the vertical specific force
+0.060 m/s^2 above the burst's mean (its noise, 0.039 m/s^2 per sample: 1.5 sigma), and
+held, it left the vertical velocity 3 cm/s off (2 sigma of the filter's), the height 4 cm
+off 3 s later; the mean of the ten samples before it was 0.002 m/s^2 off. An average lags
+the vehicle's motion by half its window, so the window is chosen per quantity to make the
+expected error least (noise / n against the motion's drift over the lag): in a calm hover
+about 0.15 s for the accelerometer, whose noise is large against its jerk, and one or two
+samples for the gyro. When
 ``imu.implausible_confirm`` consecutive samples are all implausible against the last
 plausible one but agree with each other, the change is real (a hard landing, a mounting
 shock) and they are accepted from then on. A sample with non-finite values is held the
@@ -42,7 +53,7 @@ import numpy as np
 
 from .samples import ImuSample, Sample
 
-__all__ = ['ImuPlausibility', 'MotionLevel', 'StuckSensor', 'stuck_value']
+__all__ = ['ImuPlausibility', 'MotionLevel', 'StandIn', 'StuckSensor', 'stuck_value']
 
 
 class _RateOfChange:
@@ -126,6 +137,95 @@ class MotionLevel:
         return self._accel.rms_per_axis
 
 
+class StandIn:
+    """
+    The values a held IMU sample takes: recent plausible samples averaged (module notes).
+
+    Per quantity (gyro, accelerometer) the average is over the last ``n`` plausible
+    samples, ``n`` making the expected error of the average at the last sample's instant
+    least: ``sigma^2 / n + (m lag)^2``, ``sigma`` the per-sample noise, ``m`` the
+    vehicle's rate of change of the quantity (:class:`MotionLevel`, at least the
+    configured floor) and ``lag`` the average's lag behind the last sample. The root of
+    that least value, per axis, goes with the stand-in (``ImuSample.held_*_error_*``):
+    the filter adds it as an error that stays for the whole hold.
+
+    Parameters
+    ----------
+    gyro_std_rad_s, accel_std_m_s2
+        The sensors' per-sample noise.
+    motion
+        The vehicle's recent motion (None: none but the floors).
+    angular_accel_floor_rad_s2, jerk_floor_m_s3
+        The least motion assumed (``imu.held_angular_accel_rad_s2``, ``imu.held_jerk_m_s3``).
+        With no noise and no motion the last sample stands in alone.
+
+    """
+
+    #: The longest average, s (a calm hover's best accelerometer window is 0.15 s).
+    MAX_WINDOW_S = 0.25
+    #: The most samples kept for it (0.25 s at 2 kHz).
+    MAX_SAMPLES = 500
+
+    def __init__(self, gyro_std_rad_s: float, accel_std_m_s2: float,
+                 motion: MotionLevel | None = None, angular_accel_floor_rad_s2: float = 0.0,
+                 jerk_floor_m_s3: float = 0.0) -> None:
+        self.gyro_std_rad_s = float(gyro_std_rad_s)
+        self.accel_std_m_s2 = float(accel_std_m_s2)
+        self.motion = motion
+        self.angular_accel_floor_rad_s2 = float(angular_accel_floor_rad_s2)
+        self.jerk_floor_m_s3 = float(jerk_floor_m_s3)
+        self._recent: deque[ImuSample] = deque(maxlen=self.MAX_SAMPLES)
+        self._cached: tuple[ImuSample, tuple] | None = None
+
+    def reset(self) -> None:
+        """Forget the stream (a new time base)."""
+        self._recent.clear()
+        self._cached = None
+
+    def add(self, sample: ImuSample) -> None:
+        """Take one plausible measured sample, in stamp order."""
+        self._recent.append(sample)
+
+    def held(self, sample: ImuSample) -> ImuSample:
+        """Return the stand-in for ``sample`` (the last plausible sample must be added)."""
+        last = self._recent[-1]
+        cached = self._cached
+        if cached is None or cached[0] is not last:
+            # the same values for every sample of one hold
+            cached = self._cached = (last, self._average(last))
+        gyro, gyro_error, accel, accel_error = cached[1]
+        return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns,
+                       gyro_rad_s=gyro, accel_m_s2=accel, held=True,
+                       held_since_s=last.stamp_s, held_gyro_error_rad_s=gyro_error,
+                       held_accel_error_m_s2=accel_error, accel_cov_m2_s4=None,
+                       gyro_cov_rad2_s2=None)
+
+    def _average(self, last: ImuSample) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                 np.ndarray]:
+        recent = [s for s in self._recent if last.stamp_s - s.stamp_s <= self.MAX_WINDOW_S]
+        stamps = np.array([s.stamp_s for s in recent])
+        motion = self.motion
+        angular, jerk = ((0.0, 0.0) if motion is None
+                         else (motion.angular_accel_rad_s2, motion.jerk_m_s3))
+        gyro = self._best(stamps, np.array([s.gyro_rad_s for s in recent], dtype=float),
+                          self.gyro_std_rad_s, max(self.angular_accel_floor_rad_s2, angular))
+        accel = self._best(stamps, np.array([s.accel_m_s2 for s in recent], dtype=float),
+                           self.accel_std_m_s2, max(self.jerk_floor_m_s3, jerk))
+        return gyro + accel
+
+    @staticmethod
+    def _best(stamps: np.ndarray, values: np.ndarray, std: float, rate: float
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Return the least-error average of the newest values and its error per axis."""
+        # the mean of the newest n (n = 1, 2, ...) and its lag behind the newest stamp
+        n = np.arange(1, len(stamps) + 1, dtype=float)
+        lag = stamps[-1] - np.cumsum(stamps[::-1]) / n
+        error_var = std ** 2 / n + (rate * lag) ** 2
+        k = int(np.argmin(error_var))
+        mean = values[len(values) - k - 1:].mean(axis=0)
+        return mean, np.full(3, math.sqrt(error_var[k]))
+
+
 class ImuPlausibility:
     """
     The plausibility check of consecutive IMU samples (see the module notes).
@@ -138,20 +238,29 @@ class ImuPlausibility:
         Largest believable change of the specific force between two samples.
     confirm
         Consecutive mutually consistent implausible samples that are accepted as real.
+    stand_in
+        What a held sample takes (default: the last plausible sample's values).
 
     """
 
     def __init__(self, max_angular_accel_rad_s2: float, max_accel_step_m_s2: float,
-                 confirm: int) -> None:
+                 confirm: int, stand_in: StandIn | None = None) -> None:
         self.max_angular_accel_rad_s2 = float(max_angular_accel_rad_s2)
         self.max_accel_step_m_s2 = float(max_accel_step_m_s2)
         self.confirm = int(confirm)
+        # without a noise and a motion level: the last plausible sample stands in
+        self.stand_in = StandIn(0.0, 0.0) if stand_in is None else stand_in
         self.reset()
 
     def reset(self) -> None:
         """Forget the stream (a new time base)."""
         self._last: ImuSample | None = None
         self._suspects: list[ImuSample] = []
+        self.stand_in.reset()
+
+    def _accept(self, sample: ImuSample) -> None:
+        self._last = sample
+        self.stand_in.add(sample)
 
     def _plausible(self, reference: ImuSample, sample: ImuSample) -> bool:
         dt = max(sample.stamp_s - reference.stamp_s, 1e-6)
@@ -164,7 +273,7 @@ class ImuPlausibility:
 
     def hold(self, sample: ImuSample, max_age_s: float) -> ImuSample | None:
         """
-        Return the last plausible sample's values at ``sample``'s stamp, or None.
+        Return the stand-in for ``sample`` (:class:`StandIn`), or None.
 
         For a sample that cannot be used at all (non-finite values): the stream stays
         continuous for up to ``max_age_s`` after the last plausible sample, instead of a gap
@@ -173,20 +282,19 @@ class ImuPlausibility:
         last = self._last
         if last is None or not 0.0 < sample.stamp_s - last.stamp_s <= max_age_s:
             return None
-        return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns, held=True,
-                       held_since_s=last.stamp_s)
+        return self.stand_in.held(sample)
 
     def check(self, sample: ImuSample) -> tuple[ImuSample, bool]:
         """
         Return the sample to use and whether it is the original.
 
-        An implausible sample comes back as the last plausible one's values at its own
+        An implausible sample comes back as the stand-in (:class:`StandIn`) at its own
         stamp (and integer stamp), with False.
         """
         last = self._last
         if last is None or self._plausible(last, sample):
             self._suspects.clear()
-            self._last = sample
+            self._accept(sample)
             return sample, True
         suspects = self._suspects
         if suspects and not self._plausible(suspects[-1], sample):
@@ -194,10 +302,11 @@ class ImuPlausibility:
         suspects.append(sample)
         if len(suspects) >= self.confirm:
             suspects.clear()
-            self._last = sample
+            # a real change: the samples before it no longer stand for the vehicle
+            self.stand_in.reset()
+            self._accept(sample)
             return sample, True
-        return replace(last, stamp_s=sample.stamp_s, stamp_ns=sample.stamp_ns,
-                       held=True, held_since_s=last.stamp_s), False
+        return self.stand_in.held(sample), False
 
 
 class StuckSensor:
@@ -209,6 +318,15 @@ class StuckSensor:
     one, repeats its value legitimately. So a run of identical values is stuck only when,
     over the :data:`HISTORY` samples before the run, at least :data:`NOISY_FRACTION` of
     the samples differed from their predecessor.
+
+    Such a sensor's repeated value is no new measurement even before the run is long
+    enough to be called stuck: its noise would have changed it, so it is the old reading
+    again (a driver republishing, or the start of a stall), and fused it would count the
+    same noise twice as if it were independent. :attr:`repeated` says so of the sample
+    just judged, and the estimator refuses it quietly (counted as ``repeated``); at
+    ``stuck_s`` the run is reported. Before, the first 0.25 s of a stall during a platform
+    move were fused: the fault suite's stuck encoder on seed 2 held q2 3-4.4 sigma off,
+    reported OK for 0.09 s, before the report came.
 
     Parameters
     ----------
@@ -233,6 +351,9 @@ class StuckSensor:
         self._run = 0
         self._changed: deque[bool] = deque(maxlen=self.HISTORY)
         self._noisy = False
+        #: Whether the sample just judged repeats a noisy sensor's previous value (the
+        #: check on): no new measurement, stuck or not yet.
+        self.repeated = False
 
     def stuck_for_s(self, stamp_s: float, value: np.ndarray) -> float | None:
         """
@@ -249,13 +370,15 @@ class StuckSensor:
             self._changed.extend([False] * min(self._run, self.HISTORY))
             self._changed.append(self._value is not None)
             self._value, self._since_s, self._run = value, stamp_s, 0
+            self.repeated = False
             return None
         if self._run == 0:        # a run starts: was the sensor changing before it?
             self._noisy = (len(self._changed) == self.HISTORY
                            and sum(self._changed) >= self.NOISY_FRACTION * self.HISTORY)
         self._run += 1
         held_s = stamp_s - self._since_s
-        if self.stuck_s > 0.0 and self._noisy and held_s >= self.stuck_s:
+        self.repeated = self.stuck_s > 0.0 and self._noisy
+        if self.repeated and held_s >= self.stuck_s:
             return held_s
         return None
 

@@ -24,8 +24,10 @@ class ImuSample:
     ``stamp_ns`` is the message's exact integer stamp when there is one: the estimates
     propagated to this sample carry it, since float seconds of a Unix time are only good
     to a quarter of a microsecond. ``held`` marks a stand-in for a sample that could not
-    be used (:mod:`tethered_ukf.plausibility`): the last plausible values at its stamp,
-    measured at ``held_since_s``.
+    be used (:mod:`tethered_ukf.plausibility`): the recent plausible values' average at its
+    stamp, the last of them measured at ``held_since_s``; ``held_gyro_error_rad_s`` and
+    ``held_accel_error_m_s2`` the expected error of that average per axis (its noise and
+    its lag behind the last sample: :class:`tethered_ukf.plausibility.StandIn`).
     ``accel_cov_m2_s4`` and ``gyro_cov_rad2_s2`` are the message's own per-sample noise
     covariances (3x3, base_link axes) when ``inputs.use_message_covariance`` is on and the
     message's are valid (:mod:`tethered_ukf.covariance`); None: the configured noise.
@@ -37,6 +39,8 @@ class ImuSample:
     stamp_ns: int | None = None
     held: bool = False
     held_since_s: float | None = None
+    held_gyro_error_rad_s: np.ndarray | None = None
+    held_accel_error_m_s2: np.ndarray | None = None
     accel_cov_m2_s4: np.ndarray | None = None
     gyro_cov_rad2_s2: np.ndarray | None = None
 
