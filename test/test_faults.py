@@ -267,6 +267,8 @@ def test_evaluate_faults_json_end_to_end(capsys):
         assert all(v >= 0.0 for v in r['max_error'].values())
         # The last whole 1 s window after the end starts 1 s before the last estimate.
         assert r['recovery_s'] is None or 0.0 <= r['recovery_s'] <= 9.0 - end - 1.0 + 0.011
+        assert (r['recovery_nominal_s'] is None
+                or 0.0 <= r['recovery_nominal_s'] <= 9.0 - end - 1.0 + 0.011)
         assert r['reported'] == bool(r['reported_by'])
         met = r['meets_targets']
         assert met['all'] == (met['recovery'] and met['reported'] and met['ok_beyond_3sigma'])
@@ -274,6 +276,7 @@ def test_evaluate_faults_json_end_to_end(capsys):
         assert 0.0 <= r['ok_beyond_3sigma_s'] <= 9.0 - 4.0
     # The worst over one seed is that seed's.
     assert spike['worst']['recovery_s'] == s['recovery_s']
+    assert spike['worst']['recovery_nominal_s'] == s['recovery_nominal_s']
 
 
 def test_evaluate_faults_refuses_bad_requests(capsys):

@@ -14,7 +14,13 @@ process pool. Per fault and seed it measures:
   recovery target allows;
 * ``recovery_s``: from the fault's end until the RMS error of every variable over 1 s is
   within 2x the clean run's over the same instants
-  (:func:`tethered_ukf.fault_scores.recovery_time_s`), null when it never is;
+  (:func:`tethered_ukf.fault_scores.recovery_time_s`), null when it never is: the fault's
+  effect gone, the run back on the clean run's track (the target's measure);
+* ``recovery_nominal_s``: the same against 2x the clean run's RMS over the whole flight
+  (its estimates after initialising): back at nominal accuracy. For a slowly varying error
+  the clean run's RMS over 1 s can be a small fraction of its flight's (roll on seed 4 at
+  34-44 s: 0.004-0.02 deg against 0.059 deg), and a faulted run 0.02 deg off it, half a
+  sigma, has not recovered by the first measure; by this one it has;
 * ``reported``: whether, in the report window, an estimate had ``health`` other than
   ``ok``, or an event of level warn/error was emitted that the clean run did not emit, or
   (untimed) the faulted sensor had rejections the clean run did not; ``reported_by``
@@ -157,6 +163,11 @@ def score_fault(fault: Any, clean: dict[str, Any], run: dict[str, Any]) -> dict[
     by_variable = {k: recovery_time_s(c.stamp_s, fault_error[:, i], c.error[:, i], end,
                                       TARGETS['recovery_factor'], TARGETS['sustain_s'])
                    for i, k in enumerate(ERROR_KEYS)}
+    settled = c.error[~c.initialising]
+    nominal = np.sqrt(np.mean(settled ** 2, axis=0)) if len(settled) else np.zeros(6)
+    recovery_nominal = recovery_time_s(c.stamp_s, fault_error,
+                                       np.broadcast_to(nominal, c.error.shape), end,
+                                       TARGETS['recovery_factor'], TARGETS['sustain_s'])
     ok_beyond = ok_beyond_sigma_s(s.stamp_s, s.error, s.sigma, s.health, s.initialising,
                                   since_s=start)
     clean_ok_beyond = ok_beyond_sigma_s(c.stamp_s, c.error, c.sigma, c.health,
@@ -170,6 +181,7 @@ def score_fault(fault: Any, clean: dict[str, Any], run: dict[str, Any]) -> dict[
         'max_error_after': _convert(max_abs_error(s.stamp_s, s.error, report_end,
                                                   end + TARGETS['recovery_s'])),
         'recovery_s': recovery, 'recovery_s_by_variable': by_variable,
+        'recovery_nominal_s': recovery_nominal,
         'reported': bool(reported_by), 'reported_by': reported_by,
         'first_report_s': float(min(first)) if first else None,
         'health_reasons': reasons,
@@ -197,6 +209,9 @@ def _worst(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
         'rejected_total': max(r['rejected_total'] for r in per_seed),
         'max_error': ({k: max(e[k] for e in errors) for k in errors[0]} if errors else None),
         'recovery_s': None if any(v is None for v in recoveries) else max(recoveries),
+        'recovery_nominal_s': max(
+            (r['recovery_nominal_s'] for r in per_seed), key=lambda v: math.inf if v is None
+            else v),
         'reported': all(r['reported'] for r in per_seed),
         'reported_by': sorted({b for r in per_seed for b in r['reported_by']}),
         'first_report_s': max((r['first_report_s'] for r in per_seed
