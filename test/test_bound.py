@@ -364,3 +364,35 @@ def test_the_bound_leaves_out_the_vibration_and_carries_the_odometry_noise(noisy
     # the deck's 0.1 deg reaches the range as 0.25 m * 1.7 mrad = 0.4 mm, against the
     # altimeter's 0.1 m: nothing
     assert with_noise['q3_m'] < 1.01 * exact['q3_m']
+
+
+def test_a_restart_bound_loses_the_attitude_and_regains_it(short_run):
+    # A reset at 12 s of the 20 s run (an IMU outage's end) keeps only the biases (their
+    # bound's covariance there): the restart's bound starts far above the run's in the
+    # tilt and comes back within 2x of it in RMS, every variable at once, within seconds
+    # (README "Faults": 1.3-3.3 s on seeds 1-10 of the fault suite's outage).
+    from tethered_ukf.restart_bound import bound_recovery_s, restart_bound, trajectory_from
+    bag_dir, _, _ = short_run
+    t = bound.trajectory_from_bag(bag_dir)
+    tail = trajectory_from(t, 1200)
+    assert len(tail.time_s) == len(t.time_s) - 1200 and tail.time_s[0] == t.time_s[1200]
+    assert np.array_equal(tail.state, t.state[1200:]) and tail.params is t.params
+    full, restart = restart_bound(t, 12.0, 0.5)
+    assert restart.time_s[0] == pytest.approx(t.time_s[0] + 12.0, abs=1e-6)
+    assert full.bias_covariance.shape == (len(t.time_s), 9, 9)
+    same = full.filtering[1200:]
+    ratio = np.sqrt(restart.filtering / same)
+    # at the restart the tether and the yaw start again from one sample each: several
+    # times the run's, converged over 12 s; the tilt, from one accelerometer sample less
+    # its carried bias, above it (on this seed 1.14x roll, 1.72x pitch)
+    assert np.all(ratio[0, [0, 1, 2, 5]] > 3.0) and np.all(ratio[0, 3:5] > 1.1), ratio[0]
+    # it never knows more than the run that kept its data (to the linearisation's 2 %)
+    assert ratio.min() > 0.98, ratio.min(axis=0)
+    # and 8 s later, at the end of the run, within 2x of it (the roll the slowest: 1.76x)
+    assert np.all(ratio[-100:].mean(axis=0) < 2.0), ratio[-100:].mean(axis=0)
+    recovery = bound_recovery_s(full, restart)
+    assert recovery is not None and 0.3 < recovery < 6.0, recovery
+    # a bound is within 2x of itself at once
+    assert bound_recovery_s(full, full) == 0.0
+    with pytest.raises(ValueError, match='not inside the run'):
+        restart_bound(t, 25.0, 0.5)

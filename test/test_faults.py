@@ -279,6 +279,19 @@ def test_evaluate_faults_json_end_to_end(capsys):
     assert spike['worst']['recovery_nominal_s'] == s['recovery_nominal_s']
 
 
+def test_evaluate_faults_bound_gives_the_restarts_own_recovery(capsys):
+    # An IMU outage resets the filter; --bound adds how soon the bound of a restart at its
+    # end is back within 2x of the bound without it; the other faults get nothing.
+    assert cli_main(['evaluate', '--faults', '--bound', '--json', '--duration', '10',
+                     '--fault-start', '3', '--fault', 'imu_gap', '--fault', 'gyro_spike',
+                     '--jobs', '2']) == 0
+    faults = {f['name']: f for f in json.loads(capsys.readouterr().out)['faults']}
+    (gap,), (spike,) = faults['imu_gap']['per_seed'], faults['gyro_spike']['per_seed']
+    assert gap['bound_recovery_s'] is not None and 0.0 < gap['bound_recovery_s'] < 5.0
+    assert 'bound_recovery_s' not in spike
+    assert cli_main(['evaluate', '--faults', '--bound', '--tuning-costs']) == 2
+
+
 def test_evaluate_faults_refuses_bad_requests(capsys):
     assert cli_main(['evaluate', '--faults', '--fault', 'gyro']) == 2
     assert "unknown fault 'gyro'" in capsys.readouterr().err

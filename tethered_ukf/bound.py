@@ -165,6 +165,9 @@ class Bound:
     #: The same as ``tuned`` with one assumption of the tuning at a time set to what the
     #: run drew (:data:`TUNING_ASSUMPTIONS`, and ``all`` of them), when asked for.
     matched: Mapping[str, np.ndarray] | None = None
+    #: (N, 9, 9) the filtering bound's covariance of the biases (accelerometer, gyro,
+    #: magnetometer; m/s², rad/s, T), when asked for.
+    bias_covariance: np.ndarray | None = None
 
     def mean_square(self) -> dict[str, dict[str, float]]:
         """
@@ -294,7 +297,8 @@ def _altimeter_platform_gain(m: model.TetheredHelicopterModel, x: np.ndarray,
 
 def _start_prior(m: model.TetheredHelicopterModel, t: Trajectory, noise: StartNoise,
                  bias_std: np.ndarray, velocity_std: np.ndarray,
-                 accel_count: int = 1) -> np.ndarray:
+                 accel_count: int = 1, bias_covariance: np.ndarray | None = None
+                 ) -> np.ndarray:
     """
     Return the (18, 18) covariance of the filter's first state, as the filter makes it.
 
@@ -305,7 +309,8 @@ def _start_prior(m: model.TetheredHelicopterModel, t: Trajectory, noise: StartNo
     mean of ``accel_count`` samples (the estimator's ``initial.accel_window_s``), given
     here to the prior at the first step (the bound's start, which the filter's is not
     later than by more than that window). The velocity, which the map does not set, gets
-    ``velocity_std``.
+    ``velocity_std``. ``bias_covariance`` (9, 9), when given, replaces the biases'
+    ``diag(bias_std²)``: what a reset carries (:mod:`tethered_ukf.restart_bound`).
     """
     x = t.state[0]
     R = quat.rotation_matrix(x[model.Q])
@@ -317,7 +322,8 @@ def _start_prior(m: model.TetheredHelicopterModel, t: Trajectory, noise: StartNo
                          R.T @ t.params.earth_field_enu_T + x[model.BM], range_m,
                          t.platform_velocity_enu_m_s[0], t.platform_quat[0])
     _, J = start_jacobian(first, x[model.BA.start:], t.params, difference)
-    P0 = J @ start_inputs_covariance(first, noise, np.diag(bias_std ** 2)) @ J.T
+    biases = np.diag(bias_std ** 2) if bias_covariance is None else bias_covariance
+    P0 = J @ start_inputs_covariance(first, noise, biases) @ J.T
     P0[3:6, 3:6] += np.diag(velocity_std ** 2)
     return 0.5 * (P0 + P0.T)
 
@@ -573,7 +579,8 @@ def lagged_covariances(filtered: np.ndarray, F: np.ndarray, Q: np.ndarray,
 
 
 def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None,
-         matched: Sequence[str] = ()) -> Bound:
+         matched: Sequence[str] = (), bias_covariance: np.ndarray | None = None,
+         velocity_std_m_s: float | None = None, keep_bias_covariance: bool = False) -> Bound:
     """
     Compute the filtering and smoothing bounds of one run (see the module notes).
 
@@ -593,6 +600,11 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None,
         With a tuning: also that filter with each of these assumptions
         (:data:`TUNING_ASSUMPTIONS`, or ``all``) set alone to what the run drew
         (:func:`matched_tuning`, :attr:`Bound.matched`): what each costs.
+    bias_covariance, velocity_std_m_s
+        The prior's bias covariance (9, 9) and velocity sigma instead of the simulator's
+        bias spread and a start at rest (a restart: :mod:`tethered_ukf.restart_bound`).
+    keep_bias_covariance
+        Keep the filtering bound's bias block at every step (:attr:`Bound.bias_covariance`).
 
     Returns
     -------
@@ -641,7 +653,9 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None,
     samples = 1 if tuning is None else tuning.start_window_samples
     P0 = _start_prior(m, t, StartNoise(t.accel_std_m_s2, t.measurement_std[3:6],
                                        float(t.measurement_std[2]), t.measurement_std[0:2]),
-                      t.bias_prior_std, np.full(3, _VELOCITY_PRIOR_STD), samples)
+                      t.bias_prior_std, np.full(3, _VELOCITY_PRIOR_STD if velocity_std_m_s
+                                                is None else velocity_std_m_s), samples,
+                      bias_covariance)
     # Sampled after the IMU (realistic timing) the first samples come a step later: the
     # filter starts from them there; they are in the prior, not fused again.
     first = max((int(np.argmax(a)) for a in (t.encoders, t.altimeter, t.magnetometer)
@@ -683,7 +697,8 @@ def pcrb(t: Trajectory, lag_steps: int = 0, tuning: FilterTuning | None = None,
                 for name in matched}
     return Bound(time_s=t.time_s, filtering=variances(filtered),
                  smoothing=variances(smoothed), lagged=lagged, tuned=tuned,
-                 matched=matched_variances)
+                 matched=matched_variances,
+                 bias_covariance=filtered[:, 9:, 9:].copy() if keep_bias_covariance else None)
 
 
 def summarise(bounds: Sequence[Bound]) -> dict[str, dict[str, float]]:

@@ -119,7 +119,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'one run each (default for experiment2: both)')
     parser.add_argument('--bound', action='store_true',
                         help='also compute the posterior Cramer-Rao bound (platform motion '
-                             'known) and the efficiency, RMS / bound, per cell')
+                             'known) and the efficiency, RMS / bound, per cell; with --faults, '
+                             "the bound's own recovery after a restart for the faults that "
+                             'reset the filter (an IMU outage)')
     parser.add_argument('--tuning-costs', action='store_true',
                         help='with --bound: also the linearised filter with each of its '
                              'assumptions (noise, start, biases) set alone to what the '
@@ -427,9 +429,11 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError('--fault and --fault-start need --faults')
     if args.tuning_costs and not args.bound:
         raise CommandError('--tuning-costs needs --bound')
-    if args.bound and (args.faults or args.ideal_sensors):
-        raise CommandError('--bound is not available with --faults or --ideal-sensors '
+    if args.bound and args.ideal_sensors:
+        raise CommandError('--bound is not available with --ideal-sensors '
                            '(noise-free sensors have no bound)')
+    if args.tuning_costs and args.faults:
+        raise CommandError('--tuning-costs is not available with --faults')
     scenario = _check_inputs(args)
     if args.faults:
         if args.plots:

@@ -27,7 +27,11 @@ process pool. Per fault and seed it measures:
   says which, ``first_report_s`` when (from the start) for the timed ones;
 * ``ok_beyond_3sigma_s``: from the fault's start to the end of the run, the time with
   health ``ok`` while some variable's error is beyond 3 sigma (initialisation excluded),
-  beside the clean run's over the same span.
+  beside the clean run's over the same span;
+* with ``--bound``, for a fault that resets the filter (an IMU outage): ``bound_recovery_s``,
+  the recovery of the bound itself, a restart at the fault's end against the run without
+  it (:mod:`tethered_ukf.restart_bound`): how soon any restarted estimator could be back,
+  in expectation, against which one seed's ``recovery_s`` compares.
 
 A replay has no wall clock: a stream that stops is noticed only by the next estimate,
 and during an IMU gap there is no estimate at all, so an IMU gap is reported, if at all,
@@ -108,6 +112,28 @@ def replay_run(bag_dir: str, fault: Any, config: str | None, work_dir: str,
             'injection': None if injection is None else
             {'changed': injection.changed, 'dropped': injection.dropped},
             'fusion_lag_s': settings.fusion_lag_s}
+
+
+def restart_recovery(bag_dir: str, restart_s: float, config: str | None,
+                     overrides: dict[str, Any] | None = None) -> float | None:
+    """Return the bound's recovery after a restart at ``restart_s`` (s after the start)."""
+    from threadpoolctl import threadpool_limits
+
+    from ..bound import trajectory_from_bag
+    from ..replay import input_topics
+    from ..restart_bound import bound_recovery_s, restart_bound
+
+    settings = _settings(config, {**(overrides or {}), 'platform_motion': 'known'})
+    with threadpool_limits(limits=1):
+        t = trajectory_from_bag(bag_dir, input_topics(settings))
+        full, restart = restart_bound(t, restart_s,
+                                      float(settings.parameters['initial.velocity_m_s']))
+    return bound_recovery_s(full, restart, TARGETS['recovery_factor'], TARGETS['sustain_s'])
+
+
+def _resets(fault: Any) -> bool:
+    """Whether ``fault`` resets the filter: an IMU outage beyond the largest gap held."""
+    return fault.kind == 'drop' and 'imu' in fault.sensors
 
 
 def _convert(values: np.ndarray | None) -> dict[str, float] | None:
@@ -305,7 +331,8 @@ def run_faults(args: argparse.Namespace, seeds: list[int], duration_s: float) ->
                                f'{TARGETS["sustain_s"]:g} s after it); use --fault-start')
     config = str(args.config) if args.config else None
     results: dict[tuple[int, str | None], dict[str, Any]] = {}
-    total = len(seeds) * (2 + len(faults))
+    bounded = [f for f in faults if _resets(f)] if getattr(args, 'bound', False) else []
+    total = len(seeds) * (2 + len(faults) + len(bounded))
     with tempfile.TemporaryDirectory(prefix='tethered_ukf_faults_') as tmp, \
             ProcessPoolExecutor(max_workers=args.jobs, mp_context=worker_context()) as pool, \
             tqdm(total=total, unit='run', desc='faults', file=sys.stderr, leave=False) as bar:
@@ -329,6 +356,11 @@ def run_faults(args: argparse.Namespace, seeds: list[int], duration_s: float) ->
                                         args.estimator_overrides)
                         tasks[f] = (seed, None if fault is None else fault.name)
                         pending.add(f)
+                    for fault in bounded:
+                        f = pool.submit(restart_recovery, value, fault.end_s, config,
+                                        args.estimator_overrides)
+                        tasks[f] = (seed, f'bound:{fault.name}')
+                        pending.add(f)
                 else:
                     results[(seed, what)] = value
     summary: dict[str, Any] = {
@@ -341,6 +373,9 @@ def run_faults(args: argparse.Namespace, seeds: list[int], duration_s: float) ->
         per_seed = [dict(seed=seed, **score_fault(fault, results[(seed, None)],
                                                   results[(seed, fault.name)]))
                     for seed in seeds]
+        if fault in bounded:
+            for r in per_seed:
+                r['bound_recovery_s'] = results[(r['seed'], f'bound:{fault.name}')]
         summary['faults'].append(dict(**fault.as_dict(), per_seed=per_seed,
                                       worst=_worst(per_seed)))
     if args.json:
