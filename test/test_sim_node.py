@@ -123,9 +123,12 @@ def test_every_topic_arrives_at_its_rate(tmp_path, listener):
     ears.spin_while(lambda: True, 0.5)          # the last messages in flight
     status, _, err = finish(process)
     assert status == 0, err
-    assert 'done: 4 s simulated' in err
-    # paced by the real-time factor: the process never ran faster than asked (a loaded
-    # machine may make it slower, which is not this test's concern)
+    # paced by the real-time factor: never faster than asked by the node's own clock of
+    # the run (the process's wall time holds its imports and hides a run too fast; a
+    # loaded machine may make it slower, which is not this test's concern)
+    pace = re.search(r'done: 4 s simulated in [0-9.]+ s \(([0-9.]+)x real time\)', err)
+    assert pace is not None, err
+    assert float(pace.group(1)) <= 1.05 * rtf, err
     assert ran_s > 0.9 * duration / rtf, ran_s
     for topic, (_, _, rate) in wanted.items():
         got = ears.received[topic]
