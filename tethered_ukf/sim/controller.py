@@ -195,7 +195,7 @@ class HoverController:
         e_rot = np.array([e[2, 1], e[0, 2], e[1, 0]])
         w = feedback.rates_rad_s
         inertia = veh.inertia_kg_m2
-        torque = -self._k_att * e_rot - self._k_rate * w + np.cross(w, inertia @ w)
+        torque = -self._k_att * e_rot - self._k_rate * w + _cross(w, inertia @ w)
         if tether is not None:
             torque -= tether_moment(veh, rot, tether)
         thrust = float(force @ rot[:, 2])
@@ -223,10 +223,18 @@ def wanted_rotation(h3_wanted: np.ndarray, yaw_rad: float) -> np.ndarray:
 
     """
     heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    h2_wanted = np.cross(h3_wanted, heading)
+    h2_wanted = _cross(h3_wanted, heading)
     h2_wanted /= np.linalg.norm(h2_wanted)
-    h1_wanted = np.cross(h2_wanted, h3_wanted)
+    h1_wanted = _cross(h2_wanted, h3_wanted)
     return np.column_stack([h1_wanted, h2_wanted, h3_wanted])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Return ``a x b`` of two 3-vectors: numpy's products and differences, in floats."""
+    # np.cross costs about 20 us on (3,) arrays, three times a controller step at 100 Hz
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def tether_moment(vehicle: VehicleParams, rot: np.ndarray,
