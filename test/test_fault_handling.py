@@ -590,15 +590,18 @@ def test_a_nan_burst_after_a_noisy_sample_leaves_no_velocity_error(flight):
     assert abs(noisy[end].state[5] - plain[end].state[5]) < 0.006
 
 
-def test_a_noisy_sensors_repeated_reading_is_refused_as_no_new_measurement(flight):
+@pytest.mark.parametrize('every', [12, 2])
+def test_a_noisy_sensors_repeated_reading_is_refused_as_no_new_measurement(flight, every):
     # A driver republishing its last encoder reading at a new stamp now and then (every
-    # 12th sample): the repeat is the old noise again, not an independent measurement, so
+    # 12th sample), or always (every other sample: a driver at twice its sensor's rate,
+    # no longer noisy by the fraction, but its values continuous, not a quantised
+    # sensor's): the repeat is the old noise again, not an independent measurement, so
     # the estimate is the one without those samples at all (before: fused, counted twice).
     def every_12th(sensor, s, seen):
         if sensor != 'encoders':
             return False
         seen['k'] = seen.get('k', -1) + 1
-        return seen['k'] % 12 == 11 and T0 + 3.0 < s.stamp_s < T0 + SECONDS - 1.0
+        return seen['k'] % every == every - 1 and T0 + 3.0 < s.stamp_s < T0 + SECONDS - 1.0
 
     republished, last = {'n': 0}, {}
 
@@ -615,7 +618,7 @@ def test_a_noisy_sensors_repeated_reading_is_refused_as_no_new_measurement(fligh
     _, dropped, _, _ = run(flight, lambda sensor, s: None if every_12th(sensor, s, seen)
                            else s)
     assert republished['n'] > 80
-    assert est.rejected[('encoders', 'repeated')] == republished['n']
+    assert est.rejected[('encoders', 'repeated')] == republished['n'], every
     assert est.rejected.get(('encoders', 'stuck'), 0) == 0
     assert len(estimates) == len(dropped)
     np.testing.assert_allclose([e.state for e in estimates], [e.state for e in dropped],
@@ -625,3 +628,25 @@ def test_a_noisy_sensors_repeated_reading_is_refused_as_no_new_measurement(fligh
     for k in range(200):
         check.judge(k * 0.01, (round(0.3 * math.sin(k / 7.0), 1),))
         assert not check.repeated
+
+
+def test_a_quantised_sensors_repeats_are_fused_and_a_continuous_ones_refused():
+    # Changes that are whole multiples of one quantum (12-bit encoder counts, a
+    # calibration offset) say quantised: its repeats are real readings. The same stream
+    # unquantised, each value published twice, says continuous: its repeats are refused.
+    rng = np.random.default_rng(3)
+    quantum = 2.0 * math.pi / 4096
+    angle = 0.05 + 0.3 * quantum * np.cumsum(rng.standard_normal(400))
+    other = 0.2 + 0.3 * quantum * np.cumsum(rng.standard_normal(400))
+    counts = np.round(angle / quantum) * quantum + 0.0123
+    quantised, continuous = StuckSensor(0.25), StuckSensor(0.25)
+    repeats = refused = 0
+    for k, value in enumerate(counts):
+        quantised.judge(0.01 * k, (float(value), 0.1))
+        repeats += quantised.repeated is False and k > 0 and value == counts[k - 1]
+        assert not quantised.repeated
+        continuous.judge(0.01 * k, (float(angle[k // 2 * 2]), float(other[k // 2 * 2])))
+        refused += continuous.repeated
+    assert repeats > 100                  # the quantised stream repeats often, all fused
+    # every second sample from the 21st change on (StuckSensor.MIN_STEPS)
+    assert refused == 200 - StuckSensor.MIN_STEPS

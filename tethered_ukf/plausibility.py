@@ -328,6 +328,13 @@ class StuckSensor:
     move were fused: the fault suite's stuck encoder on seed 2 held q2 3-4.4 sigma off,
     reported OK for 0.09 s, before the report came.
 
+    A driver that publishes faster than its sensor measures (a 50 Hz encoder read at 100
+    Hz) repeats every other value, and is then not noisy by the fraction above; yet its
+    values are continuous, not a quantised sensor's. Such a sensor's changes of value are
+    not whole multiples of one quantum (:func:`_on_a_lattice`, over the last
+    :data:`STEPS` changes of each component), and its repeats are refused too
+    (:attr:`repeated`), though never called stuck (a stall hides among its repeats).
+
     Parameters
     ----------
     stuck_s
@@ -339,6 +346,10 @@ class StuckSensor:
     HISTORY = 50
     #: Fraction of them that must have changed value (a noisy, unquantised sensor).
     NOISY_FRACTION = 0.9
+    #: Changes of value kept to tell a continuous sensor from a quantised one.
+    STEPS = 50
+    #: Fewest changes of a component for that verdict (fewer: taken as quantised).
+    MIN_STEPS = 20
 
     def __init__(self, stuck_s: float) -> None:
         self.stuck_s = float(stuck_s)
@@ -351,6 +362,8 @@ class StuckSensor:
         self._run = 0
         self._changed: deque[bool] = deque(maxlen=self.HISTORY)
         self._noisy = False
+        self._steps: deque[tuple[float, ...]] = deque(maxlen=self.STEPS)
+        self._continuous: bool | None = None
         #: Whether the sample just judged repeats a noisy sensor's previous value (the
         #: check on): no new measurement, stuck or not yet.
         self.repeated = False
@@ -366,9 +379,13 @@ class StuckSensor:
 
     def judge(self, stamp_s: float, value: tuple[float, ...]) -> float | None:
         """Return :meth:`stuck_for_s` of a value given as a tuple of Python floats."""
-        if self._value is None or value != self._value:
+        last = self._value
+        if last is None or value != last:
             self._changed.extend([False] * min(self._run, self.HISTORY))
-            self._changed.append(self._value is not None)
+            self._changed.append(last is not None)
+            if last is not None and len(last) == len(value):
+                self._steps.append(tuple(abs(a - b) for a, b in zip(value, last)))
+                self._continuous = None
             self._value, self._since_s, self._run = value, stamp_s, 0
             self.repeated = False
             return None
@@ -377,10 +394,48 @@ class StuckSensor:
                            and sum(self._changed) >= self.NOISY_FRACTION * self.HISTORY)
         self._run += 1
         held_s = stamp_s - self._since_s
-        self.repeated = self.stuck_s > 0.0 and self._noisy
-        if self.repeated and held_s >= self.stuck_s:
-            return held_s
+        if self.stuck_s <= 0.0:
+            self.repeated = False
+            return None
+        if self._noisy:
+            self.repeated = True
+            return held_s if held_s >= self.stuck_s else None
+        if self._continuous is None:
+            self._continuous = _continuous_valued(self._steps, self.MIN_STEPS)
+        self.repeated = self._continuous
         return None
+
+
+#: How near whole multiples of a quantum the changes of a quantised sensor are.
+LATTICE_TOLERANCE = 0.02
+
+
+def _on_a_lattice(steps: list[float]) -> bool:
+    """
+    Whether the positive changes ``steps`` are whole multiples of one quantum.
+
+    The quantum is taken as the smallest change, or a half or a third of it (a sensor
+    that never moved by one quantum in the window). A continuous sensor's 20 or more
+    changes fit none: for each, the chance of lying within :data:`LATTICE_TOLERANCE` of a
+    multiple is 0.04 at most.
+    """
+    smallest = min(steps)
+    for parts in (1, 2, 3):
+        quantum = smallest / parts
+        if all(abs(x / quantum - round(x / quantum)) < LATTICE_TOLERANCE for x in steps):
+            return True
+    return False
+
+
+def _continuous_valued(steps: deque[tuple[float, ...]], min_steps: int) -> bool:
+    """Whether every component's recent changes say continuous values (not quantised)."""
+    if len(steps) < min_steps:
+        return False
+    for c in range(len(steps[0])):
+        changes = [s[c] for s in steps if s[c] > 0.0]
+        if len(changes) < min_steps or _on_a_lattice(changes):
+            return False
+    return True
 
 
 def stuck_value(sensor: str, sample: Sample) -> tuple[float, ...]:
