@@ -376,6 +376,42 @@ def test_stuck_sensor_check_judges_only_a_sensor_that_was_changing():
     assert all(off.stuck_for_s(1.0 + k * 0.01, [1.0]) is None for k in range(1000))
 
 
+def test_a_quantised_sensors_chance_repeats_are_fused_as_new_measurements():
+    # A 12-bit encoder (the MAE3's 0.088 deg steps: sim sensors.encoder_bits 12) with
+    # 0.15 deg of noise changes its reading at 97 % of the samples, noisy by the stuck
+    # test's rule; the other 3 % fall on the previous reading's steps by chance: new
+    # measurements, not the old one again. Refused as 'repeated', simulated 50 s flights
+    # with 12 bits lost 42, 29, 24 of them (seeds 1-3), each making the node's encoders
+    # diagnostics WARN ('rejected (repeated x1) since the last report').
+    rng = np.random.default_rng(12)
+    step = 2.0 * math.pi / 4096
+    check = StuckSensor(0.25)
+    chance = refused = 0
+    previous = None
+    for k in range(3000):
+        truth = 0.05 * math.sin(0.002 * k)
+        value = tuple(round((truth + math.radians(0.15) * rng.standard_normal()) / step) * step
+                      for _ in range(2))
+        check.judge(0.01 * k, value)
+        if value == previous:
+            chance += 1
+            refused += check.repeated
+        previous = value
+    assert chance > 50 and refused == 0
+    # a stall is still judged stuck, at stuck.encoders_s (its first 0.25 s fused: for a
+    # quantised sensor a repeat cannot tell a stall from chance)
+    stall = [check.judge(29.99 + 0.01 * k, previous) for k in range(1, 31)]
+    first = next(i for i, held in enumerate(stall) if held is not None)
+    assert stall[first] == pytest.approx(0.25, abs=0.011) and not any(stall[:first])
+    # an unquantised sensor's values never recur: its repeat is the old reading again
+    smooth = StuckSensor(0.25)
+    for k in range(100):
+        smooth.judge(0.01 * k, (0.05 + 1e-3 * rng.standard_normal(),))
+    smooth.judge(1.0, (0.05,))
+    smooth.judge(1.01, (0.05,))
+    assert smooth.repeated
+
+
 def test_a_nan_burst_is_bridged_with_the_noise_of_unmeasured_samples(flight):
     # 50 NaN IMU samples (0.5 s) at 8 s: held (the last plausible values stand in), their
     # noise growing with the hold as a held value drifts from the truth, so the covariance

@@ -319,21 +319,25 @@ class StuckSensor:
     over the :data:`HISTORY` samples before the run, at least :data:`NOISY_FRACTION` of
     the samples differed from their predecessor.
 
-    Such a sensor's repeated value is no new measurement even before the run is long
-    enough to be called stuck: its noise would have changed it, so it is the old reading
-    again (a driver republishing, or the start of a stall), and fused it would count the
-    same noise twice as if it were independent. :attr:`repeated` says so of the sample
-    just judged, and the estimator refuses it quietly (counted as ``repeated``); at
-    ``stuck_s`` the run is reported. Before, the first 0.25 s of a stall during a platform
+    An unquantised sensor's repeated value is no new measurement even before the run is
+    long enough to be called stuck: its noise would have changed it, so it is the old
+    reading again (a driver republishing, or the start of a stall), and fused it would
+    count the same noise twice as if it were independent. :attr:`repeated` says so of the
+    sample just judged, and the estimator refuses it (counted as ``repeated``: the
+    node's input diagnostics show it); at ``stuck_s`` the run is reported in the health. Before, the first 0.25 s of a stall during a platform
     move were fused: the fault suite's stuck encoder on seed 2 held q2 3-4.4 sigma off,
     reported OK for 0.09 s, before the report came.
 
-    A driver that publishes faster than its sensor measures (a 50 Hz encoder read at 100
-    Hz) repeats every other value, and is then not noisy by the fraction above; yet its
-    values are continuous, not a quantised sensor's. Such a sensor's changes of value are
-    not whole multiples of one quantum (:func:`_on_a_lattice`, over the last
-    :data:`STEPS` changes of each component), and its repeats are refused too
-    (:attr:`repeated`), though never called stuck (a stall hides among its repeats).
+    Which repeats are the old reading again is told by the sensor's values, not by how
+    often it repeats. A quantised sensor's noisy readings fall on the previous one's step
+    by chance (a 12-bit encoder, 0.088 deg steps, with 0.15 deg of noise: 3 % of its
+    samples, though noisy by the fraction above): each a new measurement, fused. Its
+    changes of value are whole multiples of one quantum (:func:`_on_a_lattice`, over the
+    last :data:`STEPS` changes of each component); a continuous sensor's are not, and only
+    its repeats are refused (:attr:`repeated`). So too those of a driver that publishes
+    faster than its sensor measures (a 50 Hz encoder read at 100 Hz repeats every other
+    value, not noisy by the fraction), though such a sensor is never called stuck (a
+    stall hides among its repeats); a quantised sensor's stall is, at ``stuck_s``.
 
     Parameters
     ----------
@@ -397,9 +401,10 @@ class StuckSensor:
         if self.stuck_s <= 0.0:
             self.repeated = False
             return None
-        if self._noisy:
+        if self._noisy and held_s >= self.stuck_s:
             self.repeated = True
-            return held_s if held_s >= self.stuck_s else None
+            return held_s
+        # a quantised sensor's repeat may be a new reading on the same step: fused
         if self._continuous is None:
             self._continuous = _continuous_valued(self._steps, self.MIN_STEPS)
         self.repeated = self._continuous
