@@ -324,9 +324,10 @@ class StuckSensor:
     reading again (a driver republishing, or the start of a stall), and fused it would
     count the same noise twice as if it were independent. :attr:`repeated` says so of the
     sample just judged, and the estimator refuses it (counted as ``repeated``: the
-    node's input diagnostics show it); at ``stuck_s`` the run is reported in the health. Before, the first 0.25 s of a stall during a platform
-    move were fused: the fault suite's stuck encoder on seed 2 held q2 3-4.4 sigma off,
-    reported OK for 0.09 s, before the report came.
+    node's input diagnostics show it); at ``stuck_s`` the run is reported in the health.
+    Before, the first 0.25 s of a stall during a platform move were fused: the fault
+    suite's stuck encoder on seed 2 held q2 3-4.4 sigma off, reported OK for 0.09 s,
+    before the report came.
 
     Which repeats are the old reading again is told by the sensor's values, not by how
     often it repeats. A quantised sensor's noisy readings fall on the previous one's step
