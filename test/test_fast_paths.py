@@ -427,3 +427,43 @@ def test_stuck_values_are_each_sensor_s_whole_sample():
         # the held components alone would be stuck
         assert any(frozen.judge(0.01 * k, stuck_value(sensor, changing(k))[:1]) is not None
                    for k in range(200)), sensor
+
+
+def test_the_stand_in_keeps_its_window_alone_and_averages_as_over_the_whole_stream():
+    from tethered_ukf.plausibility import StandIn
+    from tethered_ukf.samples import ImuSample
+    rng = np.random.default_rng(35)
+    gyro_std, accel_std = 0.003, 0.04
+    # 100 Hz for 3 s, a 0.125 s gap, 0.1 s more: the window reaches across the gap
+    stamps = [0.01 * k for k in range(300)] + [3.115 + 0.01 * k for k in range(10)]
+    stream = [ImuSample(t, np.array([0.0, 0.0, 9.8]) + accel_std * rng.standard_normal(3),
+                        np.array([0.3 * t, 0.0, 0.0]) + gyro_std * rng.standard_normal(3))
+              for t in stamps]
+    stand_in = StandIn(gyro_std, accel_std, None, 0.05, 0.1)
+    for sample in stream:
+        stand_in.add(sample)
+    # kept: the samples averaged, not the last 500 (5 s at 100 Hz, all of them sifted at
+    # every hold's first sample: 190 us, over the tick's budget)
+    assert len(stand_in._recent) == 14
+
+    def reference(values, std, rate):
+        # every n over the whole stream, the window's limit applied to it
+        last = stamps[-1]
+        best = None
+        for n in range(1, len(stream) + 1):
+            if last - stamps[-n] > StandIn.MAX_WINDOW_S:
+                break
+            lag = last - np.mean(stamps[-n:])
+            var = std ** 2 / n + (rate * lag) ** 2
+            if best is None or var < best[0]:
+                best = (var, np.mean(values[-n:], axis=0))
+        return best
+
+    held = stand_in.held(ImuSample(3.215, np.full(3, np.nan), np.full(3, np.nan)))
+    var, mean = reference(np.array([s.accel_m_s2 for s in stream]), accel_std, 0.1)
+    np.testing.assert_allclose(held.accel_m_s2, mean, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(held.held_accel_error_m_s2, np.sqrt(var), rtol=1e-12)
+    var, mean = reference(np.array([s.gyro_rad_s for s in stream]), gyro_std, 0.05)
+    np.testing.assert_allclose(held.gyro_rad_s, mean, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(held.held_gyro_error_rad_s, np.sqrt(var), rtol=1e-12)
+    assert held.stamp_s == 3.215 and held.held_since_s == stamps[-1]

@@ -184,7 +184,13 @@ class StandIn:
 
     def add(self, sample: ImuSample) -> None:
         """Take one plausible measured sample, in stamp order."""
-        self._recent.append(sample)
+        recent = self._recent
+        recent.append(sample)
+        # only the window is averaged: sifting the 500 samples kept at 100 Hz (5 s) at a
+        # hold's first sample took its stand-in 94 us of the tick's 150, the window's 26
+        # (and arrays of the samples averaged alone) 50 us
+        while sample.stamp_s - recent[0].stamp_s > self.MAX_WINDOW_S:
+            recent.popleft()
 
     def held(self, sample: ImuSample) -> ImuSample:
         """Return the stand-in for ``sample`` (the last plausible sample must be added)."""
@@ -202,28 +208,25 @@ class StandIn:
 
     def _average(self, last: ImuSample) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                  np.ndarray]:
-        recent = [s for s in self._recent if last.stamp_s - s.stamp_s <= self.MAX_WINDOW_S]
-        stamps = np.array([s.stamp_s for s in recent])
+        t_last, window = last.stamp_s, self.MAX_WINDOW_S
+        newest_first = [s for s in reversed(self._recent) if t_last - s.stamp_s <= window]
+        # the mean of the newest n (n = 1, 2, ...) and its lag behind the newest stamp,
+        # shared by both quantities; only the samples averaged become arrays
+        stamps = np.array([s.stamp_s for s in newest_first])
+        n = np.arange(1.0, len(stamps) + 1.0)
+        lag_sq = (t_last - np.cumsum(stamps) / n) ** 2
         motion = self.motion
         angular, jerk = ((0.0, 0.0) if motion is None
                          else (motion.angular_accel_rad_s2, motion.jerk_m_s3))
-        gyro = self._best(stamps, np.array([s.gyro_rad_s for s in recent], dtype=float),
-                          self.gyro_std_rad_s, max(self.angular_accel_floor_rad_s2, angular))
-        accel = self._best(stamps, np.array([s.accel_m_s2 for s in recent], dtype=float),
-                           self.accel_std_m_s2, max(self.jerk_floor_m_s3, jerk))
-        return gyro + accel
-
-    @staticmethod
-    def _best(stamps: np.ndarray, values: np.ndarray, std: float, rate: float
-              ) -> tuple[np.ndarray, np.ndarray]:
-        """Return the least-error average of the newest values and its error per axis."""
-        # the mean of the newest n (n = 1, 2, ...) and its lag behind the newest stamp
-        n = np.arange(1, len(stamps) + 1, dtype=float)
-        lag = stamps[-1] - np.cumsum(stamps[::-1]) / n
-        error_var = std ** 2 / n + (rate * lag) ** 2
-        k = int(np.argmin(error_var))
-        mean = values[len(values) - k - 1:].mean(axis=0)
-        return mean, np.full(3, math.sqrt(error_var[k]))
+        out = []
+        for name, std, rate in (
+                ('gyro_rad_s', self.gyro_std_rad_s, max(self.angular_accel_floor_rad_s2, angular)),
+                ('accel_m_s2', self.accel_std_m_s2, max(self.jerk_floor_m_s3, jerk))):
+            error_var = std ** 2 / n + rate ** 2 * lag_sq
+            k = int(np.argmin(error_var))
+            values = np.array([getattr(s, name) for s in newest_first[:k + 1]], dtype=float)
+            out += [values.mean(axis=0), np.full(3, math.sqrt(error_var[k]))]
+        return tuple(out)
 
 
 class ImuPlausibility:
