@@ -326,8 +326,9 @@ class StuckSensor:
     enough to be called stuck: its noise would have changed it, so it is the old reading
     again (a driver republishing, or the start of a stall), and fused it would count the
     same noise twice as if it were independent. :attr:`repeated` says so of the sample
-    just judged, and the estimator refuses it quietly (counted as ``repeated``); at
-    ``stuck_s`` the run is reported. Before, the first 0.25 s of a stall during a platform
+    just judged, and the estimator refuses it without a health reason (counted as
+    ``repeated``, which the node's input diagnostics show); at ``stuck_s`` the run is
+    reported. Before, the first 0.25 s of a stall during a platform
     move were fused: the fault suite's stuck encoder on seed 2 held q2 3-4.4 sigma off,
     reported OK for 0.09 s, before the report came.
 
