@@ -625,3 +625,29 @@ def test_a_noisy_sensors_repeated_reading_is_refused_as_no_new_measurement(fligh
     for k in range(200):
         check.judge(k * 0.01, (round(0.3 * math.sin(k / 7.0), 1),))
         assert not check.repeated
+
+
+@pytest.mark.parametrize('disorder', ['swapped pair', 'stamp glitch'])
+def test_a_stamp_the_horizon_refuses_is_not_judged_plausible_nor_held(disorder):
+    # A late IMU message (two swapped at 100 Hz) or one with a +1000 s stamp is the
+    # horizon's to refuse ('out of order', 'stamp jump (unconfirmed)'). Judged for its
+    # values first, against a reference 10 ms newer (the time floored at 1 us), the late
+    # one read 4000 rad/s^2 of noise and was counted held, with an 'implausible IMU
+    # sample held' warning for the horizon's refusal; the glitch became the reference
+    # and the next 4 real samples were held against it, each with that warning.
+    est = Estimator(EstimatorSettings.load())
+    rng = np.random.default_rng(36)
+    stamps = [T0 + 0.01 * k for k in range(300)]
+    if disorder == 'swapped pair':
+        stamps[150], stamps[151] = stamps[151], stamps[150]
+        refused = {('imu', 'out of order'): 1}
+    else:
+        stamps[150] += 1000.0
+        refused = {('imu', 'stamp jump (unconfirmed)'): 1}
+    for t in stamps:
+        est.add(ImuSample(t, np.array([0.0, 0.0, 9.81]) + 0.04 * rng.standard_normal(3),
+                          0.003 * rng.standard_normal(3)))
+    assert dict(est.rejected) == refused
+    assert est.counts['imu_samples_held'] == 0
+    assert est.accepted['imu'] == 299
+    assert est.integrity.health(stamps[-1], False).reasons == ()

@@ -379,7 +379,12 @@ class Estimator:
                 sample, reason, plausible, stand_in = held, None, False, True
         if reason is None:
             if sensor == 'imu':
-                if plausible is None:       # a held sample is not judged again
+                # A held sample is not judged again, nor is one the horizon refuses or
+                # takes as a jump's candidate (judged against the stream, a late sample
+                # read as thousands of rad/s^2 and was held, a +1000 s glitch became the
+                # reference the next samples were held against; a confirmed jump resets
+                # the check).
+                if plausible is None and self.horizon.continues_imu(sample.stamp_s):
                     sample, plausible = self._imu_check.check(sample)
                     if not plausible:
                         self.counts['imu_samples_held'] += 1

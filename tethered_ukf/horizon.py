@@ -126,6 +126,15 @@ class FusionHorizon:
         return tuple(self._imu)
 
     # -- input ----------------------------------------------------------------------------
+    def continues_imu(self, stamp_s: float) -> bool:
+        """
+        Whether an IMU sample at ``stamp_s`` s would be buffered as the stream's next.
+
+        Not a duplicate, out of order or a time jump's candidate (:meth:`push_imu`).
+        """
+        newest = self.newest_imu
+        return newest is None or 0.0 < stamp_s - newest.stamp_s <= self.max_gap_s
+
     def push_imu(self, sample: ImuSample) -> str | TimeJump | None:
         """
         Buffer an IMU sample; return None, a reject reason, or a confirmed :class:`TimeJump`.
