@@ -27,13 +27,13 @@ def flight():
     return read_flight(SECONDS)
 
 
-def read_flight(seconds):
-    """Read ``seconds`` of the shipped flight: samples in arrival order, truth."""
+def read_flight(seconds, path=SHIPPED):
+    """Read ``seconds`` of the shipped flight (or the bag at ``path``): samples, truth."""
     settings = EstimatorSettings.load(overrides={'platform_motion': 'known'})
     topics = input_topics(settings)
     by_topic = {t: s for s, t in topics.items()}
     samples = []
-    with bag.BagReader(SHIPPED) as reader:
+    with bag.BagReader(path) as reader:
         truth = read_truth(reader)
         stop = reader.start_ns + int(seconds * 1e9)
         for topic, log_ns, record in reader.records(list(topics.values())):
@@ -651,3 +651,36 @@ def test_a_stamp_the_horizon_refuses_is_not_judged_plausible_nor_held(disorder):
     assert est.counts['imu_samples_held'] == 0
     assert est.accepted['imu'] == 299
     assert est.integrity.health(stamps[-1], False).reasons == ()
+
+
+def test_a_held_samples_published_angular_rate_covers_its_drift_in_gusts(tmp_path):
+    # 0.5 s of NaN IMU samples in gusts: the published angular rate is the stand-in's
+    # (less the bias), and the vehicle's angular acceleration takes the truth away from
+    # it. Its published covariance held only the measured gyro's noise: 0.15 rad/s off
+    # with 0.0009 rad/s of sigma, 94 % of the held estimates beyond 3 sigma.
+    from tethered_ukf.cli import main as cli_main
+    out = tmp_path / 'gusts'
+    assert cli_main(['simulate', '--scenario', 'hard_gusts', '--duration', '14', '--seed', '1',
+                     '--out', str(out), '--quiet']) == 0
+    flight = read_flight(14.0, out)
+
+    def burst(sensor, s):
+        if sensor == 'imu' and T0 + 12.0 <= s.stamp_s < T0 + 12.5 - 1e-6:
+            return replace(s, accel_m_s2=np.full(3, np.nan), gyro_rad_s=np.full(3, np.nan))
+        return s
+
+    _, clean, t, _ = run(flight)
+    _, held, t_held, _ = run(flight, burst)
+    assert np.array_equal(t, t_held)
+    during = np.flatnonzero(between(t, 12.0, 12.5 - 1e-6))
+    assert len(during) == 50 and all(held[i].stamp_s == clean[i].stamp_s for i in during)
+    # the clean run's rate: its gyro's, to 0.05 deg/s of noise
+    error = np.array([held[i].angular_rate_body_rad_s - clean[i].angular_rate_body_rad_s
+                      for i in during])
+    std = np.array([np.sqrt(np.diag(held[i].twist_covariance)[3:6]) for i in during])
+    assert np.max(np.abs(error)) > 0.1             # the held rate does drift off
+    assert np.max(np.abs(error) / std) < 3.0
+    # a measured sample's rate keeps the gyro's noise
+    after = np.flatnonzero(t >= 12.5)[0]
+    assert np.sqrt(np.diag(held[after].twist_covariance)[3:6]) == pytest.approx(
+        np.sqrt(np.diag(clean[after].twist_covariance)[3:6]), rel=0.5)

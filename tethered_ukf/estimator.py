@@ -496,15 +496,36 @@ class Estimator:
                                        self.vibration.reason())
         x_out = self._output.follow(ukf.x, self._filter_imu, self.horizon.pending_imu())
         s = self.settings
+        gyro_rms = self._noise.gyro_noise_rms_rad_s
+        if newest.held:
+            gyro_rms = self._held_rate_rms(newest, gyro_rms)
         estimate = describe(
-            x_out, ukf.x, ukf.S, newest, s.model.com_above_joint_m,
-            self._noise.gyro_noise_rms_rad_s,
+            x_out, ukf.x, ukf.S, newest, s.model.com_above_joint_m, gyro_rms,
             platform_known=bool(self._platform_known), sensors=tuple(fused),
             innovation=innovation, nis=fused, step_time_s=time.perf_counter() - started,
             fusion_stamp_s=self._filter_imu.stamp_s, initialising=initialising,
             health=health.level, health_reasons=health.reasons, kernel=self.kernel)
         self._last_estimate = estimate
         return estimate
+
+    def _held_rate_rms(self, imu: ImuSample, measured_rms_rad_s: float) -> float:
+        """
+        Return the noise (rad/s) of a held sample's rate as published: not a measurement.
+
+        The stand-in's own error (``held_gyro_error_rad_s``), the configured unseen change
+        (``imu.held_gyro_std_rad_s``) and the vehicle's angular acceleration (at least
+        ``imu.held_angular_accel_rad_s2``) over the hold, as the filter integrates it
+        (:func:`tethered_ukf.noise.held_process_noise`). With the measured gyro's noise
+        alone, 0.5 s of NaN samples in gusts (config/hard_gusts.yaml) published a rate
+        0.15 rad/s off with 0.0009 rad/s of sigma.
+        """
+        f = self.settings.faults
+        since = imu.held_since_s
+        held_s = 0.0 if since is None else max(imu.stamp_s - since, 0.0)
+        angular = max(f.held_angular_accel_rad_s2, self.motion.angular_accel_rad_s2)
+        own = imu.held_gyro_error_rad_s
+        return math.hypot(measured_rms_rad_s, f.held_gyro_std_rad_s, angular * held_s,
+                          0.0 if own is None else float(np.max(own)))
 
     def _kernel_ready(self) -> bool:
         return self.kernel is not None and self.kernel.ready
