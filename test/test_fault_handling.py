@@ -745,3 +745,50 @@ def test_a_held_samples_published_angular_rate_covers_its_drift_in_gusts(tmp_pat
     after = np.flatnonzero(t >= 12.5)[0]
     assert np.sqrt(np.diag(held[after].twist_covariance)[3:6]) == pytest.approx(
         np.sqrt(np.diag(clean[after].twist_covariance)[3:6]), rel=0.5)
+
+
+def test_the_stand_in_takes_each_axis_noise_and_the_filters_measured_one():
+    # A measured accelerometer noise of 0.005 m/s^2 on x and y and 0.039 on z (seed 2's
+    # draw): z's best window is about 15 samples, x's and y's about 4 (the drift of the
+    # floor's 0.1 m/s^3 outweighs their noise sooner); one std for all would average x
+    # and y as long as z, and report their error as z's.
+    from tethered_ukf.plausibility import StandIn
+    rng = np.random.default_rng(8)
+    accel_std = np.array([0.005, 0.005, 0.039])
+    stand_in = StandIn(math.radians(0.05), accel_std, None, 0.05, 0.1)
+    for k in range(40):
+        stand_in.add(ImuSample(0.01 * k, np.array([0.0, 0.0, 9.8])
+                               + accel_std * rng.standard_normal(3), np.zeros(3)))
+    held = stand_in.held(ImuSample(0.40, np.full(3, np.nan), np.full(3, np.nan)))
+    n = np.arange(1.0, 26.0)
+    lag = (n - 1.0) * 0.01 / 2.0
+    for axis, std in enumerate(accel_std):
+        expected = np.min(np.sqrt(std ** 2 / n + (0.1 * lag) ** 2))
+        assert held.held_accel_error_m_s2[axis] == pytest.approx(expected, rel=1e-9)
+    assert held.held_accel_error_m_s2[2] > 2.0 * held.held_accel_error_m_s2[0]
+    # the same std on every axis: one window, as a single std gives
+    same = StandIn(math.radians(0.05), np.full(3, 0.039), None, 0.05, 0.1)
+    single = StandIn(math.radians(0.05), 0.039, None, 0.05, 0.1)
+    for k in range(40):
+        sample = ImuSample(0.01 * k, np.array([0.0, 0.0, 9.8]) + 0.039 * rng.standard_normal(3),
+                           np.zeros(3))
+        same.add(sample)
+        single.add(sample)
+    nan = ImuSample(0.40, np.full(3, np.nan), np.full(3, np.nan))
+    assert np.array_equal(same.held(nan).accel_m_s2, single.held(nan).accel_m_s2)
+    # the estimator hands the noise it runs on to the stand-in: the configured one
+    est = Estimator(EstimatorSettings.load())
+    assert np.allclose(est._imu_check.stand_in.accel_std_m_s2, 0.0392266, rtol=1e-9)
+
+
+def test_a_measured_imu_noise_reaches_the_stand_in_and_the_motion_level(flight):
+    # noise.adaptive: the shipped flight's accelerometer measures 0.64-0.90x of the setting per
+    # axis; the stand-in and the motion level take what the filter runs on, per axis
+    from tethered_ukf.estimator import _imu_noise_per_axis
+    est = run(flight, **{'noise.adaptive': True})[0]
+    gyro, accel = _imu_noise_per_axis(est.noise_settings)
+    stand_in = est._imu_check.stand_in
+    assert np.array_equal(stand_in.accel_std_m_s2, accel)
+    assert np.array_equal(stand_in.gyro_std_rad_s, gyro)
+    assert not np.allclose(accel, 0.0392266, rtol=0.05)          # measured, not configured
+    assert est.motion._accel.noise == pytest.approx(2.0 * np.sum(accel ** 2) / 0.5 ** 2)

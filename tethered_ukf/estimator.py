@@ -180,6 +180,7 @@ class Estimator:
         self._noise_estimates = (NoiseEstimates.from_settings(settings)
                                  if settings.adaptive_noise else None)
         self._noise = settings
+        self._imu_noise_to_monitors()
         self.reset('start')
 
     # -- configuration ------------------------------------------------------------------
@@ -210,12 +211,12 @@ class Estimator:
         if (_imu_noise(settings), f.vibration_warn_ratio) != (_imu_noise(old),
                                                               old.faults.vibration_warn_ratio):
             self._imu_monitors(settings)
-            stand_in.gyro_std_rad_s, stand_in.accel_std_m_s2 = _imu_noise(settings)
             stand_in.motion = self.motion
         self._noise = settings
         if self._noise_estimates is not None:
             self._noise_estimates.retune(settings)
             self._noise = self._noise_estimates.settings_for(settings)
+        self._imu_noise_to_monitors()
         if self._ukf is not None:
             self._ukf.Sv = noise.process_noise(self._noise, self._sv_known)
             self._ukf.Sn = noise.measurement_noise(self._noise)
@@ -237,6 +238,19 @@ class Estimator:
         self.vibration = VibrationMonitor(accel_std, gyro_std, settings.rate_hz,
                                           settings.faults.window_s,
                                           settings.faults.vibration_warn_ratio)
+
+    def _imu_noise_to_monitors(self) -> None:
+        """
+        Give the stand-in of held samples and the motion level the IMU noise the filter runs on.
+
+        Per axis, measured where noise.adaptive is on: the stand-in's window and error and
+        the motion level's noise share are the sensor's own. The vibration monitor keeps
+        the configured noise: it reports the IMU's scatter against the settings.
+        """
+        gyro, accel = _imu_noise_per_axis(self._noise)
+        stand_in = self._imu_check.stand_in
+        stand_in.gyro_std_rad_s, stand_in.accel_std_m_s2 = gyro, accel
+        self.motion.set_noise(gyro, accel)
 
     def _use_process_noise(self, platform_known: bool) -> None:
         """Switch Sv when the platform motion becomes known or unknown."""
@@ -679,6 +693,7 @@ class Estimator:
         self._noise = self._noise_estimates.settings_for(self.settings)
         self._ukf.Sv = noise.process_noise(self._noise, self._sv_known)
         self._ukf.Sn = noise.measurement_noise(self._noise)
+        self._imu_noise_to_monitors()
         for sensor in distrusted:
             self.counts['noise_distrusted'] += 1
             self._event(stamp_s, 'warn', f'{sensor} {why}: its measured noise, below its '
@@ -868,6 +883,14 @@ def _imu_noise(settings: EstimatorSettings) -> tuple[float, float]:
     """Return the IMU's per-sample noise: gyroscope (rad/s) and accelerometer (m/s^2)."""
     return (float(settings.gyro_noise_rms_rad_s),
             float(init.StartNoise.from_settings(settings).accel_m_s2[0]))
+
+
+def _imu_noise_per_axis(settings: EstimatorSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Return the IMU's per-sample noise per axis: gyroscope (rad/s), accelerometer (m/s^2)."""
+    # the process noise is a density, per-sample std x sqrt(dt) (tethered_ukf.model)
+    std = np.asarray(settings.process_noise_std, dtype=float)
+    root_rate = math.sqrt(settings.rate_hz)
+    return std[model.NG] * root_rate, std[model.NA] * root_rate
 
 
 def finite_state(x: np.ndarray, S: np.ndarray) -> bool:

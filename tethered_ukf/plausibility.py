@@ -62,11 +62,16 @@ class _RateOfChange:
     def __init__(self, std: float, baseline_s: float, time_constant_s: float) -> None:
         self.baseline_s = float(baseline_s)
         self.time_constant_s = float(time_constant_s)
-        # the sensor noise's share: two samples' noise over the baseline, three axes
-        self.noise = 6.0 * float(std) ** 2 / self.baseline_s ** 2
+        self.set_noise(std)
         self._recent: deque[tuple[float, list[float]]] = deque()
         self.mean_square = 0.0
         self._last_s: float | None = None
+
+    def set_noise(self, std: float | np.ndarray) -> None:
+        # the sensor noise's share: two samples' noise over the baseline, summed over the
+        # three axes (one std for all, or one per axis)
+        variance = np.broadcast_to(np.square(np.asarray(std, dtype=float)), (3,))
+        self.noise = 2.0 * float(variance.sum()) / self.baseline_s ** 2
 
     def add(self, t: float, values: list[float]) -> None:
         recent = self._recent
@@ -120,6 +125,11 @@ class MotionLevel:
         self._gyro = _RateOfChange(gyro_std_rad_s, 0.1, time_constant_s)
         self._accel = _RateOfChange(accel_std_m_s2, 0.5, time_constant_s)
 
+    def set_noise(self, gyro_std_rad_s: np.ndarray, accel_std_m_s2: np.ndarray) -> None:
+        """Take the sensors' per-sample noise per axis (a measured one), keeping the history."""
+        self._gyro.set_noise(gyro_std_rad_s)
+        self._accel.set_noise(accel_std_m_s2)
+
     def add(self, sample: ImuSample) -> None:
         """Take one measured IMU sample, in stamp order."""
         t = sample.stamp_s
@@ -152,7 +162,7 @@ class StandIn:
     Parameters
     ----------
     gyro_std_rad_s, accel_std_m_s2
-        The sensors' per-sample noise.
+        The sensors' per-sample noise, one for all axes or (3,) per axis.
     motion
         The vehicle's recent motion (None: none but the floors).
     angular_accel_floor_rad_s2, jerk_floor_m_s3
@@ -166,11 +176,11 @@ class StandIn:
     #: The most samples kept for it (0.25 s at 2 kHz).
     MAX_SAMPLES = 500
 
-    def __init__(self, gyro_std_rad_s: float, accel_std_m_s2: float,
+    def __init__(self, gyro_std_rad_s: float | np.ndarray, accel_std_m_s2: float | np.ndarray,
                  motion: MotionLevel | None = None, angular_accel_floor_rad_s2: float = 0.0,
                  jerk_floor_m_s3: float = 0.0) -> None:
-        self.gyro_std_rad_s = float(gyro_std_rad_s)
-        self.accel_std_m_s2 = float(accel_std_m_s2)
+        self.gyro_std_rad_s = gyro_std_rad_s
+        self.accel_std_m_s2 = accel_std_m_s2
         self.motion = motion
         self.angular_accel_floor_rad_s2 = float(angular_accel_floor_rad_s2)
         self.jerk_floor_m_s3 = float(jerk_floor_m_s3)
@@ -222,10 +232,17 @@ class StandIn:
         for name, std, rate in (
                 ('gyro_rad_s', self.gyro_std_rad_s, max(self.angular_accel_floor_rad_s2, angular)),
                 ('accel_m_s2', self.accel_std_m_s2, max(self.jerk_floor_m_s3, jerk))):
-            error_var = std ** 2 / n + rate ** 2 * lag_sq
-            k = int(np.argmin(error_var))
-            values = np.array([getattr(s, name) for s in newest_first[:k + 1]], dtype=float)
-            out += [values.mean(axis=0), np.full(3, math.sqrt(error_var[k]))]
+            # per axis: a measured noise (noise.adaptive) differs from axis to axis
+            variance = np.broadcast_to(np.square(np.asarray(std, dtype=float)), (3,))
+            error_var = variance / n[:, np.newaxis] + rate ** 2 * lag_sq[:, np.newaxis]
+            k = np.argmin(error_var, axis=0)
+            values = np.array([getattr(s, name) for s in newest_first[:int(k.max()) + 1]],
+                              dtype=float)
+            if k.min() == k.max():
+                mean = values.mean(axis=0)
+            else:
+                mean = np.array([values[:j + 1, axis].mean() for axis, j in enumerate(k)])
+            out += [mean, np.sqrt(error_var[k, np.arange(3)])]
         return tuple(out)
 
 
