@@ -168,11 +168,10 @@ class Estimator:
         self._gates = InnovationGates(self.integrity, self.rejected)
         # Across resets: the vibration is the airframe's, not the filter's.
         self._imu_monitors(settings)
-        gyro_std, accel_std = _imu_noise(settings)
+        # its noise and motion level: _imu_noise_to_monitors, below
         self._imu_check = ImuPlausibility(
             f.max_angular_accel_rad_s2, f.max_accel_step_m_s2, f.implausible_confirm,
-            StandIn(gyro_std, accel_std, self.motion, f.held_angular_accel_rad_s2,
-                    f.held_jerk_m_s3))
+            StandIn(0.0, 0.0, None, f.held_angular_accel_rad_s2, f.held_jerk_m_s3))
         # Across resets (a stuck sensor must not initialise the filter), not time jumps.
         self._stuck = {sensor: StuckSensor(f.stuck_s[sensor]) for sensor in AIDING}
         # The noise the filter runs on (noise.adaptive: measured from the streams, kept
@@ -211,7 +210,6 @@ class Estimator:
         if (_imu_noise(settings), f.vibration_warn_ratio) != (_imu_noise(old),
                                                               old.faults.vibration_warn_ratio):
             self._imu_monitors(settings)
-            stand_in.motion = self.motion
         self._noise = settings
         if self._noise_estimates is not None:
             self._noise_estimates.retune(settings)
@@ -245,11 +243,13 @@ class Estimator:
 
         Per axis, measured where noise.adaptive is on: the stand-in's window and error and
         the motion level's noise share are the sensor's own. The vibration monitor keeps
-        the configured noise: it reports the IMU's scatter against the settings.
+        the configured noise: it reports the IMU's scatter against the settings. The
+        stand-in reads the motion level (a new one when the configured noise changed).
         """
         gyro, accel = _imu_noise_per_axis(self._noise)
         stand_in = self._imu_check.stand_in
         stand_in.gyro_std_rad_s, stand_in.accel_std_m_s2 = gyro, accel
+        stand_in.motion = self.motion
         self.motion.set_noise(gyro, accel)
 
     def _use_process_noise(self, platform_known: bool) -> None:

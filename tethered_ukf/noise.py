@@ -74,10 +74,10 @@ def held_process_noise(settings: EstimatorSettings, platform_known: bool,
     """
     f, std = settings.faults, np.diag(process_noise(settings, platform_known)).copy()
     # density = per-sample std * sqrt(dt) (tethered_ukf.model's noise convention)
-    grow = max(float(held_for_s), 0.0) ** 1.5
+    tau = max(float(held_for_s), 0.0)
+    grow = tau ** 1.5
     jerk = max(f.held_jerk_m_s3, jerk_m_s3)
     angular = max(f.held_angular_accel_rad_s2, angular_accel_rad_s2)
-    tau = max(float(held_for_s), 0.0)
     accel = np.hypot(math.hypot(f.held_accel_std_m_s2 * math.sqrt(dt_s), jerk * grow),
                      _constant_error_density(accel_error_m_s2, tau))
     gyro = np.hypot(math.hypot(f.held_gyro_std_rad_s * math.sqrt(dt_s), angular * grow),

@@ -218,8 +218,9 @@ class StandIn:
 
     def _average(self, last: ImuSample) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                  np.ndarray]:
-        t_last, window = last.stamp_s, self.MAX_WINDOW_S
-        newest_first = [s for s in reversed(self._recent) if t_last - s.stamp_s <= window]
+        t_last = last.stamp_s
+        # add() keeps the window alone
+        newest_first = list(reversed(self._recent))
         # the mean of the newest n (n = 1, 2, ...) and its lag behind the newest stamp,
         # shared by both quantities; only the samples averaged become arrays
         stamps = np.array([s.stamp_s for s in newest_first])
